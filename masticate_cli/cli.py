@@ -1,0 +1,285 @@
+"""The ``mastic`` command: parse options, call one pipeline function, format.
+
+Exit codes (CONTRACT.md): 0 success, 1 bad data, 2 bad usage. Every failure
+is one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from typer.core import TyperGroup
+
+try:  # typer >= 0.24 vendors click
+    from typer._click import exceptions as click_exc
+except ImportError:  # pragma: no cover - older typer on top of click
+    from click import exceptions as click_exc
+
+from . import __version__
+from .errors import MasticError
+
+
+class OneLineErrors(TyperGroup):
+    """Turn usage errors and domain errors into one stderr line and an exit code."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            rv = super().main(args=args, prog_name=prog_name or "mastic",
+                              complete_var=complete_var, standalone_mode=False, **extra)
+        except click_exc.UsageError as exc:
+            cmd = exc.ctx.command_path if exc.ctx is not None else "mastic"
+            _fail(f"{cmd}: {exc.format_message()}", 2)
+        except typer.Abort:
+            _fail("mastic: aborted", 130)
+        except click_exc.ClickException as exc:
+            _fail(f"mastic: {exc.format_message()}", exc.exit_code)
+        except MasticError as exc:
+            _fail(f"mastic: error: {exc}", exc.exit_code)
+        except OSError as exc:
+            _fail(f"mastic: error: {exc.filename or ''}: {exc.strerror or exc}", 1)
+        except KeyboardInterrupt:
+            _fail("mastic: interrupted", 130)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _fail(message: str, code: int):
+    if os.environ.get("MASTIC_DEBUG") and sys.exc_info()[0] is not None:
+        import traceback
+
+        traceback.print_exc()
+    print(" ".join(message.split()), file=sys.stderr)
+    sys.exit(code)
+
+
+app = typer.Typer(
+    cls=OneLineErrors,
+    name="mastic",
+    help="Jaw-motion kinematics: markers -> incisor pose -> muscle lengths -> pose again.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"mastic {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
+    ] = False,
+):
+    """mastic: jaw-motion kinematics for a 6-UPS mastication robot."""
+
+
+def warn(command: str, messages) -> None:
+    for m in messages:
+        typer.echo(f"{command}: warning: {m}", err=True)
+
+
+Config = Annotated[
+    Path | None,
+    typer.Option("--config", "-c", help="Geometry config (TOML, mm). Default: the built-in jaw."),
+]
+Output = Annotated[Path, typer.Option("--output", "-o", help="Output file (Parquet).")]
+
+
+@app.command("ik")
+def ik_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Pose table (.parquet/.csv, mm/deg) or marker track (.csv/.trc). "
+                       "Default: the bundled chewing pose table."),
+    ] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Lengths table (Parquet).")] = Path(
+        "lengths.parquet"
+    ),
+    config: Config = None,
+    markers: Annotated[
+        Path | None, typer.Option("--markers", help="Marker set (TOML) when INPUT is a track.")
+    ] = None,
+    rates: Annotated[
+        bool, typer.Option("--rates/--no-rates",
+                           help="Also write lengthening speed (mm/s) and acceleration (mm/s^2).")
+    ] = True,
+):
+    """Inverse kinematics: pose -> six muscle lengths (mm), speeds and accelerations."""
+    from .pipeline import ik
+
+    report = ik(input, output, config=config, rates=rates, markers=markers)
+    s = report.summary
+    typer.echo(f"mastic ik: {s['frames']} frames from {s['input']} "
+               f"({s['invalid_frames']} invalid) -> {output}")
+    typer.echo(format_muscle_summary(s["muscles"]))
+
+
+def format_muscle_summary(rows) -> str:
+    head = f"{'muscle':<14}{'min mm':>9}{'max mm':>9}{'range mm':>10}{'range %':>9}{'peak mm/s':>11}"
+    lines = [head]
+    for r in rows:
+        lines.append(
+            f"{r['muscle']:<14}{r['min_mm']:>9.2f}{r['max_mm']:>9.2f}{r['range_mm']:>10.2f}"
+            f"{r['range_pct']:>9.1f}{r['peak_speed_mm_s']:>11.1f}"
+        )
+    return "\n".join(lines)
+
+
+@app.command("fk")
+def fk_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Lengths table (Parquet/CSV, <muscle>_mm columns). "
+                       "Default: lengths of the bundled chewing track."),
+    ] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="FK table (Parquet).")] = Path(
+        "fk.parquet"
+    ),
+    order: Annotated[int, typer.Option(help="Convergence order 2..8: 2 Newton (Eq. 5), "
+                                       "3 Darvishi-Barati (Eq. 13-14), k: k-1 substeps.")] = 3,
+    tol: Annotated[float, typer.Option(help="Stop tolerance, in the unit of --stop "
+                                       "(metres; 'step' mixes metres and radians).")] = 1e-10,
+    stop: Annotated[str, typer.Option(help="Stop rule: step (Eq. 16, the paper's), "
+                                      "scaled (angles x platform radius, m), "
+                                      "residual (leg-length error, m).")] = "step",
+    guess: Annotated[str, typer.Option(help="Initial guess: nn (network), rest (closed pose), "
+                                       "previous (warm start from the previous frame).")] = "nn",
+    max_iter: Annotated[int, typer.Option("--max-iter", help="Iteration cap per frame.")] = 50,
+    model: Annotated[Path | None, typer.Option(help="Network model (.npz) for --guess nn. "
+                                               "Default: the bundled model.")] = None,
+    config: Config = None,
+    fallback: Annotated[bool, typer.Option("--fallback/--no-fallback",
+                                           help="Damped Newton for frames whose residual grows.")]
+    = True,
+):
+    """Forward kinematics: muscle lengths -> pose, hybrid network + Newton of order k."""
+    from .pipeline import fk
+
+    report = fk(input, output, order=order, tol=tol, stop=stop, guess=guess, max_iter=max_iter,
+                model=model, config=config, fallback=fallback)
+    s = report.summary
+    typer.echo(f"mastic fk: {s['frames']} frames from {s['input']} -> {output}")
+    typer.echo(f"  guess {guess}, order {order}, stop {stop} < {tol:g}")
+    typer.echo(f"  converged {s['converged']}/{s['frames']}   statuses: "
+               + ", ".join(f"{k} {v}" for k, v in s["statuses"].items()))
+    typer.echo(f"  iterations mean {s['iterations_mean']:.3f}, max {s['iterations_max']}; "
+               f"worst residual {s['residual_max_mm']:.3g} mm; fallback {s['fallback_frames']}")
+    typer.echo(f"  time {s['time_s'] * 1e3:.1f} ms "
+               f"({s['time_s'] / max(s['frames'], 1) * 1e6:.1f} us/frame)")
+    warn("mastic fk", report.warnings)
+
+
+@app.command("train")
+def train_cmd(
+    output: Annotated[Path, typer.Option("--output", "-o", help="Model file (.npz).")] = Path(
+        "model.npz"
+    ),
+    config: Config = None,
+    samples: Annotated[int, typer.Option(help="Workspace samples (20% held out).")] = 500,
+    seed: Annotated[int, typer.Option(help="Random seed (sampling and initial weights).")] = 0,
+    algorithm: Annotated[str, typer.Option(help="lm (Levenberg-Marquardt, the paper's) "
+                                           "or lbfgs (scikit-learn).")] = "lm",
+    hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "15,20",
+    max_nfev: Annotated[int, typer.Option("--max-nfev", help="LM: cap on evaluations.")] = 400,
+):
+    """Train the initial-guess network on workspace samples (lengths from IK)."""
+    from .pipeline import train
+
+    try:
+        layers = tuple(int(h) for h in hidden.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected sizes like 15,20, got {hidden!r}",
+                                 param_hint="--hidden") from None
+    tty = sys.stderr.isatty()
+
+    def progress(n, total, mse):
+        if tty:
+            print(f"\r  LM evaluations {n}/{total}  train MSE {mse:.3e}", end="", file=sys.stderr)
+
+    report = train(output, config=config, samples=samples, seed=seed, algorithm=algorithm,
+                   hidden=layers, max_nfev=max_nfev, progress=progress)
+    if tty:
+        print(file=sys.stderr)
+    s = report.summary
+    typer.echo(f"mastic train: {s['algorithm']} {s['hidden']} on {s['train']} samples "
+               f"({s['held_out']} held out, dropped {s['dropped']}) in {s['fit_time_s']:.1f} s "
+               f"-> {report.outputs[0]}")
+    for name, unit in (("position_mm", "mm"), ("angle_deg", "deg")):
+        e = s["accuracy"][name]
+        typer.echo(f"  held-out {name.split('_')[0]} error: median {e['median']:.4f} {unit}, "
+                   f"95% {e['p95']:.4f} {unit}, max {e['max']:.4f} {unit}")
+
+
+@app.command("ingest")
+def ingest_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Marker track: CSV (time_s or frame, <marker>_x/_y/_z in mm) or "
+                       "OpenSim TRC. Default: the bundled chewing track."),
+    ] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Pose table (Parquet).")] = Path(
+        "pose.parquet"
+    ),
+    markers: Annotated[Path | None, typer.Option(
+        "--markers", help="Marker set (TOML). Default: the sample tracks' set.")] = None,
+    cutoff_hz: Annotated[float, typer.Option(
+        "--cutoff-hz", help="Low-pass cutoff, Hz: the -3 dB point of the zero-lag filter.")] = 7.0,
+    filter_order: Annotated[int, typer.Option(
+        "--filter-order", help="Butterworth order per pass (zero-lag: twice this).")] = 4,
+    max_gap_s: Annotated[float, typer.Option(
+        "--max-gap-s", help="Fill marker gaps up to this long (s); longer ones stay invalid.")]
+    = 0.1,
+    fps: Annotated[float | None, typer.Option(
+        "--fps", help="Frame rate, Hz, for tracks with a frame column instead of time_s.")]
+    = None,
+    filter: Annotated[bool, typer.Option("--filter/--no-filter",
+                                         help="Low-pass the markers (off: raw data).")] = True,
+):
+    """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
+    from .pipeline import ingest
+
+    report = ingest(input, output, markers=markers, cutoff_hz=cutoff_hz,
+                    filter_order=filter_order, max_gap_s=max_gap_s, fps=fps, filter=filter)
+    s, f = report.summary, report.summary["filter"]
+    typer.echo(f"mastic ingest: {s['frames']} frames at {s['rate_hz']:.6g} Hz from {s['input']} "
+               f"-> {output}")
+    if f:
+        typer.echo(f"  low-pass {f['cutoff_hz']:g} Hz (-3 dB, zero-lag order "
+                   f"{f['effective_order']}, design {f['design_hz']:.3f} Hz)")
+    else:
+        typer.echo("  no low-pass (--no-filter)")
+    typer.echo(f"  filled {s['filled_samples']} marker samples in short gaps")
+    typer.echo(f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
+               f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm")
+
+
+@app.command("synth")
+def synth_cmd(
+    kind: Annotated[str, typer.Argument(help="chewing or opening.")] = "chewing",
+    output_dir: Annotated[Path, typer.Option("--output-dir", "-o", help="Folder to write to.")]
+    = Path("."),
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    duration_s: Annotated[float | None, typer.Option("--duration-s", help="Length, s.")] = None,
+    config: Config = None,
+    head: Annotated[bool, typer.Option("--head/--head-fixed",
+                                       help="Skull markers with head motion, or head-fixed.")]
+    = True,
+):
+    """Synthetic marker track with known truth (how the sample tracks were made)."""
+    from .pipeline import synth
+
+    report = synth(kind, output_dir, seed=seed, duration_s=duration_s, config=config, head=head)
+    typer.echo(f"mastic synth: {report.summary['frames']} frames -> "
+               + ", ".join(str(p) for p in report.outputs))
+
+
+def main():
+    app()

@@ -1,0 +1,195 @@
+"""The platform geometry: six legs between skull {S} and mandible {M}.
+
+A config (TOML, mm) names six muscles in actuator order with their skull
+attachment a_i (in {S}) and mandible attachment b_i (in {M}); see CONTRACT.md.
+Any 6-6 platform written this way works; nothing here knows it is a jaw.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .columns import MM_PER_M, pose_to_si
+from .errors import GeometryError
+from .rotation import euler_to_matrix
+
+N_LEGS = 6
+NAME_RE = re.compile(r"^[a-z0-9_]+$")
+# A leg shorter than this at the rest pose is taken as zero length.
+MIN_LENGTH_MM = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """A 6-6 platform. Arrays are SI (metres).
+
+    Attributes
+    ----------
+    skull : (6, 3) float, metres -- a_i in {S}
+    mandible : (6, 3) float, metres -- b_i in {M}
+    rest_pose : (6,) float, m/rad -- the closed pose (default all zero)
+    length_limits : (6, 2) float, metres, or None
+    condyles : (2, 3) float, metres, or None
+    workspace : dict -- the raw [workspace] table (mm/deg), validated in ``workspace``
+    """
+
+    name: str
+    muscles: tuple[str, ...]
+    skull: np.ndarray
+    mandible: np.ndarray
+    rest_pose: np.ndarray
+    length_limits: np.ndarray | None = None
+    condyles: np.ndarray | None = None
+    workspace: dict = field(default_factory=dict)
+    source: str = ""
+    path: str = "<built-in>"
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of what the kinematics depend on: names and attachments."""
+        payload = {
+            "muscles": list(self.muscles),
+            "skull_mm": [[f"{v:.9g}" for v in row] for row in self.skull * MM_PER_M],
+            "mandible_mm": [[f"{v:.9g}" for v in row] for row in self.mandible * MM_PER_M],
+        }
+        blob = json.dumps(payload, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def rest_lengths(self) -> np.ndarray:
+        """(6,) leg lengths at the rest pose, metres."""
+        R = euler_to_matrix(self.rest_pose[3:])
+        s = self.rest_pose[:3] + self.mandible @ R.T - self.skull
+        return np.linalg.norm(s, axis=1)
+
+    def size(self) -> float:
+        """A characteristic radius (m): the mean distance of b_i from the {M} origin.
+
+        Used to turn an angle into a displacement in consistent units.
+        """
+        return float(np.mean(np.linalg.norm(self.mandible, axis=1)))
+
+    def metadata(self) -> dict:
+        return {
+            "name": self.name,
+            "path": self.path,
+            "fingerprint": self.fingerprint,
+            "muscles": list(self.muscles),
+            "content": self.source,
+        }
+
+
+def default_config_text() -> str:
+    return resources.files("masticate_cli").joinpath("data/jaw_default.toml").read_text()
+
+
+def load_geometry(path: str | Path | None = None) -> Geometry:
+    """Read and validate a geometry config; ``None`` gives the default jaw."""
+    if path is None:
+        return parse_geometry(default_config_text(), origin="<default jaw_default.toml>")
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise GeometryError(f"config {path}: cannot read ({exc.strerror})") from None
+    return parse_geometry(text, origin=str(path))
+
+
+def _vector(value, *, what: str, origin: str, n: int = 3) -> np.ndarray:
+    if (
+        not isinstance(value, list)
+        or len(value) != n
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
+        raise GeometryError(f"config {origin}: {what} must be a list of {n} numbers, got {value!r}")
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise GeometryError(f"config {origin}: {what} must be finite, got {value!r}")
+    return arr
+
+
+def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
+    """Validate a config's TOML text and build the Geometry (mm -> m)."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise GeometryError(f"config {origin}: not valid TOML ({exc})") from None
+    units = doc.get("units", "mm")
+    if units != "mm":
+        raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")
+    muscles = doc.get("muscle")
+    if not isinstance(muscles, list) or len(muscles) != N_LEGS:
+        found = len(muscles) if isinstance(muscles, list) else 0
+        raise GeometryError(
+            f"config {origin}: expected exactly {N_LEGS} [[muscle]] tables, found {found}"
+        )
+    names, skull, mandible, limits = [], [], [], []
+    for i, m in enumerate(muscles, start=1):
+        name = m.get("name")
+        if not isinstance(name, str) or not NAME_RE.match(name):
+            raise GeometryError(
+                f"config {origin}: muscle {i} name must match [a-z0-9_]+, got {name!r}"
+            )
+        if name in names:
+            raise GeometryError(f"config {origin}: duplicate muscle name {name!r}")
+        for key in ("skull", "mandible"):
+            if key not in m:
+                raise GeometryError(f"config {origin}: muscle {name!r} has no {key!r} point")
+        names.append(name)
+        skull.append(_vector(m["skull"], what=f"muscle {name!r} skull", origin=origin))
+        mandible.append(_vector(m["mandible"], what=f"muscle {name!r} mandible", origin=origin))
+        if "length_mm" in m:
+            lo, hi = _vector(m["length_mm"], what=f"muscle {name!r} length_mm", origin=origin, n=2)
+            if not 0 <= lo < hi:
+                raise GeometryError(
+                    f"config {origin}: muscle {name!r} length_mm must be [min, max] "
+                    f"with 0 <= min < max, got {m['length_mm']!r}"
+                )
+            limits.append((lo, hi))
+    if limits and len(limits) != N_LEGS:
+        raise GeometryError(f"config {origin}: length_mm must be given for all muscles or none")
+
+    rest = np.zeros(6)
+    if "rest" in doc:
+        rest = pose_to_si(_vector(doc["rest"].get("pose"), what="rest.pose", origin=origin, n=6))
+
+    condyles = None
+    if "condyles" in doc:
+        c = doc["condyles"]
+        condyles = np.stack(
+            [
+                _vector(c.get("left"), what="condyles.left", origin=origin),
+                _vector(c.get("right"), what="condyles.right", origin=origin),
+            ]
+        ) / MM_PER_M
+
+    geometry = Geometry(
+        name=str(doc.get("name", "")),
+        muscles=tuple(names),
+        skull=np.stack(skull) / MM_PER_M,
+        mandible=np.stack(mandible) / MM_PER_M,
+        rest_pose=rest,
+        length_limits=np.asarray(limits) / MM_PER_M if limits else None,
+        condyles=condyles,
+        workspace=dict(doc.get("workspace", {})),
+        source=text,
+        path=origin,
+    )
+    lengths_mm = geometry.rest_lengths() * MM_PER_M
+    short = np.flatnonzero(lengths_mm < MIN_LENGTH_MM)
+    if short.size:
+        raise GeometryError(
+            f"config {origin}: muscle {names[short[0]]!r} has zero length at the rest pose "
+            "(skull and mandible points coincide)"
+        )
+    if not math.isfinite(geometry.size()) or geometry.size() == 0:
+        raise GeometryError(f"config {origin}: all mandible points are at the origin")
+    return geometry

@@ -1,0 +1,152 @@
+"""What the paper concludes about the muscles, as measurements.
+
+- ``fit_harmonics``: lengths as a Fourier series of K harmonics of one shared
+  chewing frequency f0 (the paper: "approximated by harmonic series functions"),
+  series(t) = mean + sum_k a_k cos(2 pi k f0 t + phase_k).
+- ``muscle_summary``: per-muscle range and peak lengthening speed, ranked as
+  measured (the paper reports the temporalis changing most).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from .columns import MM_PER_M
+from .errors import BadDataError, UsageError
+
+DEFAULT_HARMONICS = 4
+F0_BAND_HZ = (0.3, 5.0)
+
+
+@dataclass
+class HarmonicFit:
+    """Per-muscle harmonic series (SI).
+
+    f0_hz : float -- shared fundamental
+    mean : (M,) metres
+    amplitude, phase : (M, K) metres, radians
+    r2, rms : (M,) -- coefficient of determination, residual RMS (metres)
+    """
+
+    f0_hz: float
+    mean: np.ndarray
+    amplitude: np.ndarray
+    phase: np.ndarray
+    r2: np.ndarray
+    rms: np.ndarray
+    f0_estimated: bool
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        """The series at times t (N,) s -> (N, M) metres."""
+        k = np.arange(1, self.amplitude.shape[1] + 1)
+        arg = 2 * np.pi * self.f0_hz * np.asarray(t)[:, None, None] * k + self.phase[None]
+        return self.mean + np.sum(self.amplitude[None] * np.cos(arg), axis=-1)
+
+
+def _design(t, f0, K):
+    k = np.arange(1, K + 1)
+    arg = 2 * np.pi * f0 * t[:, None] * k
+    return np.column_stack([np.ones_like(t), np.cos(arg), np.sin(arg)])
+
+
+def _lstsq(t, Y, f0, K):
+    A = _design(t, f0, K)
+    coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
+    return coef, Y - A @ coef
+
+
+def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
+    """Shared fundamental (Hz) of the columns of Y.
+
+    The peak of the summed, variance-normalised periodogram in F0_BAND_HZ, then
+    refined by maximising the variance the K-harmonic series explains.
+    """
+    Z = (Y - Y.mean(0)) / np.where(Y.std(0) > 0, Y.std(0), 1.0)
+    dt = float(np.median(np.diff(t)))
+    n = 8 * len(t)
+    freqs = np.fft.rfftfreq(n, dt)
+    power = (np.abs(np.fft.rfft(Z, n=n, axis=0)) ** 2).sum(1)
+    band = (freqs >= F0_BAND_HZ[0]) & (freqs <= F0_BAND_HZ[1])
+    if not band.any():
+        raise BadDataError(f"the recording is too short to find a frequency in {F0_BAND_HZ} Hz")
+    peak = freqs[band][np.argmax(power[band])]
+    width = 1.0 / (t[-1] - t[0])
+
+    def unexplained(f0):
+        return float(np.sum(_lstsq(t, Z, f0, K)[1] ** 2))
+
+    lo, hi = max(peak - width, F0_BAND_HZ[0] / 2), peak + width
+    return float(minimize_scalar(unexplained, bounds=(lo, hi), method="bounded",
+                                 options={"xatol": 1e-8}).x)
+
+
+def fit_harmonics(t: np.ndarray, lengths: np.ndarray, *, harmonics: int = DEFAULT_HARMONICS,
+                  f0_hz: float | None = None) -> HarmonicFit:
+    """Least-squares Fourier series of every column; frames with NaN are left out.
+
+    Parameters
+    ----------
+    t : (T,) float, seconds
+    lengths : (T, M) float, metres
+    harmonics : int -- K
+    f0_hz : float or None -- the fundamental; estimated from the data when None
+    """
+    if harmonics < 1:
+        raise UsageError(f"--harmonics must be at least 1, got {harmonics}")
+    ok = np.isfinite(lengths).all(1)
+    t, Y = np.asarray(t, float)[ok], np.asarray(lengths, float)[ok]
+    if len(t) < 2 * harmonics + 2:
+        raise BadDataError(f"need more than {2 * harmonics + 1} valid frames, got {len(t)}")
+    estimated = f0_hz is None
+    if estimated:
+        f0_hz = estimate_f0(t, Y, harmonics)
+    elif not f0_hz > 0:
+        raise UsageError(f"--f0-hz must be positive, got {f0_hz}")
+    coef, resid = _lstsq(t, Y, f0_hz, harmonics)
+    c, s = coef[1 : 1 + harmonics].T, coef[1 + harmonics :].T
+    ss_tot = np.sum((Y - Y.mean(0)) ** 2, axis=0)
+    ss_res = np.sum(resid**2, axis=0)
+    r2 = 1 - ss_res / np.where(ss_tot > 0, ss_tot, np.inf)
+    return HarmonicFit(float(f0_hz), coef[0], np.hypot(c, s), np.arctan2(-s, c), r2,
+                       np.sqrt(ss_res / len(t)), estimated)
+
+
+def harmonics_rows(fit: HarmonicFit, muscles) -> list[dict]:
+    """The harmonics table of CONTRACT.md, one row per muscle (mm, deg)."""
+    rows = []
+    for m, name in enumerate(muscles):
+        row = {"muscle": name, "f0_hz": fit.f0_hz, "mean_mm": fit.mean[m] * MM_PER_M,
+               "r2": fit.r2[m], "rms_mm": fit.rms[m] * MM_PER_M}
+        for k in range(fit.amplitude.shape[1]):
+            row[f"a{k + 1}_mm"] = fit.amplitude[m, k] * MM_PER_M
+            row[f"phase{k + 1}_deg"] = float(np.rad2deg(fit.phase[m, k]))
+        rows.append(row)
+    return rows
+
+
+def muscle_summary(result, geometry) -> list[dict]:
+    """Per muscle: min, max, range (mm, % of closed length), peak lengthening speed.
+
+    Ranked by range, largest first, whatever the ranking shows.
+    """
+    L = result.lengths * MM_PER_M
+    closed = geometry.rest_lengths() * MM_PER_M
+    rows = []
+    for m, name in enumerate(geometry.muscles):
+        col = L[:, m][np.isfinite(L[:, m])]
+        if col.size == 0:
+            continue
+        speed = np.nan
+        if result.speed is not None and np.isfinite(result.speed[:, m]).any():
+            speed = float(np.nanmax(result.speed[:, m]) * MM_PER_M)
+        rows.append({"muscle": name, "min_mm": float(col.min()), "max_mm": float(col.max()),
+                     "range_mm": float(np.ptp(col)),
+                     "range_pct": float(np.ptp(col) / closed[m] * 100),
+                     "closed_mm": float(closed[m]), "peak_speed_mm_s": speed})
+    rows.sort(key=lambda r: r["range_mm"], reverse=True)
+    for rank, r in enumerate(rows, start=1):
+        r["rank"] = rank
+    return rows

@@ -1,0 +1,466 @@
+"""Markers in, incisor-point pose out: the first stage of the pipeline.
+
+1. Read a marker track: the CSV of CONTRACT.md or OpenSim's TRC (mm or m).
+2. Fill short gaps (up to ``max_gap_s``, cubic spline, flagged); longer gaps stay
+   missing and their frames invalid, never invented.
+3. Zero-lag Butterworth low-pass (scipy ``butter(..., output="sos")`` +
+   ``sosfiltfilt``) on each contiguous run of each coordinate. The design
+   frequency is corrected (Winter) so the -3 dB point of the double pass is the
+   cutoff asked for: with n the order of one pass,
+   tan(pi f_design / fs) = tan(pi f_c / fs) / (sqrt(2) - 1)^(1 / (2 n)).
+4. Per frame, a least-squares rigid fit (Soderkvist & Wedin; SVD of the
+   weighted cross-covariance) of each cluster to its rest-window shape, batched
+   over frames, with missing markers weighted 0. Skull fit removes head motion.
+5. The mandible pose in {S}, as the IP pose (P, gamma, beta, alpha).
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.signal import butter, sosfiltfilt
+
+from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
+from .errors import BadDataError, UsageError
+from .rotation import matrix_to_euler
+from .tables import PoseTable, read_table
+
+DEFAULT_CUTOFF_HZ = 7.0
+DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
+DEFAULT_MAX_GAP_S = 0.1
+MIN_CLUSTER = 3
+UNIFORM_RTOL = 1e-3
+AXES = ("x", "y", "z")
+_COORD = re.compile(r"^(.+)_([xyzXYZ])$")
+
+
+@dataclass
+class MarkerTrack:
+    """time_s (T,) s; xyz (T, M, 3) metres, lab frame, NaN where unseen."""
+
+    time_s: np.ndarray
+    names: list[str]
+    xyz: np.ndarray
+    rate_hz: float
+    source: str
+
+
+@dataclass
+class MarkerSet:
+    skull: list[str]
+    mandible: list[str]
+    rest_s: tuple[float, float]
+    incisor: np.ndarray  # (3,) metres, lab frame
+    axes: np.ndarray  # (3, 3): rows are the skull axes x, y, z in lab coordinates
+    source: str
+
+
+# ------------------------------------------------------------------ reading
+
+
+def looks_like_marker_track(path: Path) -> bool:
+    """A .trc file, or a CSV with <marker>_x/_y/_z columns and no pose columns."""
+    if path.suffix.lower() == ".trc":
+        return True
+    if path.suffix.lower() != ".csv" or not path.is_file():
+        return False
+    try:
+        header = pd.read_csv(path, nrows=0).columns
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):
+        return False
+    return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
+
+
+def _rate_from_time(time_s: np.ndarray, source: str) -> float:
+    if time_s.size < 2:
+        raise BadDataError(f"{source}: need at least 2 frames")
+    if not np.all(np.isfinite(time_s)):
+        raise BadDataError(f"{source}: the time column has empty or NaN cells")
+    dt = np.diff(time_s)
+    if np.any(dt <= 0):
+        raise BadDataError(
+            f"{source}: time is not strictly increasing at row {int(np.argmax(dt <= 0)) + 1}"
+        )
+    step = float(np.median(dt))
+    if np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
+        raise BadDataError(
+            f"{source}: frames are not uniformly spaced (intervals {dt.min():.6g} to "
+            f"{dt.max():.6g} s); resample first"
+        )
+    return 1.0 / step
+
+
+def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
+    out = np.empty((len(df), len(columns)))
+    for k, c in enumerate(columns):
+        col = df[c]
+        values = pd.to_numeric(col, errors="coerce")
+        bad = values.isna() & col.notna() & (col.astype(str).str.strip().str.lower() != "nan")
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise BadDataError(f"{source}: column {c!r} row {row} is not a number: {col.iloc[row]!r}")
+        out[:, k] = values.to_numpy(dtype=float)
+    return out
+
+
+def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
+    source = str(path)
+    df = read_table(path)
+    markers: dict[str, dict[str, str]] = {}
+    for c in df.columns:
+        m = _COORD.match(str(c))
+        if m:
+            markers.setdefault(m.group(1), {})[m.group(2).lower()] = c
+    incomplete = [n for n, axes in markers.items() if set(axes) != set(AXES)]
+    if incomplete:
+        raise BadDataError(f"{source}: marker {incomplete[0]!r} lacks one of its _x/_y/_z columns")
+    if not markers:
+        raise BadDataError(f"{source}: no marker columns (<marker>_x, _y, _z) found")
+    names = list(markers)
+    xyz = _numeric(df, [markers[n][a] for n in names for a in AXES], source)
+    if TIME in df.columns:
+        time_s = _numeric(df, [TIME], source)[:, 0]
+        rate = _rate_from_time(time_s, source)
+        if fps is not None and abs(rate - fps) > UNIFORM_RTOL * fps:
+            raise UsageError(f"--fps {fps:g} disagrees with {source}'s time column ({rate:g} Hz)")
+    elif FRAME in df.columns:
+        if fps is None:
+            raise UsageError(f"{source} has a 'frame' column but no 'time_s': give --fps")
+        frames = _numeric(df, [FRAME], source)[:, 0]
+        time_s = (frames - frames[0]) / fps
+        rate = _rate_from_time(time_s, source)
+    else:
+        raise BadDataError(f"{source}: missing column 'time_s' (or 'frame' with --fps)")
+    return MarkerTrack(time_s, names, xyz.reshape(len(df), len(names), 3) / MM_PER_M, rate, source)
+
+
+def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
+    """OpenSim / Motion Analysis TRC: 5 header lines, then Frame#, Time, X1 Y1 Z1 ..."""
+    source = str(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadDataError(f"{source}: cannot read ({exc})") from None
+    if len(lines) < 6 or not lines[0].startswith("PathFileType"):
+        raise BadDataError(f"{source}: not a TRC file (no PathFileType header)")
+    split = (lambda s: s.split("\t")) if "\t" in lines[3] else str.split
+    keys, values = split(lines[1].strip()), split(lines[2].strip())
+    header = dict(zip(keys, values, strict=False))
+    units = header.get("Units", "mm").strip().lower()
+    if units not in ("mm", "m"):
+        raise BadDataError(f"{source}: TRC Units must be mm or m, got {units!r}")
+    names = [n.strip() for n in split(lines[3])[2:] if n.strip()]
+    if not names:
+        raise BadDataError(f"{source}: TRC has no marker names on line 4")
+    rows = []
+    width = 2 + 3 * len(names)
+    for k, line in enumerate(lines[5:], start=6):
+        if not line.strip():
+            continue
+        cells = split(line.rstrip("\n"))
+        cells = (cells + [""] * width)[:width]
+        try:
+            rows.append([float(c) if c.strip() else np.nan for c in cells])
+        except ValueError:
+            raise BadDataError(f"{source}: line {k} has a cell that is not a number") from None
+    if not rows:
+        raise BadDataError(f"{source}: TRC has no data rows")
+    data = np.asarray(rows)
+    time_s = data[:, 1]
+    if np.isnan(time_s).all():
+        rate_hdr = fps or float(header.get("DataRate", "nan"))
+        time_s = (data[:, 0] - data[0, 0]) / rate_hdr
+    rate = _rate_from_time(time_s, source)
+    scale = 1.0 if units == "m" else 1.0 / MM_PER_M
+    return MarkerTrack(time_s, names, data[:, 2:].reshape(len(data), len(names), 3) * scale,
+                       rate, source)
+
+
+def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
+    path = Path(path)
+    if not path.is_file():
+        raise BadDataError(f"{path}: no such file")
+    if path.suffix.lower() == ".trc":
+        return read_trc(path, fps=fps)
+    return read_csv_track(path, fps=fps)
+
+
+def read_markerset(path: str | Path | None = None) -> MarkerSet:
+    """A marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set."""
+    from .pipeline import data_path
+
+    path = Path(path) if path is not None else data_path("sample_tracks/markers.toml")
+    source = str(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
+
+    def names(key, *, required):
+        v = doc.get(key, None if required else [])
+        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+            raise BadDataError(f"marker set {source}: {key} must be a list of marker names")
+        return v
+
+    skull, mandible = names("skull", required=False), names("mandible", required=True)
+    if len(mandible) < MIN_CLUSTER or (skull and len(skull) < MIN_CLUSTER):
+        raise BadDataError(
+            f"marker set {source}: each cluster needs at least {MIN_CLUSTER} markers "
+            f"(skull {len(skull)}, mandible {len(mandible)})"
+        )
+    rest = doc.get("rest_s")
+    if not (isinstance(rest, list) and len(rest) == 2 and rest[0] < rest[1]):
+        raise BadDataError(f"marker set {source}: rest_s must be [start, end] seconds")
+    incisor = doc.get("incisor_mm", [0.0, 0.0, 0.0])
+    axes = np.asarray(doc.get("skull_axes", np.eye(3)), dtype=float)
+    if axes.shape != (3, 3) or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+        raise BadDataError(f"marker set {source}: skull_axes must be 3 orthonormal rows")
+    return MarkerSet(skull, mandible, (float(rest[0]), float(rest[1])),
+                     np.asarray(incisor, dtype=float) / MM_PER_M, axes, source)
+
+
+# ------------------------------------------------------------------ signal
+
+
+def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
+    """Fill NaN runs up to ``max_gap_frames`` long, per marker.
+
+    A cubic is fitted by least squares to the seen samples on both sides of the
+    gap (as many as the gap is long, at least 10 a side), so the fill follows
+    the motion without threading the measurement noise. Returns the filled
+    array and a (T, M) mask of filled samples; runs at the ends of the
+    recording and longer runs stay NaN. Loops over gaps, not frames.
+    """
+    out = xyz.copy()
+    filled = np.zeros(xyz.shape[:2], dtype=bool)
+    for m in range(xyz.shape[1]):
+        seen = np.isfinite(xyz[:, m]).all(1)
+        for a, b in _runs(~seen):
+            if b - a > max_gap_frames or a == 0 or b == len(seen):
+                continue
+            n = max(10, b - a)
+            ctx = np.r_[max(a - n, 0) : a, b : min(b + n, len(seen))]
+            ctx = ctx[seen[ctx]]
+            if ctx.size < 8:
+                continue
+            t0 = time_s[a]
+            coef = np.polynomial.polynomial.polyfit(time_s[ctx] - t0, xyz[ctx, m], 3)
+            out[a:b, m] = np.polynomial.polynomial.polyval(time_s[a:b] - t0, coef).T
+            filled[a:b, m] = True
+    return out, filled
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of each run of True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
+    """Design of the zero-lag low-pass with Winter's correction for the double pass."""
+    nyquist = rate_hz / 2
+    if not 0 < cutoff_hz < nyquist:
+        raise UsageError(f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}")
+    correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * order))
+    warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction
+    design_hz = float(np.arctan(warped) * rate_hz / np.pi)
+    if design_hz >= nyquist:
+        raise UsageError(f"--cutoff-hz {cutoff_hz} is too close to Nyquist for a corrected design")
+    return {"type": "butterworth low-pass, zero-lag (sosfiltfilt)", "order_per_pass": order,
+            "effective_order": 2 * order, "cutoff_hz": cutoff_hz, "design_hz": design_hz,
+            "correction": "Winter: -3 dB of the double pass at cutoff_hz"}
+
+
+def lowpass(values: np.ndarray, rate_hz: float, *, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+            order: int = DEFAULT_FILTER_ORDER):
+    """Zero-lag low-pass along axis 0, each contiguous finite run separately.
+
+    Parameters
+    ----------
+    values : (T, ...) float; NaN marks missing samples (left NaN)
+
+    Returns
+    -------
+    filtered : same shape; runs too short to filter (below sosfiltfilt's padding) are NaN
+    design : dict -- the settings actually used
+    """
+    design = butter_design(cutoff_hz, rate_hz, order)
+    sos = butter(order, design["design_hz"], btype="low", fs=rate_hz, output="sos")
+    flat = values.reshape(values.shape[0], -1)
+    out = np.full_like(flat, np.nan)
+    padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    finite = np.isfinite(flat)
+    if finite.all():
+        return sosfiltfilt(sos, flat, axis=0).reshape(values.shape), design
+    # Columns sharing a pattern of gaps are filtered together.
+    patterns: dict[bytes, list[int]] = {}
+    for j in range(flat.shape[1]):
+        patterns.setdefault(finite[:, j].tobytes(), []).append(j)
+    for cols in patterns.values():
+        for a, b in _runs(finite[:, cols[0]]):
+            if b - a > padlen:
+                out[a:b, cols] = sosfiltfilt(sos, flat[a:b, cols], axis=0)
+    return out.reshape(values.shape), design
+
+
+# ------------------------------------------------------------------ rigid fit
+
+
+def rigid_fit(reference: np.ndarray, points: np.ndarray):
+    """Least-squares rotation and translation with points ~ R reference + t, per frame.
+
+    Soderkvist & Wedin (1993): SVD of the weighted cross-covariance of the centred
+    clusters, with a sign fix so det R = +1. Missing markers (NaN) get weight 0.
+
+    Parameters
+    ----------
+    reference : (M, 3) float -- the cluster's reference shape
+    points : (T, M, 3) float -- the cluster per frame, NaN where unseen
+
+    Returns
+    -------
+    R : (T, 3, 3); t : (T, 3); rms : (T,) fit residual; n_seen : (T,) int.
+    Frames with fewer than 3 markers seen get NaN.
+    """
+    w = np.isfinite(points).all(-1).astype(float)
+    n_seen = w.sum(1).astype(int)
+    wsum = np.where(n_seen > 0, w.sum(1), 1.0)
+    P = np.where(w[..., None] > 0, points, 0.0)
+    ref_c = np.einsum("tm,mi->ti", w, reference) / wsum[:, None]
+    pts_c = np.einsum("tm,tmi->ti", w, P) / wsum[:, None]
+    A = reference[None] - ref_c[:, None]
+    B = P - pts_c[:, None]
+    H = np.einsum("tm,tmi,tmj->tij", w, A, B)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("tji,tkj->tik", Vt, U)))
+    D = np.zeros_like(H)
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 2, 2] = np.where(d == 0, 1.0, d)
+    R = np.einsum("tji,tjk,tlk->til", Vt, D, U)
+    t = pts_c - np.einsum("tij,tj->ti", R, ref_c)
+    fitted = np.einsum("tij,mj->tmi", R, reference) + t[:, None]
+    err2 = np.where(w > 0, np.sum((fitted - P) ** 2, axis=-1), 0.0)
+    rms = np.sqrt(err2.sum(1) / wsum)
+    bad = n_seen < MIN_CLUSTER
+    R[bad], t[bad], rms[bad] = np.nan, np.nan, np.nan
+    return R, t, rms, n_seen
+
+
+# ------------------------------------------------------------------ the stage
+
+
+@dataclass
+class IngestResult:
+    poses: PoseTable
+    table: pd.DataFrame
+    settings: dict
+    summary: dict
+
+
+def track_to_poses(
+    path: str | Path,
+    *,
+    markers: str | Path | None = None,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    order: int = DEFAULT_FILTER_ORDER,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    fps: float | None = None,
+    filter: bool = True,
+) -> IngestResult:
+    """Marker track -> IP pose table (CONTRACT.md), with fit diagnostics."""
+    if max_gap_s < 0:
+        raise UsageError(f"--max-gap-s must be >= 0, got {max_gap_s}")
+    if order < 1 or order > 10:
+        raise UsageError(f"--filter-order must be in 1..10, got {order}")
+    track = read_track(path, fps=fps)
+    mset = read_markerset(markers)
+    source = track.source
+    for name in mset.skull + mset.mandible:
+        if name not in track.names:
+            raise BadDataError(
+                f"{source}: marker {name!r} of marker set {mset.source} is not in the track "
+                f"(has {', '.join(track.names)})"
+            )
+    max_gap = int(round(max_gap_s * track.rate_hz))
+    xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
+    design = None
+    if filter:
+        xyz, design = lowpass(xyz, track.rate_hz, cutoff_hz=cutoff_hz, order=order)
+
+    rest = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
+    if rest.sum() < 1:
+        raise BadDataError(f"{source}: no frames in the rest window {list(mset.rest_s)} s")
+    index = {n: k for k, n in enumerate(track.names)}
+
+    def cluster(names):
+        pts = xyz[:, [index[n] for n in names]]
+        with np.errstate(invalid="ignore"):
+            ref = np.nanmean(pts[rest], axis=0)
+        if not np.isfinite(ref).all():
+            lost = [n for n, ok in zip(names, np.isfinite(ref).all(1), strict=True) if not ok]
+            raise BadDataError(f"{source}: marker {lost[0]!r} is not seen in the rest window")
+        return ref, pts
+
+    ref_m, pts_m = cluster(mset.mandible)
+    R_m, t_m, rms_m, seen_m = rigid_fit(ref_m, pts_m)
+    if mset.skull:
+        ref_s, pts_s = cluster(mset.skull)
+        R_s, t_s, rms_s, seen_s = rigid_fit(ref_s, pts_s)
+    else:  # head-fixed data: the lab is the skull frame
+        R_s = np.broadcast_to(np.eye(3), R_m.shape)
+        t_s = np.zeros_like(t_m)
+        rms_s = np.zeros(len(t_m))
+        seen_s = np.full(len(t_m), MIN_CLUSTER)
+
+    # Mandible relative to the skull, both from their rest shapes (lab axes).
+    R_rel = np.einsum("tji,tjk->tik", R_s, R_m)
+    t_rel = np.einsum("tji,tj->ti", R_s, t_m - t_s)
+    # The IP: origin of {S} and {M} at the rest pose; skull axes = rows of mset.axes.
+    ip = mset.incisor
+    P_lab = np.einsum("tij,j->ti", R_rel, ip) + t_rel - ip
+    A = mset.axes
+    P = P_lab @ A.T
+    R = np.einsum("ij,tjk,lk->til", A, R_rel, A)
+    valid = np.isfinite(P).all(1) & np.isfinite(R).all((1, 2))
+    X = np.full((len(P), 6), np.nan)
+    X[valid, :3] = P[valid]
+    X[valid, 3:] = matrix_to_euler(R[valid])
+
+    pose = pose_from_si(X)
+    df = pd.DataFrame({TIME: track.time_s, FRAME: np.arange(len(P))})
+    for k, c in enumerate(POSE_COLUMNS):
+        df[c] = pose[:, k]
+    df[VALID] = valid
+    df["skull_rms_mm"] = rms_s * MM_PER_M
+    df["mandible_rms_mm"] = rms_m * MM_PER_M
+    df["skull_markers_seen"] = seen_s
+    df["mandible_markers_seen"] = seen_m
+    df["gap_filled"] = filled.any(1)
+    settings = {
+        "rate_hz": track.rate_hz,
+        "rate_source": "time column" if fps is None else "--fps",
+        "filter": design,
+        "max_gap_s": max_gap_s,
+        "max_gap_frames": max_gap,
+        "markerset": {"path": mset.source, "skull": mset.skull, "mandible": mset.mandible,
+                      "rest_s": list(mset.rest_s), "incisor_mm": (mset.incisor * MM_PER_M).tolist(),
+                      "skull_axes": mset.axes.tolist()},
+        "rigid_fit": "Soderkvist & Wedin least squares (SVD), rest-window mean shapes",
+    }
+    summary = {
+        "frames": len(df),
+        "rate_hz": track.rate_hz,
+        "invalid_frames": int((~valid).sum()),
+        "filled_samples": int(filled.sum()),
+        "mandible_rms_mm_max": float(np.nanmax(df["mandible_rms_mm"], initial=0)),
+        "skull_rms_mm_max": float(np.nanmax(df["skull_rms_mm"], initial=0)),
+    }
+    poses = PoseTable(track.time_s, X, valid, source, {"ingest": settings})
+    return IngestResult(poses, df, settings, summary)

@@ -1,0 +1,124 @@
+"""Inverse kinematics and the Jacobians of the 6-UPS platform (paper, Eq. 1-4, 8-11).
+
+Pure, vectorised functions. A pose batch X has shape (T, 6): (x, y, z) of the
+IP in {S}, metres, then (gamma, beta, alpha) of Eq. 2, radians. Attachments
+``skull`` (a_i) and ``mandible`` (b_i) have shape (6, 3), metres.
+"""
+
+import numpy as np
+
+from .rotation import angle_rate_matrix, angle_rate_matrix_dot, euler_to_matrix
+
+
+def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
+    """Leg vectors s_i = P + R b_i - a_i (Eq. 1, 3).
+
+    Parameters
+    ----------
+    X : (T, 6) float, m/rad
+    skull, mandible : (6, 3) float, metres
+
+    Returns
+    -------
+    s : (T, 6, 3) float, metres -- leg vectors in {S}
+    Rb : (T, 6, 3) float, metres -- R b_i, the mandible points relative to the IP
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    R = euler_to_matrix(X[:, 3:])
+    Rb = np.einsum("tij,kj->tki", R, mandible)
+    s = X[:, None, :3] + Rb - skull[None]
+    return s, Rb
+
+
+def leg_lengths(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
+    """Muscle lengths S_i = ||s_i|| (Eq. 4): (T, 6) metres."""
+    s, _ = leg_vectors(X, skull, mandible)
+    return np.linalg.norm(s, axis=-1)
+
+
+def _twist_rows(s: np.ndarray, Rb: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    # Eq. 10-11: dS_i/dt = u_i . v + (R b_i x u_i) . omega, with u_i = s_i / S_i.
+    # (R b_i x s_i equals the paper's R b_i x (P - a_i), since R b_i x R b_i = 0.)
+    u = s / lengths[..., None]
+    return np.concatenate([u, np.cross(Rb, u)], axis=-1)
+
+
+def jacobian_twist(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
+    """Jacobian of Eq. 11: leg rates per twist [v, omega] of {M} in {S}.
+
+    Returns
+    -------
+    (T, 6, 6) float -- rows legs, columns (v_x, v_y, v_z, w_x, w_y, w_z);
+    v is the velocity of the IP (m/s), omega in rad/s.
+    """
+    s, Rb = leg_vectors(X, skull, mandible)
+    return _twist_rows(s, Rb, np.linalg.norm(s, axis=-1))
+
+
+def _pose_jacobian(X, s, Rb, lengths):
+    Jt = _twist_rows(s, Rb, lengths)
+    E = angle_rate_matrix(X[:, 3:])
+    return np.concatenate([Jt[..., :3], Jt[..., 3:] @ E], axis=-1)
+
+
+def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
+    """Jacobian dS/dX with respect to the pose parameters (Eq. 8), the one Newton uses.
+
+    The omega columns of Eq. 11 times the map E from angle rates to omega.
+
+    Returns
+    -------
+    (T, 6, 6) float -- rows legs, columns (x, y, z, gamma, beta, alpha)
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    s, Rb = leg_vectors(X, skull, mandible)
+    return _pose_jacobian(X, s, Rb, np.linalg.norm(s, axis=-1))
+
+
+def residual(X, lengths, skull, mandible) -> np.ndarray:
+    """F(X) of Eq. 7: estimated minus actual lengths, (T, 6) metres."""
+    return leg_lengths(X, skull, mandible) - lengths
+
+
+def residual_and_jacobian(X, lengths, skull, mandible):
+    """F(X) (Eq. 7) and F'(X) (Eq. 8) from the same leg vectors: (T, 6), (T, 6, 6)."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    s, Rb = leg_vectors(X, skull, mandible)
+    norm = np.linalg.norm(s, axis=-1)
+    return norm - lengths, _pose_jacobian(X, s, Rb, norm)
+
+
+def length_rates(X, X_dot, X_ddot, skull, mandible):
+    """Lengthening speed and acceleration of each leg along a trajectory.
+
+    speed = J(X) X_dot. For the acceleration, with s_dot = P_dot + omega x Rb and
+    s_ddot = P_ddot + omega_dot x Rb + omega x (omega x Rb):
+    S_ddot = (|s_dot|^2 + s . s_ddot - S_dot^2) / S.
+
+    Parameters
+    ----------
+    X, X_dot, X_ddot : (T, 6) float -- pose (m, rad) and its first and second
+        time derivatives (m/s, rad/s; m/s^2, rad/s^2)
+
+    Returns
+    -------
+    speed : (T, 6) float, m/s
+    accel : (T, 6) float, m/s^2
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    X_dot = np.atleast_2d(np.asarray(X_dot, dtype=float))
+    X_ddot = np.atleast_2d(np.asarray(X_ddot, dtype=float))
+    s, Rb = leg_vectors(X, skull, mandible)
+    S = np.linalg.norm(s, axis=-1)
+    E = angle_rate_matrix(X[:, 3:])
+    omega = np.einsum("tij,tj->ti", E, X_dot[:, 3:])
+    omega_dot = np.einsum("tij,tj->ti", E, X_ddot[:, 3:]) + np.einsum(
+        "tij,tj->ti", angle_rate_matrix_dot(X[:, 3:], X_dot[:, 3:]), X_dot[:, 3:]
+    )
+    wRb = np.cross(omega[:, None], Rb)
+    s_dot = X_dot[:, None, :3] + wRb
+    s_ddot = X_ddot[:, None, :3] + np.cross(omega_dot[:, None], Rb) + np.cross(omega[:, None], wRb)
+    speed = np.einsum("tki,tki->tk", s, s_dot) / S
+    accel = (np.einsum("tki,tki->tk", s_dot, s_dot) + np.einsum("tki,tki->tk", s, s_ddot)) / S
+    accel -= speed**2 / S
+    return speed, accel

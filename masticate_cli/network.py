@@ -1,0 +1,321 @@
+"""The initial-guess network: leg lengths -> pose (paper, Section 2.2.2.1).
+
+A multi-layer perceptron: 6 inputs, hidden layers of logistic-sigmoid neurons
+(the paper's 15 and 20), 6 linear outputs, with standardised inputs and
+outputs. Trained by Levenberg-Marquardt as in the paper (scipy's MINPACK
+``least_squares(method="lm")`` with the network's analytic Jacobian), or by
+scikit-learn's MLPRegressor (L-BFGS).
+
+Model files are plain ``.npz`` (arrays only, loaded with allow_pickle=False)
+with a JSON metadata string: architecture, scalers, workspace, training
+settings, held-out accuracy, the geometry fingerprint and a sha256 of the
+weights, so a model for another geometry, a truncated file or a hand-edited
+one is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import warnings
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.special import expit
+
+from . import __version__
+from .columns import MM_PER_M
+from .errors import BadDataError, ModelMismatchError, UsageError
+from .geometry import Geometry
+from .tables import atomic_path, commit_file
+from .workspace import training_samples, workspace_spec
+
+FORMAT = "mastic-mlp-1"
+DEFAULT_HIDDEN = (15, 20)
+ALGORITHMS = ("lm", "lbfgs")
+HELD_OUT_FRACTION = 0.2
+DEFAULT_MODEL = "models/jaw_default.npz"
+
+
+@dataclass
+class MLP:
+    """Weights ``W[l]`` (n_in, n_out) and biases ``b[l]``, plus the scalers (SI units)."""
+
+    W: list[np.ndarray]
+    b: list[np.ndarray]
+    x_mean: np.ndarray
+    x_scale: np.ndarray
+    y_mean: np.ndarray
+    y_scale: np.ndarray
+    meta: dict
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        return tuple(w.shape[1] for w in self.W[:-1])
+
+    def forward(self, z: np.ndarray) -> np.ndarray:
+        """Standardised inputs (N, 6) -> standardised outputs (N, 6)."""
+        a = z
+        for W, b in zip(self.W[:-1], self.b[:-1], strict=True):
+            a = expit(a @ W + b)
+        return a @ self.W[-1] + self.b[-1]
+
+    def predict(self, lengths: np.ndarray) -> np.ndarray:
+        """Initial guesses: lengths (T, 6) metres -> poses (T, 6) m/rad. NaN rows stay NaN."""
+        z = (np.atleast_2d(lengths) - self.x_mean) / self.x_scale
+        return self.forward(z) * self.y_scale + self.y_mean
+
+    def describe(self) -> dict:
+        keys = ("format", "hidden", "algorithm", "geometry", "held_out", "training", "path")
+        return {k: self.meta.get(k) for k in keys}
+
+
+# ---------------------------------------------------------------- parameters
+
+
+def _shapes(hidden) -> list[tuple[int, int]]:
+    sizes = [6, *hidden, 6]
+    return list(zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def _unpack(theta: np.ndarray, hidden):
+    W, b, k = [], [], 0
+    for n_in, n_out in _shapes(hidden):
+        W.append(theta[k : k + n_in * n_out].reshape(n_in, n_out))
+        k += n_in * n_out
+        b.append(theta[k : k + n_out])
+        k += n_out
+    return W, b
+
+
+def _pack(W, b) -> np.ndarray:
+    return np.concatenate([p for pair in zip(W, b, strict=True) for p in (pair[0].ravel(), pair[1])])
+
+
+def _init(hidden, rng) -> np.ndarray:
+    # Glorot-uniform weights, zero biases.
+    W, b = [], []
+    for n_in, n_out in _shapes(hidden):
+        lim = np.sqrt(6.0 / (n_in + n_out))
+        W.append(rng.uniform(-lim, lim, size=(n_in, n_out)))
+        b.append(np.zeros(n_out))
+    return _pack(W, b)
+
+
+def residuals_and_jacobian(theta, z, y, hidden):
+    """Residuals (N*6,) of the network on standardised data, and d residual / d theta.
+
+    Backpropagation, one output at a time (6 passes, vectorised over samples).
+    """
+    W, b = _unpack(theta, hidden)
+    acts = [z]
+    for Wl, bl in zip(W[:-1], b[:-1], strict=True):
+        acts.append(expit(acts[-1] @ Wl + bl))
+    out = acts[-1] @ W[-1] + b[-1]
+    N, n_out = out.shape
+    jac = np.zeros((N, n_out, theta.size))
+    offsets = np.cumsum([0] + [n_in * n_o + n_o for n_in, n_o in _shapes(hidden)])
+    for k in range(n_out):
+        delta = np.zeros((N, n_out))
+        delta[:, k] = 1.0
+        for layer in range(len(W) - 1, -1, -1):
+            a_in = acts[layer]
+            n_in, n_o = W[layer].shape
+            o = offsets[layer]
+            jac[:, k, o : o + n_in * n_o] = (a_in[:, :, None] * delta[:, None, :]).reshape(N, -1)
+            jac[:, k, o + n_in * n_o : o + n_in * n_o + n_o] = delta
+            if layer:
+                delta = (delta @ W[layer].T) * a_in * (1 - a_in)
+    return (out - y).ravel(), jac.reshape(N * n_out, theta.size)
+
+
+# ---------------------------------------------------------------- training
+
+
+def fit_lm(z, y, hidden, *, seed=0, max_nfev=400, progress: Callable | None = None):
+    """Levenberg-Marquardt on the weights (scipy MINPACK lmder, analytic Jacobian)."""
+    rng = np.random.default_rng(seed)
+    theta0 = _init(hidden, rng)
+    calls = {"n": 0}
+
+    def fun(theta):
+        r = residuals_and_jacobian(theta, z, y, hidden)[0]
+        calls["n"] += 1
+        if progress is not None and calls["n"] % 10 == 0:
+            progress(calls["n"], max_nfev, float(np.mean(r**2)))
+        return r
+
+    def jac(theta):
+        return residuals_and_jacobian(theta, z, y, hidden)[1]
+
+    sol = least_squares(fun, theta0, jac=jac, method="lm", max_nfev=max_nfev, xtol=1e-12,
+                        ftol=1e-12, gtol=1e-12)
+    W, b = _unpack(sol.x, hidden)
+    return W, b, {"nfev": int(sol.nfev), "status": int(sol.status), "message": sol.message,
+                  "train_mse_std": float(np.mean(sol.fun**2))}
+
+
+def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
+    """scikit-learn's MLPRegressor (logistic, L-BFGS); its weights copied out."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPRegressor
+
+    reg = MLPRegressor(hidden_layer_sizes=tuple(hidden), activation="logistic", solver="lbfgs",
+                       alpha=0.0, max_iter=max_iter, tol=1e-12, random_state=seed)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        reg.fit(z, y)
+    info = {"n_iter": int(reg.n_iter_), "train_mse_std": float(2 * reg.loss_),
+            "converged": not any(issubclass(w.category, ConvergenceWarning) for w in caught)}
+    return list(reg.coefs_), list(reg.intercepts_), info
+
+
+def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """Median / 95th percentile / max of the position error (mm) and angle error (deg)."""
+    pos = np.linalg.norm(pred[:, :3] - truth[:, :3], axis=1) * MM_PER_M
+    ang = np.rad2deg(np.abs(pred[:, 3:] - truth[:, 3:]).max(1))
+    stats = {}
+    for name, e in (("position_mm", pos), ("angle_deg", ang)):
+        stats[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+                       "max": float(e.max())}
+    return stats
+
+
+def train(
+    geometry: Geometry,
+    *,
+    samples: int = 500,
+    seed: int = 0,
+    algorithm: str = "lm",
+    hidden=DEFAULT_HIDDEN,
+    max_nfev: int = 400,
+    progress: Callable | None = None,
+) -> MLP:
+    """Sample the workspace, train the network, measure it on a held-out set."""
+    if algorithm not in ALGORITHMS:
+        raise UsageError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    if samples < 20:
+        raise UsageError(f"--samples must be at least 20, got {samples}")
+    hidden = tuple(int(h) for h in hidden)
+    if not hidden or any(h < 1 for h in hidden):
+        raise UsageError(f"--hidden must be positive layer sizes, got {hidden}")
+    t0 = time.perf_counter()
+    poses, lengths, dropped = training_samples(geometry, samples, seed=seed)
+    n_test = max(int(round(HELD_OUT_FRACTION * samples)), 1)
+    train_x, test_x = lengths[:-n_test], lengths[-n_test:]
+    train_y, test_y = poses[:-n_test], poses[-n_test:]
+    x_mean, x_scale = train_x.mean(0), train_x.std(0)
+    y_mean, y_scale = train_y.mean(0), train_y.std(0)
+    x_scale = np.where(x_scale > 0, x_scale, 1.0)
+    y_scale = np.where(y_scale > 0, y_scale, 1.0)
+    z, y = (train_x - x_mean) / x_scale, (train_y - y_mean) / y_scale
+    if algorithm == "lm":
+        W, b, info = fit_lm(z, y, hidden, seed=seed, max_nfev=max_nfev, progress=progress)
+    else:
+        W, b, info = fit_lbfgs(z, y, hidden, seed=seed)
+    net = MLP(W, b, x_mean, x_scale, y_mean, y_scale, {})
+    held_out = pose_errors(net.predict(test_x), test_y)
+    net.meta = {
+        "format": FORMAT,
+        "tool_version": __version__,
+        "hidden": list(hidden),
+        "activation": "logistic",
+        "output": "linear",
+        "algorithm": algorithm,
+        "geometry": {"name": geometry.name, "fingerprint": geometry.fingerprint,
+                     "path": geometry.path},
+        "workspace": workspace_spec(geometry),
+        "training": {"samples": samples, "train": len(train_x), "held_out": n_test,
+                     "seed": seed, "dropped": dropped, "max_nfev": max_nfev,
+                     "fit_time_s": time.perf_counter() - t0, **info},
+        "held_out": held_out,
+        "units": {"inputs": "leg lengths, m", "outputs": "x, y, z (m), gamma, beta, alpha (rad)"},
+    }
+    return net
+
+
+# ---------------------------------------------------------------- model files
+
+
+def _arrays(net: MLP) -> dict[str, np.ndarray]:
+    arrays = {"x_mean": net.x_mean, "x_scale": net.x_scale, "y_mean": net.y_mean,
+              "y_scale": net.y_scale}
+    for i, (W, b) in enumerate(zip(net.W, net.b, strict=True)):
+        arrays[f"W{i}"], arrays[f"b{i}"] = W, b
+    return arrays
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        h.update(key.encode())
+        h.update(np.ascontiguousarray(arrays[key], dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def save_model(net: MLP, path: str | Path) -> Path:
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    arrays = _arrays(net)
+    meta = dict(net.meta, weights_sha256=_digest(arrays))
+    tmp = atomic_path(path)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+        commit_file(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def default_model_path() -> Path:
+    return Path(str(resources.files("masticate_cli").joinpath(DEFAULT_MODEL)))
+
+
+def load_model(path: str | Path | None = None, *, geometry: Geometry | None = None) -> MLP:
+    """Read a model file, check its integrity and (if given) its geometry."""
+    path = Path(path) if path is not None else default_model_path()
+    if not path.is_file():
+        raise BadDataError(f"model {path}: no such file (train one with 'mastic train -o MODEL')")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise BadDataError(f"model {path}: not a readable mastic model ({exc})") from None
+    try:
+        meta = json.loads(str(data.pop("meta")))
+        hidden = tuple(int(h) for h in meta["hidden"])
+        if meta.get("format") != FORMAT:
+            raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT!r}")
+        n_layers = len(hidden) + 1
+        W = [np.asarray(data[f"W{i}"], dtype=float) for i in range(n_layers)]
+        b = [np.asarray(data[f"b{i}"], dtype=float) for i in range(n_layers)]
+        for (n_in, n_out), Wl, bl in zip(_shapes(hidden), W, b, strict=True):
+            if Wl.shape != (n_in, n_out) or bl.shape != (n_out,):
+                raise ValueError(f"weight shape {Wl.shape}, expected {(n_in, n_out)}")
+        scalers = [np.asarray(data[k], dtype=float).reshape(6)
+                   for k in ("x_mean", "x_scale", "y_mean", "y_scale")]
+    except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
+        raise BadDataError(f"model {path}: malformed model file ({exc})") from None
+    arrays = {k: v for k, v in data.items()}
+    if _digest(arrays) != meta.get("weights_sha256"):
+        raise BadDataError(f"model {path}: weights do not match their checksum (file altered)")
+    if geometry is not None:
+        fp = (meta.get("geometry") or {}).get("fingerprint")
+        if fp != geometry.fingerprint:
+            raise ModelMismatchError(
+                f"model {path}: trained for geometry {fp} "
+                f"({(meta.get('geometry') or {}).get('name')!r}), but the geometry in use is "
+                f"{geometry.fingerprint} ({geometry.path}); train one with "
+                "'mastic train --config ...'"
+            )
+    meta["path"] = str(path)
+    return MLP(W, b, *scalers, meta)

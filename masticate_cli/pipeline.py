@@ -1,0 +1,346 @@
+"""The stages as plain functions over files: what each ``mastic`` command calls.
+
+Each takes paths and keyword options, writes its table(s) atomically with
+provenance metadata, and returns a small report the CLI formats. Callable
+from Python without Typer.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si, pose_to_si
+from .errors import BadDataError, UsageError
+from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
+from .geometry import Geometry, load_geometry
+from .ik import inverse_kinematics
+from .tables import (
+    PoseTable,
+    numeric_column,
+    provenance,
+    read_metadata,
+    read_pose_table,
+    read_table,
+    valid_column,
+    write_parquet,
+)
+
+GUESSES = ("nn", "rest", "previous")
+
+
+@dataclass
+class Report:
+    """What a stage did: the files it wrote, a summary and any warnings."""
+
+    outputs: list[Path]
+    summary: dict
+    warnings: list[str] = field(default_factory=list)
+    table: pd.DataFrame | None = None
+
+
+def data_path(name: str) -> Path:
+    """A file bundled with the package (sample tracks, default marker set)."""
+    return Path(str(resources.files("masticate_cli").joinpath("data", name)))
+
+
+def default_pose_path() -> Path:
+    return data_path("sample_tracks/chewing_truth.csv")
+
+
+def load_poses(path: str | Path, **ingest_options) -> PoseTable:
+    """A pose table, or a marker track (CSV/TRC with marker columns) ingested on the fly."""
+    from .ingest import looks_like_marker_track, track_to_poses
+
+    path = Path(path)
+    if looks_like_marker_track(path):
+        return track_to_poses(path, **ingest_options).poses
+    return read_pose_table(path)
+
+
+def ik(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    *,
+    config: str | Path | None = None,
+    rates: bool = True,
+    markers: str | Path | None = None,
+    command: str = "mastic ik",
+) -> Report:
+    """Pose table (or marker track) -> lengths table (CONTRACT.md)."""
+    geometry = load_geometry(config)
+    input_path = Path(input_path) if input_path is not None else default_pose_path()
+    poses = load_poses(input_path, markers=markers)
+    result = inverse_kinematics(poses, geometry, rates=rates)
+    df = result.to_frame(geometry.muscles)
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, "config": config, "rates": rates},
+        geometry=geometry,
+        ik=result.settings,
+        source_metadata=poses.meta or None,
+    )
+    write_parquet(df, output_path, meta)
+    invalid = int((~poses.mask).sum())
+    from .harmonics import muscle_summary
+
+    summary = {
+        "input": str(input_path),
+        "frames": len(df),
+        "invalid_frames": invalid,
+        "rate_hz": result.settings.get("rate_hz"),
+        "muscles": muscle_summary(result, geometry),
+    }
+    return Report([Path(output_path)], summary)
+
+
+@dataclass
+class LengthsTable:
+    time_s: np.ndarray
+    lengths: np.ndarray  # (T, 6) metres
+    valid: np.ndarray | None
+    meta: dict
+
+
+def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
+    """Read ``<muscle>_mm`` columns in the geometry's order; NaN lengths are allowed (fk)."""
+    source = str(path)
+    df = read_table(path)
+    cols = length_columns(geometry.muscles)
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise BadDataError(
+            f"{source}: missing length column(s) {', '.join(missing)} for geometry "
+            f"{geometry.name!r} (expected {', '.join(cols)})"
+        )
+    time_s = numeric_column(df, TIME, source=source)
+    lengths = np.column_stack([numeric_column(df, c, source=source) for c in cols]) / MM_PER_M
+    meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
+    return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)
+
+
+def fk(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    *,
+    order: int = 3,
+    tol: float = 1e-10,
+    stop: str = "step",
+    guess: str = "nn",
+    max_iter: int = 50,
+    model: str | Path | None = None,
+    config: str | Path | None = None,
+    fallback: bool = True,
+    command: str = "mastic fk",
+) -> Report:
+    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics."""
+    if order not in ORDERS:
+        raise UsageError(f"--order must be in 2..8, got {order}")
+    if not (tol > 0 and np.isfinite(tol)):
+        raise UsageError(f"--tol must be a positive number, got {tol}")
+    if stop not in STOP_RULES:
+        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
+    if guess not in GUESSES:
+        raise UsageError(f"--guess must be one of {', '.join(GUESSES)}, got {guess!r}")
+    if max_iter < 1:
+        raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+    geometry = load_geometry(config)
+    warnings: list[str] = []
+    if input_path is None:
+        input_path = default_pose_path()
+        table = sample_lengths(geometry)
+    else:
+        table = read_lengths_table(input_path, geometry)
+    src_fp = (table.meta.get("geometry") or {}).get("fingerprint")
+    if src_fp and src_fp != geometry.fingerprint:
+        warnings.append(
+            f"{input_path}: lengths were computed for geometry {src_fp}, solving with "
+            f"{geometry.fingerprint} ({geometry.path})"
+        )
+    lengths = table.lengths.copy()
+    if table.valid is not None:
+        lengths[~table.valid] = np.nan
+    nan_rows = ~np.isfinite(lengths).all(1)
+    marked = ~table.valid if table.valid is not None else np.zeros(len(lengths), bool)
+    if (nan_rows & ~marked).any():
+        warnings.append(
+            f"{input_path}: {int((nan_rows & ~marked).sum())} frame(s) with NaN lengths "
+            "(status invalid_input)"
+        )
+
+    t0 = time.perf_counter()
+    model_info = None
+    kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter, fallback=fallback)
+    if guess == "nn":
+        from .network import load_model
+
+        net = load_model(model, geometry=geometry)
+        start = net.predict(lengths)
+        model_info = net.describe()
+        result = solve_fk(lengths, geometry.skull, geometry.mandible, start, **kw)
+    elif guess == "rest":
+        result = solve_fk(lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw)
+    else:
+        result = solve_fk_sequential(
+            lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw
+        )
+    elapsed = time.perf_counter() - t0
+
+    df = fk_frame(table.time_s, result, table.valid)
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, "order": order, "tol": tol, "stop": stop,
+         "guess": guess, "max_iter": max_iter, "model": model, "config": config,
+         "fallback": fallback},
+        geometry=geometry,
+        solver=result.settings | {"guess": guess},
+        model=model_info,
+    )
+    write_parquet(df, output_path, meta)
+    statuses = dict(zip(*np.unique(result.status, return_counts=True), strict=True))
+    solved = result.status != "invalid_input"
+    not_conv = int((~result.converged & solved).sum())
+    if not_conv:
+        warnings.append(
+            f"{not_conv} frame(s) did not converge: "
+            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
+        )
+    summary = {
+        "input": str(input_path),
+        "frames": len(df),
+        "converged": int(result.converged.sum()),
+        "statuses": {str(k): int(v) for k, v in statuses.items()},
+        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
+        "iterations_max": int(result.iterations.max(initial=0)),
+        "residual_max_mm": float(np.nanmax(result.residual * MM_PER_M, initial=0))
+        if solved.any()
+        else float("nan"),
+        "fallback_frames": int(result.fallback.sum()),
+        "time_s": elapsed,
+        "settings": result.settings | {"guess": guess},
+    }
+    return Report([Path(output_path)], summary, warnings, df)
+
+
+def fk_frame(time_s, result, valid) -> pd.DataFrame:
+    pose = pose_from_si(result.pose)
+    df = pd.DataFrame({TIME: time_s})
+    for k, c in enumerate(POSE_COLUMNS):
+        df[c] = pose[:, k]
+    df["iterations"] = result.iterations.astype("int64")
+    df["residual_mm"] = result.residual * MM_PER_M
+    df["converged"] = result.converged
+    df["status"] = result.status.astype(str)
+    df["fallback"] = result.fallback
+    df["jacobian_cond"] = result.cond
+    if valid is not None:
+        df[VALID] = valid
+    return df
+
+
+def sample_lengths(geometry: Geometry) -> LengthsTable:
+    """IK lengths of the bundled chewing pose table: fk's input when none is given."""
+    poses = read_pose_table(default_pose_path())
+    result = inverse_kinematics(poses, geometry, rates=False)
+    return LengthsTable(poses.time_s, result.lengths, poses.valid, {})
+
+
+def pose_array(df: pd.DataFrame) -> np.ndarray:
+    return pose_to_si(df[list(POSE_COLUMNS)].to_numpy(dtype=float))
+
+
+def train(
+    output_path: str | Path,
+    *,
+    config: str | Path | None = None,
+    samples: int = 500,
+    seed: int = 0,
+    algorithm: str = "lm",
+    hidden=(15, 20),
+    max_nfev: int = 400,
+    progress=None,
+) -> Report:
+    """Workspace samples -> initial-guess network, saved as a plain .npz model."""
+    from .network import save_model
+    from .network import train as train_network
+
+    geometry = load_geometry(config)
+    net = train_network(geometry, samples=samples, seed=seed, algorithm=algorithm, hidden=hidden,
+                        max_nfev=max_nfev, progress=progress)
+    net.meta["command"] = provenance(
+        "mastic train",
+        {"output": output_path, "config": config, "samples": samples, "seed": seed,
+         "algorithm": algorithm, "hidden": list(hidden), "max_nfev": max_nfev},
+    )
+    path = save_model(net, output_path)
+    tr = net.meta["training"]
+    summary = {"algorithm": algorithm, "hidden": list(net.hidden), "train": tr["train"],
+               "held_out": tr["held_out"], "dropped": tr["dropped"],
+               "fit_time_s": tr["fit_time_s"], "accuracy": net.meta["held_out"]}
+    return Report([path], summary)
+
+
+def ingest(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    *,
+    markers: str | Path | None = None,
+    cutoff_hz: float = 7.0,
+    filter_order: int = 4,
+    max_gap_s: float = 0.1,
+    fps: float | None = None,
+    filter: bool = True,
+    command: str = "mastic ingest",
+) -> Report:
+    """Marker track -> pose table, with the filter and fit settings in its metadata."""
+    from .ingest import track_to_poses
+
+    input_path = Path(input_path) if input_path is not None else data_path(
+        "sample_tracks/chewing.csv"
+    )
+    result = track_to_poses(input_path, markers=markers, cutoff_hz=cutoff_hz, order=filter_order,
+                            max_gap_s=max_gap_s, fps=fps, filter=filter)
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, "markers": markers, "cutoff_hz": cutoff_hz,
+         "filter_order": filter_order, "max_gap_s": max_gap_s, "fps": fps, "filter": filter},
+        ingest=result.settings,
+    )
+    write_parquet(result.table, output_path, meta)
+    return Report([Path(output_path)], {"input": str(input_path), **result.summary,
+                                        "filter": result.settings["filter"]})
+
+
+def synth(
+    kind: str,
+    output_dir: str | Path,
+    *,
+    seed: int = 0,
+    duration_s: float | None = None,
+    config: str | Path | None = None,
+    head: bool = True,
+) -> Report:
+    """Write a synthetic marker track, its truth pose table and its marker set."""
+    from .synth import KINDS, markerset_toml, synth_track
+    from .tables import write_text
+
+    if kind not in KINDS:
+        raise UsageError(f"KIND must be one of {', '.join(KINDS)}, got {kind!r}")
+    if duration_s is not None and not duration_s > 1.0:
+        raise UsageError(f"--duration-s must be above 1 s, got {duration_s}")
+    out = Path(output_dir)
+    if not out.is_dir():
+        raise BadDataError(f"{out}: output folder does not exist")
+    geometry = load_geometry(config)
+    markers, truth, markerset = synth_track(kind, geometry, seed=seed, duration_s=duration_s,
+                                            head=head)
+    paths = [out / f"{kind}.csv", out / f"{kind}_truth.csv", out / f"{kind}_markers.toml"]
+    write_text(markers.to_csv(index=False, float_format="%.4f"), paths[0])
+    write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
+    write_text(markerset_toml(markerset), paths[2])
+    return Report(paths, {"frames": len(markers), "kind": kind, "seed": seed})
