@@ -157,7 +157,7 @@ def fk_cmd(
                                                "Default: the bundled model.")] = None,
     config: Config = None,
     fallback: Annotated[bool, typer.Option("--fallback/--no-fallback",
-                                           help="Damped Newton for frames whose residual grows.")]
+                                           help="Levenberg-Marquardt for frames whose residual grows.")]
     = True,
 ):
     """Forward kinematics: muscle lengths -> pose, hybrid network + Newton of order k."""
