@@ -281,5 +281,193 @@ def synth_cmd(
                + ", ".join(str(p) for p in report.outputs))
 
 
+@app.command("bench")
+def bench_cmd(
+    output_dir: Annotated[Path | None, typer.Option(
+        "--output-dir", "-o", help="Folder for bench.parquet, bench.csv, bench_frames.parquet, "
+        "bench.md.")] = None,
+    track: Annotated[list[Path] | None, typer.Option(
+        "--track", help="Your own pose table, marker track or lengths table (repeatable). "
+        "Default: the bundled chewing and opening tracks.")] = None,
+    quick: Annotated[bool, typer.Option(help="Every 10th frame, one repeat: seconds.")] = False,
+    repeats: Annotated[int, typer.Option(help="Timing: best of this many runs.")] = 5,
+    model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
+    config: Config = None,
+):
+    """The paper's Table 1 and 2, and our own comparison, measured on this machine."""
+    from .pipeline import bench
+
+    tty = sys.stderr.isatty()
+
+    def progress(msg):
+        if tty:
+            print(f"\r  {msg:<40}", end="", file=sys.stderr, flush=True)
+
+    report = bench(output_dir, tracks=track, quick=quick, repeats=repeats, model=model,
+                   config=config, progress=progress)
+    if tty:
+        print("\r" + " " * 44 + "\r", end="", file=sys.stderr)
+    typer.echo(report.summary["markdown"])
+    if report.outputs:
+        typer.echo("mastic bench: wrote " + ", ".join(str(p) for p in report.outputs))
+
+
+@app.command("harmonics")
+def harmonics_cmd(
+    input: Annotated[Path | None, typer.Argument(
+        help="Lengths table. Default: lengths of the bundled chewing track.")] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Harmonics table (Parquet).")]
+    = Path("harmonics.parquet"),
+    harmonics: Annotated[int, typer.Option("--harmonics", "-k", help="Number of harmonics K.")]
+    = 4,
+    f0_hz: Annotated[float | None, typer.Option(
+        "--f0-hz", help="Chewing frequency, Hz (default: estimated, shared by all muscles).")]
+    = None,
+    resample_hz: Annotated[float | None, typer.Option(
+        "--resample-hz", help="Also write the fitted series sampled at this rate, Hz.")] = None,
+    cycles: Annotated[int, typer.Option(help="Cycles of the series to write.")] = 1,
+    series: Annotated[Path | None, typer.Option(
+        "--series", help="Where to write the series (default: <output>_series.parquet).")]
+    = None,
+    start_s: Annotated[float | None, typer.Option(
+        "--start-s", help="Fit only from this time, s (e.g. after a rest window).")] = None,
+    end_s: Annotated[float | None, typer.Option("--end-s", help="Fit only up to this time, s.")]
+    = None,
+    config: Config = None,
+):
+    """Fourier series of the muscle lengths: f0, amplitudes and phases, R^2 (mm, deg, Hz)."""
+    from .pipeline import harmonics as run_harmonics
+
+    report = run_harmonics(input, output, harmonics_k=harmonics, f0_hz=f0_hz,
+                           resample_hz=resample_hz, cycles=cycles, resampled_path=series,
+                           start_s=start_s, end_s=end_s, config=config)
+    s = report.summary
+    typer.echo(f"mastic harmonics: f0 {s['f0_hz']:.4f} Hz "
+               f"({'estimated' if s['estimated'] else 'given'}), K = {harmonics} -> "
+               + ", ".join(str(p) for p in report.outputs))
+    for _, r in s["rows"].iterrows():
+        typer.echo(f"  {r['muscle']:<14} mean {r['mean_mm']:8.3f} mm  a1 {r['a1_mm']:7.3f} mm  "
+                   f"R2 {r['r2']:.4f}  rms {r['rms_mm']:.3f} mm")
+
+
+plot_app = typer.Typer(help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
+                       no_args_is_help=True)
+app.add_typer(plot_app, name="plot")
+Figure = Annotated[Path, typer.Option("--output", "-o", help="Figure file (.png, .pdf, .svg).")]
+
+
+@plot_app.command("trajectory")
+def plot_trajectory(
+    pose: Annotated[Path, typer.Argument(help="Pose table (.parquet/.csv, mm/deg).")],
+    output: Figure = Path("trajectory.png"),
+):
+    """3D incisor path with sagittal, frontal and horizontal projections."""
+    from . import plot
+    from .columns import pose_from_si
+    from .tables import read_pose_table
+
+    poses = read_pose_table(pose)
+    typer.echo(f"mastic plot: {plot.trajectory(poses.time_s, pose_from_si(poses.pose), output)}")
+
+
+@plot_app.command("lengths")
+def plot_lengths(
+    lengths: Annotated[Path, typer.Argument(help="Lengths table.")],
+    output: Figure = Path("lengths.png"),
+    fit: Annotated[bool, typer.Option("--fit/--no-fit", help="Overlay the harmonic fit.")]
+    = True,
+    config: Config = None,
+):
+    """The six muscle lengths against time, grouped by muscle pair."""
+    from . import plot
+    from .geometry import load_geometry
+    from .harmonics import fit_harmonics
+    from .pipeline import read_lengths_table
+
+    g = load_geometry(config)
+    table = read_lengths_table(lengths, g)
+    series = fit_harmonics(table.time_s, table.lengths) if fit else None
+    typer.echo(f"mastic plot: "
+               f"{plot.lengths(table.time_s, table.lengths * 1000, g.muscles, output, fit=series)}")
+
+
+@plot_app.command("fk")
+def plot_fk(
+    fk: Annotated[Path, typer.Argument(help="FK table.")],
+    truth: Annotated[Path, typer.Option("--truth", help="Recorded pose table to compare with.")],
+    output: Figure = Path("fk.png"),
+):
+    """FK output against the recorded trajectory, with the per-frame error."""
+    from . import plot
+    from .columns import POSE_COLUMNS, pose_from_si
+    from .errors import BadDataError
+    from .tables import read_pose_table, read_table
+
+    fkdf, poses = read_table(fk), read_pose_table(truth)
+    if len(fkdf) != len(poses.time_s):
+        raise BadDataError(f"{fk} has {len(fkdf)} frames but {truth} has {len(poses.time_s)}")
+    missing = [c for c in POSE_COLUMNS if c not in fkdf.columns]
+    if missing:
+        raise BadDataError(f"{fk}: missing column {missing[0]!r}")
+    path = plot.fk_vs_truth(poses.time_s, fkdf[list(POSE_COLUMNS)].to_numpy(dtype=float),
+                            pose_from_si(poses.pose), output)
+    typer.echo(f"mastic plot: {path}")
+
+
+@plot_app.command("convergence")
+def plot_convergence(
+    output: Figure = Path("convergence.png"),
+    frame: Annotated[int, typer.Option(help="Frame of the bundled chewing track.")] = 500,
+    guess: Annotated[str, typer.Option(help="rest or nn.")] = "rest",
+    config: Config = None,
+):
+    """Error against iteration for orders 2, 3 and 5 on one frame, log scale."""
+    from . import plot
+    from .pipeline import convergence_errors
+
+    if guess not in ("rest", "nn"):
+        raise typer.BadParameter("must be rest or nn", param_hint="--guess")
+    errors = convergence_errors(frame=frame, guess=guess, config=config)
+    typer.echo(f"mastic plot: {plot.convergence(errors, output)}")
+
+
+@app.command("run")
+def run_cmd(
+    input: Annotated[Path | None, typer.Argument(
+        help="Marker track (CSV/TRC) or pose table. Default: the bundled chewing track.")]
+    = None,
+    output_dir: Annotated[Path, typer.Option("--output-dir", "-o", help="Folder for all outputs.")]
+    = Path("mastic_out"),
+    markers: Annotated[Path | None, typer.Option("--markers", help="Marker set (TOML).")] = None,
+    config: Config = None,
+    model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
+    order: Annotated[int, typer.Option(help="FK order (2..8).")] = 3,
+    tol: Annotated[float, typer.Option(help="FK stop tolerance (Eq. 16, m/rad).")] = 1e-10,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures",
+                                          help="Also draw the figures (needs matplotlib).")]
+    = True,
+):
+    """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""
+    from .pipeline import run
+
+    report = run(input, output_dir, markers=markers, config=config, model=model, order=order,
+                 tol=tol, figures=figures)
+    s = report.summary
+    if "ingest" in s:
+        typer.echo(f"ingest: {s['ingest']['frames']} frames, {s['ingest']['invalid_frames']} "
+                   f"invalid, low-pass {s['ingest']['filter']['cutoff_hz']:g} Hz")
+    typer.echo(f"ik:     {s['ik']['frames']} frames")
+    typer.echo(format_muscle_summary(s["ik"]["muscles"]))
+    f = s["fk"]
+    typer.echo(f"fk:     converged {f['converged']}/{f['frames']}, iterations mean "
+               f"{f['iterations_mean']:.3f} max {f['iterations_max']}, worst residual "
+               f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms")
+    typer.echo(f"harmonics: f0 {s['harmonics']['f0_hz']:.3f} Hz")
+    typer.echo(f"mastic run: wrote {len(report.outputs)} files to {output_dir}/")
+    for p in report.outputs:
+        typer.echo(f"  {p}")
+    warn("mastic run", report.warnings)
+
+
 def main():
     app()

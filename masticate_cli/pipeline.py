@@ -344,3 +344,235 @@ def synth(
     write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
     write_text(markerset_toml(markerset), paths[2])
     return Report(paths, {"frames": len(markers), "kind": kind, "seed": seed})
+
+
+BENCH_TRACKS = ("chewing", "opening")
+
+
+def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
+    """name -> (lengths m, truth poses m/rad) for the bench; bundled tracks by default.
+
+    A user's pose table or marker track gives its poses as truth; a lengths
+    table has no truth (errors against truth are then NaN).
+    """
+    stride = 10 if quick else 1
+    tracks = {}
+    if not paths:
+        paths = [data_path(f"sample_tracks/{k}_truth.csv") for k in BENCH_TRACKS]
+    for p in map(Path, paths):
+        name = p.stem.removesuffix("_truth")
+        df_cols = set(read_table(p).columns) if p.suffix.lower() != ".trc" else set()
+        if any(c.endswith("_mm") for c in df_cols) and not set(POSE_COLUMNS) <= df_cols:
+            table = read_lengths_table(p, geometry)
+            lengths = table.lengths
+            truth = np.full_like(lengths, np.nan)
+        else:
+            poses = load_poses(p)
+            truth = np.where(poses.mask[:, None], poses.pose, np.nan)
+            lengths = inverse_kinematics(poses, geometry, rates=False).lengths
+        keep = np.isfinite(lengths).all(1)
+        tracks[name] = (lengths[keep][::stride], truth[keep][::stride])
+    return tracks
+
+
+def bench(
+    output_dir: str | Path | None = None,
+    *,
+    tracks=None,
+    quick: bool = False,
+    repeats: int = 5,
+    model: str | Path | None = None,
+    config: str | Path | None = None,
+    progress=None,
+) -> Report:
+    """The paper's Tables 1 and 2 and the wider comparison, measured; files in output_dir."""
+    from . import bench as B
+    from .network import load_model
+    from .tables import write_text
+
+    if repeats < 1:
+        raise UsageError(f"--repeats must be at least 1, got {repeats}")
+    geometry = load_geometry(config)
+    net = load_model(model, geometry=geometry)
+    inputs = bench_inputs(tracks, geometry, quick=quick)
+    if quick:
+        repeats = 1
+    summary, frames = B.run_bench(inputs, geometry, net, repeats=repeats, progress=progress)
+    machine = B.machine_info()
+    settings = {"quick": quick, "repeats": repeats, "tolerances": list(B.TOLERANCES),
+                "stop": "step (Eq. 16)", "max_iter": 50,
+                "frames_stride": 10 if quick else 1,
+                "tracks": {k: len(v[0]) for k, v in inputs.items()}}
+    parts = []
+    for name in inputs:
+        parts += [f"## Track `{name}` ({len(inputs[name][0])} frames)", "",
+                  "### Table 1 (ours beside the paper's; paper: MATLAB R2010b, its machine)", "",
+                  B.format_table(B.table1(summary, name)), "",
+                  "### Table 2: improvement over NR, as the paper writes it and as a reduction",
+                  "", B.format_table(B.table2(summary, name), {c: ".0f" for c in
+                                     B.table2(summary, name).columns if "%" in c}), "",
+                  "### All methods", "", B.format_table(B.methods_table(summary, name)), ""]
+    header = ["# mastic bench", "",
+              f"Machine: {machine.get('cpu', machine['processor'])}, {machine['cpus']} cores, "
+              f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
+              f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
+              "; stop rule Eq. 16; times for the whole trajectory.", ""]
+    report_md = "\n".join(header + parts)
+    outputs = []
+    if output_dir is not None:
+        out = Path(output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        meta = provenance("mastic bench", {"output_dir": out, "tracks": tracks, "quick": quick,
+                                           "repeats": repeats, "model": model,
+                                           "config": config},
+                          geometry=geometry, bench=settings, machine=machine,
+                          model=net.describe())
+        outputs = [write_parquet(summary, out / "bench.parquet", meta),
+                   write_text(summary.to_csv(index=False), out / "bench.csv"),
+                   write_parquet(frames, out / "bench_frames.parquet", meta),
+                   write_text(report_md + "\n", out / "bench.md")]
+    return Report(outputs, {"markdown": report_md, "settings": settings}, table=summary)
+
+
+def harmonics(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    *,
+    harmonics_k: int = 4,
+    f0_hz: float | None = None,
+    resample_hz: float | None = None,
+    cycles: int = 1,
+    resampled_path: str | Path | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    config: str | Path | None = None,
+    command: str = "mastic harmonics",
+) -> Report:
+    """Lengths table -> harmonics table (CONTRACT.md); optionally the synthesised series."""
+    from .harmonics import fit_harmonics, harmonics_rows
+
+    geometry = load_geometry(config)
+    if input_path is None:
+        input_path = default_pose_path()
+        table = sample_lengths(geometry)
+    else:
+        table = read_lengths_table(input_path, geometry)
+    lengths = table.lengths.copy()
+    if table.valid is not None:
+        lengths[~table.valid] = np.nan
+    # Frames outside [start_s, end_s] (e.g. a rest window before chewing) are left out.
+    lengths[table.time_s < (start_s if start_s is not None else -np.inf)] = np.nan
+    lengths[table.time_s > (end_s if end_s is not None else np.inf)] = np.nan
+    fit = fit_harmonics(table.time_s, lengths, harmonics=harmonics_k, f0_hz=f0_hz)
+    df = pd.DataFrame(harmonics_rows(fit, geometry.muscles))
+    settings = {"harmonics": harmonics_k, "f0_hz": fit.f0_hz, "f0_estimated": fit.f0_estimated,
+                "series": "mean + sum_k a_k cos(2 pi k f0 t + phase_k)"}
+    meta = provenance(command, {"input": input_path, "output": output_path,
+                                "harmonics": harmonics_k, "f0_hz": f0_hz,
+                                "resample_hz": resample_hz, "cycles": cycles,
+                                "start_s": start_s, "end_s": end_s},
+                      geometry=geometry, harmonics=settings)
+    outputs = [write_parquet(df, output_path, meta)]
+    if resample_hz is not None:
+        if not resample_hz > 0 or cycles < 1:
+            raise UsageError("--resample-hz must be positive and --cycles at least 1")
+        t = np.arange(int(np.ceil(cycles / fit.f0_hz * resample_hz))) / resample_hz
+        synth = pd.DataFrame({TIME: t})
+        for name, col in zip(length_columns(geometry.muscles), fit.evaluate(t).T, strict=True):
+            synth[name] = col * MM_PER_M
+        path = Path(resampled_path) if resampled_path else Path(output_path).with_name(
+            Path(output_path).stem + "_series.parquet")
+        outputs.append(write_parquet(synth, path, meta | {"resample_hz": resample_hz,
+                                                           "cycles": cycles}))
+    return Report(outputs, {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated,
+                            "rows": df}, table=df)
+
+
+def run(
+    input_path: str | Path | None,
+    output_dir: str | Path,
+    *,
+    markers: str | Path | None = None,
+    config: str | Path | None = None,
+    model: str | Path | None = None,
+    order: int = 3,
+    tol: float = 1e-10,
+    figures: bool = True,
+) -> Report:
+    """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries."""
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    input_path = Path(input_path) if input_path is not None else data_path(
+        "sample_tracks/chewing.csv"
+    )
+    from .ingest import looks_like_marker_track
+
+    reports = {}
+    if looks_like_marker_track(input_path):
+        reports["ingest"] = ingest(input_path, out / "pose.parquet", markers=markers,
+                                   command="mastic run")
+        pose_path = out / "pose.parquet"
+    else:
+        pose_path = input_path
+    reports["ik"] = ik(pose_path, out / "lengths.parquet", config=config, command="mastic run")
+    reports["fk"] = fk(out / "lengths.parquet", out / "fk.parquet", order=order, tol=tol,
+                       guess="nn", model=model, config=config, command="mastic run")
+    reports["harmonics"] = harmonics(out / "lengths.parquet", out / "harmonics.parquet",
+                                     config=config, command="mastic run")
+    muscles = pd.DataFrame(reports["ik"].summary["muscles"])
+    from .tables import write_text
+
+    write_text(muscles.to_csv(index=False), out / "muscle_summary.csv")
+    outputs = [p for r in reports.values() for p in r.outputs] + [out / "muscle_summary.csv"]
+    warnings = [w for r in reports.values() for w in r.warnings]
+    if figures:
+        try:
+            outputs += run_figures(out, pose_path, config=config)
+        except BadDataError as exc:  # matplotlib missing: tables are still complete
+            warnings.append(str(exc))
+    return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
+
+
+def run_figures(out: Path, pose_path: Path, *, config=None) -> list[Path]:
+    from . import plot
+    from .harmonics import fit_harmonics
+
+    geometry = load_geometry(config)
+    poses = read_pose_table(pose_path)
+    lengths = read_lengths_table(out / "lengths.parquet", geometry)
+    fkdf = read_table(out / "fk.parquet")
+    L = lengths.lengths.copy()
+    if lengths.valid is not None:
+        L[~lengths.valid] = np.nan
+    fit = fit_harmonics(lengths.time_s, L)
+    return [
+        plot.trajectory(poses.time_s, pose_from_si(poses.pose), out / "trajectory.png"),
+        plot.lengths(lengths.time_s, L * MM_PER_M, geometry.muscles, out / "lengths.png",
+                     fit=fit),
+        plot.fk_vs_truth(poses.time_s, fkdf[list(POSE_COLUMNS)].to_numpy(),
+                         pose_from_si(poses.pose), out / "fk.png"),
+    ]
+
+
+def convergence_errors(*, orders=(2, 3, 5), config=None, frame: int = 500,
+                       guess: str = "rest", max_iter: int = 12) -> dict[int, np.ndarray]:
+    """Error after each iteration, for several orders, on one frame of the sample track."""
+    geometry = load_geometry(config)
+    poses = read_pose_table(default_pose_path())
+    X = poses.pose[frame : frame + 1]
+    L = inverse_kinematics(PoseTable(poses.time_s[:1], X, None, "", {}), geometry,
+                           rates=False).lengths
+    if guess == "nn":
+        from .network import load_model
+
+        start = load_model(geometry=geometry).predict(L)
+    else:
+        start = geometry.rest_pose[None]
+    errors = {}
+    for order in orders:
+        r = solve_fk(L, geometry.skull, geometry.mandible, start, order=order, tol=0.0,
+                     max_iter=max_iter, fallback=False, record=True)
+        hist = np.stack(r.history)[:, 0]
+        d = pose_from_si(hist - X)
+        errors[order] = np.maximum(np.abs(d[:, :3]).max(1), np.abs(d[:, 3:]).max(1))
+    return errors

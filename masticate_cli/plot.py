@@ -1,0 +1,129 @@
+"""Figures (optional extra ``mastic[plot]``): the views jaw researchers read.
+
+matplotlib is imported only here and only when a figure is asked for, with
+the non-interactive Agg backend; without it the command says how to install.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadDataError
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise BadDataError(
+            "figures need matplotlib: pip install 'masticate_cli[plot]' (or pip install matplotlib)"
+        ) from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    from .tables import atomic_path, commit_file
+
+    tmp = atomic_path(path)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
+        commit_file(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+        fig.clf()
+    return Path(path)
+
+
+def trajectory(time_s, pose_mm_deg, path, *, title="Incisor-point trajectory") -> Path:
+    """3D IP path with its sagittal (x-z), frontal (y-z) and horizontal (x-y) projections."""
+    plt = _pyplot()
+    P = pose_mm_deg[:, :3]
+    fig = plt.figure(figsize=(12, 9))
+    fig.subplots_adjust(wspace=0.45, hspace=0.3)
+    ax = fig.add_subplot(2, 2, 1, projection="3d")
+    ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=1)
+    ax.set_xlabel("x anterior (mm)")
+    ax.set_ylabel("y left (mm)")
+    ax.set_zlabel("z superior (mm)")
+    ax.set_title("3D")
+    for k, (i, j, name) in enumerate(((0, 2, "sagittal"), (1, 2, "frontal"), (0, 1, "horizontal")),
+                                     start=2):
+        a = fig.add_subplot(2, 2, k)
+        sc = a.scatter(P[:, i], P[:, j], c=time_s, s=2, cmap="viridis")
+        a.set_xlabel(["x anterior (mm)", "y left (mm)", "z superior (mm)"][i])
+        a.set_ylabel(["x anterior (mm)", "y left (mm)", "z superior (mm)"][j])
+        a.set_title(name)
+        a.set_aspect("equal", adjustable="datalim")
+        a.grid(alpha=0.3)
+    fig.colorbar(sc, ax=fig.axes[1:], label="time (s)", shrink=0.6)
+    fig.suptitle(title)
+    return _save(fig, Path(path))
+
+
+def lengths(time_s, lengths_mm, muscles, path, *, fit=None) -> Path:
+    """The six muscles against time, one panel per muscle pair; harmonic fit dashed."""
+    plt = _pyplot()
+    pairs: dict[str, list[int]] = {}
+    for k, m in enumerate(muscles):
+        pairs.setdefault(m.rsplit("_", 1)[0] if m[-2:] in ("_l", "_r") else m, []).append(k)
+    fig, axes = plt.subplots(len(pairs), 1, figsize=(10, 2.6 * len(pairs)), sharex=True,
+                             squeeze=False)
+    model = fit.evaluate(time_s) * 1000 if fit is not None else None
+    for ax, (name, idx) in zip(axes[:, 0], pairs.items(), strict=True):
+        for k in idx:
+            (line,) = ax.plot(time_s, lengths_mm[:, k], lw=1.2, label=muscles[k])
+            if model is not None:
+                ax.plot(time_s, model[:, k], "--", lw=1, color=line.get_color(),
+                        label=f"{muscles[k]} fit (R2 {fit.r2[k]:.3f})")
+        ax.set_ylabel(f"{name} (mm)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle("Muscle lengths")
+    return _save(fig, Path(path))
+
+
+def fk_vs_truth(time_s, fk_pose, truth_pose, path) -> Path:
+    """FK output against the recorded trajectory, with the per-frame error."""
+    plt = _pyplot()
+    labels = ["x (mm)", "y (mm)", "z (mm)", "gamma (deg)", "beta (deg)", "alpha (deg)"]
+    fig, axes = plt.subplots(4, 2, figsize=(11, 9), sharex=True)
+    for k in range(6):
+        ax = axes[k % 3, k // 3]
+        ax.plot(time_s, truth_pose[:, k], lw=2.5, alpha=0.5, label="recorded")
+        ax.plot(time_s, fk_pose[:, k], lw=1, label="hybrid FK")
+        ax.set_ylabel(labels[k])
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    err_mm = np.linalg.norm(fk_pose[:, :3] - truth_pose[:, :3], axis=1)
+    err_deg = np.abs(fk_pose[:, 3:] - truth_pose[:, 3:]).max(1)
+    floor = 1e-16
+    axes[3, 0].semilogy(time_s, np.maximum(err_mm, floor))
+    axes[3, 0].set_ylabel("position error (mm)")
+    axes[3, 1].semilogy(time_s, np.maximum(err_deg, floor))
+    axes[3, 1].set_ylabel("angle error (deg)")
+    for ax in axes[3]:
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle("Forward kinematics against the recorded trajectory")
+    return _save(fig, Path(path))
+
+
+def convergence(errors: dict[int, np.ndarray], path) -> Path:
+    """Error against iteration for several orders on one frame, log scale."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for order, e in errors.items():
+        ax.semilogy(np.arange(len(e)), np.maximum(e, 1e-17), "o-", label=f"order {order}")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("pose error, max(|dx| mm, |dangle| deg)")
+    ax.set_title("Convergence from the same initial guess")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    return _save(fig, Path(path))
