@@ -259,6 +259,7 @@ def solve_fk(
     code[code == _RUNNING] = CODE["max_iterations"]
     final_res = np.abs(residual(X, lengths, skull, mandible)).max(1)
     status = np.asarray(STATUSES, dtype=object)[code]
+    X[code == CODE["invalid_input"]] = np.nan
     settings = {
         "order": order,
         "tol": tol,

@@ -1,0 +1,254 @@
+"""Forward kinematics: checked against IK, measured convergence order, an external case."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from masticate_cli.columns import length_columns
+from masticate_cli.fk import solve_fk, solve_fk_sequential
+from masticate_cli.geometry import load_geometry, parse_geometry
+from masticate_cli.kinematics import leg_lengths
+from masticate_cli.rotation import euler_to_matrix, matrix_to_euler
+from masticate_cli.workspace import sample_poses
+
+from .conftest import REPO, one_line_error
+
+
+@pytest.fixture(scope="module")
+def workspace_case(jaw):
+    X = sample_poses(jaw, 200, np.random.default_rng(11))
+    rng = np.random.default_rng(12)
+    guess = X + np.column_stack([rng.uniform(-3, 3, (200, 3)) / 1000,
+                                 np.deg2rad(rng.uniform(-3, 3, (200, 3)))])
+    return X, leg_lengths(X, jaw.skull, jaw.mandible), guess
+
+
+@pytest.mark.parametrize("order", [2, 3, 5])
+def test_fk_recovers_pose_from_ik_lengths(jaw, workspace_case, order):
+    X, L, guess = workspace_case
+    r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=order, tol=1e-12)
+    assert r.converged.all()
+    assert np.abs(r.pose[:, :3] - X[:, :3]).max() * 1000 < 1e-9  # mm
+    assert np.rad2deg(np.abs(r.pose[:, 3:] - X[:, 3:])).max() < 1e-9  # deg
+    assert r.residual.max() * 1000 < 1e-9
+
+
+@pytest.mark.parametrize("order", [2, 3, 5])
+def test_measured_convergence_order(jaw, order):
+    # One iteration from starts along a fixed direction at distances e0: e1 ~ C e0^p.
+    # The slope of log e1 against log e0 is the local order p.
+    X = sample_poses(jaw, 1, np.random.default_rng(3))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    direction = np.random.default_rng(4).standard_normal(6)
+    direction /= np.abs(direction).max()
+    # In the asymptotic range and above round-off (e1 > 1e-14) for each order.
+    e0 = np.geomspace(2e-4, 1.5e-3, 8) if order == 5 else np.geomspace(1e-5, 1e-3, 8)
+    guesses = X + e0[:, None] * direction
+    r = solve_fk(np.repeat(L, len(e0), 0), jaw.skull, jaw.mandible, guesses, order=order,
+                 tol=0.0, max_iter=1, fallback=False)
+    e1 = np.abs(r.pose - X).max(1)
+    assert e1.min() > 1e-14  # above round-off, so the slope is the method's
+    p = np.polyfit(np.log(e0), np.log(e1), 1)[0]
+    assert abs(p - order) < 0.3, p
+
+
+def test_higher_order_takes_fewer_iterations(jaw, workspace_case):
+    X, L, guess = workspace_case
+    n = {k: solve_fk(L, jaw.skull, jaw.mandible, guess, order=k, tol=1e-12).iterations.mean()
+         for k in (2, 3, 5)}
+    assert n[5] < n[3] < n[2]
+
+
+def test_frames_are_independent_in_the_batch(jaw, workspace_case):
+    X, L, guess = workspace_case
+    batch = solve_fk(L[:20], jaw.skull, jaw.mandible, guess[:20], order=3, tol=1e-10)
+    for i in range(20):
+        one = solve_fk(L[i : i + 1], jaw.skull, jaw.mandible, guess[i], order=3, tol=1e-10)
+        assert one.iterations[0] == batch.iterations[i]
+        np.testing.assert_array_equal(one.pose[0], batch.pose[i])
+
+
+def test_converged_frames_stop_counting(jaw, workspace_case):
+    X, L, guess = workspace_case
+    mixed = guess.copy()
+    mixed[0] = X[0]  # exact start: converges in one step
+    r = solve_fk(L[:5], jaw.skull, jaw.mandible, mixed[:5], order=2, tol=1e-10)
+    assert r.iterations[0] == 1 and r.iterations[1:].min() > 1
+
+
+DIETMAIER_R = np.array([
+    (-0.040450357031281, -0.932229494397471, 0.359599691867884),
+    (0.983337493748685, 0.026695523074364, 0.179818582009314),
+    (-0.177231887661606, 0.360881585597300, 0.915616371179918),
+])
+DIETMAIER_T = np.array([0.955868038233880, -0.046995628998516, -0.290013283037649])
+DIETMAIER_L = np.array([1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071])
+
+
+def test_dietmaier_general_platform_converges_to_its_published_pose():
+    g = load_geometry(REPO / "configs" / "dietmaier_6-6.toml")
+    published = np.r_[DIETMAIER_T / 1000, matrix_to_euler(DIETMAIER_R)]
+    # Nearby: 0.01 units and 1 deg off (the platform has 40 real postures to fall into).
+    guess = published + np.r_[np.full(3, 0.01e-3), np.deg2rad([1.0, -1.0, 1.0])]
+    for order in (2, 3, 5):
+        r = solve_fk(DIETMAIER_L[None] / 1000, g.skull, g.mandible, guess, order=order, tol=1e-14)
+        assert r.status[0] == "converged"
+        np.testing.assert_allclose(euler_to_matrix(r.pose[0, 3:]), DIETMAIER_R, atol=1e-10)
+        np.testing.assert_allclose(r.pose[0, :3] * 1000, DIETMAIER_T, atol=1e-10)
+
+
+def test_unreachable_lengths_end_as_a_status(jaw):
+    L = leg_lengths(np.zeros((3, 6)), jaw.skull, jaw.mandible)
+    L[0, 0] *= 3.0  # pterygoid three times its length: no pose has it
+    L[1] *= 0.2  # all muscles at a fifth
+    r = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=3, tol=1e-10)
+    assert list(r.status[:2]) != ["converged", "converged"]
+    assert set(r.status[:2]) <= {"no_solution", "max_iterations", "singular", "stagnated"}
+    assert r.status[2] == "converged"
+    assert r.residual[0] > 1e-3  # the leftover leg error is reported, not hidden
+
+
+def test_nan_lengths_are_invalid_input_and_the_rest_solve(jaw):
+    L = leg_lengths(np.zeros((3, 6)), jaw.skull, jaw.mandible)
+    L[1, 2] = np.nan
+    r = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=3)
+    assert list(r.status) == ["converged", "invalid_input", "converged"]
+    assert r.iterations[1] == 0
+
+
+def test_singular_platform_is_reported_singular():
+    # All mandible points at one spot: rotation about it leaves every length unchanged.
+    text = 'units = "mm"\n' + "".join(
+        f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
+        for i, c in enumerate(["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20",
+                               "-30, 30, -20"])
+    )
+    g = parse_geometry(text)
+    L = leg_lengths(np.zeros((1, 6)), g.skull, g.mandible)
+    r = solve_fk(L, g.skull, g.mandible, np.r_[1e-3, 0, 0, 0.1, 0, 0], order=3)
+    assert r.status[0] == "singular"
+
+
+def test_stagnation_at_round_off_is_reported_not_looped(jaw, workspace_case):
+    X, L, guess = workspace_case
+    r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-18, max_iter=50)
+    # Unreachable tolerance: frames stop as stagnated (or converged when a step is exactly
+    # zero), long before the iteration cap.
+    assert set(r.status) <= {"stagnated", "converged"}
+    assert (r.status == "stagnated").mean() > 0.5
+    assert r.iterations.max() < 20  # the cap is 50
+    assert r.residual.max() < 1e-15
+
+
+@pytest.mark.parametrize("stop, tol", [("scaled", 1e-10), ("residual", 1e-12)])
+def test_other_stop_rules_converge_in_their_units(jaw, workspace_case, stop, tol):
+    X, L, guess = workspace_case
+    r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=tol, stop=stop)
+    assert r.converged.all()
+    if stop == "residual":
+        assert r.residual.max() < tol
+    assert np.abs(r.pose - X).max() < 1e-9
+
+
+def test_fallback_rescues_frames_the_higher_order_loses(jaw):
+    # Opening poses solved from the closed pose: order 5 alone diverges on some.
+    X = sample_poses(jaw, 300, np.random.default_rng(0))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    plain = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=5, fallback=False)
+    safe = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=5)
+    lost = ~plain.converged
+    assert lost.sum() > 10
+    assert safe.converged[lost].mean() > 0.95 and safe.fallback[lost].all()
+    assert not safe.fallback[plain.converged & (plain.iterations < 5)].all()
+
+
+def test_previous_frame_warm_start_follows_a_trajectory(jaw):
+    t = np.linspace(0, 1, 60)
+    X = np.column_stack([np.zeros((60, 3)), np.zeros(60), np.deg2rad(20) * t, np.zeros(60)])
+    X[:, :3] = sample_poses(jaw, 1, np.random.default_rng(1))[0, :3] * t[:, None]
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    warm = solve_fk_sequential(L, jaw.skull, jaw.mandible, np.zeros(6), order=3, tol=1e-10)
+    cold = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=3, tol=1e-10)
+    assert warm.converged.all()
+    assert np.abs(warm.pose - X).max() < 1e-9
+    assert warm.iterations.mean() < cold.iterations.mean()
+
+
+# ----------------------------------------------------------------- command
+
+
+def write_lengths(path, jaw, L, valid=None):
+    df = pd.DataFrame(L * 1000, columns=length_columns(jaw.muscles))
+    df.insert(0, "time_s", np.arange(len(L)) / 250)
+    if valid is not None:
+        df["valid"] = valid
+    df.to_parquet(path)
+    return path
+
+
+def test_fk_command_writes_the_contract_table(run, jaw, tmp_path):
+    X = sample_poses(jaw, 30, np.random.default_rng(5))
+    src = write_lengths(tmp_path / "l.parquet", jaw, leg_lengths(X, jaw.skull, jaw.mandible))
+    out = tmp_path / "fk.parquet"
+    result = run("fk", src, "-o", out, "--order", "3", "--guess", "rest")
+    assert result.exit_code == 0, result.stderr
+    df = pd.read_parquet(out)
+    for c in ("x_mm", "alpha_deg", "iterations", "residual_mm", "converged", "status"):
+        assert c in df.columns
+    assert df.converged.all() and (df.status == "converged").all()
+    np.testing.assert_allclose(df.x_mm, X[:, 0] * 1000, atol=1e-9)
+    assert "converged 30/30" in result.stdout
+
+
+def test_fk_command_warns_on_nan_and_unreachable_but_exits_0(run, jaw, tmp_path):
+    L = leg_lengths(np.zeros((4, 6)), jaw.skull, jaw.mandible)
+    L[1, 0] = np.nan
+    L[2, 0] *= 3
+    src = write_lengths(tmp_path / "l.parquet", jaw, L)
+    out = tmp_path / "fk.parquet"
+    result = run("fk", src, "-o", out, "--guess", "rest")
+    assert result.exit_code == 0
+    assert "warning" in result.stderr and "NaN" in result.stderr
+    status = pd.read_parquet(out).status.tolist()
+    assert status[1] == "invalid_input" and status[2] != "converged"
+    assert status[0] == status[3] == "converged"
+
+
+def test_fk_command_carries_valid_false_rows(run, jaw, tmp_path):
+    L = leg_lengths(np.zeros((3, 6)), jaw.skull, jaw.mandible)
+    L[1] = np.nan
+    src = write_lengths(tmp_path / "l.parquet", jaw, L, valid=[True, False, True])
+    result = run("fk", src, "-o", tmp_path / "fk.parquet", "--guess", "rest")
+    assert result.exit_code == 0 and "NaN" not in result.stderr
+    df = pd.read_parquet(tmp_path / "fk.parquet")
+    assert df.valid.tolist() == [True, False, True] and np.isnan(df.x_mm[1])
+
+
+def test_fk_bad_file_is_exit_1(run, jaw, tmp_path):
+    bad = tmp_path / "l.csv"
+    bad.write_text("time_s,pterygoid_l_mm\n0,30\n")
+    line = one_line_error(run("fk", bad, "-o", tmp_path / "fk.parquet"), 1)
+    assert "missing length column" in line
+
+
+def test_fk_on_the_generic_platform_with_rest_guess(run, hexapod, tmp_path):
+    X = hexapod.rest_pose + sample_poses(hexapod, 20, np.random.default_rng(2)) - hexapod.rest_pose
+    L = leg_lengths(X, hexapod.skull, hexapod.mandible)
+    df = pd.DataFrame(L * 1000, columns=length_columns(hexapod.muscles))
+    df.insert(0, "time_s", np.arange(20) * 0.01)
+    df.to_csv(tmp_path / "l.csv", index=False)
+    out = tmp_path / "fk.parquet"
+    result = run("fk", tmp_path / "l.csv", "-o", out, "--guess", "rest",
+                 "--config", REPO / "configs" / "hexapod_generic.toml")
+    assert result.exit_code == 0, result.stderr
+    np.testing.assert_allclose(pd.read_parquet(out).z_mm, X[:, 2] * 1000, atol=1e-6)
+
+
+def test_guess_nn_with_no_matching_model_is_exit_1(run, hexapod, tmp_path):
+    L = leg_lengths(hexapod.rest_pose[None], hexapod.skull, hexapod.mandible)
+    df = pd.DataFrame(L * 1000, columns=length_columns(hexapod.muscles))
+    df.insert(0, "time_s", [0.0])
+    df.to_csv(tmp_path / "l.csv", index=False)
+    line = one_line_error(run("fk", tmp_path / "l.csv", "-o", tmp_path / "fk.parquet",
+                              "--config", REPO / "configs" / "hexapod_generic.toml"), 1)
+    assert "trained for geometry" in line
