@@ -19,6 +19,7 @@ import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import pandas as pd
@@ -69,8 +70,7 @@ PAPER_TABLE2 = {
 
 # MINPACK hybrd's exit codes in our status words: 1 xtol met; 2 too many calls;
 # 3 xtol too small to improve; 4, 5 not making progress.
-HYBRD_STATUS = {1: "converged", 2: "max_iterations", 3: "stagnated", 4: "stagnated",
-                5: "stagnated"}
+HYBRD_STATUS = {1: "converged", 2: "max_iterations", 3: "stagnated", 4: "stagnated", 5: "stagnated"}
 
 
 def scipy_root_solve(lengths, skull, mandible, guess, *, tol):
@@ -92,14 +92,27 @@ def scipy_root_solve(lengths, skull, mandible, guess, *, tol):
     for i in range(T):
         if not (np.isfinite(lengths[i]).all() and np.isfinite(guess[i]).all()):
             continue
-        sol = root(fun, guess[i], args=(lengths[i],), jac=True, method="hybr",
-                   options={"xtol": tol})
+        sol = root(
+            fun, guess[i], args=(lengths[i],), jac=True, method="hybr", options={"xtol": tol}
+        )
         X[i], nfev[i] = sol.x, sol.nfev
         status[i] = HYBRD_STATUS.get(sol.status, "diverged")
     F = leg_lengths(X, skull, mandible) - lengths
-    return FKResult(X, nfev, np.abs(F).max(1), status, np.zeros(T, bool),
-                    np.full(T, np.nan), {"solver": "scipy.optimize.root", "method": "hybr",
-                                         "xtol": tol})
+    return FKResult(
+        X,
+        nfev,
+        np.abs(F).max(1),
+        status,
+        np.zeros(T, bool),
+        np.full(T, np.nan),
+        {"solver": "scipy.optimize.root", "method": "hybr", "xtol": tol},
+    )
+
+
+def _nanmax(values) -> float:
+    """Max over the frames that have a truth; NaN when none has."""
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else float("nan")
 
 
 def _best_time(fn, repeats):
@@ -111,8 +124,9 @@ def _best_time(fn, repeats):
     return best, out
 
 
-def run_method(method: Method, lengths, truth, geometry: Geometry, net, tol, *, repeats=3,
-               max_iter=50):
+def run_method(
+    method: Method, lengths, truth, geometry: Geometry, net, tol, *, repeats=3, max_iter=50
+):
     """One method at one stop level on one track: summary row and per-frame table."""
     a, b = geometry.skull, geometry.mandible
     guess_time = 0.0
@@ -121,47 +135,71 @@ def run_method(method: Method, lengths, truth, geometry: Geometry, net, tol, *, 
     else:
         start = np.broadcast_to(geometry.rest_pose, lengths.shape)
     if method.solver == "scipy-root":
-        solve = lambda: scipy_root_solve(lengths, a, b, start, tol=tol)  # noqa: E731
+        solve = partial(scipy_root_solve, lengths, a, b, start, tol=tol)
         reps = 1  # seconds per run already; one run is enough to rank it
     elif method.guess == "previous":
-        solve = lambda: solve_fk_sequential(  # noqa: E731
-            lengths, a, b, geometry.rest_pose, order=method.order, tol=tol, max_iter=max_iter)
+        kw = dict(order=method.order, tol=tol, max_iter=max_iter)
+        solve = partial(solve_fk_sequential, lengths, a, b, geometry.rest_pose, **kw)
         reps = max(1, repeats // 2)
     else:
-        solve = lambda: solve_fk(lengths, a, b, start, order=method.order, tol=tol,  # noqa: E731
-                                 max_iter=max_iter)
+        solve = partial(
+            solve_fk, lengths, a, b, start, order=method.order, tol=tol, max_iter=max_iter
+        )
         reps = repeats
     solve_time, result = _best_time(solve, reps)
     frames = len(lengths)
     err_mm = np.linalg.norm(result.pose[:, :3] - truth[:, :3], axis=1) * MM_PER_M
     d = (result.pose[:, 3:] - truth[:, 3:] + np.pi) % (2 * np.pi) - np.pi
     err_deg = np.rad2deg(np.abs(d).max(1))
-    per_frame = pd.DataFrame({
-        "method": method.name, "tol": tol, "frame": np.arange(frames),
-        "iterations": result.iterations.astype("int64"), "status": result.status.astype(str),
-        "converged": result.converged, "fallback": result.fallback,
-        "residual_mm": result.residual * MM_PER_M, "error_mm": err_mm, "error_deg": err_deg,
-    })
+    per_frame = pd.DataFrame(
+        {
+            "method": method.name,
+            "tol": tol,
+            "frame": np.arange(frames),
+            "iterations": result.iterations.astype("int64"),
+            "status": result.status.astype(str),
+            "converged": result.converged,
+            "fallback": result.fallback,
+            "residual_mm": result.residual * MM_PER_M,
+            "error_mm": err_mm,
+            "error_deg": err_deg,
+        }
+    )
     total = solve_time + guess_time
     row = {
-        "method": method.name, "order": method.order if method.order else 0,
-        "guess": method.guess, "solver": method.solver, "tol": tol, "frames": frames,
+        "method": method.name,
+        "order": method.order if method.order else 0,
+        "guess": method.guess,
+        "solver": method.solver,
+        "tol": tol,
+        "frames": frames,
         "iterations_mean": float(result.iterations.mean()),
         "iterations_max": int(result.iterations.max()),
         "not_converged": int((~result.converged).sum()),
         "fallback_frames": int(result.fallback.sum()),
-        "max_error_mm": float(np.nanmax(err_mm)), "max_error_deg": float(np.nanmax(err_deg)),
+        "max_error_mm": _nanmax(err_mm),
+        "max_error_deg": _nanmax(err_deg),
         "max_residual_mm": float(np.nanmax(result.residual) * MM_PER_M),
-        "time_per_frame_us": total / frames * 1e6, "total_time_s": total,
-        "solve_time_s": solve_time, "guess_time_s": guess_time, "frames_per_s": frames / total,
+        "time_per_frame_us": total / frames * 1e6,
+        "total_time_s": total,
+        "solve_time_s": solve_time,
+        "guess_time_s": guess_time,
+        "frames_per_s": frames / total,
         "repeats": reps,
     }
     return row, per_frame
 
 
-def run_bench(tracks: dict[str, tuple[np.ndarray, np.ndarray]], geometry: Geometry, net, *,
-              tolerances=TOLERANCES, methods=METHODS, repeats=3,
-              progress: Callable[[str], None] | None = None):
+def run_bench(
+    tracks: dict[str, tuple[np.ndarray, np.ndarray]],
+    geometry: Geometry,
+    net,
+    *,
+    tolerances=TOLERANCES,
+    methods=METHODS,
+    repeats=3,
+    progress: Callable[[str], None] | None = None,
+):
     """All methods x levels x tracks.
 
     Parameters
@@ -179,8 +217,9 @@ def run_bench(tracks: dict[str, tuple[np.ndarray, np.ndarray]], geometry: Geomet
             for tol in tolerances:
                 if progress:
                     progress(f"{name}: {method.name} tol {tol:g}")
-                row, frames = run_method(method, lengths, truth, geometry, net, tol,
-                                         repeats=repeats)
+                row, frames = run_method(
+                    method, lengths, truth, geometry, net, tol, repeats=repeats
+                )
                 rows.append({"track": name, **row})
                 frames.insert(0, "track", name)
                 per_frame.append(frames)
@@ -210,12 +249,19 @@ def table2(summary: pd.DataFrame, track: str) -> pd.DataFrame:
         for m in ("SOH", "TOH"):
             n, t = s.loc[(tol, m), "iterations_mean"], s.loc[(tol, m), "total_time_s"]
             pn, pt = PAPER_TABLE2[tol][m]
-            rows.append({
-                "level": level, "stop": tol, "method": m,
-                "N: N_NR/N-1 %": 100 * (n_nr / n - 1), "N: 1-N/N_NR %": 100 * (1 - n / n_nr),
-                "t: t_NR/t-1 %": 100 * (t_nr / t - 1), "t: 1-t/t_NR %": 100 * (1 - t / t_nr),
-                "paper N: N_NR/N-1 %": pn, "paper t: t_NR/t-1 %": pt,
-            })
+            rows.append(
+                {
+                    "level": level,
+                    "stop": tol,
+                    "method": m,
+                    "N: N_NR/N-1 %": 100 * (n_nr / n - 1),
+                    "N: 1-N/N_NR %": 100 * (1 - n / n_nr),
+                    "t: t_NR/t-1 %": 100 * (t_nr / t - 1),
+                    "t: 1-t/t_NR %": 100 * (1 - t / t_nr),
+                    "paper N: N_NR/N-1 %": pn,
+                    "paper t: t_NR/t-1 %": pt,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -223,9 +269,15 @@ def machine_info() -> dict:
     import scipy
     import sklearn
 
-    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "scikit-learn": sklearn.__version__}
+    info = {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "scikit-learn": sklearn.__version__,
+    }
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
@@ -237,8 +289,10 @@ def machine_info() -> dict:
     try:
         from threadpoolctl import threadpool_info
 
-        info["blas"] = [{k: p.get(k) for k in ("internal_api", "version", "num_threads")}
-                        for p in threadpool_info()]
+        info["blas"] = [
+            {k: p.get(k) for k in ("internal_api", "version", "num_threads")}
+            for p in threadpool_info()
+        ]
     except ImportError:
         pass
     return info
@@ -263,7 +317,17 @@ def format_table(df: pd.DataFrame, floatfmt: dict | None = None) -> str:
 
 
 def methods_table(summary: pd.DataFrame, track: str) -> pd.DataFrame:
-    cols = ["method", "tol", "iterations_mean", "iterations_max", "not_converged",
-            "fallback_frames", "max_error_mm", "max_error_deg", "time_per_frame_us",
-            "guess_time_s", "frames_per_s"]
+    cols = [
+        "method",
+        "tol",
+        "iterations_mean",
+        "iterations_max",
+        "not_converged",
+        "fallback_frames",
+        "max_error_mm",
+        "max_error_deg",
+        "time_per_frame_us",
+        "guess_time_s",
+        "frames_per_s",
+    ]
     return summary[summary.track == track][cols].rename(columns={"tol": "stop"})

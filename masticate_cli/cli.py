@@ -28,8 +28,13 @@ class OneLineErrors(TyperGroup):
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         try:
-            rv = super().main(args=args, prog_name=prog_name or "mastic",
-                              complete_var=complete_var, standalone_mode=False, **extra)
+            rv = super().main(
+                args=args,
+                prog_name=prog_name or "mastic",
+                complete_var=complete_var,
+                standalone_mode=False,
+                **extra,
+            )
         except click_exc.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx is not None else "mastic"
             _fail(f"{cmd}: {exc.format_message()}", 2)
@@ -97,8 +102,10 @@ Output = Annotated[Path, typer.Option("--output", "-o", help="Output file (Parqu
 def ik_cmd(
     input: Annotated[
         Path | None,
-        typer.Argument(help="Pose table (.parquet/.csv, mm/deg) or marker track (.csv/.trc). "
-                       "Default: the bundled chewing pose table."),
+        typer.Argument(
+            help="Pose table (.parquet/.csv, mm/deg) or marker track (.csv/.trc). "
+            "Default: the bundled chewing pose table."
+        ),
     ] = None,
     output: Annotated[Path, typer.Option("--output", "-o", help="Lengths table (Parquet).")] = Path(
         "lengths.parquet"
@@ -108,8 +115,11 @@ def ik_cmd(
         Path | None, typer.Option("--markers", help="Marker set (TOML) when INPUT is a track.")
     ] = None,
     rates: Annotated[
-        bool, typer.Option("--rates/--no-rates",
-                           help="Also write lengthening speed (mm/s) and acceleration (mm/s^2).")
+        bool,
+        typer.Option(
+            "--rates/--no-rates",
+            help="Also write lengthening speed (mm/s) and acceleration (mm/s^2).",
+        ),
     ] = True,
 ):
     """Inverse kinematics: pose -> six muscle lengths (mm), speeds and accelerations."""
@@ -117,13 +127,17 @@ def ik_cmd(
 
     report = ik(input, output, config=config, rates=rates, markers=markers)
     s = report.summary
-    typer.echo(f"mastic ik: {s['frames']} frames from {s['input']} "
-               f"({s['invalid_frames']} invalid) -> {output}")
+    typer.echo(
+        f"mastic ik: {s['frames']} frames from {s['input']} "
+        f"({s['invalid_frames']} invalid) -> {output}"
+    )
     typer.echo(format_muscle_summary(s["muscles"]))
 
 
 def format_muscle_summary(rows) -> str:
-    head = f"{'muscle':<14}{'min mm':>9}{'max mm':>9}{'range mm':>10}{'range %':>9}{'peak mm/s':>11}"
+    head = (
+        f"{'muscle':<14}{'min mm':>9}{'max mm':>9}{'range mm':>10}{'range %':>9}{'peak mm/s':>11}"
+    )
     lines = [head]
     for r in rows:
         lines.append(
@@ -137,43 +151,85 @@ def format_muscle_summary(rows) -> str:
 def fk_cmd(
     input: Annotated[
         Path | None,
-        typer.Argument(help="Lengths table (Parquet/CSV, <muscle>_mm columns). "
-                       "Default: lengths of the bundled chewing track."),
+        typer.Argument(
+            help="Lengths table (Parquet/CSV, <muscle>_mm columns). "
+            "Default: lengths of the bundled chewing track."
+        ),
     ] = None,
     output: Annotated[Path, typer.Option("--output", "-o", help="FK table (Parquet).")] = Path(
         "fk.parquet"
     ),
-    order: Annotated[int, typer.Option(help="Convergence order 2..8: 2 Newton (Eq. 5), "
-                                       "3 Darvishi-Barati (Eq. 13-14), k: k-1 substeps.")] = 3,
-    tol: Annotated[float, typer.Option(help="Stop tolerance, in the unit of --stop "
-                                       "(metres; 'step' mixes metres and radians).")] = 1e-10,
-    stop: Annotated[str, typer.Option(help="Stop rule: step (Eq. 16, the paper's), "
-                                      "scaled (angles x platform radius, m), "
-                                      "residual (leg-length error, m).")] = "step",
-    guess: Annotated[str, typer.Option(help="Initial guess: nn (network), rest (closed pose), "
-                                       "previous (warm start from the previous frame).")] = "nn",
+    order: Annotated[
+        int,
+        typer.Option(
+            help="Convergence order 2..8: 2 Newton (Eq. 5), "
+            "3 Darvishi-Barati (Eq. 13-14), k: k-1 substeps."
+        ),
+    ] = 3,
+    tol: Annotated[
+        float,
+        typer.Option(
+            help="Stop tolerance, in the unit of --stop (metres; 'step' mixes metres and radians)."
+        ),
+    ] = 1e-10,
+    stop: Annotated[
+        str,
+        typer.Option(
+            help="Stop rule: step (Eq. 16, the paper's), "
+            "scaled (angles x platform radius, m), "
+            "residual (leg-length error, m)."
+        ),
+    ] = "step",
+    guess: Annotated[
+        str,
+        typer.Option(
+            help="Initial guess: nn (network), rest (closed pose), "
+            "previous (warm start from the previous frame)."
+        ),
+    ] = "nn",
     max_iter: Annotated[int, typer.Option("--max-iter", help="Iteration cap per frame.")] = 50,
-    model: Annotated[Path | None, typer.Option(help="Network model (.npz) for --guess nn. "
-                                               "Default: the bundled model.")] = None,
+    model: Annotated[
+        Path | None,
+        typer.Option(help="Network model (.npz) for --guess nn. Default: the bundled model."),
+    ] = None,
     config: Config = None,
-    fallback: Annotated[bool, typer.Option("--fallback/--no-fallback",
-                                           help="Levenberg-Marquardt for frames whose residual grows.")]
-    = True,
+    fallback: Annotated[
+        bool,
+        typer.Option(
+            "--fallback/--no-fallback", help="Levenberg-Marquardt for frames whose residual grows."
+        ),
+    ] = True,
 ):
     """Forward kinematics: muscle lengths -> pose, hybrid network + Newton of order k."""
     from .pipeline import fk
 
-    report = fk(input, output, order=order, tol=tol, stop=stop, guess=guess, max_iter=max_iter,
-                model=model, config=config, fallback=fallback)
+    report = fk(
+        input,
+        output,
+        order=order,
+        tol=tol,
+        stop=stop,
+        guess=guess,
+        max_iter=max_iter,
+        model=model,
+        config=config,
+        fallback=fallback,
+    )
     s = report.summary
     typer.echo(f"mastic fk: {s['frames']} frames from {s['input']} -> {output}")
     typer.echo(f"  guess {guess}, order {order}, stop {stop} < {tol:g}")
-    typer.echo(f"  converged {s['converged']}/{s['frames']}   statuses: "
-               + ", ".join(f"{k} {v}" for k, v in s["statuses"].items()))
-    typer.echo(f"  iterations mean {s['iterations_mean']:.3f}, max {s['iterations_max']}; "
-               f"worst residual {s['residual_max_mm']:.3g} mm; fallback {s['fallback_frames']}")
-    typer.echo(f"  time {s['time_s'] * 1e3:.1f} ms "
-               f"({s['time_s'] / max(s['frames'], 1) * 1e6:.1f} us/frame)")
+    typer.echo(
+        f"  converged {s['converged']}/{s['frames']}   statuses: "
+        + ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
+    )
+    typer.echo(
+        f"  iterations mean {s['iterations_mean']:.3f}, max {s['iterations_max']}; "
+        f"worst residual {s['residual_max_mm']:.3g} mm; fallback {s['fallback_frames']}"
+    )
+    typer.echo(
+        f"  time {s['time_s'] * 1e3:.1f} ms "
+        f"({s['time_s'] / max(s['frames'], 1) * 1e6:.1f} us/frame)"
+    )
     warn("mastic fk", report.warnings)
 
 
@@ -185,8 +241,9 @@ def train_cmd(
     config: Config = None,
     samples: Annotated[int, typer.Option(help="Workspace samples (20% held out).")] = 500,
     seed: Annotated[int, typer.Option(help="Random seed (sampling and initial weights).")] = 0,
-    algorithm: Annotated[str, typer.Option(help="lm (Levenberg-Marquardt, the paper's) "
-                                           "or lbfgs (scikit-learn).")] = "lm",
+    algorithm: Annotated[
+        str, typer.Option(help="lm (Levenberg-Marquardt, the paper's) or lbfgs (scikit-learn).")
+    ] = "lm",
     hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "15,20",
     max_nfev: Annotated[int, typer.Option("--max-nfev", help="LM: cap on evaluations.")] = 400,
 ):
@@ -196,99 +253,157 @@ def train_cmd(
     try:
         layers = tuple(int(h) for h in hidden.split(","))
     except ValueError:
-        raise typer.BadParameter(f"expected sizes like 15,20, got {hidden!r}",
-                                 param_hint="--hidden") from None
+        raise typer.BadParameter(
+            f"expected sizes like 15,20, got {hidden!r}", param_hint="--hidden"
+        ) from None
     tty = sys.stderr.isatty()
 
     def progress(n, total, mse):
         if tty:
             print(f"\r  LM evaluations {n}/{total}  train MSE {mse:.3e}", end="", file=sys.stderr)
 
-    report = train(output, config=config, samples=samples, seed=seed, algorithm=algorithm,
-                   hidden=layers, max_nfev=max_nfev, progress=progress)
+    report = train(
+        output,
+        config=config,
+        samples=samples,
+        seed=seed,
+        algorithm=algorithm,
+        hidden=layers,
+        max_nfev=max_nfev,
+        progress=progress,
+    )
     if tty:
         print(file=sys.stderr)
     s = report.summary
-    typer.echo(f"mastic train: {s['algorithm']} {s['hidden']} on {s['train']} samples "
-               f"({s['held_out']} held out, dropped {s['dropped']}) in {s['fit_time_s']:.1f} s "
-               f"-> {report.outputs[0]}")
+    typer.echo(
+        f"mastic train: {s['algorithm']} {s['hidden']} on {s['train']} samples "
+        f"({s['held_out']} held out, dropped {s['dropped']}) in {s['fit_time_s']:.1f} s "
+        f"-> {report.outputs[0]}"
+    )
     for name, unit in (("position_mm", "mm"), ("angle_deg", "deg")):
         e = s["accuracy"][name]
-        typer.echo(f"  held-out {name.split('_')[0]} error: median {e['median']:.4f} {unit}, "
-                   f"95% {e['p95']:.4f} {unit}, max {e['max']:.4f} {unit}")
+        typer.echo(
+            f"  held-out {name.split('_')[0]} error: median {e['median']:.4f} {unit}, "
+            f"95% {e['p95']:.4f} {unit}, max {e['max']:.4f} {unit}"
+        )
 
 
 @app.command("ingest")
 def ingest_cmd(
     input: Annotated[
         Path | None,
-        typer.Argument(help="Marker track: CSV (time_s or frame, <marker>_x/_y/_z in mm) or "
-                       "OpenSim TRC. Default: the bundled chewing track."),
+        typer.Argument(
+            help="Marker track: CSV (time_s or frame, <marker>_x/_y/_z in mm) or "
+            "OpenSim TRC. Default: the bundled chewing track."
+        ),
     ] = None,
     output: Annotated[Path, typer.Option("--output", "-o", help="Pose table (Parquet).")] = Path(
         "pose.parquet"
     ),
-    markers: Annotated[Path | None, typer.Option(
-        "--markers", help="Marker set (TOML). Default: the sample tracks' set.")] = None,
-    cutoff_hz: Annotated[float, typer.Option(
-        "--cutoff-hz", help="Low-pass cutoff, Hz: the -3 dB point of the zero-lag filter.")] = 7.0,
-    filter_order: Annotated[int, typer.Option(
-        "--filter-order", help="Butterworth order per pass (zero-lag: twice this).")] = 4,
-    max_gap_s: Annotated[float, typer.Option(
-        "--max-gap-s", help="Fill marker gaps up to this long (s); longer ones stay invalid.")]
-    = 0.1,
-    fps: Annotated[float | None, typer.Option(
-        "--fps", help="Frame rate, Hz, for tracks with a frame column instead of time_s.")]
-    = None,
-    filter: Annotated[bool, typer.Option("--filter/--no-filter",
-                                         help="Low-pass the markers (off: raw data).")] = True,
+    markers: Annotated[
+        Path | None,
+        typer.Option("--markers", help="Marker set (TOML). Default: the sample tracks' set."),
+    ] = None,
+    cutoff_hz: Annotated[
+        float,
+        typer.Option(
+            "--cutoff-hz", help="Low-pass cutoff, Hz: the -3 dB point of the zero-lag filter."
+        ),
+    ] = 7.0,
+    filter_order: Annotated[
+        int,
+        typer.Option("--filter-order", help="Butterworth order per pass (zero-lag: twice this)."),
+    ] = 4,
+    max_gap_s: Annotated[
+        float,
+        typer.Option(
+            "--max-gap-s", help="Fill marker gaps up to this long (s); longer ones stay invalid."
+        ),
+    ] = 0.1,
+    fps: Annotated[
+        float | None,
+        typer.Option(
+            "--fps", help="Frame rate, Hz, for tracks with a frame column instead of time_s."
+        ),
+    ] = None,
+    filter: Annotated[
+        bool, typer.Option("--filter/--no-filter", help="Low-pass the markers (off: raw data).")
+    ] = True,
 ):
     """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
     from .pipeline import ingest
 
-    report = ingest(input, output, markers=markers, cutoff_hz=cutoff_hz,
-                    filter_order=filter_order, max_gap_s=max_gap_s, fps=fps, filter=filter)
+    report = ingest(
+        input,
+        output,
+        markers=markers,
+        cutoff_hz=cutoff_hz,
+        filter_order=filter_order,
+        max_gap_s=max_gap_s,
+        fps=fps,
+        filter=filter,
+    )
     s, f = report.summary, report.summary["filter"]
-    typer.echo(f"mastic ingest: {s['frames']} frames at {s['rate_hz']:.6g} Hz from {s['input']} "
-               f"-> {output}")
+    typer.echo(
+        f"mastic ingest: {s['frames']} frames at {s['rate_hz']:.6g} Hz from {s['input']} "
+        f"-> {output}"
+    )
     if f:
-        typer.echo(f"  low-pass {f['cutoff_hz']:g} Hz (-3 dB, zero-lag order "
-                   f"{f['effective_order']}, design {f['design_hz']:.3f} Hz)")
+        typer.echo(
+            f"  low-pass {f['cutoff_hz']:g} Hz (-3 dB, zero-lag order "
+            f"{f['effective_order']}, design {f['design_hz']:.3f} Hz)"
+        )
     else:
         typer.echo("  no low-pass (--no-filter)")
     typer.echo(f"  filled {s['filled_samples']} marker samples in short gaps")
-    typer.echo(f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
-               f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm")
+    typer.echo(
+        f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
+        f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
+    )
 
 
 @app.command("synth")
 def synth_cmd(
     kind: Annotated[str, typer.Argument(help="chewing or opening.")] = "chewing",
-    output_dir: Annotated[Path, typer.Option("--output-dir", "-o", help="Folder to write to.")]
-    = Path("."),
+    output_dir: Annotated[
+        Path, typer.Option("--output-dir", "-o", help="Folder to write to.")
+    ] = Path("."),
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     duration_s: Annotated[float | None, typer.Option("--duration-s", help="Length, s.")] = None,
     config: Config = None,
-    head: Annotated[bool, typer.Option("--head/--head-fixed",
-                                       help="Skull markers with head motion, or head-fixed.")]
-    = True,
+    head: Annotated[
+        bool,
+        typer.Option("--head/--head-fixed", help="Skull markers with head motion, or head-fixed."),
+    ] = True,
 ):
     """Synthetic marker track with known truth (how the sample tracks were made)."""
     from .pipeline import synth
 
     report = synth(kind, output_dir, seed=seed, duration_s=duration_s, config=config, head=head)
-    typer.echo(f"mastic synth: {report.summary['frames']} frames -> "
-               + ", ".join(str(p) for p in report.outputs))
+    typer.echo(
+        f"mastic synth: {report.summary['frames']} frames -> "
+        + ", ".join(str(p) for p in report.outputs)
+    )
 
 
 @app.command("bench")
 def bench_cmd(
-    output_dir: Annotated[Path | None, typer.Option(
-        "--output-dir", "-o", help="Folder for bench.parquet, bench.csv, bench_frames.parquet, "
-        "bench.md.")] = None,
-    track: Annotated[list[Path] | None, typer.Option(
-        "--track", help="Your own pose table, marker track or lengths table (repeatable). "
-        "Default: the bundled chewing and opening tracks.")] = None,
+    output_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--output-dir",
+            "-o",
+            help="Folder for bench.parquet, bench.csv, bench_frames.parquet, bench.md.",
+        ),
+    ] = None,
+    track: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--track",
+            help="Your own pose table, marker track or lengths table (repeatable). "
+            "Default: the bundled chewing and opening tracks.",
+        ),
+    ] = None,
     quick: Annotated[bool, typer.Option(help="Every 10th frame, one repeat: seconds.")] = False,
     repeats: Annotated[int, typer.Option(help="Timing: best of this many runs.")] = 5,
     model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
@@ -303,8 +418,15 @@ def bench_cmd(
         if tty:
             print(f"\r  {msg:<40}", end="", file=sys.stderr, flush=True)
 
-    report = bench(output_dir, tracks=track, quick=quick, repeats=repeats, model=model,
-                   config=config, progress=progress)
+    report = bench(
+        output_dir,
+        tracks=track,
+        quick=quick,
+        repeats=repeats,
+        model=model,
+        config=config,
+        progress=progress,
+    )
     if tty:
         print("\r" + " " * 44 + "\r", end="", file=sys.stderr)
     typer.echo(report.summary["markdown"])
@@ -314,44 +436,74 @@ def bench_cmd(
 
 @app.command("harmonics")
 def harmonics_cmd(
-    input: Annotated[Path | None, typer.Argument(
-        help="Lengths table. Default: lengths of the bundled chewing track.")] = None,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Harmonics table (Parquet).")]
-    = Path("harmonics.parquet"),
-    harmonics: Annotated[int, typer.Option("--harmonics", "-k", help="Number of harmonics K.")]
-    = 4,
-    f0_hz: Annotated[float | None, typer.Option(
-        "--f0-hz", help="Chewing frequency, Hz (default: estimated, shared by all muscles).")]
-    = None,
-    resample_hz: Annotated[float | None, typer.Option(
-        "--resample-hz", help="Also write the fitted series sampled at this rate, Hz.")] = None,
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Lengths table. Default: lengths of the bundled chewing track."),
+    ] = None,
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Harmonics table (Parquet).")
+    ] = Path("harmonics.parquet"),
+    harmonics: Annotated[int, typer.Option("--harmonics", "-k", help="Number of harmonics K.")] = 4,
+    f0_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--f0-hz", help="Chewing frequency, Hz (default: estimated, shared by all muscles)."
+        ),
+    ] = None,
+    resample_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--resample-hz", help="Also write the fitted series sampled at this rate, Hz."
+        ),
+    ] = None,
     cycles: Annotated[int, typer.Option(help="Cycles of the series to write.")] = 1,
-    series: Annotated[Path | None, typer.Option(
-        "--series", help="Where to write the series (default: <output>_series.parquet).")]
-    = None,
-    start_s: Annotated[float | None, typer.Option(
-        "--start-s", help="Fit only from this time, s (e.g. after a rest window).")] = None,
-    end_s: Annotated[float | None, typer.Option("--end-s", help="Fit only up to this time, s.")]
-    = None,
+    series: Annotated[
+        Path | None,
+        typer.Option(
+            "--series", help="Where to write the series (default: <output>_series.parquet)."
+        ),
+    ] = None,
+    start_s: Annotated[
+        float | None,
+        typer.Option("--start-s", help="Fit only from this time, s (e.g. after a rest window)."),
+    ] = None,
+    end_s: Annotated[
+        float | None, typer.Option("--end-s", help="Fit only up to this time, s.")
+    ] = None,
     config: Config = None,
 ):
     """Fourier series of the muscle lengths: f0, amplitudes and phases, R^2 (mm, deg, Hz)."""
     from .pipeline import harmonics as run_harmonics
 
-    report = run_harmonics(input, output, harmonics_k=harmonics, f0_hz=f0_hz,
-                           resample_hz=resample_hz, cycles=cycles, resampled_path=series,
-                           start_s=start_s, end_s=end_s, config=config)
+    report = run_harmonics(
+        input,
+        output,
+        harmonics_k=harmonics,
+        f0_hz=f0_hz,
+        resample_hz=resample_hz,
+        cycles=cycles,
+        resampled_path=series,
+        start_s=start_s,
+        end_s=end_s,
+        config=config,
+    )
     s = report.summary
-    typer.echo(f"mastic harmonics: f0 {s['f0_hz']:.4f} Hz "
-               f"({'estimated' if s['estimated'] else 'given'}), K = {harmonics} -> "
-               + ", ".join(str(p) for p in report.outputs))
+    typer.echo(
+        f"mastic harmonics: f0 {s['f0_hz']:.4f} Hz "
+        f"({'estimated' if s['estimated'] else 'given'}), K = {harmonics} -> "
+        + ", ".join(str(p) for p in report.outputs)
+    )
     for _, r in s["rows"].iterrows():
-        typer.echo(f"  {r['muscle']:<14} mean {r['mean_mm']:8.3f} mm  a1 {r['a1_mm']:7.3f} mm  "
-                   f"R2 {r['r2']:.4f}  rms {r['rms_mm']:.3f} mm")
+        typer.echo(
+            f"  {r['muscle']:<14} mean {r['mean_mm']:8.3f} mm  a1 {r['a1_mm']:7.3f} mm  "
+            f"R2 {r['r2']:.4f}  rms {r['rms_mm']:.3f} mm"
+        )
 
 
-plot_app = typer.Typer(help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
-                       no_args_is_help=True)
+plot_app = typer.Typer(
+    help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
+    no_args_is_help=True,
+)
 app.add_typer(plot_app, name="plot")
 Figure = Annotated[Path, typer.Option("--output", "-o", help="Figure file (.png, .pdf, .svg).")]
 
@@ -374,8 +526,7 @@ def plot_trajectory(
 def plot_lengths(
     lengths: Annotated[Path, typer.Argument(help="Lengths table.")],
     output: Figure = Path("lengths.png"),
-    fit: Annotated[bool, typer.Option("--fit/--no-fit", help="Overlay the harmonic fit.")]
-    = True,
+    fit: Annotated[bool, typer.Option("--fit/--no-fit", help="Overlay the harmonic fit.")] = True,
     config: Config = None,
 ):
     """The six muscle lengths against time, grouped by muscle pair."""
@@ -387,8 +538,10 @@ def plot_lengths(
     g = load_geometry(config)
     table = read_lengths_table(lengths, g)
     series = fit_harmonics(table.time_s, table.lengths) if fit else None
-    typer.echo(f"mastic plot: "
-               f"{plot.lengths(table.time_s, table.lengths * 1000, g.muscles, output, fit=series)}")
+    typer.echo(
+        f"mastic plot: "
+        f"{plot.lengths(table.time_s, table.lengths * 1000, g.muscles, output, fit=series)}"
+    )
 
 
 @plot_app.command("fk")
@@ -409,8 +562,12 @@ def plot_fk(
     missing = [c for c in POSE_COLUMNS if c not in fkdf.columns]
     if missing:
         raise BadDataError(f"{fk}: missing column {missing[0]!r}")
-    path = plot.fk_vs_truth(poses.time_s, fkdf[list(POSE_COLUMNS)].to_numpy(dtype=float),
-                            pose_from_si(poses.pose), output)
+    path = plot.fk_vs_truth(
+        poses.time_s,
+        fkdf[list(POSE_COLUMNS)].to_numpy(dtype=float),
+        pose_from_si(poses.pose),
+        output,
+    )
     typer.echo(f"mastic plot: {path}")
 
 
@@ -433,35 +590,52 @@ def plot_convergence(
 
 @app.command("run")
 def run_cmd(
-    input: Annotated[Path | None, typer.Argument(
-        help="Marker track (CSV/TRC) or pose table. Default: the bundled chewing track.")]
-    = None,
-    output_dir: Annotated[Path, typer.Option("--output-dir", "-o", help="Folder for all outputs.")]
-    = Path("mastic_out"),
+    input: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Marker track (CSV/TRC) or pose table. Default: the bundled chewing track."
+        ),
+    ] = None,
+    output_dir: Annotated[
+        Path, typer.Option("--output-dir", "-o", help="Folder for all outputs.")
+    ] = Path("mastic_out"),
     markers: Annotated[Path | None, typer.Option("--markers", help="Marker set (TOML).")] = None,
     config: Config = None,
     model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
     order: Annotated[int, typer.Option(help="FK order (2..8).")] = 3,
     tol: Annotated[float, typer.Option(help="FK stop tolerance (Eq. 16, m/rad).")] = 1e-10,
-    figures: Annotated[bool, typer.Option("--figures/--no-figures",
-                                          help="Also draw the figures (needs matplotlib).")]
-    = True,
+    figures: Annotated[
+        bool,
+        typer.Option("--figures/--no-figures", help="Also draw the figures (needs matplotlib)."),
+    ] = True,
 ):
     """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""
     from .pipeline import run
 
-    report = run(input, output_dir, markers=markers, config=config, model=model, order=order,
-                 tol=tol, figures=figures)
+    report = run(
+        input,
+        output_dir,
+        markers=markers,
+        config=config,
+        model=model,
+        order=order,
+        tol=tol,
+        figures=figures,
+    )
     s = report.summary
     if "ingest" in s:
-        typer.echo(f"ingest: {s['ingest']['frames']} frames, {s['ingest']['invalid_frames']} "
-                   f"invalid, low-pass {s['ingest']['filter']['cutoff_hz']:g} Hz")
+        typer.echo(
+            f"ingest: {s['ingest']['frames']} frames, {s['ingest']['invalid_frames']} "
+            f"invalid, low-pass {s['ingest']['filter']['cutoff_hz']:g} Hz"
+        )
     typer.echo(f"ik:     {s['ik']['frames']} frames")
     typer.echo(format_muscle_summary(s["ik"]["muscles"]))
     f = s["fk"]
-    typer.echo(f"fk:     converged {f['converged']}/{f['frames']}, iterations mean "
-               f"{f['iterations_mean']:.3f} max {f['iterations_max']}, worst residual "
-               f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms")
+    typer.echo(
+        f"fk:     converged {f['converged']}/{f['frames']}, iterations mean "
+        f"{f['iterations_mean']:.3f} max {f['iterations_max']}, worst residual "
+        f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms"
+    )
     typer.echo(f"harmonics: f0 {s['harmonics']['f0_hz']:.3f} Hz")
     typer.echo(f"mastic run: wrote {len(report.outputs)} files to {output_dir}/")
     for p in report.outputs:

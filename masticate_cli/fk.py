@@ -223,8 +223,15 @@ def solve_fk(
         if lo.any():
             m = mu[idx[lo]]
             step[lo], failed = _levenberg_marquardt_step(
-                X[idx[lo]], F[lo], J[lo], step[lo], L[lo], skull, mandible,
-                res_floor[idx[lo]], m,
+                X[idx[lo]],
+                F[lo],
+                J[lo],
+                step[lo],
+                L[lo],
+                skull,
+                mandible,
+                res_floor[idx[lo]],
+                m,
             )
             mu[idx[lo]] = m
             if failed.any():
@@ -248,8 +255,11 @@ def solve_fk(
             moving &= ~conv
         stalled = moving & (snorm <= roundoff) & (snorm >= 0.5 * prev_step[idx])
         if stop == "residual":
-            stalled = moving & (res <= res_floor[idx]) & (res >= 0.5 * prev_res[idx]) & (
-                snorm <= roundoff
+            stalled = (
+                moving
+                & (res <= res_floor[idx])
+                & (res >= 0.5 * prev_res[idx])
+                & (snorm <= roundoff)
             )
         code[idx[stalled]] = CODE["stagnated"]
         prev_step[idx] = snorm

@@ -164,12 +164,15 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     condyles = None
     if "condyles" in doc:
         c = doc["condyles"]
-        condyles = np.stack(
-            [
-                _vector(c.get("left"), what="condyles.left", origin=origin),
-                _vector(c.get("right"), what="condyles.right", origin=origin),
-            ]
-        ) / MM_PER_M
+        condyles = (
+            np.stack(
+                [
+                    _vector(c.get("left"), what="condyles.left", origin=origin),
+                    _vector(c.get("right"), what="condyles.right", origin=origin),
+                ]
+            )
+            / MM_PER_M
+        )
 
     geometry = Geometry(
         name=str(doc.get("name", "")),

@@ -79,12 +79,18 @@ def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
         return float(np.sum(_lstsq(t, Z, f0, K)[1] ** 2))
 
     lo, hi = max(peak - width, F0_BAND_HZ[0] / 2), peak + width
-    return float(minimize_scalar(unexplained, bounds=(lo, hi), method="bounded",
-                                 options={"xatol": 1e-8}).x)
+    return float(
+        minimize_scalar(unexplained, bounds=(lo, hi), method="bounded", options={"xatol": 1e-8}).x
+    )
 
 
-def fit_harmonics(t: np.ndarray, lengths: np.ndarray, *, harmonics: int = DEFAULT_HARMONICS,
-                  f0_hz: float | None = None) -> HarmonicFit:
+def fit_harmonics(
+    t: np.ndarray,
+    lengths: np.ndarray,
+    *,
+    harmonics: int = DEFAULT_HARMONICS,
+    f0_hz: float | None = None,
+) -> HarmonicFit:
     """Least-squares Fourier series of every column; frames with NaN are left out.
 
     Parameters
@@ -110,16 +116,28 @@ def fit_harmonics(t: np.ndarray, lengths: np.ndarray, *, harmonics: int = DEFAUL
     ss_tot = np.sum((Y - Y.mean(0)) ** 2, axis=0)
     ss_res = np.sum(resid**2, axis=0)
     r2 = 1 - ss_res / np.where(ss_tot > 0, ss_tot, np.inf)
-    return HarmonicFit(float(f0_hz), coef[0], np.hypot(c, s), np.arctan2(-s, c), r2,
-                       np.sqrt(ss_res / len(t)), estimated)
+    return HarmonicFit(
+        float(f0_hz),
+        coef[0],
+        np.hypot(c, s),
+        np.arctan2(-s, c),
+        r2,
+        np.sqrt(ss_res / len(t)),
+        estimated,
+    )
 
 
 def harmonics_rows(fit: HarmonicFit, muscles) -> list[dict]:
     """The harmonics table of CONTRACT.md, one row per muscle (mm, deg)."""
     rows = []
     for m, name in enumerate(muscles):
-        row = {"muscle": name, "f0_hz": fit.f0_hz, "mean_mm": fit.mean[m] * MM_PER_M,
-               "r2": fit.r2[m], "rms_mm": fit.rms[m] * MM_PER_M}
+        row = {
+            "muscle": name,
+            "f0_hz": fit.f0_hz,
+            "mean_mm": fit.mean[m] * MM_PER_M,
+            "r2": fit.r2[m],
+            "rms_mm": fit.rms[m] * MM_PER_M,
+        }
         for k in range(fit.amplitude.shape[1]):
             row[f"a{k + 1}_mm"] = fit.amplitude[m, k] * MM_PER_M
             row[f"phase{k + 1}_deg"] = float(np.rad2deg(fit.phase[m, k]))
@@ -142,10 +160,17 @@ def muscle_summary(result, geometry) -> list[dict]:
         speed = np.nan
         if result.speed is not None and np.isfinite(result.speed[:, m]).any():
             speed = float(np.nanmax(result.speed[:, m]) * MM_PER_M)
-        rows.append({"muscle": name, "min_mm": float(col.min()), "max_mm": float(col.max()),
-                     "range_mm": float(np.ptp(col)),
-                     "range_pct": float(np.ptp(col) / closed[m] * 100),
-                     "closed_mm": float(closed[m]), "peak_speed_mm_s": speed})
+        rows.append(
+            {
+                "muscle": name,
+                "min_mm": float(col.min()),
+                "max_mm": float(col.max()),
+                "range_mm": float(np.ptp(col)),
+                "range_pct": float(np.ptp(col) / closed[m] * 100),
+                "closed_mm": float(closed[m]),
+                "peak_speed_mm_s": speed,
+            }
+        )
     rows.sort(key=lambda r: r["range_mm"], reverse=True)
     for rank, r in enumerate(rows, start=1):
         r["rank"] = rank

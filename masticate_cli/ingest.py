@@ -103,7 +103,9 @@ def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
         bad = values.isna() & col.notna() & (col.astype(str).str.strip().str.lower() != "nan")
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise BadDataError(f"{source}: column {c!r} row {row} is not a number: {col.iloc[row]!r}")
+            raise BadDataError(
+                f"{source}: column {c!r} row {row} is not a number: {col.iloc[row]!r}"
+            )
         out[:, k] = values.to_numpy(dtype=float)
     return out
 
@@ -177,8 +179,9 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
         time_s = (data[:, 0] - data[0, 0]) / rate_hdr
     rate = _rate_from_time(time_s, source)
     scale = 1.0 if units == "m" else 1.0 / MM_PER_M
-    return MarkerTrack(time_s, names, data[:, 2:].reshape(len(data), len(names), 3) * scale,
-                       rate, source)
+    return MarkerTrack(
+        time_s, names, data[:, 2:].reshape(len(data), len(names), 3) * scale, rate, source
+    )
 
 
 def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
@@ -222,8 +225,14 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
     axes = np.asarray(doc.get("skull_axes", np.eye(3)), dtype=float)
     if axes.shape != (3, 3) or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
         raise BadDataError(f"marker set {source}: skull_axes must be 3 orthonormal rows")
-    return MarkerSet(skull, mandible, (float(rest[0]), float(rest[1])),
-                     np.asarray(incisor, dtype=float) / MM_PER_M, axes, source)
+    return MarkerSet(
+        skull,
+        mandible,
+        (float(rest[0]), float(rest[1])),
+        np.asarray(incisor, dtype=float) / MM_PER_M,
+        axes,
+        source,
+    )
 
 
 # ------------------------------------------------------------------ signal
@@ -267,19 +276,31 @@ def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
     """Design of the zero-lag low-pass with Winter's correction for the double pass."""
     nyquist = rate_hz / 2
     if not 0 < cutoff_hz < nyquist:
-        raise UsageError(f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}")
+        raise UsageError(
+            f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}"
+        )
     correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * order))
     warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction
     design_hz = float(np.arctan(warped) * rate_hz / np.pi)
     if design_hz >= nyquist:
         raise UsageError(f"--cutoff-hz {cutoff_hz} is too close to Nyquist for a corrected design")
-    return {"type": "butterworth low-pass, zero-lag (sosfiltfilt)", "order_per_pass": order,
-            "effective_order": 2 * order, "cutoff_hz": cutoff_hz, "design_hz": design_hz,
-            "correction": "Winter: -3 dB of the double pass at cutoff_hz"}
+    return {
+        "type": "butterworth low-pass, zero-lag (sosfiltfilt)",
+        "order_per_pass": order,
+        "effective_order": 2 * order,
+        "cutoff_hz": cutoff_hz,
+        "design_hz": design_hz,
+        "correction": "Winter: -3 dB of the double pass at cutoff_hz",
+    }
 
 
-def lowpass(values: np.ndarray, rate_hz: float, *, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-            order: int = DEFAULT_FILTER_ORDER):
+def lowpass(
+    values: np.ndarray,
+    rate_hz: float,
+    *,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    order: int = DEFAULT_FILTER_ORDER,
+):
     """Zero-lag low-pass along axis 0, each contiguous finite run separately.
 
     Parameters
@@ -449,9 +470,14 @@ def track_to_poses(
         "filter": design,
         "max_gap_s": max_gap_s,
         "max_gap_frames": max_gap,
-        "markerset": {"path": mset.source, "skull": mset.skull, "mandible": mset.mandible,
-                      "rest_s": list(mset.rest_s), "incisor_mm": (mset.incisor * MM_PER_M).tolist(),
-                      "skull_axes": mset.axes.tolist()},
+        "markerset": {
+            "path": mset.source,
+            "skull": mset.skull,
+            "mandible": mset.mandible,
+            "rest_s": list(mset.rest_s),
+            "incisor_mm": (mset.incisor * MM_PER_M).tolist(),
+            "skull_axes": mset.axes.tolist(),
+        },
         "rigid_fit": "Soderkvist & Wedin least squares (SVD), rest-window mean shapes",
     }
     summary = {

@@ -10,6 +10,13 @@ import numpy as np
 from .rotation import angle_rate_matrix, angle_rate_matrix_dot, euler_to_matrix
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product on the last axis of (..., 3) arrays (np.cross is slower on stacks)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
     """Leg vectors s_i = P + R b_i - a_i (Eq. 1, 3).
 
@@ -40,7 +47,7 @@ def _twist_rows(s: np.ndarray, Rb: np.ndarray, lengths: np.ndarray) -> np.ndarra
     # Eq. 10-11: dS_i/dt = u_i . v + (R b_i x u_i) . omega, with u_i = s_i / S_i.
     # (R b_i x s_i equals the paper's R b_i x (P - a_i), since R b_i x R b_i = 0.)
     u = s / lengths[..., None]
-    return np.concatenate([u, np.cross(Rb, u)], axis=-1)
+    return np.concatenate([u, cross(Rb, u)], axis=-1)
 
 
 def jacobian_twist(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
@@ -56,9 +63,11 @@ def jacobian_twist(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np
 
 
 def _pose_jacobian(X, s, Rb, lengths):
-    Jt = _twist_rows(s, Rb, lengths)
-    E = angle_rate_matrix(X[:, 3:])
-    return np.concatenate([Jt[..., :3], Jt[..., 3:] @ E], axis=-1)
+    u = s / lengths[..., None]
+    J = np.empty(s.shape[:-1] + (6,))
+    J[..., :3] = u
+    J[..., 3:] = cross(Rb, u) @ angle_rate_matrix(X[:, 3:])
+    return J
 
 
 def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
@@ -115,9 +124,9 @@ def length_rates(X, X_dot, X_ddot, skull, mandible):
     omega_dot = np.einsum("tij,tj->ti", E, X_ddot[:, 3:]) + np.einsum(
         "tij,tj->ti", angle_rate_matrix_dot(X[:, 3:], X_dot[:, 3:]), X_dot[:, 3:]
     )
-    wRb = np.cross(omega[:, None], Rb)
+    wRb = cross(omega[:, None], Rb)
     s_dot = X_dot[:, None, :3] + wRb
-    s_ddot = X_ddot[:, None, :3] + np.cross(omega_dot[:, None], Rb) + np.cross(omega[:, None], wRb)
+    s_ddot = X_ddot[:, None, :3] + cross(omega_dot[:, None], Rb) + cross(omega[:, None], wRb)
     speed = np.einsum("tki,tki->tk", s, s_dot) / S
     accel = (np.einsum("tki,tki->tk", s_dot, s_dot) + np.einsum("tki,tki->tk", s, s_ddot)) / S
     accel -= speed**2 / S

@@ -95,7 +95,9 @@ def _unpack(theta: np.ndarray, hidden):
 
 
 def _pack(W, b) -> np.ndarray:
-    return np.concatenate([p for pair in zip(W, b, strict=True) for p in (pair[0].ravel(), pair[1])])
+    return np.concatenate(
+        [p for pair in zip(W, b, strict=True) for p in (pair[0].ravel(), pair[1])]
+    )
 
 
 def _init(hidden, rng) -> np.ndarray:
@@ -154,11 +156,20 @@ def fit_lm(z, y, hidden, *, seed=0, max_nfev=400, progress: Callable | None = No
     def jac(theta):
         return residuals_and_jacobian(theta, z, y, hidden)[1]
 
-    sol = least_squares(fun, theta0, jac=jac, method="lm", max_nfev=max_nfev, xtol=1e-12,
-                        ftol=1e-12, gtol=1e-12)
+    sol = least_squares(
+        fun, theta0, jac=jac, method="lm", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12
+    )
     W, b = _unpack(sol.x, hidden)
-    return W, b, {"nfev": int(sol.nfev), "status": int(sol.status), "message": sol.message,
-                  "train_mse_std": float(np.mean(sol.fun**2))}
+    return (
+        W,
+        b,
+        {
+            "nfev": int(sol.nfev),
+            "status": int(sol.status),
+            "message": sol.message,
+            "train_mse_std": float(np.mean(sol.fun**2)),
+        },
+    )
 
 
 def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
@@ -166,13 +177,23 @@ def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.neural_network import MLPRegressor
 
-    reg = MLPRegressor(hidden_layer_sizes=tuple(hidden), activation="logistic", solver="lbfgs",
-                       alpha=0.0, max_iter=max_iter, tol=1e-12, random_state=seed)
+    reg = MLPRegressor(
+        hidden_layer_sizes=tuple(hidden),
+        activation="logistic",
+        solver="lbfgs",
+        alpha=0.0,
+        max_iter=max_iter,
+        tol=1e-12,
+        random_state=seed,
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
         reg.fit(z, y)
-    info = {"n_iter": int(reg.n_iter_), "train_mse_std": float(2 * reg.loss_),
-            "converged": not any(issubclass(w.category, ConvergenceWarning) for w in caught)}
+    info = {
+        "n_iter": int(reg.n_iter_),
+        "train_mse_std": float(2 * reg.loss_),
+        "converged": not any(issubclass(w.category, ConvergenceWarning) for w in caught),
+    }
     return list(reg.coefs_), list(reg.intercepts_), info
 
 
@@ -182,8 +203,11 @@ def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
     ang = np.rad2deg(np.abs(pred[:, 3:] - truth[:, 3:]).max(1))
     stats = {}
     for name, e in (("position_mm", pos), ("angle_deg", ang)):
-        stats[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
-                       "max": float(e.max())}
+        stats[name] = {
+            "median": float(np.median(e)),
+            "p95": float(np.percentile(e, 95)),
+            "max": float(e.max()),
+        }
     return stats
 
 
@@ -228,12 +252,22 @@ def train(
         "activation": "logistic",
         "output": "linear",
         "algorithm": algorithm,
-        "geometry": {"name": geometry.name, "fingerprint": geometry.fingerprint,
-                     "path": geometry.path},
+        "geometry": {
+            "name": geometry.name,
+            "fingerprint": geometry.fingerprint,
+            "path": geometry.path,
+        },
         "workspace": workspace_spec(geometry),
-        "training": {"samples": samples, "train": len(train_x), "held_out": n_test,
-                     "seed": seed, "dropped": dropped, "max_nfev": max_nfev,
-                     "fit_time_s": time.perf_counter() - t0, **info},
+        "training": {
+            "samples": samples,
+            "train": len(train_x),
+            "held_out": n_test,
+            "seed": seed,
+            "dropped": dropped,
+            "max_nfev": max_nfev,
+            "fit_time_s": time.perf_counter() - t0,
+            **info,
+        },
         "held_out": held_out,
         "units": {"inputs": "leg lengths, m", "outputs": "x, y, z (m), gamma, beta, alpha (rad)"},
     }
@@ -244,8 +278,12 @@ def train(
 
 
 def _arrays(net: MLP) -> dict[str, np.ndarray]:
-    arrays = {"x_mean": net.x_mean, "x_scale": net.x_scale, "y_mean": net.y_mean,
-              "y_scale": net.y_scale}
+    arrays = {
+        "x_mean": net.x_mean,
+        "x_scale": net.x_scale,
+        "y_mean": net.y_mean,
+        "y_scale": net.y_scale,
+    }
     for i, (W, b) in enumerate(zip(net.W, net.b, strict=True)):
         arrays[f"W{i}"], arrays[f"b{i}"] = W, b
     return arrays
@@ -301,8 +339,10 @@ def load_model(path: str | Path | None = None, *, geometry: Geometry | None = No
         for (n_in, n_out), Wl, bl in zip(_shapes(hidden), W, b, strict=True):
             if Wl.shape != (n_in, n_out) or bl.shape != (n_out,):
                 raise ValueError(f"weight shape {Wl.shape}, expected {(n_in, n_out)}")
-        scalers = [np.asarray(data[k], dtype=float).reshape(6)
-                   for k in ("x_mean", "x_scale", "y_mean", "y_scale")]
+        scalers = [
+            np.asarray(data[k], dtype=float).reshape(6)
+            for k in ("x_mean", "x_scale", "y_mean", "y_scale")
+        ]
     except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
         raise BadDataError(f"model {path}: malformed model file ({exc})") from None
     arrays = {k: v for k, v in data.items()}

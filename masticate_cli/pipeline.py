@@ -194,9 +194,18 @@ def fk(
     df = fk_frame(table.time_s, result, table.valid)
     meta = provenance(
         command,
-        {"input": input_path, "output": output_path, "order": order, "tol": tol, "stop": stop,
-         "guess": guess, "max_iter": max_iter, "model": model, "config": config,
-         "fallback": fallback},
+        {
+            "input": input_path,
+            "output": output_path,
+            "order": order,
+            "tol": tol,
+            "stop": stop,
+            "guess": guess,
+            "max_iter": max_iter,
+            "model": model,
+            "config": config,
+            "fallback": fallback,
+        },
         geometry=geometry,
         solver=result.settings | {"guess": guess},
         model=model_info,
@@ -270,18 +279,38 @@ def train(
     from .network import train as train_network
 
     geometry = load_geometry(config)
-    net = train_network(geometry, samples=samples, seed=seed, algorithm=algorithm, hidden=hidden,
-                        max_nfev=max_nfev, progress=progress)
+    net = train_network(
+        geometry,
+        samples=samples,
+        seed=seed,
+        algorithm=algorithm,
+        hidden=hidden,
+        max_nfev=max_nfev,
+        progress=progress,
+    )
     net.meta["command"] = provenance(
         "mastic train",
-        {"output": output_path, "config": config, "samples": samples, "seed": seed,
-         "algorithm": algorithm, "hidden": list(hidden), "max_nfev": max_nfev},
+        {
+            "output": output_path,
+            "config": config,
+            "samples": samples,
+            "seed": seed,
+            "algorithm": algorithm,
+            "hidden": list(hidden),
+            "max_nfev": max_nfev,
+        },
     )
     path = save_model(net, output_path)
     tr = net.meta["training"]
-    summary = {"algorithm": algorithm, "hidden": list(net.hidden), "train": tr["train"],
-               "held_out": tr["held_out"], "dropped": tr["dropped"],
-               "fit_time_s": tr["fit_time_s"], "accuracy": net.meta["held_out"]}
+    summary = {
+        "algorithm": algorithm,
+        "hidden": list(net.hidden),
+        "train": tr["train"],
+        "held_out": tr["held_out"],
+        "dropped": tr["dropped"],
+        "fit_time_s": tr["fit_time_s"],
+        "accuracy": net.meta["held_out"],
+    }
     return Report([path], summary)
 
 
@@ -300,20 +329,37 @@ def ingest(
     """Marker track -> pose table, with the filter and fit settings in its metadata."""
     from .ingest import track_to_poses
 
-    input_path = Path(input_path) if input_path is not None else data_path(
-        "sample_tracks/chewing.csv"
+    input_path = (
+        Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
-    result = track_to_poses(input_path, markers=markers, cutoff_hz=cutoff_hz, order=filter_order,
-                            max_gap_s=max_gap_s, fps=fps, filter=filter)
+    result = track_to_poses(
+        input_path,
+        markers=markers,
+        cutoff_hz=cutoff_hz,
+        order=filter_order,
+        max_gap_s=max_gap_s,
+        fps=fps,
+        filter=filter,
+    )
     meta = provenance(
         command,
-        {"input": input_path, "output": output_path, "markers": markers, "cutoff_hz": cutoff_hz,
-         "filter_order": filter_order, "max_gap_s": max_gap_s, "fps": fps, "filter": filter},
+        {
+            "input": input_path,
+            "output": output_path,
+            "markers": markers,
+            "cutoff_hz": cutoff_hz,
+            "filter_order": filter_order,
+            "max_gap_s": max_gap_s,
+            "fps": fps,
+            "filter": filter,
+        },
         ingest=result.settings,
     )
     write_parquet(result.table, output_path, meta)
-    return Report([Path(output_path)], {"input": str(input_path), **result.summary,
-                                        "filter": result.settings["filter"]})
+    return Report(
+        [Path(output_path)],
+        {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
+    )
 
 
 def synth(
@@ -337,8 +383,9 @@ def synth(
     if not out.is_dir():
         raise BadDataError(f"{out}: output folder does not exist")
     geometry = load_geometry(config)
-    markers, truth, markerset = synth_track(kind, geometry, seed=seed, duration_s=duration_s,
-                                            head=head)
+    markers, truth, markerset = synth_track(
+        kind, geometry, seed=seed, duration_s=duration_s, head=head
+    )
     paths = [out / f"{kind}.csv", out / f"{kind}_truth.csv", out / f"{kind}_markers.toml"]
     write_text(markers.to_csv(index=False, float_format="%.4f"), paths[0])
     write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
@@ -399,38 +446,71 @@ def bench(
         repeats = 1
     summary, frames = B.run_bench(inputs, geometry, net, repeats=repeats, progress=progress)
     machine = B.machine_info()
-    settings = {"quick": quick, "repeats": repeats, "tolerances": list(B.TOLERANCES),
-                "stop": "step (Eq. 16)", "max_iter": 50,
-                "frames_stride": 10 if quick else 1,
-                "tracks": {k: len(v[0]) for k, v in inputs.items()}}
+    settings = {
+        "quick": quick,
+        "repeats": repeats,
+        "tolerances": list(B.TOLERANCES),
+        "stop": "step (Eq. 16)",
+        "max_iter": 50,
+        "frames_stride": 10 if quick else 1,
+        "tracks": {k: len(v[0]) for k, v in inputs.items()},
+    }
     parts = []
     for name in inputs:
-        parts += [f"## Track `{name}` ({len(inputs[name][0])} frames)", "",
-                  "### Table 1 (ours beside the paper's; paper: MATLAB R2010b, its machine)", "",
-                  B.format_table(B.table1(summary, name)), "",
-                  "### Table 2: improvement over NR, as the paper writes it and as a reduction",
-                  "", B.format_table(B.table2(summary, name), {c: ".0f" for c in
-                                     B.table2(summary, name).columns if "%" in c}), "",
-                  "### All methods", "", B.format_table(B.methods_table(summary, name)), ""]
-    header = ["# mastic bench", "",
-              f"Machine: {machine.get('cpu', machine['processor'])}, {machine['cpus']} cores, "
-              f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
-              f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
-              "; stop rule Eq. 16; times for the whole trajectory.", ""]
+        parts += [
+            f"## Track `{name}` ({len(inputs[name][0])} frames)",
+            "",
+            "### Table 1 (ours beside the paper's; paper: MATLAB R2010b, its machine)",
+            "",
+            B.format_table(B.table1(summary, name)),
+            "",
+            "### Table 2: improvement over NR, as the paper writes it and as a reduction",
+            "",
+            B.format_table(
+                B.table2(summary, name),
+                {c: ".0f" for c in B.table2(summary, name).columns if "%" in c},
+            ),
+            "",
+            "### All methods",
+            "",
+            B.format_table(B.methods_table(summary, name)),
+            "",
+        ]
+    header = [
+        "# mastic bench",
+        "",
+        f"Machine: {machine.get('cpu', machine['processor'])}, {machine['cpus']} cores, "
+        f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
+        f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
+        "; stop rule Eq. 16; times for the whole trajectory.",
+        "",
+    ]
     report_md = "\n".join(header + parts)
     outputs = []
     if output_dir is not None:
         out = Path(output_dir)
         out.mkdir(parents=True, exist_ok=True)
-        meta = provenance("mastic bench", {"output_dir": out, "tracks": tracks, "quick": quick,
-                                           "repeats": repeats, "model": model,
-                                           "config": config},
-                          geometry=geometry, bench=settings, machine=machine,
-                          model=net.describe())
-        outputs = [write_parquet(summary, out / "bench.parquet", meta),
-                   write_text(summary.to_csv(index=False), out / "bench.csv"),
-                   write_parquet(frames, out / "bench_frames.parquet", meta),
-                   write_text(report_md + "\n", out / "bench.md")]
+        meta = provenance(
+            "mastic bench",
+            {
+                "output_dir": out,
+                "tracks": tracks,
+                "quick": quick,
+                "repeats": repeats,
+                "model": model,
+                "config": config,
+            },
+            geometry=geometry,
+            bench=settings,
+            machine=machine,
+            model=net.describe(),
+        )
+        outputs = [
+            write_parquet(summary, out / "bench.parquet", meta),
+            write_text(summary.to_csv(index=False), out / "bench.csv"),
+            write_parquet(frames, out / "bench_frames.parquet", meta),
+            write_text(report_md + "\n", out / "bench.md"),
+        ]
     return Report(outputs, {"markdown": report_md, "settings": settings}, table=summary)
 
 
@@ -465,13 +545,27 @@ def harmonics(
     lengths[table.time_s > (end_s if end_s is not None else np.inf)] = np.nan
     fit = fit_harmonics(table.time_s, lengths, harmonics=harmonics_k, f0_hz=f0_hz)
     df = pd.DataFrame(harmonics_rows(fit, geometry.muscles))
-    settings = {"harmonics": harmonics_k, "f0_hz": fit.f0_hz, "f0_estimated": fit.f0_estimated,
-                "series": "mean + sum_k a_k cos(2 pi k f0 t + phase_k)"}
-    meta = provenance(command, {"input": input_path, "output": output_path,
-                                "harmonics": harmonics_k, "f0_hz": f0_hz,
-                                "resample_hz": resample_hz, "cycles": cycles,
-                                "start_s": start_s, "end_s": end_s},
-                      geometry=geometry, harmonics=settings)
+    settings = {
+        "harmonics": harmonics_k,
+        "f0_hz": fit.f0_hz,
+        "f0_estimated": fit.f0_estimated,
+        "series": "mean + sum_k a_k cos(2 pi k f0 t + phase_k)",
+    }
+    meta = provenance(
+        command,
+        {
+            "input": input_path,
+            "output": output_path,
+            "harmonics": harmonics_k,
+            "f0_hz": f0_hz,
+            "resample_hz": resample_hz,
+            "cycles": cycles,
+            "start_s": start_s,
+            "end_s": end_s,
+        },
+        geometry=geometry,
+        harmonics=settings,
+    )
     outputs = [write_parquet(df, output_path, meta)]
     if resample_hz is not None:
         if not resample_hz > 0 or cycles < 1:
@@ -480,12 +574,17 @@ def harmonics(
         synth = pd.DataFrame({TIME: t})
         for name, col in zip(length_columns(geometry.muscles), fit.evaluate(t).T, strict=True):
             synth[name] = col * MM_PER_M
-        path = Path(resampled_path) if resampled_path else Path(output_path).with_name(
-            Path(output_path).stem + "_series.parquet")
-        outputs.append(write_parquet(synth, path, meta | {"resample_hz": resample_hz,
-                                                           "cycles": cycles}))
-    return Report(outputs, {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated,
-                            "rows": df}, table=df)
+        path = (
+            Path(resampled_path)
+            if resampled_path
+            else Path(output_path).with_name(Path(output_path).stem + "_series.parquet")
+        )
+        outputs.append(
+            write_parquet(synth, path, meta | {"resample_hz": resample_hz, "cycles": cycles})
+        )
+    return Report(
+        outputs, {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df}, table=df
+    )
 
 
 def run(
@@ -502,23 +601,33 @@ def run(
     """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    input_path = Path(input_path) if input_path is not None else data_path(
-        "sample_tracks/chewing.csv"
+    input_path = (
+        Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
     from .ingest import looks_like_marker_track
 
     reports = {}
     if looks_like_marker_track(input_path):
-        reports["ingest"] = ingest(input_path, out / "pose.parquet", markers=markers,
-                                   command="mastic run")
+        reports["ingest"] = ingest(
+            input_path, out / "pose.parquet", markers=markers, command="mastic run"
+        )
         pose_path = out / "pose.parquet"
     else:
         pose_path = input_path
     reports["ik"] = ik(pose_path, out / "lengths.parquet", config=config, command="mastic run")
-    reports["fk"] = fk(out / "lengths.parquet", out / "fk.parquet", order=order, tol=tol,
-                       guess="nn", model=model, config=config, command="mastic run")
-    reports["harmonics"] = harmonics(out / "lengths.parquet", out / "harmonics.parquet",
-                                     config=config, command="mastic run")
+    reports["fk"] = fk(
+        out / "lengths.parquet",
+        out / "fk.parquet",
+        order=order,
+        tol=tol,
+        guess="nn",
+        model=model,
+        config=config,
+        command="mastic run",
+    )
+    reports["harmonics"] = harmonics(
+        out / "lengths.parquet", out / "harmonics.parquet", config=config, command="mastic run"
+    )
     muscles = pd.DataFrame(reports["ik"].summary["muscles"])
     from .tables import write_text
 
@@ -547,21 +656,26 @@ def run_figures(out: Path, pose_path: Path, *, config=None) -> list[Path]:
     fit = fit_harmonics(lengths.time_s, L)
     return [
         plot.trajectory(poses.time_s, pose_from_si(poses.pose), out / "trajectory.png"),
-        plot.lengths(lengths.time_s, L * MM_PER_M, geometry.muscles, out / "lengths.png",
-                     fit=fit),
-        plot.fk_vs_truth(poses.time_s, fkdf[list(POSE_COLUMNS)].to_numpy(),
-                         pose_from_si(poses.pose), out / "fk.png"),
+        plot.lengths(lengths.time_s, L * MM_PER_M, geometry.muscles, out / "lengths.png", fit=fit),
+        plot.fk_vs_truth(
+            poses.time_s,
+            fkdf[list(POSE_COLUMNS)].to_numpy(),
+            pose_from_si(poses.pose),
+            out / "fk.png",
+        ),
     ]
 
 
-def convergence_errors(*, orders=(2, 3, 5), config=None, frame: int = 500,
-                       guess: str = "rest", max_iter: int = 12) -> dict[int, np.ndarray]:
+def convergence_errors(
+    *, orders=(2, 3, 5), config=None, frame: int = 500, guess: str = "rest", max_iter: int = 12
+) -> dict[int, np.ndarray]:
     """Error after each iteration, for several orders, on one frame of the sample track."""
     geometry = load_geometry(config)
     poses = read_pose_table(default_pose_path())
     X = poses.pose[frame : frame + 1]
-    L = inverse_kinematics(PoseTable(poses.time_s[:1], X, None, "", {}), geometry,
-                           rates=False).lengths
+    L = inverse_kinematics(
+        PoseTable(poses.time_s[:1], X, None, "", {}), geometry, rates=False
+    ).lengths
     if guess == "nn":
         from .network import load_model
 
@@ -570,8 +684,17 @@ def convergence_errors(*, orders=(2, 3, 5), config=None, frame: int = 500,
         start = geometry.rest_pose[None]
     errors = {}
     for order in orders:
-        r = solve_fk(L, geometry.skull, geometry.mandible, start, order=order, tol=0.0,
-                     max_iter=max_iter, fallback=False, record=True)
+        r = solve_fk(
+            L,
+            geometry.skull,
+            geometry.mandible,
+            start,
+            order=order,
+            tol=0.0,
+            max_iter=max_iter,
+            fallback=False,
+            record=True,
+        )
         hist = np.stack(r.history)[:, 0]
         d = pose_from_si(hist - X)
         errors[order] = np.maximum(np.abs(d[:, :3]).max(1), np.abs(d[:, 3:]).max(1))

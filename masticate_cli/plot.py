@@ -31,7 +31,9 @@ def _save(fig, path: Path) -> Path:
 
     tmp = atomic_path(path)
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
+        fig.savefig(
+            tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png"
+        )
         commit_file(tmp, path)
     finally:
         if tmp.exists():
@@ -52,8 +54,9 @@ def trajectory(time_s, pose_mm_deg, path, *, title="Incisor-point trajectory") -
     ax.set_ylabel("y left (mm)")
     ax.set_zlabel("z superior (mm)")
     ax.set_title("3D")
-    for k, (i, j, name) in enumerate(((0, 2, "sagittal"), (1, 2, "frontal"), (0, 1, "horizontal")),
-                                     start=2):
+    for k, (i, j, name) in enumerate(
+        ((0, 2, "sagittal"), (1, 2, "frontal"), (0, 1, "horizontal")), start=2
+    ):
         a = fig.add_subplot(2, 2, k)
         sc = a.scatter(P[:, i], P[:, j], c=time_s, s=2, cmap="viridis")
         a.set_xlabel(["x anterior (mm)", "y left (mm)", "z superior (mm)"][i])
@@ -72,15 +75,22 @@ def lengths(time_s, lengths_mm, muscles, path, *, fit=None) -> Path:
     pairs: dict[str, list[int]] = {}
     for k, m in enumerate(muscles):
         pairs.setdefault(m.rsplit("_", 1)[0] if m[-2:] in ("_l", "_r") else m, []).append(k)
-    fig, axes = plt.subplots(len(pairs), 1, figsize=(10, 2.6 * len(pairs)), sharex=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(pairs), 1, figsize=(10, 2.6 * len(pairs)), sharex=True, squeeze=False
+    )
     model = fit.evaluate(time_s) * 1000 if fit is not None else None
     for ax, (name, idx) in zip(axes[:, 0], pairs.items(), strict=True):
         for k in idx:
             (line,) = ax.plot(time_s, lengths_mm[:, k], lw=1.2, label=muscles[k])
             if model is not None:
-                ax.plot(time_s, model[:, k], "--", lw=1, color=line.get_color(),
-                        label=f"{muscles[k]} fit (R2 {fit.r2[k]:.3f})")
+                ax.plot(
+                    time_s,
+                    model[:, k],
+                    "--",
+                    lw=1,
+                    color=line.get_color(),
+                    label=f"{muscles[k]} fit (R2 {fit.r2[k]:.3f})",
+                )
         ax.set_ylabel(f"{name} (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")

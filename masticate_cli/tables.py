@@ -41,8 +41,14 @@ def read_table(path: str | Path) -> pd.DataFrame:
             raise BadDataError(f"{path}: unknown table type {path.suffix!r} (use .parquet or .csv)")
     except BadDataError:
         raise
-    except (pa.ArrowException, pd.errors.ParserError, pd.errors.EmptyDataError, OSError,
-            UnicodeDecodeError, ValueError) as exc:
+    except (
+        pa.ArrowException,
+        pd.errors.ParserError,
+        pd.errors.EmptyDataError,
+        OSError,
+        UnicodeDecodeError,
+        ValueError,
+    ) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BadDataError(f"{path}: cannot read table ({first})") from None
     if df.shape[0] == 0:
@@ -77,12 +83,17 @@ def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
     col = df[VALID]
     if col.dtype == bool:
         return col.to_numpy()
-    mapped = col.astype(str).str.strip().str.lower().map(
-        {"true": True, "false": False, "1": True, "0": False, "1.0": True, "0.0": False}
+    mapped = (
+        col.astype(str)
+        .str.strip()
+        .str.lower()
+        .map({"true": True, "false": False, "1": True, "0": False, "1.0": True, "0.0": False})
     )
     if mapped.isna().any():
         row = int(np.flatnonzero(mapped.isna().to_numpy())[0])
-        raise BadDataError(f"{source}: column 'valid' row {row} is not true/false: {col.iloc[row]!r}")
+        raise BadDataError(
+            f"{source}: column 'valid' row {row} is not true/false: {col.iloc[row]!r}"
+        )
     return mapped.to_numpy(dtype=bool)
 
 
@@ -143,7 +154,7 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
         "version": __version__,
         "command": command,
         "options": {k: (str(v) if isinstance(v, Path) else v) for k, v in options.items()},
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "numpy": np.__version__,

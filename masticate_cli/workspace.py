@@ -103,7 +103,10 @@ def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.nda
             [forward, u("condyle_lateral_mm", mm), down + u("condyle_vertical_mm", mm)]
         )
         return condylar_pose(
-            u("opening_deg", deg), u("yaw_deg", deg), u("roll_deg", deg), shift,
+            u("opening_deg", deg),
+            u("yaw_deg", deg),
+            u("roll_deg", deg),
+            shift,
             geometry.condyles.mean(axis=0),
         )
     scales = [1 / MM_PER_M] * 3 + [np.pi / 180] * 3

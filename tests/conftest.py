@@ -27,7 +27,10 @@ def random_poses(n, seed=0, *, pos_mm=10.0, ang_deg=15.0, centre=None):
     """Random poses (n, 6), SI, in a box around ``centre`` (default: the closed pose)."""
     rng = np.random.default_rng(seed)
     X = np.column_stack(
-        [rng.uniform(-pos_mm, pos_mm, (n, 3)) / 1000, np.deg2rad(rng.uniform(-ang_deg, ang_deg, (n, 3)))]
+        [
+            rng.uniform(-pos_mm, pos_mm, (n, 3)) / 1000,
+            np.deg2rad(rng.uniform(-ang_deg, ang_deg, (n, 3))),
+        ]
     )
     return X if centre is None else X + centre
 

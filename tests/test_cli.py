@@ -42,10 +42,20 @@ def test_wrong_type_is_exit_2(run):
 
 
 def test_console_script_runs_without_stdin():
-    proc = subprocess.run([sys.executable, "-m", "masticate_cli", "--version"],
-                          capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "masticate_cli", "--version"],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=60,
+    )
     assert proc.returncode == 0 and __version__ in proc.stdout
-    proc = subprocess.run([sys.executable, "-m", "masticate_cli", "ik", "missing.csv"],
-                          capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "masticate_cli", "ik", "missing.csv"],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=60,
+    )
     assert proc.returncode == 1
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr

@@ -18,8 +18,9 @@ from .conftest import REPO, one_line_error
 def workspace_case(jaw):
     X = sample_poses(jaw, 200, np.random.default_rng(11))
     rng = np.random.default_rng(12)
-    guess = X + np.column_stack([rng.uniform(-3, 3, (200, 3)) / 1000,
-                                 np.deg2rad(rng.uniform(-3, 3, (200, 3)))])
+    guess = X + np.column_stack(
+        [rng.uniform(-3, 3, (200, 3)) / 1000, np.deg2rad(rng.uniform(-3, 3, (200, 3)))]
+    )
     return X, leg_lengths(X, jaw.skull, jaw.mandible), guess
 
 
@@ -44,8 +45,16 @@ def test_measured_convergence_order(jaw, order):
     # In the asymptotic range and above round-off (e1 > 1e-14) for each order.
     e0 = np.geomspace(2e-4, 1.5e-3, 8) if order == 5 else np.geomspace(1e-5, 1e-3, 8)
     guesses = X + e0[:, None] * direction
-    r = solve_fk(np.repeat(L, len(e0), 0), jaw.skull, jaw.mandible, guesses, order=order,
-                 tol=0.0, max_iter=1, fallback=False)
+    r = solve_fk(
+        np.repeat(L, len(e0), 0),
+        jaw.skull,
+        jaw.mandible,
+        guesses,
+        order=order,
+        tol=0.0,
+        max_iter=1,
+        fallback=False,
+    )
     e1 = np.abs(r.pose - X).max(1)
     assert e1.min() > 1e-14  # above round-off, so the slope is the method's
     p = np.polyfit(np.log(e0), np.log(e1), 1)[0]
@@ -54,8 +63,10 @@ def test_measured_convergence_order(jaw, order):
 
 def test_higher_order_takes_fewer_iterations(jaw, workspace_case):
     X, L, guess = workspace_case
-    n = {k: solve_fk(L, jaw.skull, jaw.mandible, guess, order=k, tol=1e-12).iterations.mean()
-         for k in (2, 3, 5)}
+    n = {
+        k: solve_fk(L, jaw.skull, jaw.mandible, guess, order=k, tol=1e-12).iterations.mean()
+        for k in (2, 3, 5)
+    }
     assert n[5] < n[3] < n[2]
 
 
@@ -76,11 +87,13 @@ def test_converged_frames_stop_counting(jaw, workspace_case):
     assert r.iterations[0] == 1 and r.iterations[1:].min() > 1
 
 
-DIETMAIER_R = np.array([
-    (-0.040450357031281, -0.932229494397471, 0.359599691867884),
-    (0.983337493748685, 0.026695523074364, 0.179818582009314),
-    (-0.177231887661606, 0.360881585597300, 0.915616371179918),
-])
+DIETMAIER_R = np.array(
+    [
+        (-0.040450357031281, -0.932229494397471, 0.359599691867884),
+        (0.983337493748685, 0.026695523074364, 0.179818582009314),
+        (-0.177231887661606, 0.360881585597300, 0.915616371179918),
+    ]
+)
 DIETMAIER_T = np.array([0.955868038233880, -0.046995628998516, -0.290013283037649])
 DIETMAIER_L = np.array([1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071])
 
@@ -120,8 +133,9 @@ def test_singular_platform_is_reported_singular():
     # All mandible points at one spot: rotation about it leaves every length unchanged.
     text = 'units = "mm"\n' + "".join(
         f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
-        for i, c in enumerate(["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20",
-                               "-30, 30, -20"])
+        for i, c in enumerate(
+            ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
+        )
     )
     g = parse_geometry(text)
     L = leg_lengths(np.zeros((1, 6)), g.skull, g.mandible)
@@ -238,8 +252,16 @@ def test_fk_on_the_generic_platform_with_rest_guess(run, hexapod, tmp_path):
     df.insert(0, "time_s", np.arange(20) * 0.01)
     df.to_csv(tmp_path / "l.csv", index=False)
     out = tmp_path / "fk.parquet"
-    result = run("fk", tmp_path / "l.csv", "-o", out, "--guess", "rest",
-                 "--config", REPO / "configs" / "hexapod_generic.toml")
+    result = run(
+        "fk",
+        tmp_path / "l.csv",
+        "-o",
+        out,
+        "--guess",
+        "rest",
+        "--config",
+        REPO / "configs" / "hexapod_generic.toml",
+    )
     assert result.exit_code == 0, result.stderr
     np.testing.assert_allclose(pd.read_parquet(out).z_mm, X[:, 2] * 1000, atol=1e-6)
 
@@ -249,6 +271,15 @@ def test_guess_nn_with_no_matching_model_is_exit_1(run, hexapod, tmp_path):
     df = pd.DataFrame(L * 1000, columns=length_columns(hexapod.muscles))
     df.insert(0, "time_s", [0.0])
     df.to_csv(tmp_path / "l.csv", index=False)
-    line = one_line_error(run("fk", tmp_path / "l.csv", "-o", tmp_path / "fk.parquet",
-                              "--config", REPO / "configs" / "hexapod_generic.toml"), 1)
+    line = one_line_error(
+        run(
+            "fk",
+            tmp_path / "l.csv",
+            "-o",
+            tmp_path / "fk.parquet",
+            "--config",
+            REPO / "configs" / "hexapod_generic.toml",
+        ),
+        1,
+    )
     assert "trained for geometry" in line

@@ -9,15 +9,21 @@ from .conftest import REPO, one_line_error
 
 def test_default_jaw_has_six_muscles_in_actuator_order(jaw):
     assert jaw.muscles == (
-        "pterygoid_l", "pterygoid_r", "temporalis_l", "temporalis_r", "masseter_l", "masseter_r",
+        "pterygoid_l",
+        "pterygoid_r",
+        "temporalis_l",
+        "temporalis_r",
+        "masseter_l",
+        "masseter_r",
     )
     assert jaw.skull.shape == jaw.mandible.shape == (6, 3)
 
 
 def test_closed_lengths_match_the_landmark_table(jaw):
     # Issue 2's table: 32.4, 90.4, 49.2 mm; the right side mirrors the left.
-    np.testing.assert_allclose(jaw.rest_lengths() * 1000, [32.4, 32.4, 90.4, 90.4, 49.2, 49.2],
-                               atol=0.05)
+    np.testing.assert_allclose(
+        jaw.rest_lengths() * 1000, [32.4, 32.4, 90.4, 90.4, 49.2, 49.2], atol=0.05
+    )
 
 
 def test_right_side_mirrors_left_in_y(jaw):
@@ -66,8 +72,9 @@ def _muscles(n, **override):
     ],
 )
 def test_bad_configs_are_refused_with_the_reason(text, message):
-    with pytest.raises(GeometryError, match=message.replace("[", r"\[").replace("]", r"\]")
-                       .replace("+", r"\+")):
+    with pytest.raises(
+        GeometryError, match=message.replace("[", r"\[").replace("]", r"\]").replace("+", r"\+")
+    ):
         parse_geometry(text, origin="bad.toml")
 
 
@@ -81,7 +88,9 @@ def test_bad_config_on_the_command_line_is_one_line_exit_1(run, tmp_path):
 
 
 def test_missing_config_file_is_bad_data(run, tmp_path):
-    line = one_line_error(run("ik", "-o", tmp_path / "x.parquet", "--config", tmp_path / "no.toml"), 1)
+    line = one_line_error(
+        run("ik", "-o", tmp_path / "x.parquet", "--config", tmp_path / "no.toml"), 1
+    )
     assert "no.toml" in line
 
 

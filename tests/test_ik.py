@@ -86,8 +86,9 @@ def test_generic_platform_runs_through_the_same_stage(hexapod, tmp_path):
     out = tmp_path / "l.parquet"
     ik(write_pose_csv(tmp_path / "p.csv", t, X), out, config="configs/hexapod_generic.toml")
     got = pd.read_parquet(out)[length_columns(hexapod.muscles)].to_numpy()
-    np.testing.assert_allclose(got, leg_lengths(X, hexapod.skull, hexapod.mandible) * 1000,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        got, leg_lengths(X, hexapod.skull, hexapod.mandible) * 1000, atol=1e-6
+    )
 
 
 def test_ik_with_no_argument_uses_the_bundled_pose_table(run, tmp_path):
@@ -102,14 +103,17 @@ def test_ik_with_no_argument_uses_the_bundled_pose_table(run, tmp_path):
     "content, message",
     [
         ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg\n0,0,0,0,0,0\n", "missing column 'alpha_deg'"),
-        ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0,0,0,0,0,0,0\n0.004,0,,0,0,0,0\n",
-         "NaN"),
-        ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0,0,0,0,abc,0,0\n",
-         "not a number"),
+        (
+            "time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0,0,0,0,0,0,0\n0.004,0,,0,0,0,0\n",
+            "NaN",
+        ),
+        ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0,0,0,0,abc,0,0\n", "not a number"),
         ("", "cannot read table"),
         ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n", "no rows"),
-        ("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0.1,0,0,0,0,0,0\n0.0,0,0,0,0,0,0\n",
-         "not strictly increasing"),
+        (
+            "time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg\n0.1,0,0,0,0,0,0\n0.0,0,0,0,0,0,0\n",
+            "not strictly increasing",
+        ),
     ],
 )
 def test_bad_pose_tables_exit_1_with_one_line_and_no_output(run, tmp_path, content, message):
@@ -124,15 +128,20 @@ def test_bad_pose_tables_exit_1_with_one_line_and_no_output(run, tmp_path, conte
 
 def test_nan_in_a_row_marked_invalid_is_accepted(jaw, tmp_path):
     p = tmp_path / "p.csv"
-    p.write_text("time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg,valid\n"
-                 "0,0,0,0,0,0,0,true\n0.004,,,,,,,false\n")
+    p.write_text(
+        "time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg,valid\n"
+        "0,0,0,0,0,0,0,true\n0.004,,,,,,,false\n"
+    )
     ik(p, tmp_path / "l.parquet", rates=False)
 
 
 def test_irregular_time_is_refused_for_rates_but_fine_without(tmp_path):
     p = tmp_path / "p.csv"
     rows = ["time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg"]
-    rows += [f"{t},0,0,0,0,{t},0" for t in (0, 0.004, 0.01, 0.02) + tuple(0.02 + 0.004 * k for k in range(1, 20))]
+    rows += [
+        f"{t},0,0,0,0,{t},0"
+        for t in (0, 0.004, 0.01, 0.02) + tuple(0.02 + 0.004 * k for k in range(1, 20))
+    ]
     p.write_text("\n".join(rows) + "\n")
     with pytest.raises(BadDataError, match="not uniformly spaced"):
         ik(p, tmp_path / "l.parquet")
@@ -140,5 +149,7 @@ def test_irregular_time_is_refused_for_rates_but_fine_without(tmp_path):
 
 
 def test_unwritable_output_folder_is_one_line(run, tmp_path):
-    line = one_line_error(run("ik", DATA / "pose_small.csv", "-o", tmp_path / "nope" / "l.parquet"), 1)
+    line = one_line_error(
+        run("ik", DATA / "pose_small.csv", "-o", tmp_path / "nope" / "l.parquet"), 1
+    )
     assert "does not exist" in line

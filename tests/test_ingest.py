@@ -45,8 +45,9 @@ def test_pose_recovered_within_0_3_mm_and_deg_with_the_head_moving(jaw, tmp_path
 
 
 def test_pure_rigid_motion_without_noise_is_recovered_exactly(jaw, tmp_path):
-    markers, truth, mset = synth_track("opening", jaw, seed=3, noise_mm=0, jitter_mm=0,
-                                       dropouts=False)
+    markers, truth, mset = synth_track(
+        "opening", jaw, seed=3, noise_mm=0, jitter_mm=0, dropouts=False
+    )
     path, ms = _write(tmp_path, markers, mset)
     markers.to_csv(path, index=False, float_format="%.12f")
     result = track_to_poses(path, markers=ms, filter=False)
@@ -140,14 +141,21 @@ def test_trc_and_csv_give_the_same_pose(jaw, tmp_path):
     markers, truth, mset = synth_track("opening", jaw, seed=4, duration_s=2.0)
     path, ms = _write(tmp_path, markers, mset)
     names = [c[:-2] for c in markers.columns if c.endswith("_x")]
-    lines = ["PathFileType\t4\t(X/Y/Z)\ttrack.trc",
-             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
-             "OrigDataStartFrame\tOrigNumFrames",
-             f"250\t250\t{len(markers)}\t{len(names)}\tmm\t250\t1\t{len(markers)}",
-             "Frame#\tTime\t" + "\t\t\t".join(names),
-             "\t\t" + "\t".join(f"{a}{i + 1}" for i in range(len(names)) for a in "XYZ"), ""]
+    lines = [
+        "PathFileType\t4\t(X/Y/Z)\ttrack.trc",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
+        "OrigDataStartFrame\tOrigNumFrames",
+        f"250\t250\t{len(markers)}\t{len(names)}\tmm\t250\t1\t{len(markers)}",
+        "Frame#\tTime\t" + "\t\t\t".join(names),
+        "\t\t" + "\t".join(f"{a}{i + 1}" for i in range(len(names)) for a in "XYZ"),
+        "",
+    ]
     for k, row in markers.iterrows():
-        cells = ["" if np.isnan(v) else f"{v:.6f}" for n in names for v in row[[f"{n}_x", f"{n}_y", f"{n}_z"]]]
+        cells = [
+            "" if np.isnan(v) else f"{v:.6f}"
+            for n in names
+            for v in row[[f"{n}_x", f"{n}_y", f"{n}_z"]]
+        ]
         lines.append(f"{k + 1}\t{row.time_s:.6f}\t" + "\t".join(cells))
     trc = tmp_path / "track.trc"
     trc.write_text("\n".join(lines) + "\n")
@@ -200,7 +208,10 @@ BAD_TRACKS = {
     "missing a marker column": ("time_s,A_x,A_y\n0,1,2\n", "lacks one of its"),
     "marker of the set absent": (None, "is not in the track"),
     "non-numeric cell": ("time_s,{cols}\n0,{vals}\n0.004,{bad}\n", "not a number"),
-    "time going backwards": ("time_s,{cols}\n0.004,{vals}\n0.0,{vals}\n", "not strictly increasing"),
+    "time going backwards": (
+        "time_s,{cols}\n0.004,{vals}\n0.0,{vals}\n",
+        "not strictly increasing",
+    ),
     "empty file": ("", "cannot read"),
 }
 

@@ -30,8 +30,10 @@ def test_ik_matches_an_independent_computation(which, request):
     g = request.getfixturevalue(which)
     X = random_poses(300, seed=5, centre=g.rest_pose)
     np.testing.assert_allclose(
-        leg_lengths(X, g.skull, g.mandible) * 1000, independent_lengths(X, g.skull, g.mandible),
-        rtol=0, atol=1e-9,
+        leg_lengths(X, g.skull, g.mandible) * 1000,
+        independent_lengths(X, g.skull, g.mandible),
+        rtol=0,
+        atol=1e-9,
     )
 
 
@@ -66,7 +68,7 @@ def test_twist_jacobian_matches_finite_motion_along_the_twist(jaw):
         v, w = rng.standard_normal(3) * 0.01, rng.standard_normal(3)
         R = Rotation.from_euler("ZYX", pose[3:]).as_matrix()
 
-        def lengths(sign):
+        def lengths(sign, pose=pose, R=R, v=v, w=w):
             Rm = expm(skew(sign * h * w)) @ R  # omega in {S}: R(t) = exp([w]x t) R
             s = pose[:3] + sign * h * v + jaw.mandible @ Rm.T - jaw.skull
             return np.linalg.norm(s, axis=1)

@@ -35,10 +35,22 @@ def test_forward_pass_reproduces_scikit_learn_predict():
 
     rng = np.random.default_rng(0)
     z, y = rng.standard_normal((80, 6)), rng.standard_normal((80, 6))
-    reg = MLPRegressor(hidden_layer_sizes=(15, 20), activation="logistic", solver="lbfgs",
-                       max_iter=50, random_state=0).fit(z, y)
-    net = MLP(list(reg.coefs_), list(reg.intercepts_), np.zeros(6), np.ones(6), np.zeros(6),
-              np.ones(6), {})
+    reg = MLPRegressor(
+        hidden_layer_sizes=(15, 20),
+        activation="logistic",
+        solver="lbfgs",
+        max_iter=50,
+        random_state=0,
+    ).fit(z, y)
+    net = MLP(
+        list(reg.coefs_),
+        list(reg.intercepts_),
+        np.zeros(6),
+        np.ones(6),
+        np.zeros(6),
+        np.ones(6),
+        {},
+    )
     test = rng.standard_normal((500, 6))
     np.testing.assert_allclose(net.forward(test), reg.predict(test), rtol=0, atol=1e-12)
 
@@ -50,11 +62,16 @@ def test_network_jacobian_matches_finite_differences():
     z, y = rng.standard_normal((7, 6)), rng.standard_normal((7, 6))
     _, J = residuals_and_jacobian(theta, z, y, hidden)
     h = 1e-6
-    fd = np.column_stack([
-        (residuals_and_jacobian(theta + h * e, z, y, hidden)[0]
-         - residuals_and_jacobian(theta - h * e, z, y, hidden)[0]) / (2 * h)
-        for e in np.eye(theta.size)
-    ])
+    fd = np.column_stack(
+        [
+            (
+                residuals_and_jacobian(theta + h * e, z, y, hidden)[0]
+                - residuals_and_jacobian(theta - h * e, z, y, hidden)[0]
+            )
+            / (2 * h)
+            for e in np.eye(theta.size)
+        ]
+    )
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-8)
 
 
@@ -188,11 +205,25 @@ def test_fk_refuses_wrong_truncated_and_tampered_models_with_exit_1(run, tmp_pat
     tampered = tmp_path / "x.npz"
     _rewrite(default_model_path(), tampered, lambda a: a.__setitem__("b0", a["b0"] + 1e-9))
     wrong = tmp_path / "w.npz"
-    result = run("train", "-o", wrong, "--samples", "40", "--hidden", "3", "--algorithm",
-                 "lbfgs", "--config", REPO / "configs" / "hexapod_generic.toml")
+    result = run(
+        "train",
+        "-o",
+        wrong,
+        "--samples",
+        "40",
+        "--hidden",
+        "3",
+        "--algorithm",
+        "lbfgs",
+        "--config",
+        REPO / "configs" / "hexapod_generic.toml",
+    )
     assert result.exit_code == 0
-    for model, words in ((trunc, "not a readable"), (tampered, "checksum"),
-                         (wrong, "trained for geometry")):
+    for model, words in (
+        (trunc, "not a readable"),
+        (tampered, "checksum"),
+        (wrong, "trained for geometry"),
+    ):
         line = one_line_error(run("fk", "-o", tmp_path / "fk.parquet", "--model", model), 1)
         assert words in line
     assert not (tmp_path / "fk.parquet").exists()
@@ -210,13 +241,22 @@ def test_workspace_samples_stay_in_the_configured_ranges(jaw):
 def test_length_limits_drop_samples_and_say_how_many(tmp_path):
     from masticate_cli.geometry import default_config_text, parse_geometry
 
-    text = default_config_text().replace(
-        'mandible = [-78.84, 48.60, 35.80]', 'mandible = [-78.84, 48.60, 35.80]\nlength_mm = [28.0, 33.0]'
-    ).replace(
-        'mandible = [-78.84, -48.60, 35.80]', 'mandible = [-78.84, -48.60, 35.80]\nlength_mm = [28.0, 33.0]'
+    text = (
+        default_config_text()
+        .replace(
+            "mandible = [-78.84, 48.60, 35.80]",
+            "mandible = [-78.84, 48.60, 35.80]\nlength_mm = [28.0, 33.0]",
+        )
+        .replace(
+            "mandible = [-78.84, -48.60, 35.80]",
+            "mandible = [-78.84, -48.60, 35.80]\nlength_mm = [28.0, 33.0]",
+        )
     )
-    text = re.sub(r'(name = "(temporalis|masseter)_[lr]"\n.*\nmandible = \[.*\])',
-                  r'\1\nlength_mm = [1.0, 500.0]', text)
+    text = re.sub(
+        r'(name = "(temporalis|masseter)_[lr]"\n.*\nmandible = \[.*\])',
+        r"\1\nlength_mm = [1.0, 500.0]",
+        text,
+    )
     g = parse_geometry(text)
     X, L, dropped = training_samples(g, 200, seed=0)
     assert dropped["length_limits"] > 0

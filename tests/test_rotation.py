@@ -19,12 +19,16 @@ def test_matrix_matches_intrinsic_zyx_of_scipy():
 
 def test_known_rotations():
     # gamma = 90 deg about z takes x to y.
-    np.testing.assert_allclose(euler_to_matrix([np.pi / 2, 0, 0]) @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(
+        euler_to_matrix([np.pi / 2, 0, 0]) @ [1, 0, 0], [0, 1, 0], atol=1e-15
+    )
     # beta > 0 opens the jaw: the anterior axis tips down (x -> -z component).
     x = euler_to_matrix([0, np.deg2rad(30), 0]) @ [1, 0, 0]
     assert x[2] < 0 and x[0] > 0
     # alpha about x takes y to z.
-    np.testing.assert_allclose(euler_to_matrix([0, 0, np.pi / 2]) @ [0, 1, 0], [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(
+        euler_to_matrix([0, 0, np.pi / 2]) @ [0, 1, 0], [0, 0, 1], atol=1e-15
+    )
 
 
 def test_angles_round_trip_away_from_gimbal_lock():

@@ -1,0 +1,110 @@
+"""mastic bench: every method at every level, and means that recompute from the frames."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2
+from masticate_cli.tables import read_metadata
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    from typer.testing import CliRunner
+
+    from masticate_cli.cli import app
+
+    out = tmp_path_factory.mktemp("bench")
+    result = CliRunner().invoke(app, ["bench", "--quick", "-o", str(out)])
+    assert result.exit_code == 0, result.stderr
+    return out, result
+
+
+def test_quick_bench_has_every_method_at_every_level(quick):
+    out, _ = quick
+    df = pd.read_parquet(out / "bench.parquet")
+    for track in ("chewing", "opening"):
+        got = set(zip(df[df.track == track].method, df[df.track == track].tol, strict=True))
+        assert got == {(m.name, tol) for m in METHODS for tol in TOLERANCES}
+    for col in (
+        "track",
+        "method",
+        "order",
+        "guess",
+        "tol",
+        "frames",
+        "iterations_mean",
+        "iterations_max",
+        "not_converged",
+        "max_error_mm",
+        "max_error_deg",
+        "time_per_frame_us",
+        "total_time_s",
+    ):
+        assert col in df.columns
+    assert pd.read_csv(out / "bench.csv").shape == df.shape
+
+
+def test_iteration_means_recompute_from_the_per_frame_results(quick):
+    out, _ = quick
+    summary = pd.read_parquet(out / "bench.parquet")
+    frames = pd.read_parquet(out / "bench_frames.parquet")
+    again = frames.groupby(["track", "method", "tol"]).agg(
+        mean=("iterations", "mean"),
+        max=("iterations", "max"),
+        n=("iterations", "size"),
+        bad=("converged", lambda c: int((~c).sum())),
+        err=("error_mm", "max"),
+    )
+    s = summary.set_index(["track", "method", "tol"]).loc[again.index]
+    np.testing.assert_allclose(s.iterations_mean, again["mean"], rtol=0, atol=1e-12)
+    assert (s.iterations_max == again["max"]).all() and (s.frames == again["n"]).all()
+    assert (s.not_converged == again["bad"]).all()
+    np.testing.assert_allclose(s.max_error_mm, again["err"])
+
+
+def test_hybrid_methods_recover_the_truth(quick):
+    out, _ = quick
+    df = pd.read_parquet(out / "bench.parquet")
+    tight = df[(df.tol <= 1e-10) & df.method.isin(["NR", "SOH", "TOH", "O5"])]
+    assert (tight.max_error_mm < 1e-6).all() and (tight.max_error_deg < 1e-6).all()
+
+
+def test_tables_in_the_papers_layout_keep_the_papers_figures_apart(quick):
+    out, result = quick
+    summary = pd.read_parquet(out / "bench.parquet")
+    t1 = table1(summary, "chewing")
+    assert list(t1.stop) == list(TOLERANCES)
+    np.testing.assert_allclose(t1["paper TOH N"], [PAPER_TABLE1[t]["TOH"][0] for t in TOLERANCES])
+    s = summary[(summary.track == "chewing")].set_index(["tol", "method"])
+    np.testing.assert_allclose(
+        t1["TOH N"], [s.loc[(t, "TOH"), "iterations_mean"] for t in TOLERANCES]
+    )
+    t2 = table2(summary, "chewing")
+    row = t2[(t2.method == "TOH") & (t2.stop == 1e-10)].iloc[0]
+    n_nr, n = s.loc[(1e-10, "NR"), "iterations_mean"], s.loc[(1e-10, "TOH"), "iterations_mean"]
+    assert row["N: N_NR/N-1 %"] == pytest.approx(100 * (n_nr / n - 1))
+    assert row["N: 1-N/N_NR %"] == pytest.approx(100 * (1 - n / n_nr))
+    assert "Table 1" in result.stdout and "paper TOH N" in result.stdout
+
+
+def test_metadata_records_machine_and_settings(quick):
+    out, _ = quick
+    meta = read_metadata(out / "bench.parquet")
+    assert meta["bench"]["quick"] is True and meta["machine"]["cpus"] >= 1
+    assert "numpy" in meta["machine"] and meta["model"]["hidden"] == [15, 20]
+    assert (out / "bench.md").read_text().startswith("# mastic bench")
+
+
+def test_bench_on_a_users_lengths_table(run, tmp_path, jaw):
+    from masticate_cli.kinematics import leg_lengths
+    from masticate_cli.workspace import sample_poses
+
+    L = leg_lengths(sample_poses(jaw, 40, np.random.default_rng(0)), jaw.skull, jaw.mandible)
+    df = pd.DataFrame(L * 1000, columns=[f"{m}_mm" for m in jaw.muscles])
+    df.insert(0, "time_s", np.arange(40) / 250)
+    df.to_parquet(tmp_path / "mine.parquet")
+    result = run("bench", "--quick", "--track", tmp_path / "mine.parquet", "-o", tmp_path / "b")
+    assert result.exit_code == 0, result.stderr
+    got = pd.read_parquet(tmp_path / "b" / "bench.parquet")
+    assert set(got.track) == {"mine"} and got.max_error_mm.isna().all()  # no truth given

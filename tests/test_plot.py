@@ -1,0 +1,49 @@
+"""Figures render to real PNG files; without matplotlib the tool says how to get it."""
+
+import builtins
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from masticate_cli.pipeline import data_path  # noqa: E402
+
+from .conftest import one_line_error  # noqa: E402
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(path):
+    data = path.read_bytes()
+    return data[:8] == PNG and len(data) > 10_000
+
+
+def test_every_figure_renders(run, tmp_path):
+    truth = data_path("sample_tracks/chewing_truth.csv")
+    assert run("ik", truth, "-o", tmp_path / "l.parquet").exit_code == 0
+    assert run("fk", tmp_path / "l.parquet", "-o", tmp_path / "fk.parquet").exit_code == 0
+    for args, name in (
+        (("trajectory", truth), "t.png"),
+        (("lengths", tmp_path / "l.parquet"), "l.png"),
+        (("fk", tmp_path / "fk.parquet", "--truth", truth), "f.png"),
+        (("convergence",), "c.png"),
+    ):
+        result = run("plot", *args, "-o", tmp_path / name)
+        assert result.exit_code == 0, result.stderr
+        assert _is_png(tmp_path / name)
+
+
+def test_without_matplotlib_the_command_says_how_to_install(run, tmp_path, monkeypatch):
+    real = builtins.__import__
+
+    def no_mpl(name, *a, **k):
+        if name.startswith("matplotlib"):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_mpl)
+    line = one_line_error(run("plot", "convergence", "-o", tmp_path / "c.png"), 1)
+    assert "pip install" in line and "[plot]" in line
+    assert not (tmp_path / "c.png").exists()
+    # and the rest of the tool still works
+    assert run("ik", "-o", tmp_path / "l.parquet").exit_code == 0
