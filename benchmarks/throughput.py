@@ -67,9 +67,17 @@ def main():
     for k, v in per_frame.items():
         print(f"{k:<58}{v * 1e6:>10.3f}{1 / v:>12.0f}{v / ik:>8.1f}")
     out = Path(__file__).with_name("throughput.json")
-    out.write_text(json.dumps({"frames": n, "scipy_frames": m, "us_per_frame":
-                               {k: v * 1e6 for k, v in per_frame.items()},
-                               "machine": machine_info()}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "frames": n,
+                "scipy_frames": m,
+                "us_per_frame": {k: v * 1e6 for k, v in per_frame.items()},
+                "machine": machine_info(),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

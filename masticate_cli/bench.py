@@ -125,7 +125,16 @@ def _best_time(fn, repeats):
 
 
 def run_method(
-    method: Method, lengths, truth, geometry: Geometry, net, tol, *, repeats=3, max_iter=50
+    method: Method,
+    lengths,
+    truth,
+    geometry: Geometry,
+    net,
+    tol,
+    *,
+    repeats=3,
+    max_iter=50,
+    stop="step",
 ):
     """One method at one stop level on one track: summary row and per-frame table."""
     a, b = geometry.skull, geometry.mandible
@@ -138,12 +147,20 @@ def run_method(
         solve = partial(scipy_root_solve, lengths, a, b, start, tol=tol)
         reps = 1  # seconds per run already; one run is enough to rank it
     elif method.guess == "previous":
-        kw = dict(order=method.order, tol=tol, max_iter=max_iter)
+        kw = dict(order=method.order, tol=tol, max_iter=max_iter, stop=stop)
         solve = partial(solve_fk_sequential, lengths, a, b, geometry.rest_pose, **kw)
-        reps = max(1, repeats // 2)
+        reps = max(1, repeats // 4)  # a Python loop over frames: slow to repeat
     else:
         solve = partial(
-            solve_fk, lengths, a, b, start, order=method.order, tol=tol, max_iter=max_iter
+            solve_fk,
+            lengths,
+            a,
+            b,
+            start,
+            order=method.order,
+            tol=tol,
+            max_iter=max_iter,
+            stop=stop,
         )
         reps = repeats
     solve_time, result = _best_time(solve, reps)
@@ -198,9 +215,10 @@ def run_bench(
     tolerances=TOLERANCES,
     methods=METHODS,
     repeats=3,
+    stop="step",
     progress: Callable[[str], None] | None = None,
 ):
-    """All methods x levels x tracks.
+    """All methods x levels x tracks (scipy-root keeps its own xtol rule).
 
     Parameters
     ----------
@@ -218,7 +236,7 @@ def run_bench(
                 if progress:
                     progress(f"{name}: {method.name} tol {tol:g}")
                 row, frames = run_method(
-                    method, lengths, truth, geometry, net, tol, repeats=repeats
+                    method, lengths, truth, geometry, net, tol, repeats=repeats, stop=stop
                 )
                 rows.append({"track": name, **row})
                 frames.insert(0, "track", name)

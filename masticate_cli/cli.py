@@ -405,7 +405,10 @@ def bench_cmd(
         ),
     ] = None,
     quick: Annotated[bool, typer.Option(help="Every 10th frame, one repeat: seconds.")] = False,
-    repeats: Annotated[int, typer.Option(help="Timing: best of this many runs.")] = 5,
+    repeats: Annotated[int, typer.Option(help="Timing: best of this many runs.")] = 20,
+    stop: Annotated[
+        str, typer.Option(help="Stop rule for our solvers: step (Eq. 16), scaled, residual.")
+    ] = "step",
     model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
     config: Config = None,
 ):
@@ -423,6 +426,7 @@ def bench_cmd(
         tracks=track,
         quick=quick,
         repeats=repeats,
+        stop=stop,
         model=model,
         config=config,
         progress=progress,

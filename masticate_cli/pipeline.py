@@ -427,7 +427,8 @@ def bench(
     *,
     tracks=None,
     quick: bool = False,
-    repeats: int = 5,
+    repeats: int = 20,
+    stop: str = "step",
     model: str | Path | None = None,
     config: str | Path | None = None,
     progress=None,
@@ -444,13 +445,18 @@ def bench(
     inputs = bench_inputs(tracks, geometry, quick=quick)
     if quick:
         repeats = 1
-    summary, frames = B.run_bench(inputs, geometry, net, repeats=repeats, progress=progress)
+    if stop not in STOP_RULES:
+        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
+    summary, frames = B.run_bench(
+        inputs, geometry, net, repeats=repeats, stop=stop, progress=progress
+    )
     machine = B.machine_info()
     settings = {
         "quick": quick,
         "repeats": repeats,
         "tolerances": list(B.TOLERANCES),
-        "stop": "step (Eq. 16)",
+        "stop": stop,
+        "stop_rule": STOP_RULES[stop],
         "max_iter": 50,
         "frames_stride": 10 if quick else 1,
         "tracks": {k: len(v[0]) for k, v in inputs.items()},
@@ -482,7 +488,7 @@ def bench(
         f"Machine: {machine.get('cpu', machine['processor'])}, {machine['cpus']} cores, "
         f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
         f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
-        "; stop rule Eq. 16; times for the whole trajectory.",
+        f"; stop rule {stop!r} ({STOP_RULES[stop]}); times for the whole trajectory.",
         "",
     ]
     report_md = "\n".join(header + parts)
@@ -493,6 +499,7 @@ def bench(
         meta = provenance(
             "mastic bench",
             {
+                "stop": stop,
                 "output_dir": out,
                 "tracks": tracks,
                 "quick": quick,
