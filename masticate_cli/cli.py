@@ -121,11 +121,15 @@ def ik_cmd(
             help="Also write lengthening speed (mm/s) and acceleration (mm/s^2).",
         ),
     ] = True,
+    summary: Annotated[
+        Path | None,
+        typer.Option("--summary", help="Also write the muscle summary table (CSV) here."),
+    ] = None,
 ):
     """Inverse kinematics: pose -> six muscle lengths (mm), speeds and accelerations."""
     from .pipeline import ik
 
-    report = ik(input, output, config=config, rates=rates, markers=markers)
+    report = ik(input, output, config=config, rates=rates, markers=markers, summary_path=summary)
     s = report.summary
     typer.echo(
         f"mastic ik: {s['frames']} frames from {s['input']} "

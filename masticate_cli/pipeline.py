@@ -70,9 +70,14 @@ def ik(
     config: str | Path | None = None,
     rates: bool = True,
     markers: str | Path | None = None,
+    summary_path: str | Path | None = None,
     command: str = "mastic ik",
 ) -> Report:
-    """Pose table (or marker track) -> lengths table (CONTRACT.md)."""
+    """Pose table (or marker track) -> lengths table (CONTRACT.md).
+
+    The muscle summary (range, peak speed, ranked) goes into the report and, with
+    ``summary_path``, into a CSV table.
+    """
     geometry = load_geometry(config)
     input_path = Path(input_path) if input_path is not None else default_pose_path()
     poses = load_poses(input_path, markers=markers)
@@ -85,18 +90,21 @@ def ik(
         ik=result.settings,
         source_metadata=poses.meta or None,
     )
-    write_parquet(df, output_path, meta)
-    invalid = int((~poses.mask).sum())
     from .harmonics import muscle_summary
+    from .tables import write_text
 
+    muscles = muscle_summary(result, geometry)
+    outputs = [write_parquet(df, output_path, meta)]
+    if summary_path is not None:
+        outputs.append(write_text(pd.DataFrame(muscles).to_csv(index=False), summary_path))
     summary = {
         "input": str(input_path),
         "frames": len(df),
-        "invalid_frames": invalid,
+        "invalid_frames": int((~poses.mask).sum()),
         "rate_hz": result.settings.get("rate_hz"),
-        "muscles": muscle_summary(result, geometry),
+        "muscles": muscles,
     }
-    return Report([Path(output_path)], summary)
+    return Report(outputs, summary)
 
 
 @dataclass
@@ -621,7 +629,13 @@ def run(
         pose_path = out / "pose.parquet"
     else:
         pose_path = input_path
-    reports["ik"] = ik(pose_path, out / "lengths.parquet", config=config, command="mastic run")
+    reports["ik"] = ik(
+        pose_path,
+        out / "lengths.parquet",
+        config=config,
+        summary_path=out / "muscle_summary.csv",
+        command="mastic run",
+    )
     reports["fk"] = fk(
         out / "lengths.parquet",
         out / "fk.parquet",
@@ -635,11 +649,7 @@ def run(
     reports["harmonics"] = harmonics(
         out / "lengths.parquet", out / "harmonics.parquet", config=config, command="mastic run"
     )
-    muscles = pd.DataFrame(reports["ik"].summary["muscles"])
-    from .tables import write_text
-
-    write_text(muscles.to_csv(index=False), out / "muscle_summary.csv")
-    outputs = [p for r in reports.values() for p in r.outputs] + [out / "muscle_summary.csv"]
+    outputs = [p for r in reports.values() for p in r.outputs]
     warnings = [w for r in reports.values() for w in r.warnings]
     if figures:
         try:

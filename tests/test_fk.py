@@ -283,3 +283,26 @@ def test_guess_nn_with_no_matching_model_is_exit_1(run, hexapod, tmp_path):
         1,
     )
     assert "trained for geometry" in line
+
+
+def test_singular_platform_via_the_command_is_a_status_and_exit_0(run, tmp_path):
+    cfg = tmp_path / "singular.toml"
+    cfg.write_text(
+        'units = "mm"\n[rest]\npose = [1.0, 0.0, 0.0, 5.7, 0.0, 0.0]\n'
+        + "".join(
+            f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
+            for i, c in enumerate(
+                ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
+            )
+        )
+    )
+    g = load_geometry(cfg)
+    L = leg_lengths(np.zeros((2, 6)), g.skull, g.mandible)
+    src = tmp_path / "l.csv"
+    df = pd.DataFrame(L * 1000, columns=length_columns(g.muscles))
+    df.insert(0, "time_s", [0.0, 0.01])
+    df.to_csv(src, index=False)
+    result = run("fk", src, "-o", tmp_path / "fk.parquet", "--guess", "rest", "--config", cfg)
+    assert result.exit_code == 0
+    assert "warning" in result.stderr and "singular" in result.stderr
+    assert (pd.read_parquet(tmp_path / "fk.parquet").status == "singular").all()

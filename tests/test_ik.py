@@ -153,3 +153,15 @@ def test_unwritable_output_folder_is_one_line(run, tmp_path):
         run("ik", DATA / "pose_small.csv", "-o", tmp_path / "nope" / "l.parquet"), 1
     )
     assert "does not exist" in line
+
+
+def test_muscle_summary_is_written_as_a_table(run, jaw, tmp_path):
+    out, table = tmp_path / "l.parquet", tmp_path / "summary.csv"
+    result = run("ik", "-o", out, "--summary", table)
+    assert result.exit_code == 0, result.stderr
+    df = pd.read_csv(table)
+    assert set(df.muscle) == set(jaw.muscles) and list(df["rank"]) == list(range(1, 7))
+    lengths = pd.read_parquet(out)
+    top = df.iloc[0]
+    assert top.range_mm == pytest.approx(np.ptp(lengths[f"{top.muscle}_mm"]))
+    assert top.muscle in result.stdout
