@@ -639,8 +639,10 @@ def run_cmd(
     typer.echo(f"ik:     {s['ik']['frames']} frames")
     typer.echo(format_muscle_summary(s["ik"]["muscles"]))
     f = s["fk"]
+    invalid = f["statuses"].get("invalid_input", 0)
     typer.echo(
-        f"fk:     converged {f['converged']}/{f['frames']}, iterations mean "
+        f"fk:     converged {f['converged']} of {f['frames'] - invalid} valid frames "
+        f"({invalid} invalid), iterations mean "
         f"{f['iterations_mean']:.3f} max {f['iterations_max']}, worst residual "
         f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms"
     )
