@@ -9,13 +9,9 @@ import pandas as pd
 
 from .columns import MM_PER_M, TIME, VALID, accel_columns, length_columns, speed_columns
 from .differentiate import derivatives, savgol_settings
-from .errors import BadDataError
 from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
-from .tables import PoseTable
-
-# Relative spread of the sample intervals still counted as uniform sampling.
-UNIFORM_RTOL = 1e-3
+from .tables import PoseTable, sampling_rate
 
 
 @dataclass
@@ -42,20 +38,6 @@ class IKResult:
         if self.valid is not None:
             cols[VALID] = self.valid
         return pd.DataFrame(cols)
-
-
-def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
-    """The rate of a uniformly sampled time column, Hz; refuses irregular sampling."""
-    if time_s.size < 2:
-        raise BadDataError(f"{source}: need at least 2 frames to find the sampling rate")
-    dt = np.diff(time_s)
-    step = float(np.median(dt))
-    if step <= 0 or np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
-        raise BadDataError(
-            f"{source}: time_s is not uniformly spaced (intervals {dt.min():.6g} to "
-            f"{dt.max():.6g} s); rates need uniform sampling (or use --no-rates)"
-        )
-    return 1.0 / step
 
 
 def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = True) -> IKResult:

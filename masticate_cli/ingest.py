@@ -28,13 +28,12 @@ from scipy.signal import butter, sosfiltfilt
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .rotation import matrix_to_euler
-from .tables import PoseTable, read_table
+from .tables import UNIFORM_RTOL, PoseTable, read_table, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
 DEFAULT_MAX_GAP_S = 0.1
 MIN_CLUSTER = 3
-UNIFORM_RTOL = 1e-3
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
 
@@ -76,25 +75,6 @@ def looks_like_marker_track(path: Path) -> bool:
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
 
 
-def _rate_from_time(time_s: np.ndarray, source: str) -> float:
-    if time_s.size < 2:
-        raise BadDataError(f"{source}: need at least 2 frames")
-    if not np.all(np.isfinite(time_s)):
-        raise BadDataError(f"{source}: the time column has empty or NaN cells")
-    dt = np.diff(time_s)
-    if np.any(dt <= 0):
-        raise BadDataError(
-            f"{source}: time is not strictly increasing at row {int(np.argmax(dt <= 0)) + 1}"
-        )
-    step = float(np.median(dt))
-    if np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
-        raise BadDataError(
-            f"{source}: frames are not uniformly spaced (intervals {dt.min():.6g} to "
-            f"{dt.max():.6g} s); resample first"
-        )
-    return 1.0 / step
-
-
 def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
     out = np.empty((len(df), len(columns)))
     for k, c in enumerate(columns):
@@ -127,7 +107,7 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
     xyz = _numeric(df, [markers[n][a] for n in names for a in AXES], source)
     if TIME in df.columns:
         time_s = _numeric(df, [TIME], source)[:, 0]
-        rate = _rate_from_time(time_s, source)
+        rate = sampling_rate(time_s, source=source)
         if fps is not None and abs(rate - fps) > UNIFORM_RTOL * fps:
             raise UsageError(f"--fps {fps:g} disagrees with {source}'s time column ({rate:g} Hz)")
     elif FRAME in df.columns:
@@ -135,7 +115,7 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
             raise UsageError(f"{source} has a 'frame' column but no 'time_s': give --fps")
         frames = _numeric(df, [FRAME], source)[:, 0]
         time_s = (frames - frames[0]) / fps
-        rate = _rate_from_time(time_s, source)
+        rate = sampling_rate(time_s, source=source)
     else:
         raise BadDataError(f"{source}: missing column 'time_s' (or 'frame' with --fps)")
     return MarkerTrack(time_s, names, xyz.reshape(len(df), len(names), 3) / MM_PER_M, rate, source)
@@ -177,7 +157,7 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
     if np.isnan(time_s).all():
         rate_hdr = fps or float(header.get("DataRate", "nan"))
         time_s = (data[:, 0] - data[0, 0]) / rate_hdr
-    rate = _rate_from_time(time_s, source)
+    rate = sampling_rate(time_s, source=source)
     scale = 1.0 if units == "m" else 1.0 / MM_PER_M
     return MarkerTrack(
         time_s, names, data[:, 2:].reshape(len(data), len(names), 3) * scale, rate, source

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si, pose_to_si
+from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si
 from .errors import BadDataError, UsageError
 from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
@@ -265,10 +265,6 @@ def sample_lengths(geometry: Geometry) -> LengthsTable:
     poses = read_pose_table(default_pose_path())
     result = inverse_kinematics(poses, geometry, rates=False)
     return LengthsTable(poses.time_s, result.lengths, poses.valid, {})
-
-
-def pose_array(df: pd.DataFrame) -> np.ndarray:
-    return pose_to_si(df[list(POSE_COLUMNS)].to_numpy(dtype=float))
 
 
 def train(

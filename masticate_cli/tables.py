@@ -135,6 +135,29 @@ def read_pose_table(path: str | Path) -> PoseTable:
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
 
 
+# Relative spread of the sample intervals still counted as uniform sampling.
+UNIFORM_RTOL = 1e-3
+
+
+def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
+    """The rate (Hz) of a finite, strictly increasing, uniformly spaced time column."""
+    if time_s.size < 2:
+        raise BadDataError(f"{source}: need at least 2 frames to find the sampling rate")
+    if not np.all(np.isfinite(time_s)):
+        raise BadDataError(f"{source}: the time column has empty or NaN cells")
+    dt = np.diff(time_s)
+    if np.any(dt <= 0):
+        row = int(np.argmax(dt <= 0)) + 1
+        raise BadDataError(f"{source}: time is not strictly increasing at row {row}")
+    step = float(np.median(dt))
+    if np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
+        raise BadDataError(
+            f"{source}: time_s is not uniformly spaced (intervals {dt.min():.6g} to "
+            f"{dt.max():.6g} s); resample first, or for IK use --no-rates"
+        )
+    return 1.0 / step
+
+
 def check_finite(values: np.ndarray, columns, valid, *, source: str) -> None:
     """Refuse NaN/inf in rows that are not marked invalid (CONTRACT.md: missing values)."""
     rows_ok = np.ones(values.shape[0], bool) if valid is None else valid
