@@ -35,6 +35,9 @@ class OneLineErrors(TyperGroup):
                 standalone_mode=False,
                 **extra,
             )
+        except getattr(click_exc, "NoArgsIsHelpError", ()) as exc:
+            print(exc.format_message())  # a bare `mastic` or `mastic plot`: the help
+            sys.exit(0)
         except click_exc.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx is not None else "mastic"
             _fail(f"{cmd}: {exc.format_message()}", 2)
@@ -48,6 +51,8 @@ class OneLineErrors(TyperGroup):
             _fail(f"mastic: error: {exc.filename or ''}: {exc.strerror or exc}", 1)
         except KeyboardInterrupt:
             _fail("mastic: interrupted", 130)
+        except Exception as exc:  # a bug, not the input: still one line (MASTIC_DEBUG=1: trace)
+            _fail(f"mastic: internal error: {type(exc).__name__}: {exc} (please report it)", 1)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 

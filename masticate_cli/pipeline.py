@@ -554,7 +554,10 @@ def harmonics(
     # Frames outside [start_s, end_s] (e.g. a rest window before chewing) are left out.
     lengths[table.time_s < (start_s if start_s is not None else -np.inf)] = np.nan
     lengths[table.time_s > (end_s if end_s is not None else np.inf)] = np.nan
-    fit = fit_harmonics(table.time_s, lengths, harmonics=harmonics_k, f0_hz=f0_hz)
+    try:
+        fit = fit_harmonics(table.time_s, lengths, harmonics=harmonics_k, f0_hz=f0_hz)
+    except BadDataError as exc:
+        raise BadDataError(f"{input_path}: {exc}") from None
     df = pd.DataFrame(harmonics_rows(fit, geometry.muscles))
     settings = {
         "harmonics": harmonics_k,

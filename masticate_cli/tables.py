@@ -191,6 +191,8 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
 def atomic_path(path: str | Path):
     """A temporary path beside ``path``, to be renamed onto it when complete."""
     path = Path(path)
+    if path.is_dir():
+        raise BadDataError(f"{path}: is a folder; give a file name for the output")
     if path.parent and not path.parent.exists():
         raise BadDataError(f"{path}: folder {path.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")

@@ -59,3 +59,9 @@ def test_console_script_runs_without_stdin():
     )
     assert proc.returncode == 1
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_bare_command_shows_the_help(run):
+    result = run()
+    assert result.exit_code == 0
+    assert "Commands" in result.stdout and "ingest" in result.stdout

@@ -165,3 +165,9 @@ def test_muscle_summary_is_written_as_a_table(run, jaw, tmp_path):
     top = df.iloc[0]
     assert top.range_mm == pytest.approx(np.ptp(lengths[f"{top.muscle}_mm"]))
     assert top.muscle in result.stdout
+
+
+def test_output_that_is_a_folder_is_refused_cleanly(run, tmp_path):
+    line = one_line_error(run("ik", "-o", tmp_path), 1)
+    assert "is a folder" in line
+    assert list(tmp_path.iterdir()) == []
