@@ -201,7 +201,7 @@ def solve_fk(
             code[idx[done]] = CODE["converged"]
             bad |= done
 
-        Jinv, c = _inverse(np.where(bad[:, None, None], np.eye(6), J))
+        Jinv, c = _inverse(np.where(bad[:, None, None], np.eye(6), J) if bad.any() else J)
         cond[idx] = c
         sing = ~bad & (c > COND_MAX)
         code[idx[sing]] = CODE["singular"]

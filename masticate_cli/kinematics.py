@@ -17,6 +17,22 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def _legs(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
+    """Leg vectors by component: s and R b as lists of three (T, 6) arrays.
+
+    The hot path of FK works on this layout: numpy is several times faster on
+    (T, 6) arrays than on a trailing axis of length 3.
+    """
+    R = euler_to_matrix(X[:, 3:])
+    b = mandible.T
+    Rb = [
+        R[:, i, 0, None] * b[0] + R[:, i, 1, None] * b[1] + R[:, i, 2, None] * b[2]
+        for i in range(3)
+    ]
+    s = [X[:, i, None] + Rb[i] - skull[:, i] for i in range(3)]
+    return s, Rb
+
+
 def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
     """Leg vectors s_i = P + R b_i - a_i (Eq. 1, 3).
 
@@ -30,17 +46,19 @@ def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
     s : (T, 6, 3) float, metres -- leg vectors in {S}
     Rb : (T, 6, 3) float, metres -- R b_i, the mandible points relative to the IP
     """
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    R = euler_to_matrix(X[:, 3:])
-    Rb = np.einsum("tij,kj->tki", R, mandible)
-    s = X[:, None, :3] + Rb - skull[None]
-    return s, Rb
+    s, Rb = _legs(np.atleast_2d(np.asarray(X, dtype=float)), skull, mandible)
+    return np.stack(s, axis=-1), np.stack(Rb, axis=-1)
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm on the last axis (faster than np.linalg.norm on stacks)."""
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
 def leg_lengths(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
     """Muscle lengths S_i = ||s_i|| (Eq. 4): (T, 6) metres."""
-    s, _ = leg_vectors(X, skull, mandible)
-    return np.linalg.norm(s, axis=-1)
+    s, _ = _legs(np.atleast_2d(np.asarray(X, dtype=float)), skull, mandible)
+    return np.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
 
 
 def _twist_rows(s: np.ndarray, Rb: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -59,15 +77,12 @@ def jacobian_twist(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np
     v is the velocity of the IP (m/s), omega in rad/s.
     """
     s, Rb = leg_vectors(X, skull, mandible)
-    return _twist_rows(s, Rb, np.linalg.norm(s, axis=-1))
+    return _twist_rows(s, Rb, norm(s))
 
 
 def _pose_jacobian(X, s, Rb, lengths):
     u = s / lengths[..., None]
-    J = np.empty(s.shape[:-1] + (6,))
-    J[..., :3] = u
-    J[..., 3:] = cross(Rb, u) @ angle_rate_matrix(X[:, 3:])
-    return J
+    return np.concatenate([u, cross(Rb, u) @ angle_rate_matrix(X[:, 3:])], axis=-1)
 
 
 def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
@@ -81,7 +96,7 @@ def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     s, Rb = leg_vectors(X, skull, mandible)
-    return _pose_jacobian(X, s, Rb, np.linalg.norm(s, axis=-1))
+    return _pose_jacobian(X, s, Rb, norm(s))
 
 
 def residual(X, lengths, skull, mandible) -> np.ndarray:
@@ -90,11 +105,21 @@ def residual(X, lengths, skull, mandible) -> np.ndarray:
 
 
 def residual_and_jacobian(X, lengths, skull, mandible):
-    """F(X) (Eq. 7) and F'(X) (Eq. 8) from the same leg vectors: (T, 6), (T, 6, 6)."""
+    """F(X) (Eq. 7) and F'(X) (Eq. 8) from the same leg vectors: (T, 6), (T, 6, 6).
+
+    The rows of ``jacobian_pose``, computed by component for speed.
+    """
     X = np.atleast_2d(np.asarray(X, dtype=float))
-    s, Rb = leg_vectors(X, skull, mandible)
-    norm = np.linalg.norm(s, axis=-1)
-    return norm - lengths, _pose_jacobian(X, s, Rb, norm)
+    s, Rb = _legs(X, skull, mandible)
+    S = np.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
+    u = [c / S for c in s]
+    w = [Rb[1] * u[2] - Rb[2] * u[1], Rb[2] * u[0] - Rb[0] * u[2], Rb[0] * u[1] - Rb[1] * u[0]]
+    E = angle_rate_matrix(X[:, 3:])
+    cols = u + [
+        w[0] * E[:, 0, j, None] + w[1] * E[:, 1, j, None] + w[2] * E[:, 2, j, None]
+        for j in range(3)
+    ]
+    return S - lengths, np.stack(cols, axis=-1)
 
 
 def length_rates(X, X_dot, X_ddot, skull, mandible):
@@ -118,7 +143,7 @@ def length_rates(X, X_dot, X_ddot, skull, mandible):
     X_dot = np.atleast_2d(np.asarray(X_dot, dtype=float))
     X_ddot = np.atleast_2d(np.asarray(X_ddot, dtype=float))
     s, Rb = leg_vectors(X, skull, mandible)
-    S = np.linalg.norm(s, axis=-1)
+    S = norm(s)
     E = angle_rate_matrix(X[:, 3:])
     omega = np.einsum("tij,tj->ti", E, X_dot[:, 3:])
     omega_dot = np.einsum("tij,tj->ti", E, X_ddot[:, 3:]) + np.einsum(
