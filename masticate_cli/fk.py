@@ -240,6 +240,7 @@ def solve_fk(
                 step[f] = 0.0
 
         moving = code[idx] == _RUNNING
+        res_before = prev_res[idx]
         X_prev[idx] = X[idx]
         prev_res[idx] = res
         X[idx[moving]] += step[moving]
@@ -253,14 +254,13 @@ def solve_fk(
             conv = moving & (snorm < tol)
             code[idx[conv]] = CODE["converged"]
             moving &= ~conv
-        stalled = moving & (snorm <= roundoff) & (snorm >= 0.5 * prev_step[idx])
+        # Stagnation: at round-off, and no longer shrinking (the step, or for the
+        # residual rule the residual too).
+        stalled = moving & (snorm <= roundoff)
         if stop == "residual":
-            stalled = (
-                moving
-                & (res <= res_floor[idx])
-                & (res >= 0.5 * prev_res[idx])
-                & (snorm <= roundoff)
-            )
+            stalled &= (res <= res_floor[idx]) & (res >= 0.5 * res_before)
+        else:
+            stalled &= snorm >= 0.5 * prev_step[idx]
         code[idx[stalled]] = CODE["stagnated"]
         prev_step[idx] = snorm
         runaway_now = moving & ~(np.isfinite(X[idx]).all(1))

@@ -306,3 +306,10 @@ def test_singular_platform_via_the_command_is_a_status_and_exit_0(run, tmp_path)
     assert result.exit_code == 0
     assert "warning" in result.stderr and "singular" in result.stderr
     assert (pd.read_parquet(tmp_path / "fk.parquet").status == "singular").all()
+
+
+def test_residual_rule_below_round_off_stagnates_instead_of_looping(jaw, workspace_case):
+    X, L, guess = workspace_case
+    r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-19, stop="residual")
+    assert (r.status == "stagnated").mean() > 0.9
+    assert r.iterations.max() < 20
