@@ -20,6 +20,7 @@ except ImportError:  # pragma: no cover - older typer on top of click
     from click import exceptions as click_exc
 
 from . import __version__
+from .columns import MM_PER_M
 from .errors import MasticError
 
 
@@ -553,7 +554,7 @@ def plot_lengths(
     series = fit_harmonics(table.time_s, table.lengths) if fit else None
     typer.echo(
         f"mastic plot: "
-        f"{plot.lengths(table.time_s, table.lengths * 1000, g.muscles, output, fit=series)}"
+        f"{plot.lengths(table.time_s, table.lengths * MM_PER_M, g.muscles, output, fit=series)}"
     )
 
 

@@ -28,7 +28,7 @@ from scipy.signal import butter, sosfiltfilt
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .rotation import matrix_to_euler
-from .tables import UNIFORM_RTOL, PoseTable, read_table, sampling_rate
+from .tables import UNIFORM_RTOL, PoseTable, numeric_column, read_table, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
@@ -76,18 +76,7 @@ def looks_like_marker_track(path: Path) -> bool:
 
 
 def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
-    out = np.empty((len(df), len(columns)))
-    for k, c in enumerate(columns):
-        col = df[c]
-        values = pd.to_numeric(col, errors="coerce")
-        bad = values.isna() & col.notna() & (col.astype(str).str.strip().str.lower() != "nan")
-        if bad.any():
-            row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise BadDataError(
-                f"{source}: column {c!r} row {row} is not a number: {col.iloc[row]!r}"
-            )
-        out[:, k] = values.to_numpy(dtype=float)
-    return out
+    return np.column_stack([numeric_column(df, c, source=source) for c in columns])
 
 
 def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:

@@ -27,6 +27,7 @@ from .tables import (
     read_metadata,
     read_pose_table,
     read_table,
+    table_columns,
     valid_column,
     write_parquet,
 )
@@ -384,9 +385,10 @@ def synth(
     if duration_s is not None and not duration_s > 1.0:
         raise UsageError(f"--duration-s must be above 1 s, got {duration_s}")
     out = Path(output_dir)
-    if not out.is_dir():
-        raise BadDataError(f"{out}: output folder does not exist")
+    if out.exists() and not out.is_dir():
+        raise BadDataError(f"{out}: exists and is not a folder")
     geometry = load_geometry(config)
+    out.mkdir(parents=True, exist_ok=True)
     markers, truth, markerset = synth_track(
         kind, geometry, seed=seed, duration_s=duration_s, head=head
     )
@@ -412,7 +414,7 @@ def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
         paths = [data_path(f"sample_tracks/{k}_truth.csv") for k in BENCH_TRACKS]
     for p in map(Path, paths):
         name = p.stem.removesuffix("_truth")
-        df_cols = set(read_table(p).columns) if p.suffix.lower() != ".trc" else set()
+        df_cols = set(table_columns(p)) if p.suffix.lower() != ".trc" else set()
         if any(c.endswith("_mm") for c in df_cols) and not set(POSE_COLUMNS) <= df_cols:
             table = read_lengths_table(p, geometry)
             lengths = table.lengths
@@ -597,7 +599,9 @@ def harmonics(
             write_parquet(synth, path, meta | {"resample_hz": resample_hz, "cycles": cycles})
         )
     return Report(
-        outputs, {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df}, table=df
+        outputs,
+        {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df, "fit": fit},
+        table=df,
     )
 
 
@@ -652,15 +656,17 @@ def run(
     warnings = [w for r in reports.values() for w in r.warnings]
     if figures:
         try:
-            outputs += run_figures(out, pose_path, config=config)
+            outputs += run_figures(
+                out, pose_path, fit=reports["harmonics"].summary["fit"], config=config
+            )
         except BadDataError as exc:  # matplotlib missing: tables are still complete
             warnings.append(str(exc))
     return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
 
 
-def run_figures(out: Path, pose_path: Path, *, config=None) -> list[Path]:
+def run_figures(out: Path, pose_path: Path, *, fit, config=None) -> list[Path]:
+    """The figures of ``run``, from the tables it wrote and its harmonic fit."""
     from . import plot
-    from .harmonics import fit_harmonics
 
     geometry = load_geometry(config)
     poses = read_pose_table(pose_path)
@@ -669,7 +675,6 @@ def run_figures(out: Path, pose_path: Path, *, config=None) -> list[Path]:
     L = lengths.lengths.copy()
     if lengths.valid is not None:
         L[~lengths.valid] = np.nan
-    fit = fit_harmonics(lengths.time_s, L)
     return [
         plot.trajectory(poses.time_s, pose_from_si(poses.pose), out / "trajectory.png"),
         plot.lengths(lengths.time_s, L * MM_PER_M, geometry.muscles, out / "lengths.png", fit=fit),

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .columns import MM_PER_M
 from .errors import BadDataError
 
 
@@ -78,7 +79,7 @@ def lengths(time_s, lengths_mm, muscles, path, *, fit=None) -> Path:
     fig, axes = plt.subplots(
         len(pairs), 1, figsize=(10, 2.6 * len(pairs)), sharex=True, squeeze=False
     )
-    model = fit.evaluate(time_s) * 1000 if fit is not None else None
+    model = fit.evaluate(time_s) * MM_PER_M if fit is not None else None
     for ax, (name, idx) in zip(axes[:, 0], pairs.items(), strict=True):
         for k in idx:
             (line,) = ax.plot(time_s, lengths_mm[:, k], lw=1.2, label=muscles[k])

@@ -56,6 +56,26 @@ def read_table(path: str | Path) -> pd.DataFrame:
     return df
 
 
+def table_columns(path: str | Path) -> list[str]:
+    """Column names of a Parquet or CSV table without reading its rows."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadDataError(f"{path}: no such file")
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            return list(pq.read_schema(path).names)
+        return [str(c) for c in pd.read_csv(path, nrows=0).columns]
+    except (
+        pa.ArrowException,
+        pd.errors.ParserError,
+        pd.errors.EmptyDataError,
+        OSError,
+        UnicodeDecodeError,
+        ValueError,
+    ) as exc:
+        raise BadDataError(f"{path}: cannot read table ({exc})") from None
+
+
 def read_metadata(path: str | Path) -> dict:
     """The ``mastic`` metadata of a Parquet file we wrote ({} if none)."""
     meta = pq.read_schema(path).metadata or {}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import MM_PER_M, POSE_COLUMNS
+from .columns import MM_PER_M, POSE_COLUMNS, pose_to_si
 from .errors import GeometryError
 from .geometry import Geometry
 from .kinematics import jacobian_pose, leg_lengths
@@ -96,7 +96,7 @@ def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.nda
         return rng.uniform(lo, hi, size=n) * scale
 
     if spec["kind"] == "condylar":
-        deg, mm = np.pi / 180, 1 / MM_PER_M
+        deg, mm = np.deg2rad(1.0), 1 / MM_PER_M
         forward = u("condyle_forward_mm", mm)
         down = -np.tan(np.deg2rad(spec["eminence_slope_deg"])) * forward
         shift = np.column_stack(
@@ -109,10 +109,7 @@ def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.nda
             shift,
             geometry.condyles.mean(axis=0),
         )
-    scales = [1 / MM_PER_M] * 3 + [np.pi / 180] * 3
-    return geometry.rest_pose + np.column_stack(
-        [u(c, s) for c, s in zip(POSE_COLUMNS, scales, strict=True)]
-    )
+    return geometry.rest_pose + pose_to_si(np.column_stack([u(c, 1.0) for c in POSE_COLUMNS]))
 
 
 def training_samples(geometry: Geometry, n: int, *, seed: int = 0):

@@ -246,3 +246,13 @@ def test_cluster_of_fewer_than_three_markers_is_refused(run, tmp_path):
 def test_cutoff_above_nyquist_is_usage_error(run, tmp_path):
     line = one_line_error(run("ingest", "-o", tmp_path / "p.parquet", "--cutoff-hz", 200), 2)
     assert "cutoff" in line
+
+
+def test_synth_command_writes_a_track_its_truth_and_marker_set_into_a_new_folder(run, tmp_path):
+    out = tmp_path / "new" / "tracks"
+    result = run("synth", "opening", "-o", out, "--seed", 2, "--duration-s", 2)
+    assert result.exit_code == 0, result.stderr
+    markers = pd.read_csv(out / "opening.csv")
+    truth = pd.read_csv(out / "opening_truth.csv")
+    assert len(markers) == len(truth) == 500
+    assert "skull" in (out / "opening_markers.toml").read_text()
