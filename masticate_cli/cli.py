@@ -101,7 +101,6 @@ Config = Annotated[
     Path | None,
     typer.Option("--config", "-c", help="Geometry config (TOML, mm). Default: the built-in jaw."),
 ]
-Output = Annotated[Path, typer.Option("--output", "-o", help="Output file (Parquet).")]
 
 
 @app.command("ik")
@@ -113,9 +112,9 @@ def ik_cmd(
             "Default: the bundled chewing pose table."
         ),
     ] = None,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Lengths table (Parquet).")] = Path(
-        "lengths.parquet"
-    ),
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Lengths table: .parquet or .csv, by extension.")
+    ] = Path("lengths.parquet"),
     config: Config = None,
     markers: Annotated[
         Path | None, typer.Option("--markers", help="Marker set (TOML) when INPUT is a track.")
@@ -166,9 +165,9 @@ def fk_cmd(
             "Default: lengths of the bundled chewing track."
         ),
     ] = None,
-    output: Annotated[Path, typer.Option("--output", "-o", help="FK table (Parquet).")] = Path(
-        "fk.parquet"
-    ),
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="FK table: .parquet or .csv, by extension.")
+    ] = Path("fk.parquet"),
     order: Annotated[
         int,
         typer.Option(
@@ -307,9 +306,9 @@ def ingest_cmd(
             "OpenSim TRC. Default: the bundled chewing track."
         ),
     ] = None,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Pose table (Parquet).")] = Path(
-        "pose.parquet"
-    ),
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Pose table: .parquet or .csv, by extension.")
+    ] = Path("pose.parquet"),
     markers: Annotated[
         Path | None,
         typer.Option("--markers", help="Marker set (TOML). Default: the sample tracks' set."),
@@ -455,7 +454,8 @@ def harmonics_cmd(
         typer.Argument(help="Lengths table. Default: lengths of the bundled chewing track."),
     ] = None,
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="Harmonics table (Parquet).")
+        Path,
+        typer.Option("--output", "-o", help="Harmonics table (.parquet or .csv)."),
     ] = Path("harmonics.parquet"),
     harmonics: Annotated[int, typer.Option("--harmonics", "-k", help="Number of harmonics K.")] = 4,
     f0_hz: Annotated[

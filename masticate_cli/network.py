@@ -33,7 +33,7 @@ from . import __version__
 from .columns import MM_PER_M
 from .errors import BadDataError, ModelMismatchError, UsageError
 from .geometry import Geometry
-from .tables import atomic_path, commit_file
+from .tables import atomic_write
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"
@@ -303,14 +303,8 @@ def save_model(net: MLP, path: str | Path) -> Path:
         path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
     arrays = _arrays(net)
     meta = dict(net.meta, weights_sha256=_digest(arrays))
-    tmp = atomic_path(path)
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-        commit_file(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
     return path
 
 

@@ -21,7 +21,9 @@ from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
 from .tables import (
+    TABLE_FORMATS,
     PoseTable,
+    check_outputs,
     numeric_column,
     provenance,
     read_metadata,
@@ -30,6 +32,7 @@ from .tables import (
     table_columns,
     valid_column,
     write_parquet,
+    write_table,
 )
 
 GUESSES = ("nn", "rest", "previous")
@@ -79,8 +82,13 @@ def ik(
     The muscle summary (range, peak speed, ranked) goes into the report and, with
     ``summary_path``, into a CSV table.
     """
-    geometry = load_geometry(config)
     input_path = Path(input_path) if input_path is not None else default_pose_path()
+    check_outputs(
+        {"-o": output_path, "--summary": summary_path},
+        inputs=[input_path, markers, config],
+        formats={"-o": TABLE_FORMATS, "--summary": (".csv",)},
+    )
+    geometry = load_geometry(config)
     poses = load_poses(input_path, markers=markers)
     result = inverse_kinematics(poses, geometry, rates=rates)
     df = result.to_frame(geometry.muscles)
@@ -95,7 +103,7 @@ def ik(
     from .tables import write_text
 
     muscles = muscle_summary(result, geometry)
-    outputs = [write_parquet(df, output_path, meta)]
+    outputs = [write_table(df, output_path, meta)]
     if summary_path is not None:
         outputs.append(write_text(pd.DataFrame(muscles).to_csv(index=False), summary_path))
     summary = {
@@ -133,6 +141,20 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
     return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)
 
 
+def check_fk_options(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
+    """The FK options' ranges, checked before any file is read or written."""
+    if order not in ORDERS:
+        raise UsageError(f"--order must be in 2..8, got {order}")
+    if not (tol > 0 and np.isfinite(tol)):
+        raise UsageError(f"--tol must be a positive number, got {tol}")
+    if stop not in STOP_RULES:
+        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
+    if guess not in GUESSES:
+        raise UsageError(f"--guess must be one of {', '.join(GUESSES)}, got {guess!r}")
+    if max_iter < 1:
+        raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+
+
 def fk(
     input_path: str | Path | None,
     output_path: str | Path,
@@ -148,16 +170,10 @@ def fk(
     command: str = "mastic fk",
 ) -> Report:
     """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics."""
-    if order not in ORDERS:
-        raise UsageError(f"--order must be in 2..8, got {order}")
-    if not (tol > 0 and np.isfinite(tol)):
-        raise UsageError(f"--tol must be a positive number, got {tol}")
-    if stop not in STOP_RULES:
-        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
-    if guess not in GUESSES:
-        raise UsageError(f"--guess must be one of {', '.join(GUESSES)}, got {guess!r}")
-    if max_iter < 1:
-        raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+    check_fk_options(order=order, tol=tol, stop=stop, guess=guess, max_iter=max_iter)
+    check_outputs(
+        {"-o": output_path}, inputs=[input_path, model, config], formats={"-o": TABLE_FORMATS}
+    )
     geometry = load_geometry(config)
     warnings: list[str] = []
     if input_path is None:
@@ -219,7 +235,7 @@ def fk(
         solver=result.settings | {"guess": guess},
         model=model_info,
     )
-    write_parquet(df, output_path, meta)
+    write_table(df, output_path, meta)
     statuses = dict(zip(*np.unique(result.status, return_counts=True), strict=True))
     solved = result.status != "invalid_input"
     not_conv = int((~result.converged & solved).sum())
@@ -337,6 +353,7 @@ def ingest(
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
+    check_outputs({"-o": output_path}, inputs=[input_path, markers], formats={"-o": TABLE_FORMATS})
     result = track_to_poses(
         input_path,
         markers=markers,
@@ -360,7 +377,7 @@ def ingest(
         },
         ingest=result.settings,
     )
-    write_parquet(result.table, output_path, meta)
+    write_table(result.table, output_path, meta)
     return Report(
         [Path(output_path)],
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
@@ -544,6 +561,17 @@ def harmonics(
     """Lengths table -> harmonics table (CONTRACT.md); optionally the synthesised series."""
     from .harmonics import fit_harmonics, harmonics_rows
 
+    if resample_hz is not None and not (resample_hz > 0 and np.isfinite(resample_hz)):
+        raise UsageError(f"--resample-hz must be a positive number, got {resample_hz}")
+    if cycles < 1:
+        raise UsageError(f"--cycles must be at least 1, got {cycles}")
+    if resample_hz is not None and resampled_path is None:
+        resampled_path = Path(output_path).with_name(Path(output_path).stem + "_series.parquet")
+    check_outputs(
+        {"-o": output_path, "--series": resampled_path if resample_hz is not None else None},
+        inputs=[input_path, config],
+        formats={"-o": TABLE_FORMATS, "--series": TABLE_FORMATS},
+    )
     geometry = load_geometry(config)
     if input_path is None:
         input_path = default_pose_path()
@@ -582,21 +610,16 @@ def harmonics(
         geometry=geometry,
         harmonics=settings,
     )
-    outputs = [write_parquet(df, output_path, meta)]
+    outputs = [write_table(df, output_path, meta)]
     if resample_hz is not None:
-        if not resample_hz > 0 or cycles < 1:
-            raise UsageError("--resample-hz must be positive and --cycles at least 1")
         t = np.arange(int(np.ceil(cycles / fit.f0_hz * resample_hz))) / resample_hz
         synth = pd.DataFrame({TIME: t})
         for name, col in zip(length_columns(geometry.muscles), fit.evaluate(t).T, strict=True):
             synth[name] = col * MM_PER_M
-        path = (
-            Path(resampled_path)
-            if resampled_path
-            else Path(output_path).with_name(Path(output_path).stem + "_series.parquet")
-        )
         outputs.append(
-            write_parquet(synth, path, meta | {"resample_hz": resample_hz, "cycles": cycles})
+            write_table(
+                synth, resampled_path, meta | {"resample_hz": resample_hz, "cycles": cycles}
+            )
         )
     return Report(
         outputs,
@@ -617,11 +640,16 @@ def run(
     figures: bool = True,
 ) -> Report:
     """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries."""
-    out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_fk_options(order=order, tol=tol, stop="step", guess="nn", max_iter=50)
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
+    out = Path(output_dir)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: exists and is not a folder")
+    if not input_path.is_file():
+        raise BadDataError(f"{input_path}: no such file")
+    out.mkdir(parents=True, exist_ok=True)
     from .ingest import looks_like_marker_track
 
     reports = {}

@@ -28,17 +28,14 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    from .tables import atomic_path, commit_file
+    from .tables import atomic_write
 
-    tmp = atomic_path(path)
     try:
-        fig.savefig(
-            tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png"
-        )
-        commit_file(tmp, path)
+        with atomic_write(path) as tmp:
+            fig.savefig(
+                tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png"
+            )
     finally:
-        if tmp.exists():
-            tmp.unlink()
         fig.clf()
     return Path(path)
 

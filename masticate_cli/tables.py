@@ -12,8 +12,10 @@ import datetime as _dt
 import json
 import os
 import platform
+import stat
 import sys
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +26,7 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
-from .errors import BadDataError
+from .errors import BadDataError, UsageError
 
 
 def read_table(path: str | Path) -> pd.DataFrame:
@@ -36,7 +38,7 @@ def read_table(path: str | Path) -> pd.DataFrame:
         if path.suffix.lower() in (".parquet", ".pq"):
             df = pq.read_table(path).to_pandas()
         elif path.suffix.lower() in (".csv", ".txt"):
-            df = pd.read_csv(path)
+            df = pd.read_csv(path, skiprows=_comment_lines(path))
         else:
             raise BadDataError(f"{path}: unknown table type {path.suffix!r} (use .parquet or .csv)")
     except BadDataError:
@@ -64,7 +66,7 @@ def table_columns(path: str | Path) -> list[str]:
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
             return list(pq.read_schema(path).names)
-        return [str(c) for c in pd.read_csv(path, nrows=0).columns]
+        return [str(c) for c in pd.read_csv(path, nrows=0, skiprows=_comment_lines(path)).columns]
     except (
         pa.ArrowException,
         pd.errors.ParserError,
@@ -76,11 +78,38 @@ def table_columns(path: str | Path) -> list[str]:
         raise BadDataError(f"{path}: cannot read table ({exc})") from None
 
 
+CSV_META_PREFIX = "# mastic: "
+
+
+def _comment_lines(path: Path) -> int:
+    """How many leading '#' lines a CSV has (our provenance line, or a user's notes)."""
+    n = 0
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            n += 1
+    return n
+
+
 def read_metadata(path: str | Path) -> dict:
-    """The ``mastic`` metadata of a Parquet file we wrote ({} if none)."""
-    meta = pq.read_schema(path).metadata or {}
-    raw = meta.get(b"mastic")
-    return json.loads(raw) if raw else {}
+    """The ``mastic`` metadata of a Parquet or CSV file we wrote ({} if none)."""
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            first = fh.readline()
+        raw = first[len(CSV_META_PREFIX) :] if first.startswith(CSV_META_PREFIX) else ""
+    else:
+        raw = (pq.read_schema(path).metadata or {}).get(b"mastic")
+    if not raw:
+        return {}
+    try:
+        meta = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise BadDataError(f"{path}: its 'mastic' metadata is not valid JSON") from None
+    if not isinstance(meta, dict):
+        raise BadDataError(f"{path}: its 'mastic' metadata is not a JSON object")
+    return meta
 
 
 def numeric_column(df: pd.DataFrame, column: str, *, source: str) -> np.ndarray:
@@ -208,24 +237,98 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
     return meta
 
 
-def atomic_path(path: str | Path):
-    """A temporary path beside ``path``, to be renamed onto it when complete."""
+TABLE_FORMATS = (".parquet", ".csv")
+
+
+def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
+    """The format of an output, from its extension; any other extension is a UsageError."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in accepted:
+        raise UsageError(
+            f"{option} {path}: unknown output extension {suffix or '(none)'!r}; "
+            f"use {', '.join(accepted)}"
+        )
+    return suffix
+
+
+def check_writable(path: str | Path, *, option: str = "-o") -> None:
+    """Refuse an output that could not be replaced safely, before anything is written.
+
+    An existing target must be a regular file: renaming over a device, fifo or
+    socket (``-o /dev/null`` as root) would destroy it. The folder must exist.
+    """
     path = Path(path)
-    if path.is_dir():
-        raise BadDataError(f"{path}: is a folder; give a file name for the output")
-    if path.parent and not path.parent.exists():
-        raise BadDataError(f"{path}: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot use as output ({exc.strerror})") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise BadDataError(f"{option} {path}: is a folder; give a file name for the output")
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise UsageError(
+            f"{option} {path}: exists and is not a regular file (device, fifo or socket); "
+            "refusing to write over it"
+        )
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise BadDataError(f"{option} {path}: folder {parent} does not exist")
+
+
+def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> None:
+    """Validate every output path of a command before any input is read.
+
+    Parameters
+    ----------
+    outputs : dict option -> path (None: not requested), e.g. {"-o": p, "--summary": s}
+    inputs : paths the command reads; an output may not be one of them
+    formats : dict option -> accepted extensions, for the outputs whose format
+        follows the extension
+
+    Paths are compared resolved, so symlinks and ``./`` spellings count.
+    """
+    ins = {Path(p).resolve(): str(p) for p in inputs if p is not None}
+    seen: dict[Path, str] = {}
+    for option, path in outputs.items():
+        if path is None:
+            continue
+        check_writable(path, option=option)
+        if formats and option in formats:
+            output_format(path, formats[option], option=option)
+        resolved = Path(path).resolve()
+        if resolved in ins:
+            raise UsageError(
+                f"{option} {path} is the input {ins[resolved]}; refusing to overwrite an input"
+            )
+        if resolved in seen:
+            raise UsageError(f"{option} {path} is the same file as {seen[resolved]}")
+        seen[resolved] = f"{option} {path}"
+
+
+@contextmanager
+def atomic_write(path: str | Path, *, option: str = "-o"):
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    On any failure (and on SIGINT/SIGTERM, which the CLI turns into exceptions)
+    the temporary file is removed, so no half-written output is ever left.
+    """
+    path = Path(path)
+    check_writable(path, option=option)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
-    return Path(tmp)
-
-
-def commit_file(tmp: Path, path: str | Path) -> None:
-    # mkstemp makes the file private; give it the permissions a plain open() would.
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
-    os.replace(tmp, path)
+    tmp = Path(name)
+    try:
+        yield tmp
+        # mkstemp makes the file private; give it the permissions a plain open() would.
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        check_writable(path, option=option)  # again: the target may have changed meanwhile
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
@@ -238,24 +341,32 @@ def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
     schema_meta = dict(table.schema.metadata or {})
     schema_meta[b"mastic"] = json.dumps(meta, default=_json_default).encode()
     table = table.cast(pa.schema(fields, metadata=schema_meta))
-    tmp = atomic_path(path)
-    try:
+    with atomic_write(path) as tmp:
         pq.write_table(table, tmp)
-        commit_file(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
+def write_csv(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
+    """Write ``df`` as CSV with the contract columns, atomically.
+
+    The provenance goes on one leading comment line (``# mastic: {json}``); our
+    readers skip it, and pandas does with ``pd.read_csv(path, comment="#")``.
+    Floats are written at full precision, so values round-trip exactly.
+    """
+    head = "" if meta is None else CSV_META_PREFIX + json.dumps(meta, default=_json_default)
+    body = df.to_csv(index=False)
+    return write_text(f"{head}\n{body}" if head else body, path)
+
+
+def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
+    """Write a table in the format its extension names (``TABLE_FORMATS``)."""
+    writers = {".parquet": write_parquet, ".csv": write_csv}
+    return writers[output_format(path)](df, path, meta)
+
+
 def write_text(text: str, path: str | Path) -> Path:
-    tmp = atomic_path(path)
-    try:
+    with atomic_write(path) as tmp:
         tmp.write_text(text)
-        commit_file(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return Path(path)
 
 
