@@ -7,7 +7,9 @@ is one line on stderr, never a traceback.
 from __future__ import annotations
 
 import os
+import signal
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -22,6 +24,33 @@ except ImportError:  # pragma: no cover - older typer on top of click
 from . import __version__
 from .columns import MM_PER_M
 from .errors import MasticError
+
+
+class Signalled(BaseException):
+    """SIGINT or SIGTERM, raised in the main thread so ``finally`` blocks clean up.
+
+    A BaseException that click does not intercept (it turns KeyboardInterrupt
+    into Abort after printing an empty line).
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextmanager
+def signals_as_exceptions():
+    """While the command runs, SIGINT and SIGTERM raise ``Signalled``; restored after."""
+
+    def handler(signum, _frame):
+        raise Signalled(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 class OneLineErrors(TyperGroup):
@@ -42,8 +71,10 @@ class OneLineErrors(TyperGroup):
         except click_exc.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx is not None else "mastic"
             _fail(f"{cmd}: {exc.format_message()}", 2)
+        except Signalled as exc:
+            _fail_on_signal(exc.signum)
         except typer.Abort:
-            _fail("mastic: aborted", 130)
+            _fail("mastic: interrupted", 130)
         except click_exc.ClickException as exc:
             _fail(f"mastic: {exc.format_message()}", exc.exit_code)
         except MasticError as exc:
@@ -55,6 +86,12 @@ class OneLineErrors(TyperGroup):
         except Exception as exc:  # a bug, not the input: still one line (MASTIC_DEBUG=1: trace)
             _fail(f"mastic: internal error: {type(exc).__name__}: {exc} (please report it)", 1)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _fail_on_signal(signum: int):
+    if signum == signal.SIGTERM:
+        _fail("mastic: terminated", 128 + signal.SIGTERM)
+    _fail("mastic: interrupted", 128 + signal.SIGINT)
 
 
 def _fail(message: str, code: int):
@@ -378,7 +415,13 @@ def synth_cmd(
         Path, typer.Option("--output-dir", "-o", help="Folder to write to.")
     ] = Path("."),
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    duration_s: Annotated[float | None, typer.Option("--duration-s", help="Length, s.")] = None,
+    duration_s: Annotated[
+        float | None,
+        typer.Option(
+            "--duration-s",
+            help="Length, s, above 1 and up to 3600. Default: 4 s chewing, 5.5 s opening.",
+        ),
+    ] = None,
     config: Config = None,
     head: Annotated[
         bool,
@@ -522,6 +565,13 @@ app.add_typer(plot_app, name="plot")
 Figure = Annotated[Path, typer.Option("--output", "-o", help="Figure file (.png, .pdf, .svg).")]
 
 
+def _check_figure(output: Path, inputs) -> None:
+    from .plot import FIGURE_FORMATS
+    from .tables import check_outputs
+
+    check_outputs({"-o": output}, inputs=inputs, formats={"-o": FIGURE_FORMATS})
+
+
 @plot_app.command("trajectory")
 def plot_trajectory(
     pose: Annotated[Path, typer.Argument(help="Pose table (.parquet/.csv, mm/deg).")],
@@ -532,6 +582,7 @@ def plot_trajectory(
     from .columns import pose_from_si
     from .tables import read_pose_table
 
+    _check_figure(output, [pose])
     poses = read_pose_table(pose)
     typer.echo(f"mastic plot: {plot.trajectory(poses.time_s, pose_from_si(poses.pose), output)}")
 
@@ -549,6 +600,7 @@ def plot_lengths(
     from .harmonics import fit_harmonics
     from .pipeline import read_lengths_table
 
+    _check_figure(output, [lengths, config])
     g = load_geometry(config)
     table = read_lengths_table(lengths, g)
     series = fit_harmonics(table.time_s, table.lengths) if fit else None
@@ -570,6 +622,7 @@ def plot_fk(
     from .errors import BadDataError
     from .tables import read_pose_table, read_table
 
+    _check_figure(output, [fk, truth])
     fkdf, poses = read_table(fk), read_pose_table(truth)
     if len(fkdf) != len(poses.time_s):
         raise BadDataError(f"{fk} has {len(fkdf)} frames but {truth} has {len(poses.time_s)}")
@@ -598,6 +651,7 @@ def plot_convergence(
 
     if guess not in ("rest", "nn"):
         raise typer.BadParameter("must be rest or nn", param_hint="--guess")
+    _check_figure(output, [config])
     errors = convergence_errors(frame=frame, guess=guess, config=config)
     typer.echo(f"mastic plot: {plot.convergence(errors, output)}")
 
@@ -660,4 +714,8 @@ def run_cmd(
 
 
 def main():
-    app()
+    with signals_as_exceptions():
+        try:
+            app()
+        except Signalled as exc:  # while typer builds the command, before OneLineErrors
+            _fail_on_signal(exc.signum)

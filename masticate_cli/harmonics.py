@@ -19,6 +19,17 @@ from .errors import BadDataError, UsageError
 
 DEFAULT_HARMONICS = 4
 F0_BAND_HZ = (0.3, 5.0)
+# Fisher's g test: a periodogram peak counts as periodic below this false-alarm probability.
+PERIODIC_ALPHA = 1e-3
+MIN_PERIODS = 2.0
+# A column whose spread is within this many ulps of its mean is constant (no R^2, no f0).
+CONSTANT_ULPS = 1e3
+
+
+def _varying(Y: np.ndarray) -> np.ndarray:
+    """(M,) bool: the columns of Y (T, M) that vary by more than round-off."""
+    scale = np.maximum(np.abs(Y).max(0, initial=0), np.finfo(float).tiny)
+    return np.ptp(Y, axis=0) > CONSTANT_ULPS * np.finfo(float).eps * scale
 
 
 @dataclass
@@ -58,14 +69,42 @@ def _lstsq(t, Y, f0, K):
     return coef, Y - A @ coef
 
 
+def periodic_in_band(Z: np.ndarray, dt: float) -> bool:
+    """Whether any column has a periodogram peak in F0_BAND_HZ above white noise.
+
+    Fisher's g test on the unpadded periodogram (DC and Nyquist left out):
+    g = max I_k / sum I_k, false-alarm probability about m (1 - g)^(m - 1).
+    A constant column has no periodogram at all.
+    """
+    n = Z.shape[0]
+    freqs = np.fft.rfftfreq(n, dt)[1 : (n - 1) // 2 + 1]
+    power = np.abs(np.fft.rfft(Z, axis=0)[1 : (n - 1) // 2 + 1]) ** 2
+    band = (freqs >= F0_BAND_HZ[0]) & (freqs <= F0_BAND_HZ[1])
+    total = power.sum(0)
+    m = power.shape[0]
+    if not band.any() or m < 2:
+        return False
+    live = total > 0
+    g = power[band][:, live].max(0, initial=0) / total[live] if live.any() else np.zeros(0)
+    p = m * (1 - g) ** (m - 1)
+    return bool(np.any(p < PERIODIC_ALPHA))
+
+
 def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
     """Shared fundamental (Hz) of the columns of Y.
 
     The peak of the summed, variance-normalised periodogram in F0_BAND_HZ, then
     refined by maximising the variance the K-harmonic series explains.
     """
-    Z = (Y - Y.mean(0)) / np.where(Y.std(0) > 0, Y.std(0), 1.0)
+    varying = _varying(Y)
+    Z = np.where(varying, (Y - Y.mean(0)) / np.where(varying, Y.std(0), 1.0), 0.0)
     dt = float(np.median(np.diff(t)))
+    if not periodic_in_band(Z, dt):
+        raise BadDataError(
+            f"no periodic component: no periodogram peak in {F0_BAND_HZ[0]:g}-"
+            f"{F0_BAND_HZ[1]:g} Hz stands above noise (Fisher's g test, p < {PERIODIC_ALPHA:g}); "
+            "give --f0-hz to fit anyway"
+        )
     n = 8 * len(t)
     freqs = np.fft.rfftfreq(n, dt)
     power = (np.abs(np.fft.rfft(Z, n=n, axis=0)) ** 2).sum(1)
@@ -107,15 +146,29 @@ def fit_harmonics(
     if len(t) < 2 * harmonics + 2:
         raise BadDataError(f"need more than {2 * harmonics + 1} valid frames, got {len(t)}")
     estimated = f0_hz is None
+    nyquist = 0.5 / float(np.median(np.diff(t)))
+    if not estimated and not (f0_hz > 0 and np.isfinite(f0_hz)):
+        raise UsageError(f"--f0-hz must be a positive number, got {f0_hz}")
+    if not estimated and harmonics * f0_hz >= nyquist:
+        raise UsageError(
+            f"--f0-hz {f0_hz:g} with {harmonics} harmonics reaches {harmonics * f0_hz:g} Hz, "
+            f"at or above the Nyquist frequency {nyquist:g} Hz of the data"
+        )
     if estimated:
         f0_hz = estimate_f0(t, Y, harmonics)
-    elif not f0_hz > 0:
-        raise UsageError(f"--f0-hz must be positive, got {f0_hz}")
+    span = float(t[-1] - t[0])
+    if span * f0_hz < MIN_PERIODS:
+        raise BadDataError(
+            f"the window ({span:.3g} s) is shorter than {MIN_PERIODS:g} periods of f0 "
+            f"{f0_hz:.4g} Hz ({MIN_PERIODS / f0_hz:.3g} s): amplitudes would be extrapolated"
+        )
     coef, resid = _lstsq(t, Y, f0_hz, harmonics)
     c, s = coef[1 : 1 + harmonics].T, coef[1 + harmonics :].T
     ss_tot = np.sum((Y - Y.mean(0)) ** 2, axis=0)
     ss_res = np.sum(resid**2, axis=0)
-    r2 = 1 - ss_res / np.where(ss_tot > 0, ss_tot, np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # A constant column has no variance to explain: R^2 is undefined (NaN).
+        r2 = np.where(_varying(Y), 1 - ss_res / ss_tot, np.nan)
     return HarmonicFit(
         float(f0_hz),
         coef[0],

@@ -394,21 +394,25 @@ def synth(
     head: bool = True,
 ) -> Report:
     """Write a synthetic marker track, its truth pose table and its marker set."""
-    from .synth import KINDS, markerset_toml, synth_track
+    from .synth import KINDS, MAX_DURATION_S, markerset_toml, synth_track
     from .tables import write_text
 
     if kind not in KINDS:
         raise UsageError(f"KIND must be one of {', '.join(KINDS)}, got {kind!r}")
-    if duration_s is not None and not duration_s > 1.0:
-        raise UsageError(f"--duration-s must be above 1 s, got {duration_s}")
+    if duration_s is not None and not 1.0 < duration_s <= MAX_DURATION_S:
+        raise UsageError(
+            f"--duration-s must be above 1 s and at most {MAX_DURATION_S:g} s, got {duration_s}"
+        )
+    if seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {seed}")
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise BadDataError(f"{out}: exists and is not a folder")
     geometry = load_geometry(config)
-    out.mkdir(parents=True, exist_ok=True)
     markers, truth, markerset = synth_track(
         kind, geometry, seed=seed, duration_s=duration_s, head=head
     )
+    out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{kind}.csv", out / f"{kind}_truth.csv", out / f"{kind}_markers.toml"]
     write_text(markers.to_csv(index=False, float_format="%.4f"), paths[0])
     write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
@@ -721,6 +725,11 @@ def convergence_errors(
     """Error after each iteration, for several orders, on one frame of the sample track."""
     geometry = load_geometry(config)
     poses = read_pose_table(default_pose_path())
+    if not 0 <= frame < len(poses.time_s):
+        raise UsageError(
+            f"--frame must be in 0..{len(poses.time_s) - 1} (frames of the sample track), "
+            f"got {frame}"
+        )
     X = poses.pose[frame : frame + 1]
     L = inverse_kinematics(
         PoseTable(poses.time_s[:1], X, None, "", {}), geometry, rates=False

@@ -13,6 +13,8 @@ import numpy as np
 from .columns import MM_PER_M
 from .errors import BadDataError
 
+FIGURE_FORMATS = (".png", ".pdf", ".svg")
+
 
 def _pyplot():
     try:

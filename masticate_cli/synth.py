@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, pose_from_si
+from .errors import GeometryError
 from .geometry import Geometry
 from .rotation import euler_to_matrix
 from .workspace import condylar_pose
@@ -43,6 +44,8 @@ MANDIBLE_MARKERS = {
 INCISOR_LAB_MM = (150.0, 40.0, 1250.0)
 KINDS = ("chewing", "opening")
 DURATION_S = {"chewing": 4.0, "opening": 5.5}
+# Longest synthetic track: an hour at 250 fps is about 900 k frames (some 100 MB).
+MAX_DURATION_S = 3600.0
 
 
 @dataclass
@@ -57,7 +60,10 @@ class Motion:
 
 def condyle_midpoint(geometry: Geometry) -> np.ndarray:
     if geometry.condyles is None:
-        raise ValueError("the geometry has no [condyles] table; the jaw motion model needs it")
+        raise GeometryError(
+            f"config {geometry.path}: synth needs a [condyles] table (its jaw motion turns "
+            "about the intercondylar axis)"
+        )
     return geometry.condyles.mean(axis=0)
 
 

@@ -1,9 +1,17 @@
 """The command layer: version, help, usage errors (CONTRACT.md exit codes)."""
 
+import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
+
+import pytest
 
 from masticate_cli import __version__
+from masticate_cli.cli import Signalled, signals_as_exceptions
+from masticate_cli.tables import atomic_write
 
 from .conftest import one_line_error
 
@@ -65,3 +73,50 @@ def test_bare_command_shows_the_help(run):
     result = run()
     assert result.exit_code == 0
     assert "Commands" in result.stdout and "ingest" in result.stdout
+
+
+def _start_and_wait_for_handlers(args, cwd):
+    """Start mastic in a subprocess; return once it catches SIGTERM (its handlers are set)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "masticate_cli", *args],
+        cwd=cwd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        with open(f"/proc/{proc.pid}/status") as fh:
+            caught = next(ln for ln in fh if ln.startswith("SigCgt:")).split()[1]
+        if int(caught, 16) & (1 << (signal.SIGTERM - 1)):
+            return proc
+        time.sleep(0.01)
+    proc.kill()
+    raise AssertionError("mastic did not start in time")
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize(
+    ("signum", "code", "word"),
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")],
+)
+def test_a_signal_ends_the_command_with_one_line_and_no_temporary_file(
+    tmp_path, signum, code, word
+):
+    proc = _start_and_wait_for_handlers(["bench", "-o", "out", "--repeats", "50"], tmp_path)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert err.strip() == f"mastic: {word}"
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_sigterm_during_a_write_removes_the_temporary_file(tmp_path):
+    target = tmp_path / "t.csv"
+    with pytest.raises(Signalled), signals_as_exceptions(), atomic_write(target) as tmp:
+        tmp.write_text("half")
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1)  # the handler raises at the next bytecode
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

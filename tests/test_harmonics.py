@@ -2,9 +2,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from masticate_cli.errors import BadDataError, UsageError
 from masticate_cli.harmonics import fit_harmonics, muscle_summary
 from masticate_cli.ik import inverse_kinematics
 from masticate_cli.tables import PoseTable, read_metadata
+
+from .conftest import one_line_error
 
 
 def known_series(t, f0, means, amps, phases):
@@ -37,11 +40,42 @@ def test_given_frequency_is_used_as_given():
     np.testing.assert_allclose(fit.evaluate(t), y, atol=1e-12)
 
 
-def test_white_noise_gives_a_low_r2():
+def test_white_noise_has_no_periodic_component_and_a_low_r2_at_a_given_f0():
     rng = np.random.default_rng(1)
     t = np.arange(0, 4, 1 / 250)
-    fit = fit_harmonics(t, rng.standard_normal((len(t), 6)) * 1e-3)
-    assert np.all(fit.r2 < 0.05)
+    y = rng.standard_normal((len(t), 6)) * 1e-3
+    with pytest.raises(BadDataError, match="no periodic component"):
+        fit_harmonics(t, y)
+    assert np.all(fit_harmonics(t, y, f0_hz=1.2).r2 < 0.05)
+
+
+def test_a_constant_signal_has_no_periodic_component_and_no_r2():
+    t = np.arange(0, 4, 1 / 250)
+    y = np.full((len(t), 6), 0.05)
+    with pytest.raises(BadDataError, match="no periodic component"):
+        fit_harmonics(t, y)
+    fit = fit_harmonics(t, y, f0_hz=1.2)
+    assert np.all(np.isnan(fit.r2))
+    np.testing.assert_allclose(fit.amplitude, 0, atol=1e-15)
+
+
+def test_a_window_shorter_than_two_periods_is_refused():
+    t = np.arange(0, 0.8, 1 / 250)
+    y = 0.05 + 0.002 * np.cos(2 * np.pi * 1.2 * t)[:, None] * np.ones(6)
+    with pytest.raises(BadDataError, match="shorter than 2 periods"):
+        fit_harmonics(t, y, f0_hz=1.2)
+    with pytest.raises(BadDataError):
+        fit_harmonics(t, y)
+
+
+def test_harmonics_at_or_above_nyquist_are_a_usage_error():
+    t = np.arange(0, 4, 1 / 250)
+    y = 0.05 + 0.002 * np.cos(2 * np.pi * 1.2 * t)[:, None] * np.ones(6)
+    with pytest.raises(UsageError, match="Nyquist"):
+        fit_harmonics(t, y, harmonics=4, f0_hz=40.0)  # 4 x 40 Hz >= 125 Hz
+    for bad in (0.0, -1.0, np.inf, np.nan):
+        with pytest.raises(UsageError, match="--f0-hz"):
+            fit_harmonics(t, y, f0_hz=bad)
 
 
 def test_muscle_summary_ranks_ranges_as_measured(jaw):
@@ -89,3 +123,20 @@ def test_harmonics_command_writes_the_contract_table_and_a_series(run, tmp_path)
 
 def test_harmonics_bad_k_is_exit_2(run, tmp_path):
     assert run("harmonics", "-o", tmp_path / "f.parquet", "--harmonics", 0).exit_code == 2
+
+
+@pytest.mark.parametrize(
+    "args",
+    [("--resample-hz", "-5"), ("--resample-hz", "nan"), ("--resample-hz", "10", "--cycles", "0")],
+)
+def test_bad_series_options_leave_no_file(run, tmp_path, args):
+    out = tmp_path / "h.parquet"
+    one_line_error(run("harmonics", "-o", out, *args), 2)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_series_in_a_missing_folder_leaves_no_file(run, tmp_path):
+    out = tmp_path / "h.parquet"
+    args = ("--resample-hz", "100", "--series", tmp_path / "missing" / "s.parquet")
+    one_line_error(run("harmonics", "-o", out, *args), 1)
+    assert list(tmp_path.iterdir()) == []

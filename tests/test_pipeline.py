@@ -1,8 +1,11 @@
 """mastic run: the whole pipeline in one command, every table and figure written."""
 
 import pandas as pd
+import pytest
 
 from masticate_cli.tables import read_metadata
+
+from .conftest import REPO, one_line_error
 
 
 def test_run_writes_every_stage(run, tmp_path, jaw):
@@ -34,3 +37,31 @@ def test_run_without_figures(run, tmp_path):
     out = tmp_path / "out"
     assert run("run", "-o", out, "--no-figures").exit_code == 0
     assert not (out / "trajectory.png").exists() and (out / "fk.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    "args", [("--duration-s", "1e9"), ("--duration-s", "inf"), ("--seed", "-1")]
+)
+def test_synth_out_of_range_options_are_exit_2_and_write_nothing(run, tmp_path, args):
+    one_line_error(run("synth", "-o", tmp_path / "s", *args), 2)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_synth_on_a_platform_without_condyles_is_exit_1(run, tmp_path):
+    line = one_line_error(
+        run("synth", "-o", tmp_path / "s", "-c", REPO / "configs" / "hexapod_generic.toml"), 1
+    )
+    assert "condyles" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args", [("--order", "9"), ("--tol", "0")])
+def test_run_checks_fk_options_before_writing_anything(run, tmp_path, args):
+    one_line_error(run("run", "-o", tmp_path / "out", *args), 2)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ik_summary_in_a_missing_folder_leaves_no_lengths_table(run, tmp_path):
+    out = tmp_path / "l.parquet"
+    one_line_error(run("ik", "-o", out, "--summary", tmp_path / "missing" / "s.csv"), 1)
+    assert list(tmp_path.iterdir()) == []

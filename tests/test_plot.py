@@ -8,7 +8,7 @@ pytest.importorskip("matplotlib")
 
 from masticate_cli.pipeline import data_path  # noqa: E402
 
-from .conftest import one_line_error  # noqa: E402
+from .conftest import DATA, one_line_error  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -47,3 +47,19 @@ def test_without_matplotlib_the_command_says_how_to_install(run, tmp_path, monke
     assert not (tmp_path / "c.png").exists()
     # and the rest of the tool still works
     assert run("ik", "-o", tmp_path / "l.parquet").exit_code == 0
+
+
+def test_a_figure_over_its_input_or_with_an_unknown_extension_is_refused(run, tmp_path):
+    pose = tmp_path / "pose.csv"
+    pose.write_bytes((DATA / "pose_small.csv").read_bytes())
+    before = pose.read_bytes()
+    one_line_error(run("plot", "trajectory", pose, "-o", pose), 2)
+    one_line_error(run("plot", "trajectory", pose, "-o", tmp_path / "t.jpg"), 2)
+    assert pose.read_bytes() == before and sorted(tmp_path.iterdir()) == [pose]
+
+
+@pytest.mark.parametrize("frame", ["99999", "-1"])
+def test_convergence_frame_out_of_range_is_exit_2(run, tmp_path, frame):
+    line = one_line_error(run("plot", "convergence", "-o", tmp_path / "c.png", "--frame", frame), 2)
+    assert "--frame" in line
+    assert list(tmp_path.iterdir()) == []
