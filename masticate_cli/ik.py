@@ -13,6 +13,8 @@ from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
 from .tables import PoseTable, sampling_rate
 
+CHUNK_FRAMES = 1 << 16
+
 
 @dataclass
 class IKResult:
@@ -30,14 +32,17 @@ class IKResult:
     settings: dict
 
     def to_frame(self, muscles) -> pd.DataFrame:
+        """The lengths table of CONTRACT.md (mm, mm/s, mm/s^2)."""
         cols = {TIME: self.time_s}
-        cols.update(zip(length_columns(muscles), (self.lengths * MM_PER_M).T, strict=True))
+        parts = [(length_columns(muscles), self.lengths)]
         if self.speed is not None:
-            cols.update(zip(speed_columns(muscles), (self.speed * MM_PER_M).T, strict=True))
-            cols.update(zip(accel_columns(muscles), (self.accel * MM_PER_M).T, strict=True))
+            parts += [(speed_columns(muscles), self.speed), (accel_columns(muscles), self.accel)]
+        for names, values in parts:
+            # One contiguous array a column, taken over by pandas without another copy.
+            cols.update((name, values[:, k] * MM_PER_M) for k, name in enumerate(names))
         if self.valid is not None:
             cols[VALID] = self.valid
-        return pd.DataFrame(cols)
+        return pd.DataFrame(cols, copy=False)
 
 
 def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = True) -> IKResult:
@@ -48,13 +53,21 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
     differentiation (``differentiate``). Invalid frames carry NaN throughout.
     """
     X = np.where(poses.mask[:, None], poses.pose, np.nan)
-    lengths = leg_lengths(X, geometry.skull, geometry.mandible)
+    a, b = geometry.skull, geometry.mandible
     settings: dict = {"rates": rates}
+    lengths = np.empty_like(X)
     speed = accel = None
     if rates:
         rate_hz = sampling_rate(poses.time_s, source=poses.source)
         X_dot, X_ddot = derivatives(X, rate_hz)
-        speed, accel = length_rates(X, X_dot, X_ddot, geometry.skull, geometry.mandible)
+        speed, accel = np.empty_like(X), np.empty_like(X)
         settings["rate_hz"] = rate_hz
         settings["differentiator"] = savgol_settings(rate_hz)
+    # Chunks of frames bound the (T, 6, 3) temporaries of the leg vectors, so the
+    # peak memory follows the tables, not ten times them; each chunk is vectorised.
+    for lo in range(0, len(X), CHUNK_FRAMES):
+        part = slice(lo, lo + CHUNK_FRAMES)
+        lengths[part] = leg_lengths(X[part], a, b)
+        if rates:
+            speed[part], accel[part] = length_rates(X[part], X_dot[part], X_ddot[part], a, b)
     return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings)

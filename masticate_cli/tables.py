@@ -36,7 +36,9 @@ def read_table(path: str | Path) -> pd.DataFrame:
         raise BadDataError(f"{path}: no such file")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
-            df = pq.read_table(path).to_pandas()
+            # split_blocks + self_destruct free the Arrow buffers as pandas takes them
+            # over, so reading costs about one copy of the table, not two.
+            df = pq.read_table(path).to_pandas(split_blocks=True, self_destruct=True)
         elif path.suffix.lower() in (".csv", ".txt"):
             df = pd.read_csv(path, skiprows=_comment_lines(path))
         else:
@@ -238,6 +240,8 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
 
 
 TABLE_FORMATS = (".parquet", ".csv")
+# Rows per Parquet row group (and per CSV write): bounds the copies made while writing.
+ROW_GROUP_ROWS = 1 << 18
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
@@ -334,15 +338,18 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
 def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
     """Write ``df`` with column units and ``mastic`` metadata, atomically."""
     path = Path(path)
-    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = pa.Table.from_pandas(df.iloc[:0], preserve_index=False)
     fields = [
         f.with_metadata({"unit": unit_of(f.name)}) if unit_of(f.name) else f for f in table.schema
     ]
     schema_meta = dict(table.schema.metadata or {})
     schema_meta[b"mastic"] = json.dumps(meta, default=_json_default).encode()
-    table = table.cast(pa.schema(fields, metadata=schema_meta))
-    with atomic_write(path) as tmp:
-        pq.write_table(table, tmp)
+    schema = pa.schema(fields, metadata=schema_meta)
+    # Row groups converted one at a time: the Arrow copy of the table never exists whole.
+    with atomic_write(path) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+        for lo in range(0, max(len(df), 1), ROW_GROUP_ROWS):
+            part = pa.Table.from_pandas(df.iloc[lo : lo + ROW_GROUP_ROWS], preserve_index=False)
+            writer.write_table(part.cast(schema))
     return path
 
 
@@ -353,9 +360,11 @@ def write_csv(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     readers skip it, and pandas does with ``pd.read_csv(path, comment="#")``.
     Floats are written at full precision, so values round-trip exactly.
     """
-    head = "" if meta is None else CSV_META_PREFIX + json.dumps(meta, default=_json_default)
-    body = df.to_csv(index=False)
-    return write_text(f"{head}\n{body}" if head else body, path)
+    with atomic_write(path) as tmp, open(tmp, "w", newline="") as fh:
+        if meta is not None:
+            fh.write(CSV_META_PREFIX + json.dumps(meta, default=_json_default) + "\n")
+        df.to_csv(fh, index=False, chunksize=ROW_GROUP_ROWS)
+    return Path(path)
 
 
 def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
