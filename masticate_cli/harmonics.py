@@ -203,11 +203,11 @@ def muscle_summary(result, geometry) -> list[dict]:
 
     Ranked by range, largest first, whatever the ranking shows.
     """
-    L = result.lengths * MM_PER_M
     closed = geometry.rest_lengths() * MM_PER_M
     rows = []
     for m, name in enumerate(geometry.muscles):
-        col = L[:, m][np.isfinite(L[:, m])]
+        col = result.lengths[:, m]
+        col = col[np.isfinite(col)] * MM_PER_M
         if col.size == 0:
             continue
         speed = np.nan

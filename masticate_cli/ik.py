@@ -52,22 +52,31 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
     (``kinematics.length_rates``); the pose rates from Savitzky-Golay
     differentiation (``differentiate``). Invalid frames carry NaN throughout.
     """
-    X = np.where(poses.mask[:, None], poses.pose, np.nan)
+    all_valid = poses.valid is None or bool(poses.valid.all())
+    X = poses.pose if all_valid else np.where(poses.valid[:, None], poses.pose, np.nan)
     a, b = geometry.skull, geometry.mandible
     settings: dict = {"rates": rates}
     lengths = np.empty_like(X)
     speed = accel = None
     if rates:
         rate_hz = sampling_rate(poses.time_s, source=poses.source)
-        X_dot, X_ddot = derivatives(X, rate_hz)
         speed, accel = np.empty_like(X), np.empty_like(X)
         settings["rate_hz"] = rate_hz
         settings["differentiator"] = savgol_settings(rate_hz)
-    # Chunks of frames bound the (T, 6, 3) temporaries of the leg vectors, so the
-    # peak memory follows the tables, not ten times them; each chunk is vectorised.
-    for lo in range(0, len(X), CHUNK_FRAMES):
-        part = slice(lo, lo + CHUNK_FRAMES)
-        lengths[part] = leg_lengths(X[part], a, b)
+        window = settings["differentiator"]["window_samples"]
+    # Chunks of frames bound the temporaries (leg vectors are (T, 6, 3)), so the peak
+    # memory follows the tables, not ten times them; each chunk is vectorised.
+    T = len(X)
+    for lo in range(0, T, CHUNK_FRAMES):
+        hi = min(lo + CHUNK_FRAMES, T)
+        lengths[lo:hi] = leg_lengths(X[lo:hi], a, b)
         if rates:
-            speed[part], accel[part] = length_rates(X[part], X_dot[part], X_ddot[part], a, b)
+            # Half a window of context each side makes the chunk's derivatives those of
+            # the whole trajectory: inside, Savitzky-Golay is a plain convolution.
+            c0, c1 = max(0, lo - window // 2), min(T, hi + window // 2)
+            c0 = max(0, min(c0, c1 - window))  # at least a window, where T allows
+            c1 = min(T, max(c1, c0 + window))
+            X_dot, X_ddot = derivatives(X[c0:c1], rate_hz)
+            inner = slice(lo - c0, hi - c0)
+            speed[lo:hi], accel[lo:hi] = length_rates(X[lo:hi], X_dot[inner], X_ddot[inner], a, b)
     return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings)

@@ -33,6 +33,7 @@ from .tables import UNIFORM_RTOL, PoseTable, numeric_column, read_table, samplin
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
 DEFAULT_MAX_GAP_S = 0.1
+MIN_CUTOFF_FRACTION = 1e-6
 MIN_CLUSTER = 3
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
@@ -244,9 +245,11 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
     """Design of the zero-lag low-pass with Winter's correction for the double pass."""
     nyquist = rate_hz / 2
-    if not 0 < cutoff_hz < nyquist:
+    # Below a millionth of Nyquist the Butterworth design is numerically singular.
+    lowest = MIN_CUTOFF_FRACTION * nyquist
+    if not lowest <= cutoff_hz < nyquist:
         raise UsageError(
-            f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}"
+            f"--cutoff-hz must be in [{lowest:g}, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}"
         )
     correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * order))
     warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction

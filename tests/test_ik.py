@@ -11,6 +11,7 @@ from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
 from masticate_cli.errors import BadDataError
 from masticate_cli.kinematics import leg_lengths, length_rates
 from masticate_cli.pipeline import ik
+from masticate_cli.tables import PoseTable
 
 from .conftest import DATA, one_line_error
 from .test_kinematics import analytic_trajectory
@@ -171,3 +172,24 @@ def test_output_that_is_a_folder_is_refused_cleanly(run, tmp_path):
     line = one_line_error(run("ik", "-o", tmp_path), 1)
     assert "is a folder" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_chunked_rates_equal_those_of_the_whole_trajectory(jaw, monkeypatch):
+    import masticate_cli.ik as ik_module
+    from masticate_cli.differentiate import derivatives
+
+    t = np.arange(1003) / 250.0
+    X = analytic_trajectory(t)[0]
+    valid = np.ones(len(t), bool)
+    valid[[3, 400, 401, 402, 999]] = False  # gaps near chunk edges and the ends
+    poses = PoseTable(t, np.where(valid[:, None], X, np.nan), valid, "test", {})
+    Xn = np.where(valid[:, None], X, np.nan)
+    X_dot, X_ddot = derivatives(Xn, 1 / (t[1] - t[0]))
+    speed, accel = length_rates(Xn, X_dot, X_ddot, jaw.skull, jaw.mandible)
+    for chunk in (50, 7, 1003, 4096):
+        monkeypatch.setattr(ik_module, "CHUNK_FRAMES", chunk)
+        r = ik_module.inverse_kinematics(poses, jaw, rates=True)
+        np.testing.assert_array_equal(np.isnan(r.speed), np.isnan(speed))
+        np.testing.assert_allclose(r.speed, speed, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(r.accel, accel, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(r.lengths, leg_lengths(Xn, jaw.skull, jaw.mandible), rtol=0)
