@@ -36,6 +36,8 @@ from .tables import (
 )
 
 GUESSES = ("nn", "rest", "previous")
+# Longest synthesised series: ten million rows (some 500 MB of table).
+MAX_SERIES_ROWS = 10_000_000
 
 
 @dataclass
@@ -614,9 +616,16 @@ def harmonics(
         geometry=geometry,
         harmonics=settings,
     )
+    if resample_hz is not None:
+        rows = float(np.ceil(cycles / fit.f0_hz * resample_hz))
+        if rows > MAX_SERIES_ROWS:
+            raise UsageError(
+                f"--cycles {cycles} at --resample-hz {resample_hz:g} (f0 {fit.f0_hz:.4g} Hz) "
+                f"gives {rows:.3g} rows, more than {MAX_SERIES_ROWS:,}"
+            )
     outputs = [write_table(df, output_path, meta)]
     if resample_hz is not None:
-        t = np.arange(int(np.ceil(cycles / fit.f0_hz * resample_hz))) / resample_hz
+        t = np.arange(int(rows)) / resample_hz
         synth = pd.DataFrame({TIME: t})
         for name, col in zip(length_columns(geometry.muscles), fit.evaluate(t).T, strict=True):
             synth[name] = col * MM_PER_M

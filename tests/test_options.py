@@ -68,6 +68,7 @@ def inputs(tmp_path_factory):
 @settings(
     max_examples=int(os.environ.get("MASTIC_HYPOTHESIS_EXAMPLES", 60)),
     deadline=None,
+    derandomize=True,  # the same examples in CI every time; raise the count to explore
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(case=st.sampled_from(CASES), data=st.data())
