@@ -108,12 +108,17 @@ def ik_cmd(
     input: Annotated[
         Path | None,
         typer.Argument(
-            help="Pose table (.parquet/.csv, mm/deg) or marker track (.csv/.trc). "
-            "Default: the bundled chewing pose table."
+            help="Pose table (.parquet/.csv, mm/deg; OpenSim .mot), or marker track "
+            "(.csv/.trc). Default: the bundled chewing pose table."
         ),
     ] = None,
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="Lengths table: .parquet or .csv, by extension.")
+        Path,
+        typer.Option(
+            "--output",
+            "-o",
+            help="Lengths table: .parquet, .csv or OpenSim .sto (m), by extension.",
+        ),
     ] = Path("lengths.parquet"),
     config: Config = None,
     markers: Annotated[
@@ -161,12 +166,15 @@ def fk_cmd(
     input: Annotated[
         Path | None,
         typer.Argument(
-            help="Lengths table (Parquet/CSV, <muscle>_mm columns). "
+            help="Lengths table (Parquet/CSV, <muscle>_mm columns; OpenSim .sto, <muscle> in m). "
             "Default: lengths of the bundled chewing track."
         ),
     ] = None,
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="FK table: .parquet or .csv, by extension.")
+        Path,
+        typer.Option(
+            "--output", "-o", help="FK table: .parquet, .csv or OpenSim .mot (poses only)."
+        ),
     ] = Path("fk.parquet"),
     order: Annotated[
         int,
@@ -307,7 +315,8 @@ def ingest_cmd(
         ),
     ] = None,
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="Pose table: .parquet or .csv, by extension.")
+        Path,
+        typer.Option("--output", "-o", help="Pose table: .parquet, .csv or OpenSim .mot."),
     ] = Path("pose.parquet"),
     markers: Annotated[
         Path | None,
@@ -338,6 +347,13 @@ def ingest_cmd(
     filter: Annotated[
         bool, typer.Option("--filter/--no-filter", help="Low-pass the markers (off: raw data).")
     ] = True,
+    markers_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--markers-out",
+            help="Also write the gap-filled, filtered markers, mm: .trc (OpenSim's IK) or .csv.",
+        ),
+    ] = None,
 ):
     """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
     from .pipeline import ingest
@@ -351,6 +367,7 @@ def ingest_cmd(
         max_gap_s=max_gap_s,
         fps=fps,
         filter=filter,
+        markers_out=markers_out,
     )
     s, f = report.summary, report.summary["filter"]
     typer.echo(
@@ -369,6 +386,8 @@ def ingest_cmd(
         f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
         f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
     )
+    if markers_out is not None:
+        typer.echo(f"  filtered markers -> {markers_out}")
 
 
 @app.command("synth")
@@ -600,6 +619,48 @@ def plot_convergence(
         raise typer.BadParameter("must be rest or nn", param_hint="--guess")
     errors = convergence_errors(frame=frame, guess=guess, config=config)
     typer.echo(f"mastic plot: {plot.convergence(errors, output)}")
+
+
+@plot_app.command("model")
+def plot_model(
+    output: Figure = Path("model.png"),
+    config: Config = None,
+):
+    """The six muscle paths at rest and at the workspace's maximal opening."""
+    from . import plot
+    from .geometry import load_geometry
+    from .kinematics import leg_vectors
+    from .osim import opening_poses
+    from .tables import check_outputs
+
+    check_outputs({"-o": output}, inputs=[config])
+    g = load_geometry(config)
+    X = opening_poses(g)
+    _, Rb = leg_vectors(X, g.skull, g.mandible)
+    points_mm = (X[:, None, :3] + Rb) * MM_PER_M
+    path = plot.model(g.skull * MM_PER_M, points_mm, X[:, :3] * MM_PER_M, g.muscles, output)
+    typer.echo(f"mastic plot: {path}")
+
+
+@app.command("osim")
+def osim_cmd(
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="OpenSim model file (.osim).")
+    ] = Path("jaw.osim"),
+    config: Config = None,
+):
+    """The platform as an OpenSim model: joint 'jaw' (x y z gamma beta alpha), six PathActuators."""
+    from .pipeline import osim
+
+    report = osim(output, config=config)
+    s = report.summary
+    typer.echo(f"mastic osim: model of {s['geometry']!r} (geometry {s['fingerprint']}) -> {output}")
+    for name, (lo, hi) in s["coordinates"].items():
+        scale, unit = (
+            (MM_PER_M, "mm") if name in ("x", "y", "z") else (180 / 3.141592653589793, "deg")
+        )
+        typer.echo(f"  coordinate {name:<6} range {lo * scale:9.3f} .. {hi * scale:9.3f} {unit}")
+    typer.echo("  actuators: " + ", ".join(s["actuators"]))
 
 
 @app.command("run")

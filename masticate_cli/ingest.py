@@ -28,7 +28,14 @@ from scipy.signal import butter, sosfiltfilt
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .rotation import matrix_to_euler
-from .tables import UNIFORM_RTOL, PoseTable, numeric_column, read_table, sampling_rate
+from .tables import (
+    UNIFORM_RTOL,
+    PoseTable,
+    numeric_column,
+    read_table,
+    sampling_rate,
+    table_columns,
+)
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
@@ -69,8 +76,8 @@ def looks_like_marker_track(path: Path) -> bool:
     if path.suffix.lower() != ".csv" or not path.is_file():
         return False
     try:
-        header = pd.read_csv(path, nrows=0).columns
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):
+        header = table_columns(path)  # skips our '# mastic:' provenance line
+    except BadDataError:
         return False
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
 
@@ -348,10 +355,13 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray):
 
 @dataclass
 class IngestResult:
+    """poses and their table; ``markers``: the track after gap filling and low-pass."""
+
     poses: PoseTable
     table: pd.DataFrame
     settings: dict
     summary: dict
+    markers: MarkerTrack | None = None
 
 
 def track_to_poses(
@@ -458,4 +468,5 @@ def track_to_poses(
         "skull_rms_mm_max": float(np.nanmax(df["skull_rms_mm"], initial=0)),
     }
     poses = PoseTable(track.time_s, X, valid, source, {"ingest": settings})
-    return IngestResult(poses, df, settings, summary)
+    filtered = MarkerTrack(track.time_s, track.names, xyz, track.rate_hz, source)
+    return IngestResult(poses, df, settings, summary, markers=filtered)

@@ -21,6 +21,9 @@ from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
 from .tables import (
+    LENGTHS_FORMATS,
+    MARKER_FORMATS,
+    POSE_FORMATS,
     TABLE_FORMATS,
     PoseTable,
     check_outputs,
@@ -86,7 +89,7 @@ def ik(
     check_outputs(
         {"-o": output_path, "--summary": summary_path},
         inputs=[input_path, markers, config],
-        formats={"-o": TABLE_FORMATS, "--summary": (".csv",)},
+        formats={"-o": LENGTHS_FORMATS, "--summary": (".csv",)},
     )
     geometry = load_geometry(config)
     poses = load_poses(input_path, markers=markers)
@@ -125,7 +128,13 @@ class LengthsTable:
 
 
 def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
-    """Read ``<muscle>_mm`` columns in the geometry's order; NaN lengths are allowed (fk)."""
+    """Read ``<muscle>_mm`` columns (or a .sto's ``<muscle>`` columns, metres) in the
+    geometry's order; NaN lengths are allowed (fk)."""
+    if Path(path).suffix.lower() == ".sto":
+        from .opensim_files import read_sto_lengths
+
+        time_s, lengths, meta = read_sto_lengths(path, geometry.muscles)
+        return LengthsTable(time_s, lengths, None, meta)
     source = str(path)
     df = read_table(path)
     cols = length_columns(geometry.muscles)
@@ -172,7 +181,7 @@ def fk(
     """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics."""
     check_fk_options(order=order, tol=tol, stop=stop, guess=guess, max_iter=max_iter)
     check_outputs(
-        {"-o": output_path}, inputs=[input_path, model, config], formats={"-o": TABLE_FORMATS}
+        {"-o": output_path}, inputs=[input_path, model, config], formats={"-o": POSE_FORMATS}
     )
     geometry = load_geometry(config)
     warnings: list[str] = []
@@ -345,15 +354,23 @@ def ingest(
     max_gap_s: float = 0.1,
     fps: float | None = None,
     filter: bool = True,
+    markers_out: str | Path | None = None,
     command: str = "mastic ingest",
 ) -> Report:
-    """Marker track -> pose table, with the filter and fit settings in its metadata."""
+    """Marker track -> pose table, with the filter and fit settings in its metadata.
+
+    ``markers_out`` (.trc or .csv, mm): also write the gap-filled, filtered markers.
+    """
     from .ingest import track_to_poses
 
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
-    check_outputs({"-o": output_path}, inputs=[input_path, markers], formats={"-o": TABLE_FORMATS})
+    check_outputs(
+        {"-o": output_path, "--markers-out": markers_out},
+        inputs=[input_path, markers],
+        formats={"-o": POSE_FORMATS, "--markers-out": MARKER_FORMATS},
+    )
     result = track_to_poses(
         input_path,
         markers=markers,
@@ -374,12 +391,19 @@ def ingest(
             "max_gap_s": max_gap_s,
             "fps": fps,
             "filter": filter,
+            "markers_out": markers_out,
         },
         ingest=result.settings,
     )
-    write_table(result.table, output_path, meta)
+    outputs = [write_table(result.table, output_path, meta)]
+    if markers_out is not None:
+        from .opensim_files import marker_frame
+
+        track = result.markers
+        frame = marker_frame(track.time_s, track.names, track.xyz)
+        outputs.append(write_table(frame, markers_out, meta | {"content": "filtered markers"}))
     return Report(
-        [Path(output_path)],
+        outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
     )
 
@@ -748,3 +772,22 @@ def convergence_errors(
         d = pose_from_si(hist - X)
         errors[order] = np.maximum(np.abs(d[:, :3]).max(1), np.abs(d[:, 3:]).max(1))
     return errors
+
+
+def osim(output_path: str | Path, *, config: str | Path | None = None) -> Report:
+    """Geometry config -> OpenSim model (.osim) of the platform (``osim.model_tree``)."""
+    from .opensim_files import COORDINATES
+    from .osim import coordinate_ranges, write_osim
+
+    check_outputs({"-o": output_path}, inputs=[config], formats={"-o": (".osim",)})
+    geometry = load_geometry(config)
+    meta = provenance("mastic osim", {"output": output_path, "config": config}, geometry=geometry)
+    path = write_osim(geometry, output_path, meta)
+    ranges = coordinate_ranges(geometry)
+    summary = {
+        "geometry": geometry.name,
+        "fingerprint": geometry.fingerprint,
+        "coordinates": dict(zip(COORDINATES, ranges.tolist(), strict=True)),
+        "actuators": list(geometry.muscles),
+    }
+    return Report([path], summary)

@@ -135,3 +135,74 @@ def convergence(errors: dict[int, np.ndarray], path) -> Path:
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     return _save(fig, Path(path))
+
+
+def model(
+    skull_mm,
+    mandible_mm,
+    ip_mm,
+    muscles,
+    path,
+    *,
+    labels=("rest", "maximal opening"),
+    title="The platform: six muscle paths",
+) -> Path:
+    """The six paths (skull point to mandible point) at several poses, three views.
+
+    The mandible is drawn as thin spokes from the incisor point to its six points.
+
+    Parameters
+    ----------
+    skull_mm : (6, 3) float, mm -- a_i in {S}
+    mandible_mm : (P, 6, 3) float, mm -- the mandible points in {S} at each of P poses
+    ip_mm : (P, 3) float, mm -- the incisor point (origin of {M}) at each pose
+    muscles : six names
+    labels : P pose names
+    """
+    plt = _pyplot()
+    fig = plt.figure(figsize=(12, 4.2))
+    fig.subplots_adjust(wspace=0.35)
+    views = (
+        (0, 2, "sagittal (from the left)"),
+        (1, 2, "frontal (from the front)"),
+        (0, 1, "horizontal (from above)"),
+    )
+    axis_names = ["x anterior (mm)", "y left (mm)", "z superior (mm)"]
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (i, j, name) in enumerate(views, start=1):
+        ax = fig.add_subplot(1, 3, k)
+        ax.scatter(
+            skull_mm[:, i], skull_mm[:, j], marker="s", s=18, color="k", label="skull", zorder=3
+        )
+        for p, (pts, ip, label) in enumerate(zip(mandible_mm, ip_mm, labels, strict=True)):
+            c = colours[p % len(colours)]
+            for m in range(len(muscles)):
+                ax.plot(
+                    [skull_mm[m, i], pts[m, i]],
+                    [skull_mm[m, j], pts[m, j]],
+                    color=c,
+                    lw=1.5,
+                    ls="-" if p == 0 else "--",
+                    label=label if m == 0 else None,
+                )
+                ax.plot([ip[i], pts[m, i]], [ip[j], pts[m, j]], color=c, lw=0.5, alpha=0.5)
+            ax.scatter(pts[:, i], pts[:, j], s=14, color=c, zorder=3)
+            ax.plot(ip[i], ip[j], "+", color=c, ms=9, mew=1.5)
+        if k == 1:
+            for m, name_m in enumerate(muscles):
+                if skull_mm[m, 1] >= 0:  # one label per left/right pair
+                    ax.annotate(
+                        name_m,
+                        skull_mm[m, [i, j]],
+                        fontsize=7,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
+        ax.set_xlabel(axis_names[i])
+        ax.set_ylabel(axis_names[j])
+        ax.set_title(name, fontsize=10)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    fig.axes[1].legend(fontsize=7, loc="upper center")
+    fig.suptitle(title + " (+: incisor point)")
+    return _save(fig, Path(path))

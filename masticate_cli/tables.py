@@ -168,7 +168,12 @@ class PoseTable:
 
 
 def read_pose_table(path: str | Path) -> PoseTable:
-    """Read a pose table (CONTRACT.md); NaN in a row not marked invalid is refused."""
+    """Read a pose table (CONTRACT.md) or an OpenSim .mot; NaN in a row not marked invalid
+    is refused."""
+    if Path(path).suffix.lower() == ".mot":
+        from .opensim_files import read_mot
+
+        return read_mot(path)
     source = str(path)
     df = read_table(path)
     time_s = numeric_column(df, TIME, source=source)
@@ -238,6 +243,10 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
 
 
 TABLE_FORMATS = (".parquet", ".csv")
+# What each kind of output accepts: OpenSim's own formats beside ours (opensim_files).
+POSE_FORMATS = (*TABLE_FORMATS, ".mot")
+LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
+MARKER_FORMATS = (".trc", ".csv")
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
@@ -359,9 +368,23 @@ def write_csv(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
 
 
 def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
-    """Write a table in the format its extension names (``TABLE_FORMATS``)."""
-    writers = {".parquet": write_parquet, ".csv": write_csv}
-    return writers[output_format(path)](df, path, meta)
+    """Write a table in the format its extension names.
+
+    ``.parquet`` and ``.csv`` take any table; ``.mot`` a pose table, ``.sto`` a
+    lengths table and ``.trc`` a marker track, converted to OpenSim's units
+    (``opensim_files``). Which command accepts which is checked up front
+    (``check_outputs`` with ``POSE_FORMATS``, ``LENGTHS_FORMATS``, ``MARKER_FORMATS``).
+    """
+    from .opensim_files import write_mot, write_sto, write_trc
+
+    writers = {
+        ".parquet": write_parquet,
+        ".csv": write_csv,
+        ".mot": write_mot,
+        ".sto": write_sto,
+        ".trc": write_trc,
+    }
+    return writers[output_format(path, tuple(writers))](df, path, meta)
 
 
 def write_text(text: str, path: str | Path) -> Path:
