@@ -9,14 +9,23 @@ These files follow OpenSim's conventions, not our mm columns (CONTRACT.md):
 - ``.sto``: a Storage file (``inDegrees=no``) laid out as OpenSim's
   MuscleAnalysis lays out its Length file: ``time``, then one column per
   muscle named after it, in metres. The rates follow in the same file as
-  ``<muscle>_speed`` (m/s) and ``<muscle>_accel`` (m/s^2).
+  ``<muscle>_speed`` (m/s) and ``<muscle>_accel`` (m/s^2). A row is complete
+  or left out: frames next to a gap, where the rates are unknown, are left out
+  too (``ik --no-rates`` keeps their lengths).
 - ``.trc``: the Motion Analysis marker file OpenSim's IK reads, in mm.
 
 Provenance (the ``mastic`` metadata) goes on one ``mastic={json}`` header line
-of a ``.mot``/``.sto`` (OpenSim keeps it as table metadata) and as an extra
-``mastic`` key of a ``.trc`` header. Invalid frames are rows of NaN: the
-formats have no flag column. No opensim import here: it is a test-only
-dependency.
+of a ``.mot``/``.sto`` (OpenSim keeps it as table metadata) and as a fifth
+field of a ``.trc``'s first line.
+
+Invalid frames: the formats have no flag column, and OpenSim's Storage reader
+(the GUI's Load Motion, its tools) stops at the first row holding NaN. So a
+``.mot``/``.sto`` leaves out the frames that are invalid (and, from ``fk``, the
+ones that did not converge); reading it back, rows missing from a uniform time
+grid are put back as invalid frames. A ``.trc`` keeps every frame, with NaN
+for a marker not seen (OpenSim's TRC reader and IK handle that).
+
+No opensim import here: it is a test-only dependency.
 """
 
 from __future__ import annotations
@@ -80,16 +89,25 @@ def mot_from_poses(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
     if missing:
         raise BadDataError(f"a .mot holds poses; the table lacks {', '.join(missing)}")
     pose = df[list(POSE_COLUMNS)].to_numpy(dtype=float).copy()
-    if VALID in df.columns:
-        pose[~df[VALID].to_numpy(dtype=bool)] = np.nan
     pose[:, :3] /= MM_PER_M
-    return [OSIM_TIME, *COORDINATES], np.column_stack([df[TIME].to_numpy(float), pose])
+    keep = _usable(df) & np.isfinite(pose).all(1)
+    data = np.column_stack([df[TIME].to_numpy(float), pose])
+    return [OSIM_TIME, *COORDINATES], data[keep]
+
+
+def _usable(df: pd.DataFrame) -> np.ndarray:
+    """Rows that are neither marked invalid nor (fk) unconverged."""
+    keep = np.ones(len(df), bool)
+    for flag in (VALID, "converged"):
+        if flag in df.columns:
+            keep &= df[flag].to_numpy(dtype=bool)
+    return keep
 
 
 def sto_from_lengths(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
     """Lengths table (``<m>_mm``, ``_mm_s``, ``_mm_s2``) -> (.sto labels, data in SI)."""
     muscles = [c[: -len("_mm")] for c in df.columns if c.endswith("_mm")]
-    if TIME not in df.columns or not muscles:
+    if TIME not in df.columns or not muscles or set(POSE_COLUMNS) & set(df.columns):
         raise BadDataError("a .sto holds muscle lengths; the table has no <muscle>_mm columns")
     labels, cols = [OSIM_TIME], [df[TIME].to_numpy(float)]
     for suffix, out in (("_mm", ""), ("_mm_s", SPEED_SUFFIX), ("_mm_s2", ACCEL_SUFFIX)):
@@ -98,9 +116,7 @@ def sto_from_lengths(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
                 labels.append(m + out)
                 cols.append(df[f"{m}{suffix}"].to_numpy(float) / MM_PER_M)
     data = np.column_stack(cols)
-    if VALID in df.columns:
-        data[~df[VALID].to_numpy(dtype=bool), 1:] = np.nan
-    return labels, data
+    return labels, data[_usable(df) & np.isfinite(data).all(1)]
 
 
 def write_mot(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
@@ -202,13 +218,37 @@ def _time(labels, data, source) -> np.ndarray:
     return time_s
 
 
+def _regrid(time_s: np.ndarray, values: np.ndarray):
+    """Put back the frames left out of a uniform time grid, as NaN rows.
+
+    Returns (time_s, values, valid): valid is None when no frame was missing.
+    Times that are not a uniform grid with whole frames missing are kept as they are.
+    """
+    from .tables import UNIFORM_RTOL
+
+    if time_s.size < 3:
+        return time_s, values, None
+    step = float(np.min(np.diff(time_s)))
+    index = (time_s - time_s[0]) / step
+    whole = np.round(index)
+    if whole[-1] == len(time_s) - 1 or np.max(np.abs(index - whole)) > UNIFORM_RTOL:
+        return time_s, values, None
+    whole = whole.astype(int)
+    full_time = np.interp(np.arange(whole[-1] + 1), whole, time_s)
+    full = np.full((len(full_time), values.shape[1]), np.nan)
+    full[whole] = values
+    valid = np.zeros(len(full_time), bool)
+    valid[whole] = True
+    return full_time, full, valid
+
+
 def read_mot(path: str | Path):
     """An OpenSim motion of the jaw model -> PoseTable (SI).
 
     Needs the six coordinates (``x y z gamma beta alpha``, or their
     ``/jointset/jaw/<c>/value`` paths) and an ``inDegrees`` header line.
-    Rows that are NaN in all six coordinates are invalid frames; NaN in some of
-    them is bad data.
+    Rows that are NaN in all six coordinates, and frames missing from a uniform
+    time grid, are invalid frames; NaN in some coordinates of a row is bad data.
     """
     from .tables import PoseTable
 
@@ -236,6 +276,9 @@ def read_mot(path: str | Path):
         col = COORDINATES[int(np.flatnonzero(~finite[row])[0])]
         raise BadDataError(f"{source}: coordinate {col!r} row {row} is NaN in a row with values")
     valid = finite.all(1)
+    time_s, pose, regridded = _regrid(time_s, pose)
+    if regridded is not None:
+        valid = regridded & np.isfinite(pose).all(1)
     return PoseTable(
         time_s, pose, None if valid.all() else valid, source, _metadata(header, source)
     )
@@ -247,7 +290,8 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
     Returns
     -------
     time_s : (T,) float, s
-    lengths : (T, 6) float, metres (NaN allowed: fk reports those frames)
+    lengths : (T, 6) float, metres; NaN on frames left out of a uniform grid, or NaN
+        in the file (fk reports those frames)
     meta : dict -- our provenance, if the file has it
     """
     source = str(path)
@@ -259,7 +303,7 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
             f"(a lengths .sto has one column per muscle, in metres: {', '.join(muscles)})"
         )
     time_s = _time(labels, data, source)
-    lengths = data[:, [labels.index(m) for m in muscles]]
+    time_s, lengths, _ = _regrid(time_s, data[:, [labels.index(m) for m in muscles]])
     return time_s, lengths, _metadata(header, source)
 
 

@@ -144,7 +144,9 @@ def model_tree(geometry: Geometry, *, meta: dict | None = None) -> ET.ElementTre
     _sub(joint, "socket_child_frame", "/bodyset/mandible")
     coords = _sub(joint, "coordinates")
     ranges = coordinate_ranges(geometry)
-    for k, c in enumerate(COORDINATES):
+    # Listed in the transform's order, the order OpenSim gives them in the model.
+    for c, _axis in ROTATION_AXES + TRANSLATION_AXES:
+        k = COORDINATES.index(c)
         co = _sub(coords, "Coordinate", name=c)
         _sub(co, "default_value", repr(float(geometry.rest_pose[k])))
         _sub(co, "default_speed_value", "0")
