@@ -265,3 +265,34 @@ def test_write_table_refuses_a_pose_table_as_sto(tmp_path):
 def test_length_columns_helper_matches_sto_names(jaw):
     # The .sto names are the lengths table's columns without their unit.
     assert [c.removesuffix("_mm") for c in length_columns(jaw.muscles)] == list(jaw.muscles)
+
+
+def test_frames_left_out_of_a_mot_come_back_as_invalid_frames(tmp_path):
+    parquet, mot = tmp_path / "pose.parquet", tmp_path / "pose.mot"
+    ingest(None, parquet)
+    ingest(None, mot)
+    valid = pd.read_parquet(parquet)["valid"].to_numpy()
+    first, last = np.flatnonzero(valid)[[0, -1]]
+    inside = valid[first : last + 1]
+    assert (~inside).sum() > 10  # the sample track has gaps inside
+    poses = read_mot(mot)
+    np.testing.assert_array_equal(poses.valid, inside)
+    report = ik(mot, tmp_path / "lengths.parquet")  # uniform again: rates work
+    assert report.summary["invalid_frames"] == (~inside).sum()
+    assert report.summary["rate_hz"] == pytest.approx(250.0)
+
+
+def test_fk_mot_leaves_out_unconverged_frames(tmp_path):
+    df, X = pose_frame(5)
+    df["converged"] = [True, True, False, True, True]
+    write_table(df, tmp_path / "fk.mot", {})
+    time, _, values = table_values(opensim.TimeSeriesTable(str(tmp_path / "fk.mot")))
+    np.testing.assert_array_equal(time, df["time_s"][df["converged"]])
+    np.testing.assert_allclose(values[:, :3], X[df["converged"], :3], rtol=1e-15)
+
+
+def test_markers_out_csv_is_taken_as_a_marker_track_by_ik(run, tmp_path):
+    csv = tmp_path / "filtered.csv"
+    ingest(None, tmp_path / "pose.parquet", markers_out=csv)
+    result = run("ik", csv, "-o", tmp_path / "lengths.parquet")
+    assert result.exit_code == 0, result.stderr
