@@ -296,3 +296,22 @@ def test_markers_out_csv_is_taken_as_a_marker_track_by_ik(run, tmp_path):
     ingest(None, tmp_path / "pose.parquet", markers_out=csv)
     result = run("ik", csv, "-o", tmp_path / "lengths.parquet")
     assert result.exit_code == 0, result.stderr
+
+
+def test_fk_reads_a_sto_written_by_opensim(tmp_path, jaw):
+    truth = read_pose_table(DATA / "pose_small.csv")
+    L = leg_lengths(truth.pose, jaw.skull, jaw.mandible)
+    table = opensim.TimeSeriesTable()
+    table.setColumnLabels(list(jaw.muscles))
+    for t, row in zip(truth.time_s, L, strict=True):
+        table.appendRow(float(t), opensim.RowVector(row.tolist()))
+    sto = tmp_path / "MuscleAnalysis_Length.sto"
+    opensim.STOFileAdapter.write(table, str(sto))
+    got = read_lengths_table(sto, jaw)
+    np.testing.assert_allclose(got.lengths, L, rtol=1e-12)
+    fk(sto, tmp_path / "fk.parquet", guess="rest")
+    np.testing.assert_allclose(
+        pd.read_parquet(tmp_path / "fk.parquet")[list(POSE_COLUMNS[:3])] / 1000,
+        truth.pose[:, :3],
+        atol=1e-10,
+    )

@@ -47,3 +47,13 @@ def test_without_matplotlib_the_command_says_how_to_install(run, tmp_path, monke
     assert not (tmp_path / "c.png").exists()
     # and the rest of the tool still works
     assert run("ik", "-o", tmp_path / "l.parquet").exit_code == 0
+
+
+def test_model_figure_renders_for_the_jaw_and_a_box_workspace(run, tmp_path):
+    from .conftest import REPO
+
+    for name, config in (("jaw.png", None), ("hexapod.png", REPO / "configs/hexapod_generic.toml")):
+        args = ("plot", "model", "-o", tmp_path / name) + (("--config", config) if config else ())
+        result = run(*args)
+        assert result.exit_code == 0, result.stderr
+        assert _is_png(tmp_path / name) and (tmp_path / name).stat().st_size < 200_000
