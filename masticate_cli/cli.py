@@ -6,6 +6,7 @@ is one line on stderr, never a traceback.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -656,9 +657,7 @@ def osim_cmd(
     s = report.summary
     typer.echo(f"mastic osim: model of {s['geometry']!r} (geometry {s['fingerprint']}) -> {output}")
     for name, (lo, hi) in s["coordinates"].items():
-        scale, unit = (
-            (MM_PER_M, "mm") if name in ("x", "y", "z") else (180 / 3.141592653589793, "deg")
-        )
+        scale, unit = (MM_PER_M, "mm") if name in ("x", "y", "z") else (math.degrees(1), "deg")
         typer.echo(f"  coordinate {name:<6} range {lo * scale:9.3f} .. {hi * scale:9.3f} {unit}")
     typer.echo("  actuators: " + ", ".join(s["actuators"]))
 
