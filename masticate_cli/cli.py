@@ -355,6 +355,14 @@ def ingest_cmd(
             help="Also write the gap-filled, filtered markers, mm: .trc (OpenSim's IK) or .csv.",
         ),
     ] = None,
+    markers_frame: Annotated[
+        str,
+        typer.Option(
+            "--markers-frame",
+            help="Frame of --markers-out: lab (as recorded) or skull ({S}, head motion "
+            "taken out: the frame of the `mastic osim` model, for OpenSim's IK).",
+        ),
+    ] = "lab",
 ):
     """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
     from .pipeline import ingest
@@ -369,6 +377,7 @@ def ingest_cmd(
         fps=fps,
         filter=filter,
         markers_out=markers_out,
+        markers_frame=markers_frame,
     )
     s, f = report.summary, report.summary["filter"]
     typer.echo(
@@ -388,7 +397,7 @@ def ingest_cmd(
         f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
     )
     if markers_out is not None:
-        typer.echo(f"  filtered markers -> {markers_out}")
+        typer.echo(f"  filtered markers ({markers_frame} frame) -> {markers_out}")
 
 
 @app.command("synth")
@@ -649,17 +658,29 @@ def osim_cmd(
         Path, typer.Option("--output", "-o", help="OpenSim model file (.osim).")
     ] = Path("jaw.osim"),
     config: Config = None,
+    track: Annotated[
+        Path | None,
+        typer.Option(
+            "--track",
+            help="Marker track whose rest window places the model's markers (for OpenSim's IK).",
+        ),
+    ] = None,
+    markers: Annotated[
+        Path | None, typer.Option("--markers", help="Marker set (TOML) of --track.")
+    ] = None,
 ):
     """The platform as an OpenSim model: joint 'jaw' (x y z gamma beta alpha), six PathActuators."""
     from .pipeline import osim
 
-    report = osim(output, config=config)
+    report = osim(output, config=config, track=track, markers=markers)
     s = report.summary
     typer.echo(f"mastic osim: model of {s['geometry']!r} (geometry {s['fingerprint']}) -> {output}")
     for name, (lo, hi) in s["coordinates"].items():
         scale, unit = (MM_PER_M, "mm") if name in ("x", "y", "z") else (math.degrees(1), "deg")
         typer.echo(f"  coordinate {name:<6} range {lo * scale:9.3f} .. {hi * scale:9.3f} {unit}")
     typer.echo("  actuators: " + ", ".join(s["actuators"]))
+    if s["markers"]:
+        typer.echo("  markers: " + ", ".join(f"{k} ({v})" for k, v in s["markers"].items()))
 
 
 @app.command("run")

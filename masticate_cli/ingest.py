@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -470,3 +471,38 @@ def track_to_poses(
     poses = PoseTable(track.time_s, X, valid, source, {"ingest": settings})
     filtered = MarkerTrack(track.time_s, track.names, xyz, track.rate_hz, source)
     return IngestResult(poses, df, settings, summary, markers=filtered)
+
+
+def skull_frame_markers(track: MarkerTrack, mset: MarkerSet):
+    """A marker track expressed in the skull frame {S}, and each marker's rest position.
+
+    The skull cluster's rigid fit to its rest-window shape (as in
+    ``track_to_poses``) takes out head motion; the IP and the skull axes of the
+    marker set then give {S}. So skull markers stay near their rest positions
+    and mandible markers move with the mandible: the frame of the OpenSim model
+    (ground = {S}), where OpenSim's IK can fit them.
+
+    Returns
+    -------
+    track : MarkerTrack -- xyz (T, M, 3) metres in {S}; NaN where unseen or where the
+        skull fit failed
+    rest : (M, 3) float, metres -- each marker's rest-window mean in {S}, the
+        reference shape the rigid fits use (NaN for a marker unseen at rest)
+    """
+    index = {n: k for k, n in enumerate(track.names)}
+    rest_rows = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
+    if not rest_rows.any():
+        raise BadDataError(f"{track.source}: no frames in the rest window {list(mset.rest_s)} s")
+    with warnings.catch_warnings():  # a marker unseen at rest: NaN, said by the caller
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ref = np.nanmean(track.xyz[rest_rows], axis=0)  # (M, 3), lab frame at rest
+    if mset.skull:
+        cols = [index[n] for n in mset.skull]
+        R_s, t_s, _, _ = rigid_fit(ref[cols], track.xyz[:, cols])
+        xyz_rest = np.einsum("tji,tmj->tmi", R_s, track.xyz - t_s[:, None])
+    else:  # head-fixed data: the lab is the skull frame
+        xyz_rest = track.xyz
+    A, ip = mset.axes, mset.incisor
+    xyz = (xyz_rest - ip) @ A.T
+    rest = (ref - ip) @ A.T
+    return MarkerTrack(track.time_s, track.names, xyz, track.rate_hz, track.source), rest

@@ -101,10 +101,14 @@ def _comment(text: str) -> ET.Comment:
     return ET.Comment(" " + text.replace("--", "-\\u002d") + " ")
 
 
-def model_tree(geometry: Geometry, *, meta: dict | None = None) -> ET.ElementTree:
+def model_tree(
+    geometry: Geometry, *, meta: dict | None = None, markers: dict | None = None
+) -> ET.ElementTree:
     """The OpenSim 4.x model of the platform as an XML tree (see module docstring).
 
     ``meta`` (provenance) goes on a ``mastic: {json}`` comment at the top of the model.
+    ``markers``: name -> (``"ground"`` or ``"mandible"``, (3,) location in metres in
+    that frame), written as the model's MarkerSet (for OpenSim's IK).
     """
     from .opensim_files import metadata_json
 
@@ -168,16 +172,25 @@ def model_tree(geometry: Geometry, *, meta: dict | None = None) -> ET.ElementTre
             pp = _sub(points, "PathPoint", name=f"{m}_{suffix}")
             _sub(pp, "socket_parent_frame", frame)
             _sub(pp, "location", _vec(loc))
+    if markers:
+        frames = {"ground": "/ground", "mandible": "/bodyset/mandible"}
+        objects = _sub(_sub(model, "MarkerSet", name="markerset"), "objects")
+        for name, (frame, loc) in markers.items():
+            mk = _sub(objects, "Marker", name=name)
+            _sub(mk, "socket_parent_frame", frames[frame])
+            _sub(mk, "location", _vec(loc))
     tree = ET.ElementTree(doc)
     ET.indent(tree, space="\t")
     return tree
 
 
-def write_osim(geometry: Geometry, path: str | Path, meta: dict | None = None) -> Path:
+def write_osim(
+    geometry: Geometry, path: str | Path, meta: dict | None = None, markers: dict | None = None
+) -> Path:
     """Write the model (``model_tree``) atomically."""
     from .tables import atomic_write
 
-    tree = model_tree(geometry, meta=meta)
+    tree = model_tree(geometry, meta=meta, markers=markers)
     with atomic_write(path) as tmp:
         tree.write(tmp, encoding="UTF-8", xml_declaration=True)
     return Path(path)
@@ -208,3 +221,12 @@ def opening_poses(geometry: Geometry) -> np.ndarray:
         geometry.condyles.mean(axis=0),
     )[0]
     return np.stack([rest, opened])
+
+
+def model_markers(rest: np.ndarray, names, skull, mandible) -> dict:
+    """Model markers from rest positions in {S}: skull ones on ground, mandible ones on
+    ``mandible`` ({M} is {S} at rest, so the same coordinates)."""
+    index = {n: k for k, n in enumerate(names)}
+    out = {n: ("ground", rest[index[n]]) for n in skull}
+    out.update({n: ("mandible", rest[index[n]]) for n in mandible})
+    return out

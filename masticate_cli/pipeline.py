@@ -39,6 +39,7 @@ from .tables import (
 )
 
 GUESSES = ("nn", "rest", "previous")
+MARKER_FRAMES = ("lab", "skull")  # ingest --markers-frame
 
 
 @dataclass
@@ -355,13 +356,21 @@ def ingest(
     fps: float | None = None,
     filter: bool = True,
     markers_out: str | Path | None = None,
+    markers_frame: str = "lab",
     command: str = "mastic ingest",
 ) -> Report:
     """Marker track -> pose table, with the filter and fit settings in its metadata.
 
-    ``markers_out`` (.trc or .csv, mm): also write the gap-filled, filtered markers.
+    ``markers_out`` (.trc or .csv, mm): also write the gap-filled, filtered markers,
+    in the lab frame or (``markers_frame="skull"``) in {S}, the frame of the
+    ``mastic osim`` model, where OpenSim's IK can fit them.
     """
-    from .ingest import track_to_poses
+    from .ingest import read_markerset, skull_frame_markers, track_to_poses
+
+    if markers_frame not in MARKER_FRAMES:
+        raise UsageError(
+            f"--markers-frame must be one of {', '.join(MARKER_FRAMES)}, got {markers_frame!r}"
+        )
 
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
@@ -392,6 +401,7 @@ def ingest(
             "fps": fps,
             "filter": filter,
             "markers_out": markers_out,
+            "markers_frame": markers_frame,
         },
         ingest=result.settings,
     )
@@ -400,8 +410,11 @@ def ingest(
         from .opensim_files import marker_frame
 
         track = result.markers
+        if markers_frame == "skull":
+            track, _ = skull_frame_markers(track, read_markerset(markers))
         frame = marker_frame(track.time_s, track.names, track.xyz)
-        outputs.append(write_table(frame, markers_out, meta | {"content": "filtered markers"}))
+        content = {"content": "filtered markers", "markers_frame": markers_frame}
+        outputs.append(write_table(frame, markers_out, meta | content))
     return Report(
         outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
@@ -774,20 +787,46 @@ def convergence_errors(
     return errors
 
 
-def osim(output_path: str | Path, *, config: str | Path | None = None) -> Report:
-    """Geometry config -> OpenSim model (.osim) of the platform (``osim.model_tree``)."""
-    from .opensim_files import COORDINATES
-    from .osim import coordinate_ranges, write_osim
+def osim(
+    output_path: str | Path,
+    *,
+    config: str | Path | None = None,
+    track: str | Path | None = None,
+    markers: str | Path | None = None,
+) -> Report:
+    """Geometry config -> OpenSim model (.osim) of the platform (``osim.model_tree``).
 
-    check_outputs({"-o": output_path}, inputs=[config], formats={"-o": (".osim",)})
+    With ``track`` (a marker track, ingested with the default filter) and its marker
+    set, the model also gets the markers at their rest positions in {S}, for
+    OpenSim's IK on ``ingest --markers-frame skull --markers-out`` files.
+    """
+    from .opensim_files import COORDINATES
+    from .osim import coordinate_ranges, model_markers, write_osim
+
+    check_outputs({"-o": output_path}, inputs=[config, track, markers], formats={"-o": (".osim",)})
     geometry = load_geometry(config)
-    meta = provenance("mastic osim", {"output": output_path, "config": config}, geometry=geometry)
-    path = write_osim(geometry, output_path, meta)
+    placed = None
+    if track is not None:
+        from .ingest import read_markerset, skull_frame_markers, track_to_poses
+
+        mset = read_markerset(markers)
+        filtered = track_to_poses(track, markers=markers).markers
+        _, rest = skull_frame_markers(filtered, mset)
+        placed = model_markers(rest, filtered.names, mset.skull, mset.mandible)
+    elif markers is not None:
+        raise UsageError("--markers needs --track (the recording that places the markers)")
+    meta = provenance(
+        "mastic osim",
+        {"output": output_path, "config": config, "track": track, "markers": markers},
+        geometry=geometry,
+    )
+    path = write_osim(geometry, output_path, meta, markers=placed)
     ranges = coordinate_ranges(geometry)
     summary = {
         "geometry": geometry.name,
         "fingerprint": geometry.fingerprint,
         "coordinates": dict(zip(COORDINATES, ranges.tolist(), strict=True)),
         "actuators": list(geometry.muscles),
+        "markers": {k: v[0] for k, v in (placed or {}).items()},
     }
     return Report([path], summary)

@@ -256,3 +256,26 @@ def test_synth_command_writes_a_track_its_truth_and_marker_set_into_a_new_folder
     truth = pd.read_csv(out / "opening_truth.csv")
     assert len(markers) == len(truth) == 500
     assert "skull" in (out / "opening_markers.toml").read_text()
+
+
+def test_skull_frame_markers_take_out_head_motion(jaw):
+    from masticate_cli.ingest import read_markerset, read_track, skull_frame_markers
+    from masticate_cli.pipeline import data_path
+
+    track = read_track(data_path("sample_tracks/chewing.csv"))
+    mset = read_markerset()
+    in_skull, rest = skull_frame_markers(track, mset)
+    skull = [track.names.index(n) for n in mset.skull]
+    mandible = [track.names.index(n) for n in mset.mandible]
+
+    def spread_mm(xyz):
+        return np.nanmax(np.linalg.norm(xyz - np.nanmean(xyz, axis=0), axis=-1)) * 1000
+
+    # The head moves by centimetres in the lab; in {S} its markers stay within the noise.
+    assert spread_mm(track.xyz[:, skull]) > 10
+    assert spread_mm(in_skull.xyz[:, skull]) < 2
+    np.testing.assert_allclose(np.nanmean(in_skull.xyz[:, skull], axis=0), rest[skull], atol=5e-4)
+    # Rigid: distances between mandible markers are those of the lab frame.
+    d_lab = np.linalg.norm(track.xyz[:, mandible[0]] - track.xyz[:, mandible[1]], axis=-1)
+    d_s = np.linalg.norm(in_skull.xyz[:, mandible[0]] - in_skull.xyz[:, mandible[1]], axis=-1)
+    np.testing.assert_allclose(d_s, d_lab, atol=1e-12, equal_nan=True)

@@ -315,3 +315,41 @@ def test_fk_reads_a_sto_written_by_opensim(tmp_path, jaw):
         truth.pose[:, :3],
         atol=1e-10,
     )
+
+
+def test_opensim_ik_on_our_skull_frame_trc_reproduces_our_poses(tmp_path):
+    """OpenSim's own IK, on the model with markers and the filtered markers in {S}."""
+    track = DATA.parents[1] / "masticate_cli/data/sample_tracks/chewing.csv"  # head moves
+    trc, mot, model_path = tmp_path / "f.trc", tmp_path / "p.mot", tmp_path / "j.osim"
+    ingest(track, mot, markers_out=trc, markers_frame="skull")
+    report = osim(model_path, track=track)
+    assert set(report.summary["markers"].values()) == {"ground", "mandible"}
+    model = opensim.Model(str(model_path))
+    state = model.initSystem()
+    assert model.getMarkerSet().getSize() == 8
+    reference = opensim.MarkersReference(str(trc), opensim.SetMarkerWeights())  # weight 1 each
+    solver = opensim.InverseKinematicsSolver(
+        model, reference, opensim.SimTKArrayCoordinateReference(), 0.0
+    )
+    solver.setAccuracy(1e-10)
+    ours = read_mot(mot)
+    coords = [model.getCoordinateSet().get(c) for c in COORDINATES]
+    frames = np.flatnonzero(ours.mask)[::5]
+    state.setTime(float(ours.time_s[frames[0]]))
+    solver.assemble(state)
+    got = np.empty((len(frames), 6))
+    for i, k in enumerate(frames):  # OpenSim's IK tracks one frame at a time
+        state.setTime(float(ours.time_s[k]))
+        solver.track(state)
+        got[i] = [c.getValue(state) for c in coords]
+    # The same least-squares problem as our rigid fits: equal to the solver's accuracy.
+    np.testing.assert_allclose(got[:, :3], ours.pose[frames, :3], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(got[:, 3:], ours.pose[frames, 3:], rtol=0, atol=1e-7)
+    assert np.ptp(ours.pose[frames, 4]) > np.deg2rad(5)  # the jaw does move
+
+
+def test_markers_frame_is_checked_before_anything_is_written(run, tmp_path):
+    out = tmp_path / "pose.parquet"
+    args = ("ingest", "-o", out, "--markers-out", tmp_path / "m.trc", "--markers-frame", "head")
+    assert "--markers-frame" in one_line_error(run(*args), 2)
+    assert not list(tmp_path.iterdir())
