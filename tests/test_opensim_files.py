@@ -16,6 +16,10 @@ from masticate_cli.tables import read_pose_table, write_table
 
 from .conftest import DATA, one_line_error, random_poses
 
+# OpenSim logs to ./opensim.log by default: keep the suite from writing into the tree.
+opensim.Logger.removeFileSink()
+opensim.Logger.setLevelString("warn")
+
 
 def table_values(table):
     """An opensim TimeSeriesTable's time, labels and values as numpy."""

@@ -23,6 +23,10 @@ from masticate_cli.workspace import (
 
 from .conftest import REPO, one_line_error
 
+# OpenSim logs to ./opensim.log by default: keep the suite from writing into the tree.
+opensim.Logger.removeFileSink()
+opensim.Logger.setLevelString("warn")
+
 TOL_M = 1e-12  # 1e-9 mm
 
 
