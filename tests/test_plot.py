@@ -63,3 +63,13 @@ def test_convergence_frame_out_of_range_is_exit_2(run, tmp_path, frame):
     line = one_line_error(run("plot", "convergence", "-o", tmp_path / "c.png", "--frame", frame), 2)
     assert "--frame" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_model_figure_renders_for_the_jaw_and_a_box_workspace(run, tmp_path):
+    from .conftest import REPO
+
+    for name, config in (("jaw.png", None), ("hexapod.png", REPO / "configs/hexapod_generic.toml")):
+        args = ("plot", "model", "-o", tmp_path / name) + (("--config", config) if config else ())
+        result = run(*args)
+        assert result.exit_code == 0, result.stderr
+        assert _is_png(tmp_path / name) and (tmp_path / name).stat().st_size < 200_000
