@@ -514,6 +514,113 @@ def harmonics_cmd(
         )
 
 
+@app.command("robot")
+def robot_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Lengths table from ik (time_s, <muscle>_mm), or a harmonics table with "
+            "--cycles. Default: lengths of the bundled chewing track."
+        ),
+    ] = None,
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="Setpoints table (.csv or .parquet): mm, mm/s, mm/s^2."
+        ),
+    ] = Path("setpoints.csv"),
+    rate_hz: Annotated[
+        float, typer.Option("--rate-hz", help="Controller rate, Hz: one setpoint row per tick.")
+    ] = 1000.0,
+    fit: Annotated[
+        bool,
+        typer.Option(
+            "--fit", help="Slow the motion by the smallest k that respects the speed and "
+            "acceleration limits."
+        ),
+    ] = False,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Also write the feasibility report (.csv or .parquet)."),
+    ] = None,
+    config: Config = None,
+    cycles: Annotated[
+        int | None,
+        typer.Option("--cycles", help="Cycles of the series, for a harmonics table input."),
+    ] = None,
+    allow_downsample: Annotated[
+        bool,
+        typer.Option(
+            "--allow-downsample", help="Allow --rate-hz below the recording's own rate."
+        ),
+    ] = False,
+):
+    """Actuator setpoints at the controller rate, feasibility against [actuators] limits."""
+    from .pipeline import robot
+
+    result = robot(
+        input,
+        output,
+        rate_hz=rate_hz,
+        fit=fit,
+        report_path=report,
+        config=config,
+        cycles=cycles,
+        allow_downsample=allow_downsample,
+    )
+    s = result.summary
+    typer.echo(
+        f"mastic robot: {s['frames']} setpoints at {s['rate_hz']:g} Hz "
+        f"({s['duration_s']:.3f} s) from {s['input']} -> "
+        + ", ".join(str(p) for p in result.outputs)
+    )
+    typer.echo(format_robot_report(result.table))
+    b = s["binding"]
+    if b is None:
+        typer.echo("  time scale k = 1: the config sets no speed or acceleration limit")
+    elif fit:
+        typer.echo(
+            f"  slowed by k = {s['time_scale']:.4f}: {b['muscle']} {b['limit']} limit binds"
+            if s["time_scale"] > 1
+            else f"  k = 1: within every rate limit (closest: {b['muscle']} {b['limit']}, "
+            f"at {b['ratio']:.3f} of it)"
+        )
+    else:
+        typer.echo(
+            f"  time scale needed k = {s['time_scale']:.4f} ({b['muscle']} {b['limit']} "
+            f"limit binds{'; not applied, use --fit' if s['time_scale'] > 1 else ''})"
+        )
+    warn("mastic robot", result.warnings)
+
+
+def format_robot_report(df) -> str:
+    head = (
+        f"{'muscle':<14}{'min mm':>8}{'max mm':>8}{'stroke mm':>14}{'margin':>8}"
+        f"{'peak mm/s':>10}{'limit':>7}"
+        f"{'margin':>8}{'peak mm/s2':>11}{'limit':>7}{'margin':>8}{'first viol. s':>15}"
+    )
+    lines = [head]
+    for _, r in df.iterrows():
+        stroke = (
+            f"{r['length_min_mm']:.1f}..{r['length_max_mm']:.1f}"
+            if r["length_max_mm"] == r["length_max_mm"]
+            else "-"
+        )
+        viol = (
+            f"{r['first_violation_s']:.3f} {r['first_violation_limit']}"
+            if r["first_violation_limit"]
+            else "-"
+        )
+        lines.append(
+            f"{r['muscle']:<14}{r['min_mm']:>8.2f}{r['max_mm']:>8.2f}{stroke:>14}"
+            f"{min(r['length_min_margin_pct'], r['length_max_margin_pct']):>7.0f}%"
+            f"{r['peak_speed_mm_s']:>10.1f}{r['speed_limit_mm_s']:>7.0f}"
+            f"{r['speed_margin_pct']:>7.0f}%{r['peak_accel_mm_s2']:>11.0f}"
+            f"{r['accel_limit_mm_s2']:>7.0f}{r['accel_margin_pct']:>7.0f}%{viol:>15}"
+        )
+    return "\n".join(lines)
+
+
 plot_app = typer.Typer(
     help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
     no_args_is_help=True,

@@ -19,13 +19,34 @@ from pathlib import Path
 import numpy as np
 
 from .columns import MM_PER_M, pose_to_si
-from .errors import GeometryError
+from .errors import GeometryError, UsageError
 from .rotation import euler_to_matrix
 
 N_LEGS = 6
 NAME_RE = re.compile(r"^[a-z0-9_]+$")
 # A leg shorter than this at the rest pose is taken as zero length.
 MIN_LENGTH_MM = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class ActuatorLimits:
+    """Linear-actuator limits per muscle, SI; NaN where the config sets no limit.
+
+    Attributes
+    ----------
+    length : (6, 2) float, metres -- [min, max] leg length (the stroke)
+    speed : (6,) float, m/s -- peak |lengthening speed|
+    accel : (6,) float, m/s^2 -- peak |lengthening acceleration|
+    """
+
+    length: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+
+    @property
+    def has_rate_limit(self) -> bool:
+        """True when some speed or acceleration limit is set (what time scaling can fit to)."""
+        return bool(np.isfinite(self.speed).any() or np.isfinite(self.accel).any())
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +61,7 @@ class Geometry:
     length_limits : (6, 2) float, metres, or None
     condyles : (2, 3) float, metres, or None
     workspace : dict -- the raw [workspace] table (mm/deg), validated in ``workspace``
+    actuators : ActuatorLimits or None -- the optional [actuators] table
     """
 
     name: str
@@ -50,6 +72,7 @@ class Geometry:
     length_limits: np.ndarray | None = None
     condyles: np.ndarray | None = None
     workspace: dict = field(default_factory=dict)
+    actuators: ActuatorLimits | None = None
     source: str = ""
     path: str = "<built-in>"
 
@@ -183,6 +206,7 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
         length_limits=np.asarray(limits) / MM_PER_M if limits else None,
         condyles=condyles,
         workspace=dict(doc.get("workspace", {})),
+        actuators=parse_actuators(doc.get("actuators"), tuple(names), origin=origin),
         source=text,
         path=origin,
     )
@@ -196,3 +220,68 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if not math.isfinite(geometry.size()) or geometry.size() == 0:
         raise GeometryError(f"config {origin}: all mandible points are at the origin")
     return geometry
+
+
+ACTUATOR_KEYS = ("length_mm", "speed_mm_s", "accel_mm_s2")
+
+
+def _actuator_values(table: dict, *, where: str, origin: str, shared: bool) -> dict:
+    """The limits one [actuators] (or [actuators.<muscle>]) table sets, in mm units."""
+    values = {}
+    for key, value in table.items():
+        if shared and isinstance(value, dict):
+            continue  # a per-muscle table, handled by the caller
+        if key not in ACTUATOR_KEYS:
+            raise GeometryError(
+                f"config {origin}: unknown key {key!r} in [{where}] "
+                f"(expected {', '.join(ACTUATOR_KEYS)} or [actuators.<muscle>])"
+            )
+        if key == "length_mm":
+            lo, hi = _vector(value, what=f"{where}.length_mm", origin=origin, n=2)
+            if not 0 <= lo < hi:
+                raise GeometryError(
+                    f"config {origin}: {where}.length_mm must be [min, max] with "
+                    f"0 <= min < max, got {value!r}"
+                )
+            values[key] = (lo, hi)
+        else:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (ok and math.isfinite(value) and value > 0):
+                raise GeometryError(
+                    f"config {origin}: {where}.{key} must be a positive finite number, "
+                    f"got {value!r}"
+                )
+            values[key] = float(value)
+    return values
+
+
+def parse_actuators(table, muscles: tuple[str, ...], *, origin: str) -> ActuatorLimits | None:
+    """Validate the optional [actuators] table: shared limits, then per-muscle overrides.
+
+    A sub-table naming no muscle of the config is a usage error (exit 2): the
+    limits would silently apply to nothing.
+    """
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise GeometryError(f"config {origin}: [actuators] must be a table, got {table!r}")
+    unknown = [k for k, v in table.items() if isinstance(v, dict) and k not in muscles]
+    if unknown:
+        raise UsageError(
+            f"config {origin}: [actuators.{unknown[0]}] names no muscle of this config "
+            f"(muscles: {', '.join(muscles)})"
+        )
+    shared = _actuator_values(table, where="actuators", origin=origin, shared=True)
+    length = np.full((len(muscles), 2), np.nan)
+    speed = np.full(len(muscles), np.nan)
+    accel = np.full(len(muscles), np.nan)
+    for i, name in enumerate(muscles):
+        own = table.get(name, {})
+        values = shared | _actuator_values(
+            own, where=f"actuators.{name}", origin=origin, shared=False
+        )
+        if "length_mm" in values:
+            length[i] = values["length_mm"]
+        speed[i] = values.get("speed_mm_s", np.nan)
+        accel[i] = values.get("accel_mm_s2", np.nan)
+    return ActuatorLimits(length / MM_PER_M, speed / MM_PER_M, accel / MM_PER_M)

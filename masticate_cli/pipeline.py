@@ -748,3 +748,168 @@ def convergence_errors(
         d = pose_from_si(hist - X)
         errors[order] = np.maximum(np.abs(d[:, :3]).max(1), np.abs(d[:, 3:]).max(1))
     return errors
+
+
+def check_rate_hz(rate_hz, *, option: str = "--rate-hz") -> None:
+    """A controller rate must be a positive, finite number of Hz."""
+    if not (isinstance(rate_hz, (int, float)) and np.isfinite(rate_hz) and rate_hz > 0):
+        raise UsageError(f"{option} must be a positive number of Hz, got {rate_hz}")
+
+
+def robot_motion(input_path, geometry: Geometry, *, cycles: int | None, warnings: list):
+    """The C2 motion of a lengths table (spline) or a harmonics table (series, ``cycles``).
+
+    Returns (motion, input_rate_hz or None, settings dict). Frames marked
+    ``valid = false`` are left out and the spline bridges them (with a warning);
+    a NaN in a frame not so marked is bad data.
+    """
+    from .robot import HarmonicMotion, SplineMotion, harmonics_from_table
+    from .tables import check_finite
+
+    if input_path is None:
+        table = sample_lengths(geometry)
+        source = str(default_pose_path())
+    else:
+        source = str(input_path)
+        if "f0_hz" in table_columns(input_path):
+            if cycles is None:
+                raise UsageError(f"{source} is a harmonics table: give --cycles N")
+            fit = harmonics_from_table(read_table(input_path), geometry.muscles, source=source)
+            return HarmonicMotion(fit, cycles), None, {"input_kind": "harmonics", "cycles": cycles}
+        table = read_lengths_table(input_path, geometry)
+    if cycles is not None:
+        raise UsageError(f"--cycles applies to a harmonics table; {source} is a lengths table")
+    t = table.time_s
+    if not np.all(np.isfinite(t)) or (t.size > 1 and np.any(np.diff(t) <= 0)):
+        raise BadDataError(f"{source}: time_s must be finite and strictly increasing")
+    check_finite(table.lengths, length_columns(geometry.muscles), table.valid, source=source)
+    keep = np.ones(t.size, bool) if table.valid is None else table.valid
+    if keep.sum() < 2:
+        raise BadDataError(f"{source}: need at least 2 valid frames, got {int(keep.sum())}")
+    idx = np.flatnonzero(keep)
+    bridged = int((~keep[idx[0] : idx[-1] + 1]).sum())
+    if bridged:
+        gaps = np.diff(t[idx])
+        warnings.append(
+            f"{source}: {bridged} invalid frame(s) inside the motion bridged by the spline "
+            f"(longest gap {gaps.max():.3g} s)"
+        )
+    trimmed = int(idx[0] + (t.size - 1 - idx[-1]))
+    if trimmed:
+        warnings.append(f"{source}: {trimmed} invalid frame(s) at the ends left out")
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else None
+    settings = {"input_kind": "lengths", "bridged_frames": bridged, "trimmed_frames": trimmed}
+    return SplineMotion(t[keep], table.lengths[keep]), rate, settings
+
+
+def robot(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    *,
+    rate_hz: float = 1000.0,
+    fit: bool = False,
+    report_path: str | Path | None = None,
+    config: str | Path | None = None,
+    cycles: int | None = None,
+    allow_downsample: bool = False,
+    command: str = "mastic robot",
+) -> Report:
+    """Lengths (or harmonics) table -> actuator setpoints at ``rate_hz`` and a feasibility report.
+
+    Resamples with a C2 interpolant, speed and acceleration analytic from it;
+    with ``fit`` the motion is slowed by the smallest k that respects every
+    speed and acceleration limit of the config's [actuators]. Stroke violations
+    cannot be fixed by slowing: they are reported as warnings.
+    """
+    from .robot import feasibility, first_violations, sample, time_scale
+
+    check_rate_hz(rate_hz)
+    if cycles is not None and not (isinstance(cycles, int) and cycles >= 1):
+        raise UsageError(f"--cycles must be a whole number >= 1, got {cycles}")
+    check_outputs(
+        {"-o": output_path, "--report": report_path},
+        inputs=[input_path, config],
+        formats={"-o": TABLE_FORMATS, "--report": TABLE_FORMATS},
+    )
+    geometry = load_geometry(config)
+    limits = geometry.actuators
+    if fit and (limits is None or not limits.has_rate_limit):
+        raise UsageError(
+            f"--fit: config {geometry.path} sets no speed_mm_s or accel_mm_s2 in "
+            "[actuators], so there is nothing to fit the motion to"
+        )
+    warnings: list[str] = []
+    motion, input_rate, settings = robot_motion(
+        input_path, geometry, cycles=cycles, warnings=warnings
+    )
+    if input_rate is not None and rate_hz < input_rate * (1 - 1e-9) and not allow_downsample:
+        raise UsageError(
+            f"--rate-hz {rate_hz:g} is below the input's rate {input_rate:.6g} Hz; "
+            "give --allow-downsample to sample more coarsely than the recording"
+        )
+    peak_speed, peak_accel = motion.peaks()
+    scale = time_scale(peak_speed, peak_accel, limits)
+    k = scale.k if fit else 1.0
+    sp = sample(motion, rate_hz, time_scale=k)
+    muscles = geometry.muscles
+    report = feasibility(sp, limits, muscles, k=scale.k)
+
+    binding = None
+    if scale.muscle is not None:
+        binding = {"muscle": muscles[scale.muscle], "limit": scale.limit, "ratio": scale.ratio}
+    first = first_violations(sp, limits)
+    for m, name in enumerate(muscles):
+        for limit, side in (("length_min", "below"), ("length_max", "above")):
+            if np.isfinite(first[limit][m]):
+                r = report.iloc[m]
+                warnings.append(
+                    f"stroke: {name} goes {side} {limit} at t = {first[limit][m]:.4f} s "
+                    f"(range {r['min_mm']:.2f}..{r['max_mm']:.2f} mm, limits "
+                    f"{r['length_min_mm']:g}..{r['length_max_mm']:g} mm); "
+                    "slowing the motion cannot fix this"
+                )
+    if not fit and scale.k > 1:
+        times = np.fmin(first["speed"], first["accel"])
+        where = "between samples"
+        if np.isfinite(times).any():
+            m = int(np.nanargmin(times))
+            where = f"first {muscles[m]}, at t = {times[m]:.4f} s"
+        warnings.append(
+            f"the motion exceeds a speed or acceleration limit ({where}); "
+            f"--fit slows it by k = {scale.k:.4g}"
+        )
+    options = {
+        "input": input_path,
+        "output": output_path,
+        "rate_hz": rate_hz,
+        "fit": fit,
+        "report": report_path,
+        "config": config,
+        "cycles": cycles,
+        "allow_downsample": allow_downsample,
+    }
+    robot_settings = settings | {
+        "interpolant": motion.kind,
+        "input_rate_hz": input_rate,
+        "rate_hz": rate_hz,
+        "time_scale": scale.k,
+        "time_scale_applied": k,
+        "binding": binding,
+        "derivatives": "analytic, from the interpolant",
+    }
+    meta = provenance(command, options, geometry=geometry, robot=robot_settings)
+    outputs = [write_table(sp.to_frame(muscles), output_path, meta)]
+    if report_path is not None:
+        outputs.append(write_table(report, report_path, meta))
+    summary = {
+        "input": str(input_path if input_path is not None else default_pose_path()),
+        "frames": len(sp.time_s),
+        "duration_s": float(sp.time_s[-1] - sp.time_s[0]),
+        "rate_hz": rate_hz,
+        "input_rate_hz": input_rate,
+        "time_scale": scale.k,
+        "applied_scale": k,
+        "binding": binding,
+        "has_limits": limits is not None,
+    }
+    return Report(outputs, summary, warnings, report)
