@@ -535,8 +535,9 @@ def robot_cmd(
     fit: Annotated[
         bool,
         typer.Option(
-            "--fit", help="Slow the motion by the smallest k that respects the speed and "
-            "acceleration limits."
+            "--fit",
+            help="Slow the motion by the smallest k that respects the speed and "
+            "acceleration limits.",
         ),
     ] = False,
     report: Annotated[
@@ -550,9 +551,7 @@ def robot_cmd(
     ] = None,
     allow_downsample: Annotated[
         bool,
-        typer.Option(
-            "--allow-downsample", help="Allow --rate-hz below the recording's own rate."
-        ),
+        typer.Option("--allow-downsample", help="Allow --rate-hz below the recording's own rate."),
     ] = False,
 ):
     """Actuator setpoints at the controller rate, feasibility against [actuators] limits."""
@@ -709,6 +708,61 @@ def plot_convergence(
     typer.echo(f"mastic plot: {plot.convergence(errors, output)}")
 
 
+@plot_app.command("robot")
+def plot_robot(
+    setpoints: Annotated[Path, typer.Argument(help="Setpoints table from mastic robot.")],
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Its feasibility report, for the limits to shade."),
+    ] = None,
+    output: Figure = Path("robot.png"),
+):
+    """Actuator setpoints against time (length, speed, acceleration), limits shaded."""
+    import numpy as np
+
+    from . import plot
+    from .columns import TIME
+    from .errors import BadDataError
+    from .tables import check_outputs, numeric_column, read_table
+
+    check_outputs(
+        {"-o": output}, inputs=[setpoints, report], formats={"-o": (".png", ".pdf", ".svg")}
+    )
+    df = read_table(setpoints)
+    if report is not None:
+        rep = read_table(report)
+        if "muscle" not in rep.columns:
+            raise BadDataError(f"{report}: not a robot report (no 'muscle' column)")
+        muscles = rep["muscle"].astype(str).tolist()
+    else:
+        muscles = [c.removesuffix("_mm_s2") for c in df.columns if c.endswith("_mm_s2")]
+    if not muscles:
+        raise BadDataError(f"{setpoints}: no <muscle>_mm_s2 columns; not a setpoints table")
+
+    def block(suffix, frame, source):
+        cols = [f"{m}{suffix}" for m in muscles]
+        return np.column_stack([numeric_column(frame, c, source=str(source)) for c in cols])
+
+    values = {
+        k: block(s, df, setpoints)
+        for k, s in (("length", "_mm"), ("speed", "_mm_s"), ("accel", "_mm_s2"))
+    }
+    limits = None
+    if report is not None:
+        limits = {
+            "length": np.column_stack(
+                [
+                    numeric_column(rep, c, source=str(report))
+                    for c in ("length_min_mm", "length_max_mm")
+                ]
+            ),
+            "speed": numeric_column(rep, "speed_limit_mm_s", source=str(report)),
+            "accel": numeric_column(rep, "accel_limit_mm_s2", source=str(report)),
+        }
+    time_s = numeric_column(df, TIME, source=str(setpoints))
+    typer.echo(f"mastic plot: {plot.robot(time_s, values, muscles, output, limits=limits)}")
+
+
 @app.command("run")
 def run_cmd(
     input: Annotated[
@@ -729,6 +783,14 @@ def run_cmd(
         bool,
         typer.Option("--figures/--no-figures", help="Also draw the figures (needs matplotlib)."),
     ] = True,
+    rate_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--rate-hz",
+            help="End with actuator setpoints at this controller rate, Hz (needs "
+            "[actuators] in the config; slowed to its speed/acceleration limits).",
+        ),
+    ] = None,
 ):
     """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""
     from .pipeline import run
@@ -742,6 +804,7 @@ def run_cmd(
         order=order,
         tol=tol,
         figures=figures,
+        rate_hz=rate_hz,
     )
     s = report.summary
     if "ingest" in s:
@@ -760,6 +823,13 @@ def run_cmd(
         f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms"
     )
     typer.echo(f"harmonics: f0 {s['harmonics']['f0_hz']:.3f} Hz")
+    if "robot" in s:
+        b = s["robot"]["binding"]
+        typer.echo(
+            f"robot:  {s['robot']['frames']} setpoints at {s['robot']['rate_hz']:g} Hz, "
+            f"time scale k = {s['robot']['applied_scale']:.4f}"
+            + (f" ({b['muscle']} {b['limit']} limit binds)" if b else "")
+        )
     typer.echo(f"mastic run: wrote {len(report.outputs)} files to {output_dir}/")
     for p in report.outputs:
         typer.echo(f"  {p}")

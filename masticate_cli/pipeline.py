@@ -638,12 +638,19 @@ def run(
     order: int = 3,
     tol: float = 1e-10,
     figures: bool = True,
+    rate_hz: float | None = None,
 ) -> Report:
-    """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries."""
+    """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries.
+
+    With ``rate_hz`` and [actuators] limits in the config it ends with ``robot``:
+    setpoints.parquet at that rate (slowed to the speed and acceleration limits
+    when the config sets any) and robot_report.csv.
+    """
     check_fk_options(order=order, tol=tol, stop="step", guess="nn", max_iter=50)
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
+    actuators = check_run_rate(input_path, rate_hz, config) if rate_hz is not None else None
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: exists and is not a folder")
@@ -680,8 +687,23 @@ def run(
     reports["harmonics"] = harmonics(
         out / "lengths.parquet", out / "harmonics.parquet", config=config, command="mastic run"
     )
+    if actuators is not None:
+        reports["robot"] = robot(
+            out / "lengths.parquet",
+            out / "setpoints.parquet",
+            rate_hz=rate_hz,
+            fit=actuators.has_rate_limit,
+            report_path=out / "robot_report.csv",
+            config=config,
+            command="mastic run",
+        )
     outputs = [p for r in reports.values() for p in r.outputs]
     warnings = [w for r in reports.values() for w in r.warnings]
+    if rate_hz is not None and actuators is None:
+        warnings.append(
+            "--rate-hz: the config sets no [actuators] limits, so no setpoints were "
+            "written (mastic robot writes them without limits)"
+        )
     if figures:
         try:
             outputs += run_figures(
@@ -913,3 +935,23 @@ def robot(
         "has_limits": limits is not None,
     }
     return Report(outputs, summary, warnings, report)
+
+
+def check_run_rate(input_path: Path, rate_hz: float, config):
+    """``run --rate-hz``, checked before anything is written: the config's actuator limits.
+
+    Refuses a rate below the recording's own when its time column is readable
+    up front (a CSV or Parquet table with time_s); a rate below a TRC's is
+    refused later, by ``robot``.
+    """
+    check_rate_hz(rate_hz)
+    actuators = load_geometry(config).actuators
+    if input_path.suffix.lower() in TABLE_FORMATS and TIME in table_columns(input_path):
+        t = numeric_column(read_table(input_path), TIME, source=str(input_path))
+        dt = np.diff(t[np.isfinite(t)])
+        if dt.size and np.median(dt) > 0 and rate_hz < (1 - 1e-9) / np.median(dt):
+            raise UsageError(
+                f"--rate-hz {rate_hz:g} is below the rate of {input_path} "
+                f"({1 / np.median(dt):.6g} Hz); mastic robot --allow-downsample can do that"
+            )
+    return actuators

@@ -135,3 +135,44 @@ def convergence(errors: dict[int, np.ndarray], path) -> Path:
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     return _save(fig, Path(path))
+
+
+def robot(time_s, setpoints, muscles, path, *, limits=None) -> Path:
+    """Actuator setpoints against time: length, speed, acceleration per muscle, limits shaded.
+
+    Parameters
+    ----------
+    time_s : (N,) s
+    setpoints : dict with 'length' (N, M) mm, 'speed' (N, M) mm/s, 'accel' (N, M) mm/s^2
+    muscles : M names
+    limits : dict with 'length' (M, 2) mm, 'speed' (M,) mm/s, 'accel' (M,) mm/s^2
+        (NaN: no limit), or None; the region beyond each limit is shaded red
+    """
+    plt = _pyplot()
+    M = len(muscles)
+    fig, axes = plt.subplots(M, 3, figsize=(13, 1.9 * M + 1), sharex=True, squeeze=False)
+    units = {"length": "mm", "speed": "mm/s", "accel": "mm/s^2"}
+    for col, key in enumerate(("length", "speed", "accel")):
+        for m, name in enumerate(muscles):
+            ax = axes[m, col]
+            y = setpoints[key][:, m]
+            ax.plot(time_s, y, lw=1)
+            if limits is not None:
+                bound = limits[key][m]
+                lo, hi = (bound[0], bound[1]) if key == "length" else (-bound, bound)
+                if np.isfinite(lo) and np.isfinite(hi):
+                    pad = 0.15 * (max(hi, np.nanmax(y)) - min(lo, np.nanmin(y)))
+                    bottom, top = min(lo, np.nanmin(y)) - pad, max(hi, np.nanmax(y)) + pad
+                    ax.axhspan(hi, top, color="tab:red", alpha=0.15, lw=0)
+                    ax.axhspan(bottom, lo, color="tab:red", alpha=0.15, lw=0)
+                    ax.set_ylim(bottom, top)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(f"{name}\n({units[key]})", fontsize=8)
+            else:
+                ax.set_ylabel(units[key], fontsize=8)
+            if m == 0:
+                ax.set_title(key)
+        axes[-1, col].set_xlabel("time (s)")
+    fig.suptitle("Actuator setpoints (shaded: beyond the actuator limits)")
+    return _save(fig, Path(path))
