@@ -824,6 +824,10 @@ def robot_motion(input_path, geometry: Geometry, *, cycles: int | None, warnings
     return SplineMotion(t[keep], table.lengths[keep]), rate, settings
 
 
+# Setpoint rows one robot call may write (10 million: about 2 GB of CSV).
+MAX_SETPOINTS = 10_000_000
+
+
 def robot(
     input_path: str | Path | None,
     output_path: str | Path,
@@ -843,7 +847,7 @@ def robot(
     speed and acceleration limit of the config's [actuators]. Stroke violations
     cannot be fixed by slowing: they are reported as warnings.
     """
-    from .robot import feasibility, first_violations, sample, time_scale
+    from .robot import feasibility, first_violations, sample, setpoint_count, time_scale
 
     check_rate_hz(rate_hz)
     if cycles is not None and not (isinstance(cycles, int) and cycles >= 1):
@@ -872,6 +876,12 @@ def robot(
     peak_speed, peak_accel = motion.peaks()
     scale = time_scale(peak_speed, peak_accel, limits)
     k = scale.k if fit else 1.0
+    n = setpoint_count(motion, rate_hz, time_scale=k)
+    if n > MAX_SETPOINTS:
+        raise UsageError(
+            f"--rate-hz {rate_hz:g}: {n} setpoints ({(motion.end_s - motion.start_s) * k:.4g} s"
+            f"{' slowed' if k > 1 else ''}) is more than {MAX_SETPOINTS}; lower the rate"
+        )
     sp = sample(motion, rate_hz, time_scale=k)
     muscles = geometry.muscles
     report = feasibility(sp, limits, muscles, k=scale.k)

@@ -93,11 +93,14 @@ class HarmonicMotion:
 
         d^nu/dt^nu cos(w t + phi) = w^nu cos(w t + phi + nu pi / 2).
         """
-        if nu == 0:
-            return self.fit.evaluate(t)
-        w = 2 * np.pi * self.fit.f0_hz * np.arange(1, self.fit.amplitude.shape[1] + 1)
-        arg = np.asarray(t, float)[:, None, None] * w + self.fit.phase[None] + nu * np.pi / 2
-        return np.sum(self.fit.amplitude[None] * w**nu * np.cos(arg), axis=-1)
+        t = np.asarray(t, float)[:, None]
+        out = np.zeros((t.shape[0], self.fit.mean.size)) + (self.fit.mean if nu == 0 else 0.0)
+        # A loop over the K harmonics (a handful), vectorised over frames: memory stays (N, M).
+        for k in range(self.fit.amplitude.shape[1]):
+            w = 2 * np.pi * self.fit.f0_hz * (k + 1)
+            arg = w * t + self.fit.phase[:, k] + nu * np.pi / 2
+            out += self.fit.amplitude[:, k] * w**nu * np.cos(arg)
+        return out
 
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
         """Peak |speed| (M,) m/s and |acceleration| (M,) m/s^2 over one period.
@@ -131,6 +134,9 @@ def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicF
     missing = [m for m in muscles if m not in names]
     if missing:
         raise BadDataError(f"{source}: no harmonics row for muscle(s) {', '.join(missing)}")
+    dup = sorted({m for m in names if names.count(m) > 1})
+    if dup:
+        raise BadDataError(f"{source}: more than one harmonics row for muscle {dup[0]!r}")
     rows = df.set_index(df["muscle"].astype(str)).loc[list(muscles)]
     K = 1
     while f"a{K + 1}_mm" in df.columns and f"phase{K + 1}_deg" in df.columns:
@@ -188,6 +194,11 @@ class Setpoints:
         return pd.DataFrame(data)
 
 
+def setpoint_count(motion, rate_hz: float, *, time_scale: float = 1.0) -> int:
+    """How many setpoints ``sample`` writes: the slowed duration at rate_hz, ends included."""
+    return int(np.floor((motion.end_s - motion.start_s) * time_scale * rate_hz + 1e-9)) + 1
+
+
 def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
     """Sample a motion slowed by ``time_scale`` = k at ``rate_hz`` (Hz).
 
@@ -195,8 +206,7 @@ def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
     the commands are L(tau / k), L'(tau / k) / k and L''(tau / k) / k^2.
     """
     k = float(time_scale)
-    n = int(np.floor((motion.end_s - motion.start_s) * k * rate_hz + 1e-9)) + 1
-    tau = np.arange(n) / rate_hz
+    tau = np.arange(setpoint_count(motion, rate_hz, time_scale=k)) / rate_hz
     t = motion.start_s + tau / k
     return Setpoints(k * motion.start_s + tau, motion(t, 0), motion(t, 1) / k, motion(t, 2) / k**2)
 

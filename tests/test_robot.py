@@ -282,6 +282,11 @@ def test_bad_rate_is_exit_2_before_anything_is_written(run, tmp_path, rate):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_rate_too_high_to_write_is_exit_2(run, tmp_path):
+    line = one_line_error(run("robot", "-o", tmp_path / "s.csv", "--rate-hz", 1e9), 2)
+    assert "setpoints" in line and list(tmp_path.iterdir()) == []
+
+
 def test_rate_below_the_input_needs_allow_downsample(run, tmp_path):
     out = tmp_path / "s.csv"
     line = one_line_error(run("robot", "-o", out, "--rate-hz", 100), 2)
