@@ -577,17 +577,17 @@ def robot_cmd(
     b = s["binding"]
     if b is None:
         typer.echo("  time scale k = 1: the config sets no speed or acceleration limit")
-    elif fit:
+    elif s["time_scale"] <= 1:
         typer.echo(
-            f"  slowed by k = {s['time_scale']:.4f}: {b['muscle']} {b['limit']} limit binds"
-            if s["time_scale"] > 1
-            else f"  k = 1: within every rate limit (closest: {b['muscle']} {b['limit']}, "
-            f"at {b['ratio']:.3f} of it)"
+            f"  time scale k = 1: within every speed and acceleration limit (closest: "
+            f"{b['muscle']} {b['limit']}, at {b['ratio']:.3f} of it)"
         )
+    elif fit:
+        typer.echo(f"  slowed by k = {s['time_scale']:.4f}: {b['muscle']} {b['limit']} limit binds")
     else:
         typer.echo(
             f"  time scale needed k = {s['time_scale']:.4f} ({b['muscle']} {b['limit']} "
-            f"limit binds{'; not applied, use --fit' if s['time_scale'] > 1 else ''})"
+            "limit binds; not applied, use --fit)"
         )
     warn("mastic robot", result.warnings)
 
