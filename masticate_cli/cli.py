@@ -586,6 +586,112 @@ def harmonics_cmd(
         )
 
 
+@app.command("robot")
+def robot_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Lengths table from ik (time_s, <muscle>_mm), or a harmonics table with "
+            "--cycles. Default: lengths of the bundled chewing track."
+        ),
+    ] = None,
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="Setpoints table (.csv or .parquet): mm, mm/s, mm/s^2."
+        ),
+    ] = Path("setpoints.csv"),
+    rate_hz: Annotated[
+        float, typer.Option("--rate-hz", help="Controller rate, Hz: one setpoint row per tick.")
+    ] = 1000.0,
+    fit: Annotated[
+        bool,
+        typer.Option(
+            "--fit",
+            help="Slow the motion by the smallest k that respects the speed and "
+            "acceleration limits.",
+        ),
+    ] = False,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Also write the feasibility report (.csv or .parquet)."),
+    ] = None,
+    config: Config = None,
+    cycles: Annotated[
+        int | None,
+        typer.Option("--cycles", help="Cycles of the series, for a harmonics table input."),
+    ] = None,
+    allow_downsample: Annotated[
+        bool,
+        typer.Option("--allow-downsample", help="Allow --rate-hz below the recording's own rate."),
+    ] = False,
+):
+    """Actuator setpoints at the controller rate, feasibility against [actuators] limits."""
+    from .pipeline import robot
+
+    result = robot(
+        input,
+        output,
+        rate_hz=rate_hz,
+        fit=fit,
+        report_path=report,
+        config=config,
+        cycles=cycles,
+        allow_downsample=allow_downsample,
+    )
+    s = result.summary
+    typer.echo(
+        f"mastic robot: {s['frames']} setpoints at {s['rate_hz']:g} Hz "
+        f"({s['duration_s']:.3f} s) from {s['input']} -> "
+        + ", ".join(str(p) for p in result.outputs)
+    )
+    typer.echo(format_robot_report(result.table))
+    b = s["binding"]
+    if b is None:
+        typer.echo("  time scale k = 1: the config sets no speed or acceleration limit")
+    elif s["time_scale"] <= 1:
+        typer.echo(
+            f"  time scale k = 1: within every speed and acceleration limit (closest: "
+            f"{b['muscle']} {b['limit']}, at {b['ratio']:.3f} of it)"
+        )
+    elif fit:
+        typer.echo(f"  slowed by k = {s['time_scale']:.4f}: {b['muscle']} {b['limit']} limit binds")
+    else:
+        typer.echo(
+            f"  time scale needed k = {s['time_scale']:.4f} ({b['muscle']} {b['limit']} "
+            "limit binds; not applied, use --fit)"
+        )
+    warn("mastic robot", result.warnings)
+
+
+def format_robot_report(df) -> str:
+    head = (
+        f"{'muscle':<14}{'min mm':>8}{'max mm':>8}{'stroke mm':>14}{'margin':>8}"
+        f"{'peak mm/s':>10}{'limit':>7}"
+        f"{'margin':>8}{'peak mm/s2':>11}{'limit':>7}{'margin':>8}{'first viol. s':>15}"
+    )
+    lines = [head]
+    for _, r in df.iterrows():
+        stroke = (
+            f"{r['length_min_mm']:.1f}..{r['length_max_mm']:.1f}"
+            if r["length_max_mm"] == r["length_max_mm"]
+            else "-"
+        )
+        viol = (
+            f"{r['first_violation_s']:.3f} {r['first_violation_limit']}"
+            if r["first_violation_limit"]
+            else "-"
+        )
+        lines.append(
+            f"{r['muscle']:<14}{r['min_mm']:>8.2f}{r['max_mm']:>8.2f}{stroke:>14}"
+            f"{min(r['length_min_margin_pct'], r['length_max_margin_pct']):>7.0f}%"
+            f"{r['peak_speed_mm_s']:>10.1f}{r['speed_limit_mm_s']:>7.0f}"
+            f"{r['speed_margin_pct']:>7.0f}%{r['peak_accel_mm_s2']:>11.0f}"
+            f"{r['accel_limit_mm_s2']:>7.0f}{r['accel_margin_pct']:>7.0f}%{viol:>15}"
+        )
+    return "\n".join(lines)
+
+
 plot_app = typer.Typer(
     help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
     no_args_is_help=True,
@@ -737,6 +843,61 @@ def osim_cmd(
         typer.echo("  markers: " + ", ".join(f"{k} ({v})" for k, v in s["markers"].items()))
 
 
+@plot_app.command("robot")
+def plot_robot(
+    setpoints: Annotated[Path, typer.Argument(help="Setpoints table from mastic robot.")],
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", help="Its feasibility report, for the limits to shade."),
+    ] = None,
+    output: Figure = Path("robot.png"),
+):
+    """Actuator setpoints against time (length, speed, acceleration), limits shaded."""
+    import numpy as np
+
+    from . import plot
+    from .columns import TIME
+    from .errors import BadDataError
+    from .tables import check_outputs, numeric_column, read_table
+
+    check_outputs(
+        {"-o": output}, inputs=[setpoints, report], formats={"-o": (".png", ".pdf", ".svg")}
+    )
+    df = read_table(setpoints)
+    if report is not None:
+        rep = read_table(report)
+        if "muscle" not in rep.columns:
+            raise BadDataError(f"{report}: not a robot report (no 'muscle' column)")
+        muscles = rep["muscle"].astype(str).tolist()
+    else:
+        muscles = [c.removesuffix("_mm_s2") for c in df.columns if c.endswith("_mm_s2")]
+    if not muscles:
+        raise BadDataError(f"{setpoints}: no <muscle>_mm_s2 columns; not a setpoints table")
+
+    def block(suffix, frame, source):
+        cols = [f"{m}{suffix}" for m in muscles]
+        return np.column_stack([numeric_column(frame, c, source=str(source)) for c in cols])
+
+    values = {
+        k: block(s, df, setpoints)
+        for k, s in (("length", "_mm"), ("speed", "_mm_s"), ("accel", "_mm_s2"))
+    }
+    limits = None
+    if report is not None:
+        limits = {
+            "length": np.column_stack(
+                [
+                    numeric_column(rep, c, source=str(report))
+                    for c in ("length_min_mm", "length_max_mm")
+                ]
+            ),
+            "speed": numeric_column(rep, "speed_limit_mm_s", source=str(report)),
+            "accel": numeric_column(rep, "accel_limit_mm_s2", source=str(report)),
+        }
+    time_s = numeric_column(df, TIME, source=str(setpoints))
+    typer.echo(f"mastic plot: {plot.robot(time_s, values, muscles, output, limits=limits)}")
+
+
 @app.command("run")
 def run_cmd(
     input: Annotated[
@@ -757,6 +918,14 @@ def run_cmd(
         bool,
         typer.Option("--figures/--no-figures", help="Also draw the figures (needs matplotlib)."),
     ] = True,
+    rate_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--rate-hz",
+            help="End with actuator setpoints at this controller rate, Hz (needs "
+            "[actuators] in the config; slowed to its speed/acceleration limits).",
+        ),
+    ] = None,
 ):
     """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""
     from .pipeline import run
@@ -770,6 +939,7 @@ def run_cmd(
         order=order,
         tol=tol,
         figures=figures,
+        rate_hz=rate_hz,
     )
     s = report.summary
     if "ingest" in s:
@@ -788,6 +958,13 @@ def run_cmd(
         f"{f['residual_max_mm']:.2g} mm, {f['time_s'] * 1e3:.1f} ms"
     )
     typer.echo(f"harmonics: f0 {s['harmonics']['f0_hz']:.3f} Hz")
+    if "robot" in s:
+        b = s["robot"]["binding"]
+        typer.echo(
+            f"robot:  {s['robot']['frames']} setpoints at {s['robot']['rate_hz']:g} Hz, "
+            f"time scale k = {s['robot']['applied_scale']:.4f}"
+            + (f" ({b['muscle']} {b['limit']} limit binds)" if b else "")
+        )
     typer.echo(f"mastic run: wrote {len(report.outputs)} files to {output_dir}/")
     for p in report.outputs:
         typer.echo(f"  {p}")
