@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -604,14 +605,22 @@ def plot_convergence(
 
 @app.command("run")
 def run_cmd(
-    input: Annotated[
-        Path | None,
+    inputs: Annotated[
+        list[Path] | None,
         typer.Argument(
-            help="Marker track (CSV/TRC) or pose table. Default: the bundled chewing track."
+            help="Recordings: marker tracks (CSV/TRC/C3D) or pose tables; files, quoted "
+            "globs ('data/*.c3d') or folders. Default: the bundled chewing track.",
+            show_default=False,
         ),
     ] = None,
     output_dir: Annotated[
-        Path, typer.Option("--output-dir", "-o", help="Folder for all outputs.")
+        Path,
+        typer.Option(
+            "--output-dir",
+            "-o",
+            help="Folder for all outputs. One input file: its tables and figures; several, "
+            "a glob or a folder: one folder per recording and cohort.parquet/.csv.",
+        ),
     ] = Path("mastic_out"),
     markers: Annotated[Path | None, typer.Option("--markers", help="Marker set (TOML).")] = None,
     config: Config = None,
@@ -622,10 +631,27 @@ def run_cmd(
         bool,
         typer.Option("--figures/--no-figures", help="Also draw the figures (needs matplotlib)."),
     ] = True,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            "-j",
+            help="Recordings run at once, in parallel processes. Default: the number of cores.",
+            show_default=False,
+        ),
+    ] = None,
 ):
     """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""
+    from .batch import check_batch_options, discover_inputs
     from .pipeline import run
 
+    options = dict(markers=markers, config=config, model=model, order=order, tol=tol)
+    jobs = check_batch_options(jobs, **options)
+    found = discover_inputs(inputs or [])
+    if found.batch:
+        run_batch_cmd(found, output_dir, jobs=jobs, **options, figures=figures)
+        return
+    input = found.paths[0] if found.paths else None
     report = run(
         input,
         output_dir,
@@ -657,6 +683,82 @@ def run_cmd(
     for p in report.outputs:
         typer.echo(f"  {p}")
     warn("mastic run", report.warnings)
+
+
+def run_batch_cmd(found, output_dir: Path, *, jobs: int, **options) -> None:
+    """``mastic run`` on a batch: the picked files, a progress bar, the cohort."""
+    from .batch import run_batch
+
+    for note in found.notes:
+        typer.echo(f"mastic run: {note}")
+    total = len(found.paths)
+    typer.echo(f"mastic run: {total} recording(s), {min(jobs, total)} at a time -> {output_dir}/")
+    with batch_progress(total) as bar:
+
+        def progress(done, total, outcome):
+            row = outcome["row"]
+            if row["status"] != "ok":
+                reason = row["reason"].removeprefix(f"{row['input']}: ")
+                line = f"mastic run: {row['input']}: failed: {reason}"
+                if bar is None:
+                    typer.echo(line, err=True)
+                else:
+                    bar.console.print(line, markup=False, highlight=False, soft_wrap=True)
+            if bar is not None:
+                bar.advance(bar.task_ids[0])
+
+        report = run_batch(found.paths, output_dir, jobs=jobs, progress=progress, **options)
+    c = report.cohort
+    width = max(12, *(len(n) + 2 for n in c["recording"]))
+    typer.echo(f"{'recording':<{width}}{'status':<8}{'frames':>8}{'valid %':>9}{'f0 Hz':>8}")
+    for _, r in c.iterrows():
+        numbers = (
+            f"{r['frames']:>8}{r['valid_pct']:>9.1f}{r['f0_hz']:>8.3f}"
+            if r["status"] == "ok"
+            else f"{'-':>8}{'-':>9}{'-':>8}"
+        )
+        typer.echo(f"{r['recording']:<{width}}{r['status']:<8}{numbers}")
+    failed = int((c["status"] != "ok").sum())
+    typer.echo(
+        f"mastic run: {total - failed} of {total} recording(s) ok, {failed} failed -> "
+        + ", ".join(str(p) for p in report.outputs)
+    )
+    warn("mastic run", report.warnings)
+    if report.exit_code:
+        raise typer.Exit(report.exit_code)
+
+
+@contextmanager
+def batch_progress(total: int):
+    """A rich progress bar on stderr when it is a terminal; None otherwise (pipes, CI, tests)."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    try:
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+    except ImportError:  # typer without rich: no bar, the rest is the same
+        yield None
+        return
+    bar = Progress(
+        TextColumn("recordings"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    bar.add_task("recordings", total=total)
+    with bar:
+        yield bar
 
 
 def main():
