@@ -14,16 +14,24 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e .
 	touch $@
 
+# The demo draws figures: the plot extra (matplotlib).
+$(VENV)/.installed-plot: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e '.[plot]'
+	touch $@ $(VENV)/.installed
+
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $@ $(VENV)/.installed
 
-# The whole pipeline on the bundled sample track, then the comparison table.
-demo: $(VENV)/.installed
+# The whole pipeline on the bundled sample track (tables and figures), a batch of
+# both tracks with its cohort table, then the comparison table.
+demo: $(VENV)/.installed-plot
 	@mkdir -p $(DEMO)
 	$(BIN)/mastic run sample_tracks/chewing.csv -o $(DEMO)
+	$(BIN)/mastic run sample_tracks/chewing.csv sample_tracks/opening.csv -o $(DEMO)/batch
 	$(BIN)/mastic bench --quick -o $(DEMO)/bench
-	@echo "demo: wrote $(DEMO)/ (pose, lengths, fk, harmonics, summaries) and $(DEMO)/bench/"
+	@echo "demo: wrote $(DEMO)/ (tables; figures trajectory.png, lengths.png, fk.png),"
+	@echo "      $(DEMO)/batch/ (chewing/, opening/, cohort.csv) and $(DEMO)/bench/"
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest
