@@ -313,9 +313,15 @@ def run_batch(
             }
             try:
                 for done, future in enumerate(as_completed(futures), start=1):
-                    outcomes[futures[future]] = future.result()
+                    k = futures[future]
+                    try:
+                        outcomes[k] = future.result()
+                    except Exception as exc:  # the worker process died (killed, out of memory)
+                        reason = f"worker process failed: {_one_line(exc)}"
+                        row = failed_row(names[k], inputs[k], reason)
+                        outcomes[k] = {"row": row, "warnings": [], "exit_code": 1}
                     if progress is not None:
-                        progress(done, total, outcomes[futures[future]])
+                        progress(done, total, outcomes[k])
             except BaseException:
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise

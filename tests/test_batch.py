@@ -178,6 +178,13 @@ def test_a_failed_rerun_keeps_the_earlier_result(run, recordings, tmp_path):
     assert all((out / "chew" / f).is_file() for f in RUN_FILES)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
     assert list(read_cohort(out)["status"]) == ["failed"]
+    # Succeeding again replaces the folder as a whole, with nothing left aside.
+    shutil.copy(recordings / "chew.csv", again / "chew.csv")
+    (out / "chew" / "stale.txt").write_text("from an earlier run\n")
+    assert run("run", again, "-o", out, "--jobs", 1, "--no-figures").exit_code == 0
+    assert not (out / "chew" / "stale.txt").exists()
+    assert all((out / "chew" / f).is_file() for f in RUN_FILES)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
 def test_jobs_below_one_is_usage_error_and_writes_nothing(run, recordings, tmp_path):
