@@ -247,6 +247,22 @@ def check_batch_options(jobs: int | None, **options) -> int:
     return jobs
 
 
+def check_batch_output(output_dir: Path, inputs: Sequence[Path], **options) -> list[Path]:
+    """Refuse an output folder the batch cannot use, before anything is read; the cohort paths."""
+    from .tables import check_outputs
+
+    out = Path(output_dir)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"-o {out}: exists and is not a folder")
+    cohort_paths = [out / name for name in COHORT_FILES]
+    if out.is_dir():
+        check_outputs(
+            {"cohort table": cohort_paths[0], "cohort CSV": cohort_paths[1]},
+            inputs=[*inputs, options.get("markers"), options.get("config"), options.get("model")],
+        )
+    return cohort_paths
+
+
 @dataclass
 class BatchReport:
     """What a batch did: the cohort table (input order), its files, and the outcomes."""
@@ -277,21 +293,14 @@ def run_batch(
         model, order, tol, figures, ...)
     """
     from .geometry import load_geometry
-    from .tables import check_outputs, provenance, write_table
+    from .tables import provenance, write_table
 
     jobs = check_batch_options(jobs, **options)
     inputs = [Path(p) for p in inputs]
     if not inputs:
         raise BadDataError("mastic run: no recordings to run")
     out = Path(output_dir)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
-    cohort_paths = [out / name for name in COHORT_FILES]
-    if out.is_dir():
-        check_outputs(
-            {"cohort table": cohort_paths[0], "cohort CSV": cohort_paths[1]},
-            inputs=[*inputs, options.get("markers"), options.get("config"), options.get("model")],
-        )
+    cohort_paths = check_batch_output(out, inputs, **options)
     geometry = load_geometry(options.get("config"))
     out.mkdir(parents=True, exist_ok=True)
 

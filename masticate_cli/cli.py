@@ -610,6 +610,7 @@ def run_cmd(
         typer.Argument(
             help="Recordings: marker tracks (CSV/TRC/C3D) or pose tables; files, quoted "
             "globs ('data/*.c3d') or folders. Default: the bundled chewing track.",
+            metavar="INPUT",
             show_default=False,
         ),
     ] = None,
@@ -687,8 +688,9 @@ def run_cmd(
 
 def run_batch_cmd(found, output_dir: Path, *, jobs: int, **options) -> None:
     """``mastic run`` on a batch: the picked files, a progress bar, the cohort."""
-    from .batch import run_batch
+    from .batch import check_batch_output, run_batch
 
+    check_batch_output(output_dir, found.paths, **options)
     for note in found.notes:
         typer.echo(f"mastic run: {note}")
     total = len(found.paths)

@@ -69,7 +69,7 @@ def expected_row(rec_input, folder, muscles):
     return row
 
 
-@pytest.mark.parametrize("jobs,figures", [(2, True), (1, False)])
+@pytest.mark.parametrize("jobs,figures", [(2, False), (1, True)])
 def test_batch_rows_match_each_recordings_own_tables(run, recordings, tmp_path, jaw, jobs, figures):
     out = tmp_path / "out"
     order = ["open.csv", "broken.csv", "chew.csv"]  # not sorted: rows follow the inputs
