@@ -127,7 +127,7 @@ def result_names(paths: Sequence[Path]) -> list[str]:
 
     Colliding stems all become ``<parent folder>_<stem>``; what still collides
     gets ``_2``, ``_3``... in input order. Compared case-blind, so the names
-    stay distinct on case-insensitive file systems.
+    stay distinct on case-insensitive file systems; the cohort files' names are taken.
     """
     stems = [p.stem for p in paths]
     counts: dict[str, int] = {}
@@ -137,7 +137,7 @@ def result_names(paths: Sequence[Path]) -> list[str]:
         f"{p.resolve().parent.name}_{p.stem}" if counts[p.stem.lower()] > 1 else p.stem
         for p in paths
     ]
-    taken: set[str] = set()
+    taken = {n.lower() for n in COHORT_FILES}  # a folder may not take the cohort's names
     unique = []
     for name in names:
         candidate, k = name, 1

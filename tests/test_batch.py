@@ -142,6 +142,7 @@ def test_inputs_that_name_nothing_are_refused(recordings, tmp_path):
 def test_colliding_stems_get_their_folder_name_then_a_number(tmp_path):
     paths = [tmp_path / "a" / "x.csv", tmp_path / "b" / "x.csv", tmp_path / "a_x.csv"]
     assert result_names(paths) == ["a_x", "b_x", "a_x_2"]
+    assert result_names([tmp_path / "cohort.csv.trc"]) == ["cohort.csv_2"]
     assert result_names([tmp_path / "A.csv", tmp_path / "d" / "a.trc"]) == [
         f"{tmp_path.name}_A",
         "d_a",
