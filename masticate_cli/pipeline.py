@@ -734,9 +734,13 @@ def run(
         config=config,
         command="mastic run",
     )
-    reports["harmonics"] = harmonics(
-        out / "lengths.parquet", out / "harmonics.parquet", config=config, command="mastic run"
-    )
+    skipped = []
+    try:
+        reports["harmonics"] = harmonics(
+            out / "lengths.parquet", out / "harmonics.parquet", config=config, command="mastic run"
+        )
+    except BadDataError as exc:  # not periodic, or too short: the kinematics still stand
+        skipped.append(f"harmonics skipped: {exc}")
     if actuators is not None:
         reports["robot"] = robot(
             out / "lengths.parquet",
@@ -748,7 +752,7 @@ def run(
             command="mastic run",
         )
     outputs = [p for r in reports.values() for p in r.outputs]
-    warnings = [w for r in reports.values() for w in r.warnings]
+    warnings = [w for r in reports.values() for w in r.warnings] + skipped
     if rate_hz is not None and actuators is None:
         warnings.append(
             "--rate-hz: the config sets no [actuators] limits, so no setpoints were "
@@ -757,7 +761,10 @@ def run(
     if figures:
         try:
             outputs += run_figures(
-                out, pose_path, fit=reports["harmonics"].summary["fit"], config=config
+                out,
+                pose_path,
+                fit=reports["harmonics"].summary["fit"] if "harmonics" in reports else None,
+                config=config,
             )
         except BadDataError as exc:  # matplotlib missing: tables are still complete
             warnings.append(str(exc))

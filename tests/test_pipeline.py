@@ -65,3 +65,16 @@ def test_ik_summary_in_a_missing_folder_leaves_no_lengths_table(run, tmp_path):
     out = tmp_path / "l.parquet"
     one_line_error(run("ik", "-o", out, "--summary", tmp_path / "missing" / "s.csv"), 1)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_run_on_a_recording_too_short_for_harmonics_still_writes_the_kinematics(run, tmp_path):
+    from masticate_cli.pipeline import synth
+
+    synth("opening", tmp_path / "s", seed=1, duration_s=2.0)  # f0 ~0.3 Hz: under 2 periods
+    out = tmp_path / "out"
+    result = run("run", tmp_path / "s" / "opening.csv", "-o", out, "--no-figures")
+    assert result.exit_code == 0, result.stderr
+    assert "harmonics skipped" in result.stderr and "2 periods" in result.stderr
+    for name in ("pose.parquet", "lengths.parquet", "fk.parquet"):
+        assert (out / name).is_file()
+    assert not (out / "harmonics.parquet").exists()
