@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DEMO   := demo_out
 
-.PHONY: demo test lint model bench bench-full speed clean
+.PHONY: demo test check lint model bench bench-full speed clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,7 @@ $(VENV)/.installed-plot: pyproject.toml | $(BIN)/python
 	touch $@ $(VENV)/.installed
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test,dev]'
 	touch $@ $(VENV)/.installed
 
 # The whole pipeline on the bundled sample track (tables and figures), a batch of
@@ -33,8 +33,12 @@ demo: $(VENV)/.installed-plot
 	@echo "demo: wrote $(DEMO)/ (tables; figures trajectory.png, lengths.png, fk.png),"
 	@echo "      $(DEMO)/batch/ (chewing/, opening/, cohort.csv) and $(DEMO)/bench/"
 
+# The suite and the linter: what CI runs (.ci/run).
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+
+check: test
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
