@@ -13,7 +13,7 @@ from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
 from .tables import PoseTable, sampling_rate
 
-CHUNK_FRAMES = 1 << 16
+CHUNK_FRAMES = 1 << 14
 
 
 @dataclass

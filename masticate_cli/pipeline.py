@@ -94,10 +94,13 @@ def ik(
         inputs=[input_path, markers, config],
         formats={"-o": LENGTHS_FORMATS, "--summary": (".csv",)},
     )
+    from .harmonics import muscle_summary
+    from .tables import write_text
+
     geometry = load_geometry(config)
     poses = load_poses(input_path, markers=markers)
     result = inverse_kinematics(poses, geometry, rates=rates)
-    df = result.to_frame(geometry.muscles)
+    invalid_frames = int((~poses.mask).sum())
     meta = provenance(
         command,
         {"input": input_path, "output": output_path, "config": config, "rates": rates},
@@ -105,18 +108,21 @@ def ik(
         ik=result.settings,
         source_metadata=poses.meta or None,
     )
-    from .harmonics import muscle_summary
-    from .tables import write_text
-
+    # The poses, then the SI lengths, are let go as soon as they are used, so the
+    # peak memory stays within about twice the input and output tables.
+    del poses
     muscles = muscle_summary(result, geometry)
+    df = result.to_frame(geometry.muscles)
+    rate_hz = result.settings.get("rate_hz")
+    del result
     outputs = [write_table(df, output_path, meta)]
     if summary_path is not None:
         outputs.append(write_text(pd.DataFrame(muscles).to_csv(index=False), summary_path))
     summary = {
         "input": str(input_path),
         "frames": len(df),
-        "invalid_frames": int((~poses.mask).sum()),
-        "rate_hz": result.settings.get("rate_hz"),
+        "invalid_frames": invalid_frames,
+        "rate_hz": rate_hz,
         "muscles": muscles,
     }
     return Report(outputs, summary)

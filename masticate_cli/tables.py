@@ -39,6 +39,7 @@ def read_table(path: str | Path) -> pd.DataFrame:
             # split_blocks + self_destruct free the Arrow buffers as pandas takes them
             # over, so reading costs about one copy of the table, not two.
             df = pq.read_table(path).to_pandas(split_blocks=True, self_destruct=True)
+            pa.default_memory_pool().release_unused()  # Arrow's cache back to the system
         elif path.suffix.lower() in (".csv", ".txt"):
             df = pd.read_csv(path, skiprows=_comment_lines(path))
         else:
@@ -246,7 +247,7 @@ def provenance(command: str, options: dict, *, geometry=None, **settings) -> dic
 
 TABLE_FORMATS = (".parquet", ".csv")
 # Rows per Parquet row group (and per CSV write): bounds the copies made while writing.
-ROW_GROUP_ROWS = 1 << 18
+ROW_GROUP_ROWS = 1 << 16
 # What each kind of output accepts: OpenSim's own formats beside ours (opensim_files).
 POSE_FORMATS = (*TABLE_FORMATS, ".mot")
 LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
