@@ -133,6 +133,10 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
         )
     names, skull, mandible, limits = [], [], [], []
     for i, m in enumerate(muscles, start=1):
+        if not isinstance(m, dict):
+            raise GeometryError(
+                f"config {origin}: muscle {i} must be a [[muscle]] table, got {m!r}"
+            )
         name = m.get("name")
         if not isinstance(name, str) or not NAME_RE.match(name):
             raise GeometryError(
@@ -157,6 +161,9 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if limits and len(limits) != N_LEGS:
         raise GeometryError(f"config {origin}: length_mm must be given for all muscles or none")
 
+    for key in ("rest", "condyles", "workspace"):
+        if key in doc and not isinstance(doc[key], dict):
+            raise GeometryError(f"config {origin}: {key} must be a [{key}] table, got {doc[key]!r}")
     rest = np.zeros(6)
     if "rest" in doc:
         rest = pose_to_si(_vector(doc["rest"].get("pose"), what="rest.pose", origin=origin, n=6))

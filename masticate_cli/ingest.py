@@ -28,12 +28,27 @@ from scipy.signal import butter, sosfiltfilt
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .rotation import matrix_to_euler
-from .tables import UNIFORM_RTOL, PoseTable, numeric_column, read_table, sampling_rate
+from .tables import (
+    MAX_ABS_MM,
+    UNIFORM_RTOL,
+    PoseTable,
+    numeric_column,
+    read_table,
+    sampling_rate,
+    time_column,
+)
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
 DEFAULT_MAX_GAP_S = 0.1
 MIN_CLUSTER = 3
+# Degenerate clusters (checked at the rest pose, and per frame on the markers seen):
+# two markers closer than DISTINCT_MM are one marker (a marker ball is >= 4 mm wide);
+# a cluster whose centred rest shape (M, 3) has a second singular value below
+# MIN_SPREAD_MM is (nearly) collinear, and its rotation about that line is undefined.
+DISTINCT_MM = 1.0
+MIN_SPREAD_MM = 2.0
+MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
 
@@ -75,8 +90,8 @@ def looks_like_marker_track(path: Path) -> bool:
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
 
 
-def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
-    return np.column_stack([numeric_column(df, c, source=source) for c in columns])
+def _numeric(df: pd.DataFrame, columns, source: str, limit: float | None = None) -> np.ndarray:
+    return np.column_stack([numeric_column(df, c, source=source, limit=limit) for c in columns])
 
 
 def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
@@ -86,16 +101,22 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
     for c in df.columns:
         m = _COORD.match(str(c))
         if m:
-            markers.setdefault(m.group(1), {})[m.group(2).lower()] = c
+            axes = markers.setdefault(m.group(1), {})
+            if m.group(2).lower() in axes:  # CH1_x and CH1_X
+                raise BadDataError(
+                    f"{source}: marker {m.group(1)!r} has two {m.group(2).lower()} columns "
+                    f"({axes[m.group(2).lower()]!r}, {c!r}); which one is meant?"
+                )
+            axes[m.group(2).lower()] = c
     incomplete = [n for n, axes in markers.items() if set(axes) != set(AXES)]
     if incomplete:
         raise BadDataError(f"{source}: marker {incomplete[0]!r} lacks one of its _x/_y/_z columns")
     if not markers:
         raise BadDataError(f"{source}: no marker columns (<marker>_x, _y, _z) found")
     names = list(markers)
-    xyz = _numeric(df, [markers[n][a] for n in names for a in AXES], source)
+    xyz = _numeric(df, [markers[n][a] for n in names for a in AXES], source, MAX_ABS_MM)
     if TIME in df.columns:
-        time_s = _numeric(df, [TIME], source)[:, 0]
+        time_s = time_column(df, source=source)
         rate = sampling_rate(time_s, source=source)
         if fps is not None and abs(rate - fps) > UNIFORM_RTOL * fps:
             raise UsageError(f"--fps {fps:g} disagrees with {source}'s time column ({rate:g} Hz)")
@@ -163,7 +184,11 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
 
 
 def read_markerset(path: str | Path | None = None) -> MarkerSet:
-    """A marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set."""
+    """A marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
+
+    Every key is checked (type, shape, finiteness); an unknown key is refused,
+    since a typo (``skul =``) would otherwise silently mean head-fixed data.
+    """
     from .pipeline import data_path
 
     path = Path(path) if path is not None else data_path("sample_tracks/markers.toml")
@@ -172,13 +197,27 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         doc = tomllib.loads(path.read_text())
     except OSError as exc:
         raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise BadDataError(f"marker set {source}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
 
+    def fail(key, message):
+        raise BadDataError(f"marker set {source}: {key} {message}")
+
+    unknown = [k for k in doc if k not in MARKERSET_KEYS]
+    if unknown:
+        fail(repr(unknown[0]), f"is not a marker-set key (known: {', '.join(MARKERSET_KEYS)})")
+
     def names(key, *, required):
-        v = doc.get(key, None if required else [])
-        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
-            raise BadDataError(f"marker set {source}: {key} must be a list of marker names")
+        if key not in doc and required:
+            fail(key, "is missing (a list of marker names)")
+        v = doc.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
+            fail(key, f"must be a list of marker names, got {v!r}")
+        twice = [n for k, n in enumerate(v) if n in v[:k]]
+        if twice:
+            fail(key, f"lists marker {twice[0]!r} more than once")
         return v
 
     skull, mandible = names("skull", required=False), names("mandible", required=True)
@@ -187,20 +226,50 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
             f"marker set {source}: each cluster needs at least {MIN_CLUSTER} markers "
             f"(skull {len(skull)}, mandible {len(mandible)})"
         )
-    rest = doc.get("rest_s")
-    if not (isinstance(rest, list) and len(rest) == 2 and rest[0] < rest[1]):
-        raise BadDataError(f"marker set {source}: rest_s must be [start, end] seconds")
-    incisor = doc.get("incisor_mm", [0.0, 0.0, 0.0])
-    axes = np.asarray(doc.get("skull_axes", np.eye(3)), dtype=float)
-    if axes.shape != (3, 3) or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
-        raise BadDataError(f"marker set {source}: skull_axes must be 3 orthonormal rows")
+    both = [n for n in mandible if n in skull]
+    if both:
+        fail("skull/mandible", f"share marker {both[0]!r}: a marker belongs to one body")
+
+    def numbers(key, shape, default):
+        v = doc.get(key, default)
+        if v is None:
+            fail(key, "is missing")
+        if not _is_array(v, shape):
+            fail(key, f"must be {' x '.join(map(str, shape))} numbers, got {v!r}")
+        arr = np.asarray(v, dtype=float)
+        if not np.isfinite(arr).all():
+            fail(key, f"must be finite numbers, got {v!r}")
+        return arr
+
+    rest = numbers("rest_s", (2,), None)
+    if not rest[0] < rest[1]:
+        fail("rest_s", f"must be [start, end] seconds with start < end, got {doc['rest_s']!r}")
+    incisor = numbers("incisor_mm", (3,), [0.0, 0.0, 0.0])
+    if np.abs(incisor).max() > MAX_ABS_MM:
+        fail("incisor_mm", f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}")
+    axes = numbers("skull_axes", (3, 3), np.eye(3).tolist())
+    if not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+        fail("skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)")
+    if np.linalg.det(axes) < 0:
+        fail("skull_axes", "is left-handed (det -1); the skull frame must be right-handed")
     return MarkerSet(
         skull,
         mandible,
         (float(rest[0]), float(rest[1])),
-        np.asarray(incisor, dtype=float) / MM_PER_M,
+        incisor / MM_PER_M,
         axes,
         source,
+    )
+
+
+def _is_array(value, shape) -> bool:
+    """A TOML value is a nested list of numbers (not booleans) of exactly ``shape``."""
+    if not shape:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return (
+        isinstance(value, list)
+        and len(value) == shape[0]
+        and all(_is_array(v, shape[1:]) for v in value)
     )
 
 
@@ -285,7 +354,12 @@ def lowpass(
     sos = butter(order, design["design_hz"], btype="low", fs=rate_hz, output="sos")
     flat = values.reshape(values.shape[0], -1)
     out = np.full_like(flat, np.nan)
-    padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    padlen = filter_padlen(sos)
+    if flat.shape[0] <= padlen:
+        raise BadDataError(
+            f"{flat.shape[0]} frames are too few for the zero-lag low-pass: order {order} "
+            f"needs more than {padlen}; use --no-filter for such a short track"
+        )
     finite = np.isfinite(flat)
     if finite.all():
         return sosfiltfilt(sos, flat, axis=0).reshape(values.shape), design
@@ -300,10 +374,15 @@ def lowpass(
     return out.reshape(values.shape), design
 
 
+def filter_padlen(sos: np.ndarray) -> int:
+    """sosfiltfilt's default edge padding (samples): a run must be longer than this."""
+    return int(3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())))
+
+
 # ------------------------------------------------------------------ rigid fit
 
 
-def rigid_fit(reference: np.ndarray, points: np.ndarray):
+def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 0.0):
     """Least-squares rotation and translation with points ~ R reference + t, per frame.
 
     Soderkvist & Wedin (1993): SVD of the weighted cross-covariance of the centred
@@ -313,37 +392,107 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray):
     ----------
     reference : (M, 3) float -- the cluster's reference shape
     points : (T, M, 3) float -- the cluster per frame, NaN where unseen
+    min_spread : float, unit of ``reference`` -- a frame whose seen markers have a
+        centred reference shape with second singular value <= this (collinear or
+        coincident markers: the rotation is undefined) gets NaN
 
     Returns
     -------
     R : (T, 3, 3); t : (T, 3); rms : (T,) fit residual; n_seen : (T,) int.
-    Frames with fewer than 3 markers seen get NaN.
+    Frames with fewer than 3 markers seen, degenerate ones (``min_spread``) and
+    frames whose sums overflow get NaN; LAPACK only ever sees finite matrices.
     """
-    w = np.isfinite(points).all(-1).astype(float)
+    reference = np.asarray(reference, dtype=float)
+    points = np.asarray(points, dtype=float)
+    T = points.shape[0]
+    ref_ok = np.isfinite(reference).all(-1)
+    w = (np.isfinite(points).all(-1) & ref_ok).astype(float)
     n_seen = w.sum(1).astype(int)
     wsum = np.where(n_seen > 0, w.sum(1), 1.0)
+    ref = np.where(ref_ok[:, None], reference, 0.0)
     P = np.where(w[..., None] > 0, points, 0.0)
-    ref_c = np.einsum("tm,mi->ti", w, reference) / wsum[:, None]
-    pts_c = np.einsum("tm,tmi->ti", w, P) / wsum[:, None]
-    A = reference[None] - ref_c[:, None]
-    B = P - pts_c[:, None]
-    H = np.einsum("tm,tmi,tmj->tij", w, A, B)
-    U, _, Vt = np.linalg.svd(H)
+    R = np.full((T, 3, 3), np.nan)
+    t = np.full((T, 3), np.nan)
+    rms = np.full(T, np.nan)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge points: caught as non-finite H
+        ref_c = np.einsum("tm,mi->ti", w, ref) / wsum[:, None]
+        pts_c = np.einsum("tm,tmi->ti", w, P) / wsum[:, None]
+        A = ref[None] - ref_c[:, None]
+        B = P - pts_c[:, None]
+        H = np.einsum("tm,tmi,tmj->tij", w, A, B)
+    ok = (n_seen >= MIN_CLUSTER) & np.isfinite(H).all((1, 2)) & np.isfinite(pts_c).all(1)
+    # Second singular value of the seen, centred reference markers: 0 when collinear.
+    cov = np.einsum("tm,tmi,tmj->tij", w, A, A)
+    spread = np.zeros(T)
+    spread[ok] = np.sqrt(np.clip(np.linalg.eigvalsh(cov[ok])[:, 1], 0.0, None))
+    ok &= spread > min_spread
+    if not ok.any():
+        return R, t, rms, n_seen
+    U, _, Vt = np.linalg.svd(H[ok])
     d = np.sign(np.linalg.det(np.einsum("tji,tkj->tik", Vt, U)))
-    D = np.zeros_like(H)
+    D = np.zeros_like(U)
     D[:, 0, 0] = D[:, 1, 1] = 1.0
     D[:, 2, 2] = np.where(d == 0, 1.0, d)
-    R = np.einsum("tji,tjk,tlk->til", Vt, D, U)
-    t = pts_c - np.einsum("tij,tj->ti", R, ref_c)
-    fitted = np.einsum("tij,mj->tmi", R, reference) + t[:, None]
-    err2 = np.where(w > 0, np.sum((fitted - P) ** 2, axis=-1), 0.0)
-    rms = np.sqrt(err2.sum(1) / wsum)
-    bad = n_seen < MIN_CLUSTER
-    R[bad], t[bad], rms[bad] = np.nan, np.nan, np.nan
+    R[ok] = np.einsum("tji,tjk,tlk->til", Vt, D, U)
+    t[ok] = pts_c[ok] - np.einsum("tij,tj->ti", R[ok], ref_c[ok])
+    fitted = np.einsum("tij,mj->tmi", R[ok], ref) + t[ok][:, None]
+    with np.errstate(over="ignore"):
+        err2 = np.where(w[ok] > 0, np.sum((fitted - P[ok]) ** 2, axis=-1), 0.0)
+    rms[ok] = np.sqrt(err2.sum(1) / wsum[ok])
     return R, t, rms, n_seen
 
 
 # ------------------------------------------------------------------ the stage
+
+
+def check_ingest_options(*, max_gap_s: float, order: int, cutoff_hz: float, filter: bool) -> None:
+    """The ingest options' ranges, checked before any file is read."""
+    if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
+        raise UsageError(f"--max-gap-s must be a finite number >= 0 s, got {max_gap_s}")
+    if order < 1 or order > 10:
+        raise UsageError(f"--filter-order must be in 1..10, got {order}")
+    if filter and not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise UsageError(f"--cutoff-hz must be a positive number, got {cutoff_hz}")
+
+
+def check_marker_values(track: MarkerTrack) -> None:
+    """Refuse infinite or implausible coordinates (beyond +-MAX_ABS_MM) from any reader.
+
+    NaN means "not seen" and passes; 1e300 or inf is bad data, named by marker and row.
+    """
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.abs(track.xyz) <= MAX_ABS_MM / MM_PER_M) & ~np.isnan(track.xyz)
+    if bad.any():
+        row, m, a = np.argwhere(bad)[0]
+        raise BadDataError(
+            f"{track.source}: marker {track.names[m]!r} row {row} has {AXES[a]} = "
+            f"{track.xyz[row, m, a] * MM_PER_M:g} mm, beyond the plausible +-{MAX_ABS_MM:g} mm"
+        )
+
+
+def check_cluster_shape(ref_mm: np.ndarray, names: list[str], *, source: str) -> None:
+    """Refuse a cluster whose rest shape cannot define a rigid body.
+
+    ref_mm : (M, 3) float, mm -- the rest-window mean position of each marker.
+    Two markers closer than DISTINCT_MM are refused as coincident; a cluster whose
+    centred shape has a second singular value below MIN_SPREAD_MM as collinear.
+    """
+    gap = np.linalg.norm(ref_mm[:, None] - ref_mm[None], axis=-1)
+    i, j = np.triu_indices(len(names), 1)
+    close = np.flatnonzero(gap[i, j] < DISTINCT_MM)
+    if close.size:
+        a, b = i[close[0]], j[close[0]]
+        raise BadDataError(
+            f"{source}: markers {names[a]!r} and {names[b]!r} coincide at the rest pose "
+            f"({gap[a, b]:.3g} mm apart, less than {DISTINCT_MM:g} mm)"
+        )
+    spread = np.linalg.svd(ref_mm - ref_mm.mean(0), compute_uv=False)[1]
+    if spread < MIN_SPREAD_MM:
+        raise BadDataError(
+            f"{source}: markers {', '.join(names)} are collinear at the rest pose "
+            f"(second singular value of the centred cluster {spread:.3g} mm, "
+            f"less than {MIN_SPREAD_MM:g} mm): their rotation is undefined"
+        )
 
 
 @dataclass
@@ -365,13 +514,11 @@ def track_to_poses(
     filter: bool = True,
 ) -> IngestResult:
     """Marker track -> IP pose table (CONTRACT.md), with fit diagnostics."""
-    if max_gap_s < 0:
-        raise UsageError(f"--max-gap-s must be >= 0, got {max_gap_s}")
-    if order < 1 or order > 10:
-        raise UsageError(f"--filter-order must be in 1..10, got {order}")
+    check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     track = read_track(path, fps=fps)
     mset = read_markerset(markers)
     source = track.source
+    check_marker_values(track)
     for name in mset.skull + mset.mandible:
         if name not in track.names:
             raise BadDataError(
@@ -382,7 +529,10 @@ def track_to_poses(
     xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
     design = None
     if filter:
-        xyz, design = lowpass(xyz, track.rate_hz, cutoff_hz=cutoff_hz, order=order)
+        try:
+            xyz, design = lowpass(xyz, track.rate_hz, cutoff_hz=cutoff_hz, order=order)
+        except BadDataError as exc:
+            raise BadDataError(f"{source}: {exc}") from None
 
     rest = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
     if rest.sum() < 1:
@@ -396,13 +546,15 @@ def track_to_poses(
         if not np.isfinite(ref).all():
             lost = [n for n, ok in zip(names, np.isfinite(ref).all(1), strict=True) if not ok]
             raise BadDataError(f"{source}: marker {lost[0]!r} is not seen in the rest window")
+        check_cluster_shape(ref * MM_PER_M, names, source=source)
         return ref, pts
 
+    spread_m = MIN_SPREAD_MM / MM_PER_M
     ref_m, pts_m = cluster(mset.mandible)
-    R_m, t_m, rms_m, seen_m = rigid_fit(ref_m, pts_m)
+    R_m, t_m, rms_m, seen_m = rigid_fit(ref_m, pts_m, min_spread=spread_m)
     if mset.skull:
         ref_s, pts_s = cluster(mset.skull)
-        R_s, t_s, rms_s, seen_s = rigid_fit(ref_s, pts_s)
+        R_s, t_s, rms_s, seen_s = rigid_fit(ref_s, pts_s, min_spread=spread_m)
     else:  # head-fixed data: the lab is the skull frame
         R_s = np.broadcast_to(np.eye(3), R_m.shape)
         t_s = np.zeros_like(t_m)

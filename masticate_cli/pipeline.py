@@ -181,7 +181,13 @@ def fk(
         table = sample_lengths(geometry)
     else:
         table = read_lengths_table(input_path, geometry)
-    src_fp = (table.meta.get("geometry") or {}).get("fingerprint")
+    src_geometry = table.meta.get("geometry")
+    src_fp = src_geometry.get("fingerprint") if isinstance(src_geometry, dict) else None
+    if src_geometry is not None and not isinstance(src_fp, str):
+        warnings.append(
+            f"{input_path}: its metadata has no readable geometry fingerprint; not checked"
+        )
+        src_fp = None
     if src_fp and src_fp != geometry.fingerprint:
         warnings.append(
             f"{input_path}: lengths were computed for geometry {src_fp}, solving with "

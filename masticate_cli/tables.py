@@ -8,6 +8,7 @@ the target folder and renamed, so no half-written file is ever left.
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
 import json
 import os
@@ -36,9 +37,12 @@ def read_table(path: str | Path) -> pd.DataFrame:
         raise BadDataError(f"{path}: no such file")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
+            _refuse_duplicates(pq.read_schema(path).names, path)
             df = pq.read_table(path).to_pandas()
         elif path.suffix.lower() in (".csv", ".txt"):
-            df = pd.read_csv(path, skiprows=_comment_lines(path))
+            skip = _comment_lines(path)
+            _refuse_duplicates(_csv_header(path, skip), path)
+            df = pd.read_csv(path, skiprows=skip)
         else:
             raise BadDataError(f"{path}: unknown table type {path.suffix!r} (use .parquet or .csv)")
     except BadDataError:
@@ -81,6 +85,23 @@ def table_columns(path: str | Path) -> list[str]:
 CSV_META_PREFIX = "# mastic: "
 
 
+def _csv_header(path: Path, skip: int) -> list[str]:
+    """The raw header cells of a CSV, as written (pandas renames a repeat to 'x.1')."""
+    with open(path, encoding="utf-8", errors="replace", newline="") as fh:
+        for _ in range(skip):
+            fh.readline()
+        return next(csv.reader(fh), [])
+
+
+def _refuse_duplicates(names, path: Path) -> None:
+    """Two columns of one name are ambiguous: refuse rather than keep one silently."""
+    seen = set()
+    for name in map(str, names):
+        if name in seen:
+            raise BadDataError(f"{path}: column {name!r} appears twice; which one is meant?")
+        seen.add(name)
+
+
 def _comment_lines(path: Path) -> int:
     """How many leading '#' lines a CSV has (our provenance line, or a user's notes)."""
     n = 0
@@ -112,18 +133,67 @@ def read_metadata(path: str | Path) -> dict:
     return meta
 
 
-def numeric_column(df: pd.DataFrame, column: str, *, source: str) -> np.ndarray:
-    """A column as float, or a BadDataError naming the file, column and bad value."""
+# Plausibility bounds at the file edge: beyond these a value is bad data (an
+# overflow, a unit slip, a sentinel such as 1e300), refused before any numerics.
+MAX_ABS_MM = 1e6  # 1 km: coordinates, positions
+MAX_ABS_DEG = 1e4  # about 28 turns
+MAX_ABS_S = 1e10  # about 300 years: Unix-epoch time stamps still pass
+
+
+def numeric_column(
+    df: pd.DataFrame, column: str, *, source: str, limit: float | None = None
+) -> np.ndarray:
+    """A column as float, or a BadDataError naming the file, column and bad value.
+
+    Parameters
+    ----------
+    df : the table as read
+    column : its name
+    source : the file, for messages
+    limit : float, optional, in the column's unit -- values with ``|v| > limit``
+        (infinities included) are refused; NaN (a missing value) passes.
+
+    Booleans and date/time columns are refused: read as numbers they would be
+    0/1 or nanoseconds since 1970, not the column's unit.
+    """
     if column not in df.columns:
         raise BadDataError(f"{source}: missing column {column!r}")
-    values = pd.to_numeric(df[column], errors="coerce")
-    bad = values.isna() & df[column].notna()
+    raw = df[column]
+    kind = raw.dtype.kind
+    if kind in "mM" or isinstance(raw.dtype, pd.DatetimeTZDtype):
+        raise BadDataError(
+            f"{source}: column {column!r} holds dates/times ({raw.dtype}), expected numbers"
+        )
+    flags = raw.map(lambda v: isinstance(v, (bool, np.bool_))) if kind == "O" else None
+    if kind == "b" or (flags is not None and flags.any()):
+        raise BadDataError(f"{source}: column {column!r} holds true/false, expected numbers")
+    values = pd.to_numeric(raw, errors="coerce")
+    bad = values.isna() & raw.notna()
     if bad.any():
         row = int(np.flatnonzero(bad.to_numpy())[0])
         raise BadDataError(
-            f"{source}: column {column!r} row {row} is not a number: {df[column].iloc[row]!r}"
+            f"{source}: column {column!r} row {row} is not a number: {raw.iloc[row]!r}"
         )
-    return values.to_numpy(dtype=float)
+    out = values.to_numpy(dtype=float)
+    if limit is not None:
+        with np.errstate(invalid="ignore"):
+            huge = np.abs(out) > limit
+        if huge.any():
+            row = int(np.flatnonzero(huge)[0])
+            raise BadDataError(
+                f"{source}: column {column!r} row {row} is {out[row]:g}, beyond the "
+                f"plausible +-{limit:g} {unit_of(column) or 'limit'}"
+            )
+    return out
+
+
+def time_column(df: pd.DataFrame, *, source: str) -> np.ndarray:
+    """``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S."""
+    time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
+    if not np.all(np.isfinite(time_s)):
+        row = int(np.flatnonzero(~np.isfinite(time_s))[0])
+        raise BadDataError(f"{source}: column {TIME!r} row {row} is empty or NaN")
+    return time_s
 
 
 def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
@@ -171,8 +241,10 @@ def read_pose_table(path: str | Path) -> PoseTable:
     """Read a pose table (CONTRACT.md); NaN in a row not marked invalid is refused."""
     source = str(path)
     df = read_table(path)
-    time_s = numeric_column(df, TIME, source=source)
-    pose_mm = np.column_stack([numeric_column(df, c, source=source) for c in POSE_COLUMNS])
+    time_s = time_column(df, source=source)
+    pose_mm = np.column_stack(
+        [numeric_column(df, c, source=source, limit=_pose_limit(c)) for c in POSE_COLUMNS]
+    )
     valid = valid_column(df, source=source)
     check_finite(pose_mm, POSE_COLUMNS, valid, source=source)
     if not np.all(np.isfinite(time_s)):
@@ -182,6 +254,10 @@ def read_pose_table(path: str | Path) -> PoseTable:
         raise BadDataError(f"{source}: time_s is not strictly increasing at row {row}")
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
+
+
+def _pose_limit(column: str) -> float:
+    return MAX_ABS_DEG if unit_of(column) == "deg" else MAX_ABS_MM
 
 
 # Relative spread of the sample intervals still counted as uniform sampling.
