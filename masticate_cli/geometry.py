@@ -126,6 +126,8 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if units != "mm":
         raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")
     muscles = doc.get("muscle")
+    if "muscle" in doc and not isinstance(muscles, list):
+        raise GeometryError(f"config {origin}: muscle must be [[muscle]] tables, got {muscles!r}")
     if not isinstance(muscles, list) or len(muscles) != N_LEGS:
         found = len(muscles) if isinstance(muscles, list) else 0
         raise GeometryError(

@@ -400,7 +400,8 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 
     -------
     R : (T, 3, 3); t : (T, 3); rms : (T,) fit residual; n_seen : (T,) int.
     Frames with fewer than 3 markers seen, degenerate ones (``min_spread``) and
-    frames whose sums overflow get NaN; LAPACK only ever sees finite matrices.
+    frames whose sums or residual overflow get NaN; LAPACK only ever sees finite
+    matrices.
     """
     reference = np.asarray(reference, dtype=float)
     points = np.asarray(points, dtype=float)
@@ -439,6 +440,8 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 
     with np.errstate(over="ignore"):
         err2 = np.where(w[ok] > 0, np.sum((fitted - P[ok]) ** 2, axis=-1), 0.0)
     rms[ok] = np.sqrt(err2.sum(1) / wsum[ok])
+    lost = ~np.isfinite(rms)  # a residual that overflows: the frame is not a fit
+    R[lost], t[lost], rms[lost] = np.nan, np.nan, np.nan
     return R, t, rms, n_seen
 
 
