@@ -42,9 +42,7 @@ def refused(run, tmp_path, track, ms, code=1, *extra):
 
 
 @pytest.mark.parametrize("value", [1e300, np.inf, -np.inf, 2e6])
-def test_a_huge_or_infinite_coordinate_is_refused_naming_marker_and_row(
-    run, tmp_path, base, value
-):
+def test_a_huge_or_infinite_coordinate_is_refused_naming_marker_and_row(run, tmp_path, base, value):
     markers, mset = base
     markers = markers.copy()
     markers.loc[100, "CH2_y"] = value
