@@ -41,6 +41,9 @@ from .tables import (
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
 DEFAULT_MAX_GAP_S = 0.1
+# Butterworth designs below this fraction of the frame rate are numerically singular
+# (measured: order 4 fails near 1e-10, order 1 near 1e-20); 1e-6 keeps a margin.
+MIN_CUTOFF_RATIO = 1e-6
 MIN_CLUSTER = 3
 # Degenerate clusters (checked at the rest pose, and per frame on the markers seen):
 # two markers closer than DISTINCT_MM are one marker (a marker ball is >= 4 mm wide);
@@ -316,6 +319,11 @@ def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
     if not 0 < cutoff_hz < nyquist:
         raise UsageError(
             f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}"
+        )
+    if cutoff_hz < MIN_CUTOFF_RATIO * rate_hz:  # below this the design is singular
+        raise UsageError(
+            f"--cutoff-hz {cutoff_hz:g} is too low at {rate_hz:g} fps "
+            f"(at least {MIN_CUTOFF_RATIO:g} x the frame rate)"
         )
     correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * order))
     warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction

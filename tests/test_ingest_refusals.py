@@ -273,3 +273,10 @@ def test_max_gap_must_be_finite_and_is_checked_before_reading(run, tmp_path, val
 def test_cutoff_must_be_a_positive_number(run, tmp_path):
     line = one_line_error(run("ingest", "-o", tmp_path / "p.parquet", "--cutoff-hz", "nan"), 2)
     assert "--cutoff-hz" in line
+
+
+def test_a_cutoff_too_low_for_a_stable_design_is_a_usage_error(run, tmp_path, base):
+    markers, mset = base
+    track, ms = write(tmp_path, markers, mset)
+    line = refused(run, tmp_path, track, ms, 2, "--cutoff-hz", "1e-12")
+    assert "--cutoff-hz" in line and "too low" in line

@@ -189,14 +189,19 @@ def toml_value(v) -> str:
             return "nan"
         return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _toml_string(v)
     if isinstance(v, list):
         return "[" + ", ".join(map(toml_value, v)) + "]"
-    return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
+    return "{" + ", ".join(f"{_toml_string(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
+
+
+def _toml_string(text: str) -> str:
+    # JSON's escapes are TOML's, but \\uD8xx surrogate pairs are not: keep non-ASCII raw.
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def toml_doc(doc: dict) -> str:
-    return "".join(f"{json.dumps(k)} = {toml_value(v)}\n" for k, v in doc.items())
+    return "".join(f"{_toml_string(k)} = {toml_value(v)}\n" for k, v in doc.items())
 
 
 NUMBER = st.one_of(
@@ -207,28 +212,40 @@ NUMBER = st.one_of(
 SCALAR = st.one_of(NUMBER, st.booleans(), st.text(max_size=4))
 ANY = st.recursive(SCALAR, lambda inner: st.lists(inner, max_size=4), max_leaves=12)
 NAMES = st.lists(st.sampled_from(["CH1", "CH2", "CH3", "CH4", "FH1", ""]), max_size=5)
-MARKERSET_VALUES = {
-    "skull": st.one_of(st.just([]), NAMES, ANY),
-    "mandible": st.one_of(st.just(["CH1", "CH2", "CH3"]), NAMES, ANY),
-    "rest_s": st.one_of(st.just([0.0, 0.1]), st.lists(NUMBER, max_size=3), ANY),
+GOOD_MARKERSET = {
+    "skull": [],
+    "mandible": ["CH1", "CH2", "CH3"],
+    "rest_s": [0.0, 0.1],
+    "incisor_mm": [110.0, 60.0, 1000.0],
+    "skull_axes": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
+}
+BAD_VALUES = {
+    "skull": st.one_of(NAMES, ANY),
+    "mandible": st.one_of(NAMES, ANY),
+    "rest_s": st.one_of(st.lists(NUMBER, max_size=3), ANY),
     "incisor_mm": st.one_of(st.lists(NUMBER, min_size=2, max_size=4), ANY),
     "skull_axes": st.one_of(
-        st.just([[1, 0, 0], [0, 0, -1], [0, 1, 0]]),
-        st.lists(st.lists(NUMBER, min_size=3, max_size=3), min_size=2, max_size=3),
-        ANY,
+        st.lists(st.lists(NUMBER, min_size=3, max_size=3), min_size=2, max_size=3), ANY
     ),
-    "skul": ANY,
 }
 
 
 @st.composite
 def markersets(draw):
-    keys = draw(st.lists(st.sampled_from(list(MARKERSET_VALUES)), unique=True, max_size=6))
-    return {k: draw(MARKERSET_VALUES[k]) for k in keys}
+    """The good set with a few keys dropped, replaced by bad values, or a typo added."""
+    doc = dict(GOOD_MARKERSET)
+    for key in draw(st.lists(st.sampled_from(list(GOOD_MARKERSET)), unique=True, max_size=2)):
+        if draw(st.booleans()):
+            doc[key] = draw(BAD_VALUES[key])
+        else:
+            del doc[key]
+    if draw(st.integers(min_value=0, max_value=9)) == 0:
+        doc["skul"] = doc.pop("skull", [])
+    return doc
 
 
 def test_the_markerset_strategy_knows_every_key():
-    assert set(MARKERSET_KEYS) <= set(MARKERSET_VALUES)
+    assert set(MARKERSET_KEYS) == set(GOOD_MARKERSET) == set(BAD_VALUES)
 
 
 @SETTINGS
@@ -259,7 +276,7 @@ MUSCLE_FIELDS = {
     "length_mm": st.one_of(st.lists(NUMBER, min_size=2, max_size=2), ANY),
 }
 TOP_LEVEL = {
-    "units": st.one_of(st.just("mm"), SCALAR),
+    "units": st.one_of(st.just("mm"), st.just("mm"), st.just("mm"), SCALAR),
     "name": SCALAR,
     "rest": st.one_of(
         st.fixed_dictionaries({"pose": st.lists(NUMBER, min_size=5, max_size=7)}),
@@ -283,7 +300,7 @@ def configs(draw):
             muscles[k][field] = draw(MUSCLE_FIELDS[field])
         else:
             muscles[k].pop(field, None)
-    how = draw(st.sampled_from(["keep", "drop one", "add one", "replace"]))
+    how = draw(st.sampled_from(["keep"] * 6 + ["drop one", "add one", "replace"]))
     if how == "drop one":
         muscles = muscles[1:]
     elif how == "add one":
