@@ -21,6 +21,7 @@ from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
 from .tables import (
+    MAX_ABS_S,
     TABLE_FORMATS,
     PoseTable,
     check_outputs,
@@ -135,7 +136,7 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
             f"{source}: missing length column(s) {', '.join(missing)} for geometry "
             f"{geometry.name!r} (expected {', '.join(cols)})"
         )
-    time_s = numeric_column(df, TIME, source=source)
+    time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
     lengths = np.column_stack([numeric_column(df, c, source=source) for c in cols]) / MM_PER_M
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)

@@ -202,3 +202,15 @@ def test_a_well_formed_fingerprint_mismatch_still_warns(run, tmp_path, lengths):
     _with_metadata(lengths, src, json.dumps({"geometry": {"fingerprint": "0" * 16}}).encode())
     result = run("fk", src, "-o", tmp_path / "fk.parquet", "--guess", "rest")
     assert result.exit_code == 0 and "computed for geometry 0000" in result.stderr
+
+
+@pytest.mark.parametrize("command", ["fk", "harmonics"])
+def test_a_time_of_1e300_in_a_lengths_table_is_refused(run, tmp_path, lengths, command):
+    df = pd.read_parquet(lengths)
+    df.loc[10, "time_s"] = 1e300
+    src = tmp_path / "l.csv"
+    df.to_csv(src, index=False)
+    out = tmp_path / "out.parquet"
+    line = one_line_error(run(command, src, "-o", out), 1)
+    assert "'time_s' row 10" in line and "plausible" in line
+    assert not out.exists()
