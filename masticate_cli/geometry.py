@@ -21,6 +21,7 @@ import numpy as np
 from .columns import MM_PER_M, pose_to_si
 from .errors import GeometryError
 from .rotation import euler_to_matrix
+from .tables import MAX_ABS_MM
 
 N_LEGS = 6
 NAME_RE = re.compile(r"^[a-z0-9_]+$")
@@ -113,6 +114,10 @@ def _vector(value, *, what: str, origin: str, n: int = 3) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise GeometryError(f"config {origin}: {what} must be finite, got {value!r}")
+    if np.abs(arr).max() > MAX_ABS_MM:  # 1 km: a unit slip or an overflow, not a platform
+        raise GeometryError(
+            f"config {origin}: {what} is beyond the plausible +-{MAX_ABS_MM:g}, got {value!r}"
+        )
     return arr
 
 

@@ -164,8 +164,10 @@ def numeric_column(
         raise BadDataError(
             f"{source}: column {column!r} holds dates/times ({raw.dtype}), expected numbers"
         )
-    flags = raw.map(lambda v: isinstance(v, (bool, np.bool_))) if kind == "O" else None
-    if kind == "b" or (flags is not None and flags.any()):
+    inferred = pd.api.types.infer_dtype(raw, skipna=True) if kind == "O" else ""
+    if inferred.startswith("mixed"):  # rare: look for a stray True among the values
+        inferred = "boolean" if raw.map(lambda v: isinstance(v, bool | np.bool_)).any() else ""
+    if kind == "b" or inferred == "boolean":
         raise BadDataError(f"{source}: column {column!r} holds true/false, expected numbers")
     values = pd.to_numeric(raw, errors="coerce")
     bad = values.isna() & raw.notna()

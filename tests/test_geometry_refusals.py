@@ -25,6 +25,11 @@ BAD_CONFIGS = {
     "muscle of one string": ('muscle = ["a"]\n', "muscle"),
     "condyles a number": ("condyles = 1\n" + MUSCLES, "condyles must be a [condyles] table"),
     "workspace a string": ('workspace = "box"\n' + MUSCLES, "workspace must be a"),
+    "huge attachment": (
+        MUSCLES.replace("mandible = [-78.84, 48.60, 35.80]", "mandible = [0, 0, 1.3e157]", 1),
+        "muscle 'pterygoid_l' mandible is beyond the plausible",
+    ),
+    "huge rest pose": ("[rest]\npose = [0, 0, 1e300, 0, 0, 0]\n" + MUSCLES, "rest.pose is beyond"),
 }
 
 
