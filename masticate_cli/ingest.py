@@ -217,7 +217,7 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
             fail(key, "is missing (a list of marker names)")
         v = doc.get(key, [])
         if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
-            fail(key, f"must be a list of marker names, got {v!r}")
+            fail(key, f"must be a list of marker names, got {_short(v)}")
         twice = [n for k, n in enumerate(v) if n in v[:k]]
         if twice:
             fail(key, f"lists marker {twice[0]!r} more than once")
@@ -238,10 +238,10 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         if v is None:
             fail(key, "is missing")
         if not _is_array(v, shape):
-            fail(key, f"must be {' x '.join(map(str, shape))} numbers, got {v!r}")
+            fail(key, f"must be {' x '.join(map(str, shape))} numbers, got {_short(v)}")
         arr = np.asarray(v, dtype=float)
         if not np.isfinite(arr).all():
-            fail(key, f"must be finite numbers, got {v!r}")
+            fail(key, f"must be finite numbers, got {_short(v)}")
         return arr
 
     rest = numbers("rest_s", (2,), None)
@@ -263,6 +263,11 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         axes,
         source,
     )
+
+
+def _short(value, width: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _is_array(value, shape) -> bool:
