@@ -251,7 +251,9 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
     if np.abs(incisor).max() > MAX_ABS_MM:
         fail("incisor_mm", f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}")
     axes = numbers("skull_axes", (3, 3), np.eye(3).tolist())
-    if not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+    # Entries of an orthonormal matrix are within [-1, 1]; checked first, so the
+    # product below cannot overflow.
+    if np.abs(axes).max() > 1 + 1e-6 or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
         fail("skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)")
     if np.linalg.det(axes) < 0:
         fail("skull_axes", "is left-handed (det -1); the skull frame must be right-handed")

@@ -4,6 +4,8 @@ Issue 14: huge coordinates (the SVD hang), degenerate or overlapping clusters,
 an unvalidated marker set, duplicate columns, a too-short track, bad options.
 """
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -32,7 +34,10 @@ def write(tmp_path, markers, mset, name="track.csv"):
 
 def refused(run, tmp_path, track, ms, code=1, *extra):
     out = tmp_path / "pose.parquet"
-    line = one_line_error(run("ingest", track, "--markers", ms, "-o", out, *extra), code)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # a numpy warning would reach the user
+        result = run("ingest", track, "--markers", ms, "-o", out, *extra)
+    line = one_line_error(result, code)
     assert "internal error" not in line
     assert not out.exists()
     return line
@@ -188,6 +193,10 @@ BAD_SETS = {
     "ragged skull_axes": (
         GOOD + "rest_s = [0, 0.4]\nskull_axes = [[1, 0, 0], [0, 1], [0, 0, 1]]\n",
         "skull_axes",
+    ),
+    "huge skull_axes": (
+        GOOD + "rest_s = [0, 0.4]\nskull_axes = [[0, 0, 0], [0, 0, 0], [0, 0, 1.3e154]]\n",
+        "orthonormal",
     ),
     "skull_axes a string": (GOOD + 'rest_s = [0, 0.4]\nskull_axes = "eye"\n', "skull_axes"),
     "typo skul": (

@@ -6,6 +6,7 @@ rows marked valid and 12 RuntimeWarnings), malformed ``mastic`` metadata.
 """
 
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -33,7 +34,10 @@ def lengths(run, tmp_path):
 
 def ik_refuses(run, tmp_path, src):
     out = tmp_path / "out.parquet"
-    line = one_line_error(run("ik", src, "-o", out), 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # a numpy warning would reach the user
+        result = run("ik", src, "-o", out)
+    line = one_line_error(result, 1)
     assert "internal error" not in line and "Warning" not in line
     assert not out.exists()
     return line
