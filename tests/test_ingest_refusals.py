@@ -195,7 +195,7 @@ BAD_SETS = {
         "skull_axes",
     ),
     "huge skull_axes": (
-        GOOD + "rest_s = [0, 0.4]\nskull_axes = [[0, 0, 0], [0, 0, 0], [0, 0, 1.3e154]]\n",
+        GOOD + "rest_s = [0, 0.4]\nskull_axes = [[0, 0, 0], [0, 0, 0], [0, 0, 1e200]]\n",
         "orthonormal",
     ),
     "skull_axes a string": (GOOD + 'rest_s = [0, 0.4]\nskull_axes = "eye"\n', "skull_axes"),
