@@ -543,7 +543,8 @@ def track_to_poses(
                 f"{source}: marker {name!r} of marker set {mset.source} is not in the track "
                 f"(has {', '.join(track.names)})"
             )
-    max_gap = int(round(max_gap_s * track.rate_hz))
+    # A gap cannot be longer than the recording: the cap keeps a huge --max-gap-s finite.
+    max_gap = int(round(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
     xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
     design = None
     if filter:

@@ -7,6 +7,7 @@ an unvalidated marker set, duplicate columns, a too-short track, bad options.
 import warnings
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from masticate_cli.ingest import rigid_fit, track_to_poses
@@ -289,3 +290,14 @@ def test_a_cutoff_too_low_for_a_stable_design_is_a_usage_error(run, tmp_path, ba
     track, ms = write(tmp_path, markers, mset)
     line = refused(run, tmp_path, track, ms, 2, "--cutoff-hz", "1e-12")
     assert "--cutoff-hz" in line and "too low" in line
+
+
+def test_a_huge_max_gap_means_fill_every_inner_gap(run, tmp_path, base):
+    markers, mset = base
+    markers = markers.copy()
+    markers.loc[200:300, ["CH1_x", "CH1_y", "CH1_z"]] = np.nan  # 0.4 s gap
+    track, ms = write(tmp_path, markers, mset)
+    out = tmp_path / "pose.parquet"
+    result = run("ingest", track, "--markers", ms, "-o", out, "--max-gap-s", "1e306")
+    assert result.exit_code == 0, result.stderr
+    assert pd.read_parquet(out).gap_filled[200:301].all()
