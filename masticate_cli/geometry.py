@@ -21,6 +21,7 @@ import numpy as np
 from .columns import MM_PER_M, pose_to_si
 from .errors import GeometryError, UsageError
 from .rotation import euler_to_matrix
+from .tables import MAX_ABS_MM
 
 N_LEGS = 6
 NAME_RE = re.compile(r"^[a-z0-9_]+$")
@@ -136,6 +137,10 @@ def _vector(value, *, what: str, origin: str, n: int = 3) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise GeometryError(f"config {origin}: {what} must be finite, got {value!r}")
+    if np.abs(arr).max() > MAX_ABS_MM:  # 1 km: a unit slip or an overflow, not a platform
+        raise GeometryError(
+            f"config {origin}: {what} is beyond the plausible +-{MAX_ABS_MM:g}, got {value!r}"
+        )
     return arr
 
 
@@ -149,6 +154,8 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if units != "mm":
         raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")
     muscles = doc.get("muscle")
+    if "muscle" in doc and not isinstance(muscles, list):
+        raise GeometryError(f"config {origin}: muscle must be [[muscle]] tables, got {muscles!r}")
     if not isinstance(muscles, list) or len(muscles) != N_LEGS:
         found = len(muscles) if isinstance(muscles, list) else 0
         raise GeometryError(
@@ -156,6 +163,10 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
         )
     names, skull, mandible, limits = [], [], [], []
     for i, m in enumerate(muscles, start=1):
+        if not isinstance(m, dict):
+            raise GeometryError(
+                f"config {origin}: muscle {i} must be a [[muscle]] table, got {m!r}"
+            )
         name = m.get("name")
         if not isinstance(name, str) or not NAME_RE.match(name):
             raise GeometryError(
@@ -180,6 +191,9 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if limits and len(limits) != N_LEGS:
         raise GeometryError(f"config {origin}: length_mm must be given for all muscles or none")
 
+    for key in ("rest", "condyles", "workspace"):
+        if key in doc and not isinstance(doc[key], dict):
+            raise GeometryError(f"config {origin}: {key} must be a [{key}] table, got {doc[key]!r}")
     rest = np.zeros(6)
     if "rest" in doc:
         rest = pose_to_si(_vector(doc["rest"].get("pose"), what="rest.pose", origin=origin, n=6))

@@ -23,6 +23,7 @@ from .ik import inverse_kinematics
 from .tables import (
     LENGTHS_FORMATS,
     MARKER_FORMATS,
+    MAX_ABS_S,
     POSE_FORMATS,
     TABLE_FORMATS,
     PoseTable,
@@ -153,7 +154,7 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
             f"{source}: missing length column(s) {', '.join(missing)} for geometry "
             f"{geometry.name!r} (expected {', '.join(cols)})"
         )
-    time_s = numeric_column(df, TIME, source=source)
+    time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
     lengths = np.column_stack([numeric_column(df, c, source=source) for c in cols]) / MM_PER_M
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)
@@ -199,7 +200,13 @@ def fk(
         table = sample_lengths(geometry)
     else:
         table = read_lengths_table(input_path, geometry)
-    src_fp = (table.meta.get("geometry") or {}).get("fingerprint")
+    src_geometry = table.meta.get("geometry")
+    src_fp = src_geometry.get("fingerprint") if isinstance(src_geometry, dict) else None
+    if src_geometry is not None and not isinstance(src_fp, str):
+        warnings.append(
+            f"{input_path}: its metadata has no readable geometry fingerprint; not checked"
+        )
+        src_fp = None
     if src_fp and src_fp != geometry.fingerprint:
         warnings.append(
             f"{input_path}: lengths were computed for geometry {src_fp}, solving with "
