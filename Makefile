@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DEMO   := demo_out
 
-.PHONY: demo test lint model bench bench-full speed clean
+.PHONY: demo test lint model model-paper bench bench-full speed clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,9 +31,13 @@ test: $(VENV)/.installed-test
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 
-# Regenerate the bundled initial-guess network for the default geometry (about 2 min).
+# Regenerate the bundled default network: `mastic train` with its defaults (README, train).
 model: $(VENV)/.installed
-	$(BIN)/mastic train -o masticate_cli/models/jaw_default.npz --samples 500 --seed 0
+	$(BIN)/mastic train -o masticate_cli/models/jaw_default.npz --seed 0
+
+# Regenerate the bundled paper network (15-20, 500 samples, LM): the bench's TOH-paper.
+model-paper: $(VENV)/.installed
+	$(BIN)/mastic train --paper -o masticate_cli/models/jaw_paper.npz --seed 0
 
 # The paper's Tables 1 and 2, full run (the README's table comes from this).
 bench-full: $(VENV)/.installed

@@ -39,17 +39,21 @@ class Method:
     order: int | None
     guess: str  # rest | nn | previous
     solver: str = "mastic"  # mastic | scipy-root
+    network: str = "default"  # for guess nn: default (ours, or --model) | paper
 
 
 METHODS = (
     Method("NR", 2, "rest"),
     Method("SOH", 2, "nn"),
     Method("TOH", 3, "nn"),
+    Method("TOH-paper", 3, "nn", network="paper"),
     Method("O5", 5, "nn"),
     Method("NR-prev", 2, "previous"),
     Method("TOH-prev", 3, "previous"),
     Method("scipy-root", None, "nn", "scipy-root"),
 )
+# The per-frame time of every method is also given as a speed-up over this one.
+BASELINE = "scipy-root"
 
 # The paper's Table 1: mean iterations N and time t (s) for its recorded chewing
 # trajectory of subject 2. Transcribed for comparison only.
@@ -136,7 +140,10 @@ def run_method(
     max_iter=50,
     stop="step",
 ):
-    """One method at one stop level on one track: summary row and per-frame table."""
+    """One method at one stop level on one track: summary row and per-frame table.
+
+    ``net`` is the network of the guess: the caller picks it by ``method.network``.
+    """
     a, b = geometry.skull, geometry.mandible
     guess_time = 0.0
     if method.guess == "nn":
@@ -216,36 +223,67 @@ def run_bench(
     methods=METHODS,
     repeats=3,
     stop="step",
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+    paper_net=None,
 ):
     """All methods x levels x tracks (scipy-root keeps its own xtol rule).
 
     Parameters
     ----------
     tracks : name -> (lengths (T, 6) m, truth poses (T, 6) m/rad; NaN truth allowed)
+    net : the network of the hybrid methods (ours by default)
+    paper_net : the paper's network, for methods with ``network="paper"``; those
+        methods are left out when it is None
+    progress : called as progress(label, runs done, runs in all) before each
+        (track, method, level) run
 
     Returns
     -------
-    summary : DataFrame, one row per (track, method, tol)
+    summary : DataFrame, one row per (track, method, tol), with ``x_scipy``, the
+        per-frame speed-up over scipy-root at the same track and level
     frames : DataFrame, one row per (track, method, tol, frame)
     """
+    methods = [m for m in methods if m.network != "paper" or paper_net is not None]
+    nets = {"default": net, "paper": paper_net}
     rows, per_frame = [], []
+    runs = len(tracks) * len(methods) * len(tolerances)
     for name, (lengths, truth) in tracks.items():
         for method in methods:
             for tol in tolerances:
                 if progress:
-                    progress(f"{name}: {method.name} tol {tol:g}")
+                    progress(f"{name}: {method.name} tol {tol:g}", len(rows), runs)
                 row, frames = run_method(
-                    method, lengths, truth, geometry, net, tol, repeats=repeats, stop=stop
+                    method,
+                    lengths,
+                    truth,
+                    geometry,
+                    nets[method.network],
+                    tol,
+                    repeats=repeats,
+                    stop=stop,
                 )
                 rows.append({"track": name, **row})
                 frames.insert(0, "track", name)
                 per_frame.append(frames)
-    return pd.DataFrame(rows), pd.concat(per_frame, ignore_index=True)
+    summary = pd.DataFrame(rows)
+    summary["x_scipy"] = speedup_over(summary, BASELINE)
+    return summary, pd.concat(per_frame, ignore_index=True)
+
+
+def speedup_over(summary: pd.DataFrame, baseline: str) -> pd.Series:
+    """Per-frame time of ``baseline`` / each row's, at the same track and level (NaN without it)."""
+    base = summary[summary.method == baseline].set_index(["track", "tol"])["time_per_frame_us"]
+    keys = pd.MultiIndex.from_arrays([summary.track, summary.tol])
+    return pd.Series(
+        base.reindex(keys).to_numpy() / summary.time_per_frame_us.to_numpy(), index=summary.index
+    )
 
 
 def table1(summary: pd.DataFrame, track: str) -> pd.DataFrame:
-    """Table 1 in the paper's layout: N and t per level for NR, SOH, TOH; the paper's beside."""
+    """Table 1 in the paper's layout: N and t per level for NR, SOH, TOH; the paper's beside.
+
+    Then our TOH with the paper's network (TOH-paper), when it was run.
+    """
     s = summary[summary.track == track].set_index(["tol", "method"])
     rows = []
     for level, tol in enumerate(TOLERANCES, start=1):
@@ -254,6 +292,9 @@ def table1(summary: pd.DataFrame, track: str) -> pd.DataFrame:
             row[f"{m} N"] = s.loc[(tol, m), "iterations_mean"]
             row[f"{m} t (s)"] = s.loc[(tol, m), "total_time_s"]
             row[f"paper {m} N"], row[f"paper {m} t (s)"] = PAPER_TABLE1[tol][m]
+        if (tol, "TOH-paper") in s.index:  # our TOH with the paper's network
+            row["TOH-paper N"] = s.loc[(tol, "TOH-paper"), "iterations_mean"]
+            row["TOH-paper t (s)"] = s.loc[(tol, "TOH-paper"), "total_time_s"]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -345,6 +386,7 @@ def methods_table(summary: pd.DataFrame, track: str) -> pd.DataFrame:
         "max_error_mm",
         "max_error_deg",
         "time_per_frame_us",
+        "x_scipy",
         "guess_time_s",
         "frames_per_s",
     ]

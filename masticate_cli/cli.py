@@ -249,41 +249,75 @@ def train_cmd(
         "model.npz"
     ),
     config: Config = None,
-    samples: Annotated[int, typer.Option(help="Workspace samples (20% held out).")] = 500,
-    seed: Annotated[int, typer.Option(help="Random seed (sampling and initial weights).")] = 0,
+    paper: Annotated[
+        bool,
+        typer.Option(
+            "--paper",
+            help="The paper's network: 15,20 hidden, 500 samples, lm (MINPACK), --max-nfev 400. "
+            "Giving --samples, --hidden, --algorithm or --max-nfev with it is exit 2.",
+        ),
+    ] = False,
+    samples: Annotated[
+        int | None,
+        typer.Option(help="Workspace samples (20% held out). [default: 2000; --paper: 500]"),
+    ] = None,
+    seed: Annotated[
+        int, typer.Option(help="Random seed (sampling and initial weights), 0 or more.")
+    ] = 0,
     algorithm: Annotated[
-        str, typer.Option(help="lm (Levenberg-Marquardt, the paper's) or lbfgs (scikit-learn).")
-    ] = "lm",
-    hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "15,20",
-    max_nfev: Annotated[int, typer.Option("--max-nfev", help="LM: cap on evaluations.")] = 400,
+        str | None,
+        typer.Option(
+            help="lm-normal (Levenberg-Marquardt on the normal equations, as MATLAB's trainlm), "
+            "lm (MINPACK's Levenberg-Marquardt) or lbfgs (scikit-learn). "
+            "[default: lm-normal; --paper: lm]"
+        ),
+    ] = None,
+    hidden: Annotated[
+        str | None,
+        typer.Option(help="Hidden layer sizes, comma-separated. [default: 30,30; --paper: 15,20]"),
+    ] = None,
+    max_nfev: Annotated[
+        int | None,
+        typer.Option(
+            "--max-nfev",
+            help="lm: cap on evaluations; lm-normal: cap on iterations. "
+            "[default: 150; --paper: 400]",
+        ),
+    ] = None,
 ):
-    """Train the initial-guess network on workspace samples (lengths from IK)."""
+    """Train the initial-guess network on workspace samples (lengths from IK).
+
+    With no option: the bundled default network (make model). With --paper: the
+    paper's network (make model-paper).
+    """
     from .pipeline import train
+    from .progress import progress_bar
 
-    try:
-        layers = tuple(int(h) for h in hidden.split(","))
-    except ValueError:
-        raise typer.BadParameter(
-            f"expected sizes like 15,20, got {hidden!r}", param_hint="--hidden"
-        ) from None
-    tty = sys.stderr.isatty()
+    layers = None
+    if hidden is not None:
+        try:
+            layers = tuple(int(h) for h in hidden.split(","))
+        except ValueError:
+            raise typer.BadParameter(
+                f"expected sizes like 15,20, got {hidden!r}", param_hint="--hidden"
+            ) from None
+    label = "mastic train" + (" --paper" if paper else "")
+    with progress_bar(label, None) as update:
 
-    def progress(n, total, mse):
-        if tty:
-            print(f"\r  LM evaluations {n}/{total}  train MSE {mse:.3e}", end="", file=sys.stderr)
+        def progress(n, total, mse):
+            update(n, total=total, note=f"train MSE {mse:.2e}")
 
-    report = train(
-        output,
-        config=config,
-        samples=samples,
-        seed=seed,
-        algorithm=algorithm,
-        hidden=layers,
-        max_nfev=max_nfev,
-        progress=progress,
-    )
-    if tty:
-        print(file=sys.stderr)
+        report = train(
+            output,
+            config=config,
+            paper=paper,
+            samples=samples,
+            seed=seed,
+            algorithm=algorithm,
+            hidden=layers,
+            max_nfev=max_nfev,
+            progress=progress,
+        )
     s = report.summary
     typer.echo(
         f"mastic train: {s['algorithm']} {s['hidden']} on {s['train']} samples "
@@ -403,14 +437,17 @@ def bench_cmd(
         typer.Option(
             "--output-dir",
             "-o",
-            help="Folder for bench.parquet, bench.csv, bench_frames.parquet, bench.md.",
+            help="Folder for bench.parquet, bench.csv, bench_frames.parquet, bench.md. "
+            "Without -o nothing is written: the tables are only printed.",
         ),
     ] = None,
     track: Annotated[
         list[Path] | None,
         typer.Option(
             "--track",
-            help="Your own pose table, marker track or lengths table (repeatable). "
+            metavar="<path>",
+            help="Your own pose table, marker track or lengths table (repeatable; files with "
+            "the same name are told apart as folder/name or name-2). "
             "Default: the bundled chewing and opening tracks.",
         ),
     ] = None,
@@ -424,25 +461,23 @@ def bench_cmd(
 ):
     """The paper's Table 1 and 2, and our own comparison, measured on this machine."""
     from .pipeline import bench
+    from .progress import progress_bar
 
-    tty = sys.stderr.isatty()
+    with progress_bar("mastic bench", None) as update:
 
-    def progress(msg):
-        if tty:
-            print(f"\r  {msg:<40}", end="", file=sys.stderr, flush=True)
+        def progress(msg, done, total):
+            update(done, total=total, note=msg)
 
-    report = bench(
-        output_dir,
-        tracks=track,
-        quick=quick,
-        repeats=repeats,
-        stop=stop,
-        model=model,
-        config=config,
-        progress=progress,
-    )
-    if tty:
-        print("\r" + " " * 44 + "\r", end="", file=sys.stderr)
+        report = bench(
+            output_dir,
+            tracks=track,
+            quick=quick,
+            repeats=repeats,
+            stop=stop,
+            model=model,
+            config=config,
+            progress=progress,
+        )
     typer.echo(report.summary["markdown"])
     if report.outputs:
         typer.echo("mastic bench: wrote " + ", ".join(str(p) for p in report.outputs))

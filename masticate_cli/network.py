@@ -37,10 +37,16 @@ from .tables import atomic_path, commit_file
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"
-DEFAULT_HIDDEN = (15, 20)
-ALGORITHMS = ("lm", "lbfgs")
+ALGORITHMS = ("lm", "lm-normal", "lbfgs")
 HELD_OUT_FRACTION = 0.2
 DEFAULT_MODEL = "models/jaw_default.npz"
+PAPER_MODEL = "models/jaw_paper.npz"
+# What `mastic train` does with no option, and what made the bundled default model:
+# chosen by the mean TOH iterations it buys on the bundled tracks (README, "train").
+DEFAULT_SETTINGS = {"samples": 3000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
+# The paper's network (Section 2.2.2.1): 15 and 20 sigmoid neurons, 500 samples,
+# Levenberg-Marquardt; `mastic train --paper`, and the bundled paper model.
+PAPER_SETTINGS = {"samples": 500, "hidden": (15, 20), "algorithm": "lm", "max_nfev": 400}
 
 
 @dataclass
@@ -110,18 +116,25 @@ def _init(hidden, rng) -> np.ndarray:
     return _pack(W, b)
 
 
-def residuals_and_jacobian(theta, z, y, hidden):
+def residuals_and_jacobian(theta, z, y, hidden, *, out: np.ndarray | None = None):
     """Residuals (N*6,) of the network on standardised data, and d residual / d theta.
 
     Backpropagation, one output at a time (6 passes, vectorised over samples).
+    ``out``, a float array of at least N*6*n_theta elements, receives the
+    Jacobian instead of a new array: fresh large arrays cost more in page
+    faults than the arithmetic on them.
     """
     W, b = _unpack(theta, hidden)
     acts = [z]
     for Wl, bl in zip(W[:-1], b[:-1], strict=True):
         acts.append(expit(acts[-1] @ Wl + bl))
-    out = acts[-1] @ W[-1] + b[-1]
-    N, n_out = out.shape
-    jac = np.zeros((N, n_out, theta.size))
+    out_std = acts[-1] @ W[-1] + b[-1]
+    N, n_out = out_std.shape
+    if out is None:
+        jac = np.zeros((N, n_out, theta.size))
+    else:
+        jac = out.reshape(-1)[: N * n_out * theta.size].reshape(N, n_out, theta.size)
+        jac[:] = 0.0
     offsets = np.cumsum([0] + [n_in * n_o + n_o for n_in, n_o in _shapes(hidden)])
     for k in range(n_out):
         delta = np.zeros((N, n_out))
@@ -134,7 +147,7 @@ def residuals_and_jacobian(theta, z, y, hidden):
             jac[:, k, o + n_in * n_o : o + n_in * n_o + n_o] = delta
             if layer:
                 delta = (delta @ W[layer].T) * a_in * (1 - a_in)
-    return (out - y).ravel(), jac.reshape(N * n_out, theta.size)
+    return (out_std - y).ravel(), jac.reshape(N * n_out, theta.size)
 
 
 # ---------------------------------------------------------------- training
@@ -170,6 +183,102 @@ def fit_lm(z, y, hidden, *, seed=0, max_nfev=400, progress: Callable | None = No
             "train_mse_std": float(np.mean(sol.fun**2)),
         },
     )
+
+
+def _forward_theta(theta, z, hidden) -> np.ndarray:
+    """The network's standardised outputs (N, 6) for packed weights ``theta``."""
+    W, b = _unpack(theta, hidden)
+    a = z
+    for Wl, bl in zip(W[:-1], b[:-1], strict=True):
+        a = expit(a @ Wl + bl)
+    return a @ W[-1] + b[-1]
+
+
+def normal_equations(theta, z, y, hidden, *, chunk: int = 250, buffer=None):
+    """J^T J (P, P), J^T r (P,) and the sum of squared residuals, over all samples.
+
+    Accumulated over chunks of samples, so the (N*6, P) Jacobian never exists at
+    once; ``buffer`` (chunk*6*P floats) is reused between calls.
+    """
+    P = theta.size
+    if buffer is None:
+        buffer = np.empty(chunk * 6 * P)
+    JTJ, g, sse = np.zeros((P, P)), np.zeros(P), 0.0
+    for s in range(0, len(z), chunk):  # chunks of samples, each one vectorised
+        r, J = residuals_and_jacobian(theta, z[s : s + chunk], y[s : s + chunk], hidden, out=buffer)
+        JTJ += J.T @ J
+        g += J.T @ r
+        sse += float(r @ r)
+    return JTJ, g, sse
+
+
+def fit_lm_normal(
+    z,
+    y,
+    hidden,
+    *,
+    seed=0,
+    max_iter=200,
+    mu=1e-3,
+    progress: Callable | None = None,
+):
+    """Levenberg-Marquardt on the normal equations, as MATLAB's trainlm does it.
+
+    Per iteration: J^T J and J^T r once, then (J^T J + mu I) d = J^T r solved by
+    Cholesky, mu divided by 10 after a step that lowers the error and multiplied
+    by 10 (and the step retried) after one that does not. Stops after
+    ``max_iter`` iterations, or when mu exceeds 1e10 (no step lowers the error).
+    Cost per iteration ~ 6 N P^2 flops for N samples and P weights, a fraction
+    of MINPACK's QR of the full Jacobian, so more samples and wider layers fit
+    in the same time.
+    """
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(seed)
+    theta = _init(hidden, rng)
+    # One BLAS thread: on matrices this size a threaded Cholesky lost 16x to thread
+    # synchronisation on a busy 2-core machine (measured), and gains little on an idle one.
+    with threadpool_limits(limits=1, user_api="blas"):
+        theta, info = _lm_iterations(theta, z, y, hidden, max_iter, mu, progress)
+    W, b = _unpack(theta, hidden)
+    return W, b, info
+
+
+def _lm_iterations(theta, z, y, hidden, max_iter, mu, progress):
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    buffer = np.empty(250 * 6 * theta.size)
+    eye = np.eye(theta.size)
+    iterations, status = 0, "max_iter"
+    for iterations in range(1, max_iter + 1):
+        JTJ, g, sse = normal_equations(theta, z, y, hidden, buffer=buffer)
+        while True:
+            try:
+                step = cho_solve(cho_factor(JTJ + mu * eye, check_finite=False), g)
+            except LinAlgError:
+                step = None
+            if step is not None:
+                trial = theta - step
+                r = _forward_theta(trial, z, hidden) - y
+                if float(np.sum(r**2)) < sse:
+                    theta, mu = trial, max(mu / 10, 1e-20)
+                    break
+            mu *= 10
+            if mu > 1e10:
+                break
+        if progress is not None:
+            progress(iterations, max_iter, sse / y.size)
+        if mu > 1e10:
+            status = "mu_max"
+            break
+    r = _forward_theta(theta, z, hidden) - y
+    info = {
+        "iterations": iterations,
+        "status": status,
+        "mu": mu,
+        "train_mse_std": float(np.mean(r**2)),
+    }
+    return theta, info
 
 
 def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
@@ -211,21 +320,58 @@ def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
     return stats
 
 
+def training_settings(*, paper: bool = False, **given) -> dict:
+    """The settings of a training run: the defaults (or the paper's), then what was given.
+
+    ``given`` holds samples, hidden, algorithm, max_nfev; None means not given.
+    With ``paper`` those four are the paper's, and giving any of them is a
+    usage error (the result would not be the paper's network).
+    """
+    given = {k: v for k, v in given.items() if v is not None}
+    unknown = set(given) - set(DEFAULT_SETTINGS)
+    if unknown:
+        raise TypeError(f"unknown training settings: {sorted(unknown)}")
+    if paper:
+        clash = [f"--{k.replace('_', '-')}" for k in PAPER_SETTINGS if k in given]
+        if clash:
+            raise UsageError(
+                f"--paper fixes {', '.join(clash)} (the paper's network: 15,20 hidden, "
+                "500 samples, lm); give either --paper or those options"
+            )
+        return dict(PAPER_SETTINGS)
+    return {**DEFAULT_SETTINGS, **given}
+
+
 def train(
     geometry: Geometry,
     *,
-    samples: int = 500,
+    samples: int = DEFAULT_SETTINGS["samples"],
     seed: int = 0,
-    algorithm: str = "lm",
-    hidden=DEFAULT_HIDDEN,
-    max_nfev: int = 400,
+    algorithm: str = DEFAULT_SETTINGS["algorithm"],
+    hidden=DEFAULT_SETTINGS["hidden"],
+    max_nfev: int = DEFAULT_SETTINGS["max_nfev"],
     progress: Callable | None = None,
 ) -> MLP:
-    """Sample the workspace, train the network, measure it on a held-out set."""
+    """Sample the workspace, train the network, measure it on a held-out set.
+
+    Parameters
+    ----------
+    geometry : the platform; poses are drawn in its workspace, lengths by IK
+    samples : workspace samples, 20 % of them held out
+    seed : sampling and initial weights (non-negative)
+    algorithm : "lm" (MINPACK), "lm-normal" (trainlm-style, normal equations), "lbfgs"
+    hidden : hidden layer sizes
+    max_nfev : lm: cap on MINPACK's evaluations; lm-normal: cap on iterations
+    progress : called as progress(done, total, train_mse) during LM training
+    """
     if algorithm not in ALGORITHMS:
         raise UsageError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     if samples < 20:
         raise UsageError(f"--samples must be at least 20, got {samples}")
+    if not 0 <= seed < 2**63:
+        raise UsageError(f"--seed must be a non-negative integer, got {seed}")
+    if max_nfev < 1:
+        raise UsageError(f"--max-nfev must be at least 1, got {max_nfev}")
     hidden = tuple(int(h) for h in hidden)
     if not hidden or any(h < 1 for h in hidden):
         raise UsageError(f"--hidden must be positive layer sizes, got {hidden}")
@@ -241,6 +387,8 @@ def train(
     z, y = (train_x - x_mean) / x_scale, (train_y - y_mean) / y_scale
     if algorithm == "lm":
         W, b, info = fit_lm(z, y, hidden, seed=seed, max_nfev=max_nfev, progress=progress)
+    elif algorithm == "lm-normal":
+        W, b, info = fit_lm_normal(z, y, hidden, seed=seed, max_iter=max_nfev, progress=progress)
     else:
         W, b, info = fit_lbfgs(z, y, hidden, seed=seed)
     net = MLP(W, b, x_mean, x_scale, y_mean, y_scale, {})
@@ -315,7 +463,13 @@ def save_model(net: MLP, path: str | Path) -> Path:
 
 
 def default_model_path() -> Path:
+    """The bundled default network (``make model``; DEFAULT_SETTINGS)."""
     return Path(str(resources.files("masticate_cli").joinpath(DEFAULT_MODEL)))
+
+
+def paper_model_path() -> Path:
+    """The bundled paper network (``make model-paper``; PAPER_SETTINGS)."""
+    return Path(str(resources.files("masticate_cli").joinpath(PAPER_MODEL)))
 
 
 def load_model(path: str | Path | None = None, *, geometry: Geometry | None = None) -> MLP:

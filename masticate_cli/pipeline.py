@@ -272,49 +272,60 @@ def train(
     output_path: str | Path,
     *,
     config: str | Path | None = None,
-    samples: int = 500,
+    paper: bool = False,
+    samples: int | None = None,
     seed: int = 0,
-    algorithm: str = "lm",
-    hidden=(15, 20),
-    max_nfev: int = 400,
+    algorithm: str | None = None,
+    hidden=None,
+    max_nfev: int | None = None,
     progress=None,
 ) -> Report:
-    """Workspace samples -> initial-guess network, saved as a plain .npz model."""
-    from .network import save_model
+    """Workspace samples -> initial-guess network, saved as a plain .npz model.
+
+    Options left None take the defaults (``network.DEFAULT_SETTINGS``, what made
+    the bundled model) or, with ``paper``, the paper's network
+    (``network.PAPER_SETTINGS``); with ``paper``, giving one of them is a usage error.
+    """
+    from .network import save_model, training_settings
     from .network import train as train_network
 
-    geometry = load_geometry(config)
-    net = train_network(
-        geometry,
-        samples=samples,
-        seed=seed,
-        algorithm=algorithm,
-        hidden=hidden,
-        max_nfev=max_nfev,
-        progress=progress,
+    settings = training_settings(
+        paper=paper, samples=samples, algorithm=algorithm, hidden=hidden, max_nfev=max_nfev
     )
+    out = Path(output_path)
+    if out.is_dir() or not out.parent.is_dir():  # before minutes of training, not after
+        raise BadDataError(
+            f"{out}: is a folder; give a file name for the model"
+            if out.is_dir()
+            else f"{out}: folder {out.parent} does not exist"
+        )
+    geometry = load_geometry(config)
+    net = train_network(geometry, seed=seed, progress=progress, **settings)
+    net.meta["training"]["paper"] = paper
     net.meta["command"] = provenance(
         "mastic train",
         {
             "output": output_path,
             "config": config,
-            "samples": samples,
+            "paper": paper,
+            "samples": settings["samples"],
             "seed": seed,
-            "algorithm": algorithm,
-            "hidden": list(hidden),
-            "max_nfev": max_nfev,
+            "algorithm": settings["algorithm"],
+            "hidden": list(settings["hidden"]),
+            "max_nfev": settings["max_nfev"],
         },
     )
     path = save_model(net, output_path)
     tr = net.meta["training"]
     summary = {
-        "algorithm": algorithm,
+        "algorithm": settings["algorithm"],
         "hidden": list(net.hidden),
         "train": tr["train"],
         "held_out": tr["held_out"],
         "dropped": tr["dropped"],
         "fit_time_s": tr["fit_time_s"],
         "accuracy": net.meta["held_out"],
+        "paper": paper,
     }
     return Report([path], summary)
 
@@ -402,28 +413,53 @@ def synth(
 BENCH_TRACKS = ("chewing", "opening")
 
 
+def track_names(paths) -> list[str]:
+    """A distinct bench name per track file: its stem, then parent/stem, then stem-2, -3...
+
+    ``chewing_truth.csv`` is named ``chewing``; two files ``a/t.csv`` and
+    ``b/t.csv`` are ``a/t`` and ``b/t``; the same file given twice is ``t`` and ``t-2``.
+    """
+    paths = [Path(p) for p in paths]
+    stems = [p.stem.removesuffix("_truth") for p in paths]
+    names = [
+        f"{p.parent.name}/{stem}" if stems.count(stem) > 1 and p.parent.name else stem
+        for p, stem in zip(paths, stems, strict=True)
+    ]
+    seen: dict[str, int] = {}
+    unique = []
+    for name in names:
+        seen[name] = seen.get(name, 0) + 1
+        unique.append(name if seen[name] == 1 else f"{name}-{seen[name]}")
+    return unique
+
+
 def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
     """name -> (lengths m, truth poses m/rad) for the bench; bundled tracks by default.
 
     A user's pose table or marker track gives its poses as truth; a lengths
-    table has no truth (errors against truth are then NaN).
+    table has no truth (errors against truth are then NaN). Names come from
+    ``track_names``; a track with no valid frame is bad data.
     """
     stride = 10 if quick else 1
     tracks = {}
     if not paths:
         paths = [data_path(f"sample_tracks/{k}_truth.csv") for k in BENCH_TRACKS]
-    for p in map(Path, paths):
-        name = p.stem.removesuffix("_truth")
+    paths = [Path(p) for p in paths]
+    for p, name in zip(paths, track_names(paths), strict=True):
         df_cols = set(table_columns(p)) if p.suffix.lower() != ".trc" else set()
         if any(c.endswith("_mm") for c in df_cols) and not set(POSE_COLUMNS) <= df_cols:
             table = read_lengths_table(p, geometry)
             lengths = table.lengths
+            if table.valid is not None:
+                lengths = np.where(table.valid[:, None], lengths, np.nan)
             truth = np.full_like(lengths, np.nan)
         else:
             poses = load_poses(p)
             truth = np.where(poses.mask[:, None], poses.pose, np.nan)
             lengths = inverse_kinematics(poses, geometry, rates=False).lengths
         keep = np.isfinite(lengths).all(1)
+        if not keep.any():
+            raise BadDataError(f"track {p}: no valid frame to solve ({len(keep)} frames)")
         tracks[name] = (lengths[keep][::stride], truth[keep][::stride])
     return tracks
 
@@ -446,15 +482,16 @@ def bench(
 
     if repeats < 1:
         raise UsageError(f"--repeats must be at least 1, got {repeats}")
+    if stop not in STOP_RULES:
+        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
     geometry = load_geometry(config)
     net = load_model(model, geometry=geometry)
+    paper_net, paper_note = _paper_network(geometry)
     inputs = bench_inputs(tracks, geometry, quick=quick)
     if quick:
         repeats = 1
-    if stop not in STOP_RULES:
-        raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
     summary, frames = B.run_bench(
-        inputs, geometry, net, repeats=repeats, stop=stop, progress=progress
+        inputs, geometry, net, repeats=repeats, stop=stop, progress=progress, paper_net=paper_net
     )
     machine = B.machine_info()
     settings = {
@@ -466,11 +503,15 @@ def bench(
         "max_iter": 50,
         "frames_stride": 10 if quick else 1,
         "tracks": {k: len(v[0]) for k, v in inputs.items()},
+        "track_files": dict(
+            zip(inputs, map(str, tracks or [f"bundled {k}" for k in BENCH_TRACKS]), strict=True)
+        ),
+        "paper_network": paper_net.describe() if paper_net is not None else paper_note,
     }
     parts = []
-    for name in inputs:
+    for name, source in settings["track_files"].items():
         parts += [
-            f"## Track `{name}` ({len(inputs[name][0])} frames)",
+            f"## Track `{name}` ({source}, {len(inputs[name][0])} frames)",
             "",
             "### Table 1 (ours beside the paper's; paper: MATLAB R2010b, its machine)",
             "",
@@ -495,6 +536,15 @@ def bench(
         f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
         f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
         f"; stop rule {stop!r} ({STOP_RULES[stop]}); times for the whole trajectory.",
+        f"Networks: TOH and the other hybrids use {net.meta['path']} "
+        f"({'-'.join(map(str, net.hidden))}, {net.meta.get('algorithm')}); "
+        + (
+            f"TOH-paper uses the paper's {paper_net.meta['path']} "
+            f"({'-'.join(map(str, paper_net.hidden))}, {paper_net.meta.get('algorithm')})."
+            if paper_net is not None
+            else f"TOH-paper left out: {paper_note}."
+        ),
+        "x_scipy: per-frame speed-up over scipy-root on the same track and level.",
         "",
     ]
     report_md = "\n".join(header + parts)
@@ -525,6 +575,17 @@ def bench(
             write_text(report_md + "\n", out / "bench.md"),
         ]
     return Report(outputs, {"markdown": report_md, "settings": settings}, table=summary)
+
+
+def _paper_network(geometry: Geometry):
+    """The bundled paper network for TOH-paper, or None and why (another geometry)."""
+    from .errors import ModelMismatchError
+    from .network import load_model, paper_model_path
+
+    try:
+        return load_model(paper_model_path(), geometry=geometry), ""
+    except ModelMismatchError:
+        return None, "the bundled paper network is for the default jaw, not this geometry"
 
 
 def harmonics(

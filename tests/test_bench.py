@@ -5,7 +5,13 @@ import pandas as pd
 import pytest
 
 from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2
-from masticate_cli.tables import read_metadata
+from masticate_cli.fk import solve_fk
+from masticate_cli.kinematics import leg_lengths
+from masticate_cli.network import default_model_path, load_model, paper_model_path
+from masticate_cli.pipeline import data_path, track_names
+from masticate_cli.tables import read_metadata, read_pose_table
+
+from .conftest import one_line_error
 
 
 @pytest.fixture(scope="module")
@@ -88,12 +94,83 @@ def test_tables_in_the_papers_layout_keep_the_papers_figures_apart(quick):
     assert "Table 1" in result.stdout and "paper TOH N" in result.stdout
 
 
-def test_metadata_records_machine_and_settings(quick):
+def test_metadata_records_machine_and_settings(quick, jaw):
     out, _ = quick
     meta = read_metadata(out / "bench.parquet")
     assert meta["bench"]["quick"] is True and meta["machine"]["cpus"] >= 1
-    assert "numpy" in meta["machine"] and meta["model"]["hidden"] == [15, 20]
+    assert "numpy" in meta["machine"]
+    assert meta["model"]["hidden"] == list(load_model(default_model_path(), geometry=jaw).hidden)
+    assert meta["bench"]["paper_network"]["hidden"] == [15, 20]
     assert (out / "bench.md").read_text().startswith("# mastic bench")
+
+
+def test_speedup_over_scipy_is_the_ratio_of_per_frame_times(quick):
+    out, result = quick
+    df = pd.read_parquet(out / "bench.parquet")
+    base = df[df.method == "scipy-root"].set_index(["track", "tol"]).time_per_frame_us
+    expect = base.loc[list(zip(df.track, df.tol, strict=True))].to_numpy() / df.time_per_frame_us
+    np.testing.assert_allclose(df.x_scipy, expect, rtol=1e-12)
+    np.testing.assert_allclose(df[df.method == "scipy-root"].x_scipy, 1.0)
+    # and the per-frame time is the total over the frames
+    np.testing.assert_allclose(df.time_per_frame_us, df.total_time_s / df.frames * 1e6)
+    assert "x_scipy" in result.stdout and "x_scipy" in pd.read_csv(out / "bench.csv").columns
+
+
+def test_toh_paper_is_order_3_from_the_papers_network(quick, jaw):
+    # Recomputed here: the paper network's guess, order 3, on every 10th frame (--quick).
+    out, result = quick
+    frames = pd.read_parquet(out / "bench_frames.parquet")
+    X = read_pose_table(data_path("sample_tracks/chewing_truth.csv")).pose[::10]
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    for method, path in (("TOH-paper", paper_model_path()), ("TOH", default_model_path())):
+        guess = load_model(path, geometry=jaw).predict(L)
+        for tol in (1e-3, 1e-10):
+            r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=tol)
+            got = frames[(frames.track == "chewing") & (frames.method == method)]
+            got = got[got.tol == tol].iterations.to_numpy()
+            np.testing.assert_array_equal(got, r.iterations)
+    t1 = table1(pd.read_parquet(out / "bench.parquet"), "chewing")
+    assert "TOH-paper N" in t1.columns and "TOH-paper" in result.stdout
+
+
+def test_track_names_tell_apart_files_with_the_same_stem():
+    assert track_names(["x/chewing_truth.csv", "y/opening.csv"]) == ["chewing", "opening"]
+    assert track_names(["a/t.csv", "b/t.parquet", "c.csv"]) == ["a/t", "b/t", "c"]
+    assert track_names(["a/t.csv", "a/t.csv"]) == ["a/t", "a/t-2"]
+
+
+def test_bench_keeps_two_tracks_with_the_same_stem_apart(run, tmp_path):
+    poses = pd.read_csv(data_path("sample_tracks/chewing_truth.csv")).iloc[:40]
+    for folder, rows in (("a", slice(0, 20)), ("b", slice(20, 40))):
+        (tmp_path / folder).mkdir()
+        poses.iloc[rows].to_csv(tmp_path / folder / "t.csv", index=False)
+    result = run(
+        "bench", "--quick", "--track", tmp_path / "a" / "t.csv",
+        "--track", tmp_path / "b" / "t.csv", "-o", tmp_path / "out",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    got = pd.read_parquet(tmp_path / "out" / "bench.parquet")
+    assert set(got.track) == {"a/t", "b/t"} and (got.frames == 2).all()
+    assert "Track `a/t`" in result.stdout and "Track `b/t`" in result.stdout
+
+
+def test_bench_on_an_all_invalid_track_is_one_line_exit_1(run, tmp_path):
+    poses = pd.read_csv(data_path("sample_tracks/chewing_truth.csv")).iloc[:30]
+    poses["valid"] = False
+    poses.to_csv(tmp_path / "bad.csv", index=False)
+    line = one_line_error(
+        run("bench", "--quick", "--track", tmp_path / "bad.csv", "-o", tmp_path / "out"), 1
+    )
+    assert "no valid frame" in line and "bad.csv" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_bench_help_names_the_track_argument_and_says_what_no_output_means(run):
+    result = run("bench", "--help")
+    assert result.exit_code == 0
+    text = " ".join(result.stdout.split())
+    assert "list[Path]" not in text and "--track <path>" in text
+    assert "Without -o nothing is written" in text
 
 
 def test_bench_on_a_users_lengths_table(run, tmp_path, jaw):

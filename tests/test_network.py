@@ -6,18 +6,24 @@ import re
 import numpy as np
 import pytest
 
-from masticate_cli.errors import BadDataError, ModelMismatchError
+from masticate_cli.errors import BadDataError, ModelMismatchError, UsageError
 from masticate_cli.fk import solve_fk
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.network import (
+    DEFAULT_SETTINGS,
     MLP,
+    PAPER_SETTINGS,
     _init,
     _pack,
     default_model_path,
+    fit_lm_normal,
     load_model,
+    normal_equations,
+    paper_model_path,
     residuals_and_jacobian,
     save_model,
     train,
+    training_settings,
 )
 from masticate_cli.workspace import sample_poses, training_samples
 
@@ -114,22 +120,103 @@ def test_model_file_round_trip(jaw, small_net, tmp_path):
         assert "meta" in npz.files
 
 
-def test_bundled_model_matches_default_geometry_and_its_recorded_accuracy(jaw):
-    net = load_model(None, geometry=jaw)
-    assert default_model_path().is_file()
-    meta = net.meta
-    assert meta["hidden"] == [15, 20] and meta["algorithm"] == "lm"
-    assert meta["training"]["samples"] == 500
+def test_normal_equations_equal_those_of_the_full_jacobian():
+    # The chunked J^T J, J^T r against the dense Jacobian (itself checked by finite
+    # differences above), over more samples than one chunk holds.
+    hidden = (4, 3)
+    rng = np.random.default_rng(2)
+    theta = _init(hidden, rng) + 0.3 * rng.standard_normal(_init(hidden, rng).size)
+    z, y = rng.standard_normal((613, 6)), rng.standard_normal((613, 6))
+    r, J = residuals_and_jacobian(theta, z, y, hidden)
+    JTJ, g, sse = normal_equations(theta, z, y, hidden, chunk=250)
+    np.testing.assert_allclose(JTJ, J.T @ J, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(g, J.T @ r, rtol=1e-12, atol=1e-10)
+    assert sse == pytest.approx(float(r @ r), rel=1e-12)
+
+
+def test_lm_normal_fits_a_function_the_network_can_represent():
+    # Targets made by a network of the same shape: the fit must reach them far more
+    # closely than their spread, and never raise the error (Marquardt rule).
+    hidden = (6, 5)
+    rng = np.random.default_rng(3)
+    z = rng.standard_normal((400, 6))
+    W, b = [], []
+    for n_in, n_out in ((6, 6), (6, 5), (5, 6)):
+        W.append(rng.standard_normal((n_in, n_out)))
+        b.append(rng.standard_normal(n_out))
+    y = MLP(W, b, np.zeros(6), np.ones(6), np.zeros(6), np.ones(6), {}).forward(z)
+    seen = []
+    _, _, info = fit_lm_normal(
+        z, y, hidden, seed=0, max_iter=150, progress=lambda n, tot, mse: seen.append(mse)
+    )
+    assert info["train_mse_std"] < 1e-3 * y.var(axis=0).mean()
+    assert all(b <= a for a, b in zip(seen, seen[1:], strict=False))
+    assert len(seen) == info["iterations"] and info["iterations"] <= 150
+
+
+def test_lm_normal_training_is_seeded_and_beats_the_workspace_spread(jaw):
+    net = train(jaw, samples=150, hidden=(5, 4), algorithm="lm-normal", max_nfev=30, seed=1)
+    again = train(jaw, samples=150, hidden=(5, 4), algorithm="lm-normal", max_nfev=30, seed=1)
+    for a, c in zip(again.W, net.W, strict=True):
+        np.testing.assert_array_equal(a, c)
+    X, _, _ = training_samples(jaw, 150, seed=1)
+    spread_mm = np.median(np.linalg.norm(X[:, :3] - X[:, :3].mean(0), axis=1)) * 1000
+    assert net.meta["held_out"]["position_mm"]["median"] < spread_mm / 5
+    assert net.meta["algorithm"] == "lm-normal" and net.meta["training"]["iterations"] <= 30
+
+
+def test_paper_settings_are_the_papers_and_refuse_other_network_options():
+    assert training_settings(paper=True) == {
+        "samples": 500,
+        "hidden": (15, 20),
+        "algorithm": "lm",
+        "max_nfev": 400,
+    }
+    assert training_settings() == DEFAULT_SETTINGS
+    assert training_settings(samples=99, hidden=None)["samples"] == 99
+    for option in ("samples", "hidden", "algorithm", "max_nfev"):
+        with pytest.raises(UsageError, match="--paper fixes --" + option.replace("_", "-")):
+            training_settings(paper=True, **{option: PAPER_SETTINGS[option]})
+
+
+@pytest.mark.parametrize(
+    "path, settings",
+    [(default_model_path(), DEFAULT_SETTINGS), (paper_model_path(), PAPER_SETTINGS)],
+    ids=["default", "paper"],
+)
+def test_bundled_models_were_made_by_their_settings(jaw, path, settings):
+    # `make model` / `make model-paper` run `mastic train` with these settings.
+    meta = load_model(path, geometry=jaw).meta
+    assert meta["hidden"] == list(settings["hidden"])
+    assert meta["algorithm"] == settings["algorithm"]
+    assert meta["training"]["samples"] == settings["samples"]
+    assert meta["training"]["max_nfev"] == settings["max_nfev"]
+    assert meta["training"]["seed"] == 0
+    assert meta["training"]["paper"] is (settings is PAPER_SETTINGS)
     # Bound: well inside the Newton basin on this platform (several mm, degrees).
     assert meta["held_out"]["position_mm"]["median"] < 0.5
     assert meta["held_out"]["angle_deg"]["median"] < 0.5
 
 
-def test_bundled_guess_lets_order_3_converge_on_every_new_workspace_pose(jaw):
+def test_default_network_is_more_accurate_than_the_papers(jaw):
+    # Fresh workspace poses, neither network has seen them.
+    X = sample_poses(jaw, 2000, np.random.default_rng(77))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    errors = [
+        np.abs(load_model(p, geometry=jaw).predict(L) - X).max(1)
+        for p in (default_model_path(), paper_model_path())
+    ]
+    assert np.median(errors[0]) < 0.7 * np.median(errors[1])
+
+
+@pytest.mark.parametrize(
+    "path", [default_model_path(), paper_model_path()], ids=["default", "paper"]
+)
+def test_bundled_guess_lets_order_3_converge_on_every_new_workspace_pose(jaw, path):
     # Fresh poses (another seed than training); no fallback, so the guess alone does it.
     X = sample_poses(jaw, 2000, np.random.default_rng(2024))
     L = leg_lengths(X, jaw.skull, jaw.mandible)
-    guess = load_model(None, geometry=jaw).predict(L)
+    guess = load_model(path, geometry=jaw).predict(L)
     err_mm = np.linalg.norm(guess[:, :3] - X[:, :3], axis=1) * 1000
     assert np.median(err_mm) < 0.5
     r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-10, fallback=False)
@@ -197,6 +284,27 @@ def test_train_command_bad_options_are_exit_2(run, tmp_path):
     one_line_error(run("train", "-o", tmp_path / "m.npz", "--hidden", "a,b"), 2)
     one_line_error(run("train", "-o", tmp_path / "m.npz", "--samples", "3"), 2)
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (("--max-nfev", "0"), "--max-nfev must be at least 1"),
+        (("--max-nfev", "-5", "--algorithm", "lm"), "--max-nfev must be at least 1"),
+        (("--seed", "-1"), "--seed must be a non-negative integer"),
+        (("--paper", "--hidden", "30,30"), "--paper fixes --hidden"),
+        (("--paper", "--samples", "500"), "--paper fixes --samples"),
+    ],
+)
+def test_train_command_out_of_range_options_are_one_line_exit_2(run, tmp_path, args, words):
+    line = one_line_error(run("train", "-o", tmp_path / "m.npz", *args), 2)
+    assert words in line and "internal error" not in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_train_command_refuses_a_missing_output_folder_before_training(run, tmp_path):
+    line = one_line_error(run("train", "-o", tmp_path / "no" / "m.npz"), 1)
+    assert "does not exist" in line
 
 
 def test_fk_refuses_wrong_truncated_and_tampered_models_with_exit_1(run, tmp_path):
