@@ -43,7 +43,7 @@ DEFAULT_MODEL = "models/jaw_default.npz"
 PAPER_MODEL = "models/jaw_paper.npz"
 # What `mastic train` does with no option, and what made the bundled default model:
 # chosen by the mean TOH iterations it buys on the bundled tracks (README, "train").
-DEFAULT_SETTINGS = {"samples": 3000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
+DEFAULT_SETTINGS = {"samples": 4000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
 # The paper's network (Section 2.2.2.1): 15 and 20 sigmoid neurons, 500 samples,
 # Levenberg-Marquardt; `mastic train --paper`, and the bundled paper model.
 PAPER_SETTINGS = {"samples": 500, "hidden": (15, 20), "algorithm": "lm", "max_nfev": 400}
