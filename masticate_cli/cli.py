@@ -259,7 +259,7 @@ def train_cmd(
     ] = False,
     samples: Annotated[
         int | None,
-        typer.Option(help="Workspace samples (20% held out). [default: 2000; --paper: 500]"),
+        typer.Option(help="Workspace samples (20% held out). [default: 4000; --paper: 500]"),
     ] = None,
     seed: Annotated[
         int, typer.Option(help="Random seed (sampling and initial weights), 0 or more.")

@@ -370,3 +370,13 @@ def test_length_limits_drop_samples_and_say_how_many(tmp_path):
     assert dropped["length_limits"] > 0
     assert (L[:, :2] >= 0.028).all() and (L[:, :2] <= 0.033).all()
     assert json.dumps(dropped)
+
+
+def test_train_help_states_the_defaults_and_the_papers_settings(run):
+    text = " ".join(run("train", "--help").stdout.split()).replace("- ", "-")
+    d, p = DEFAULT_SETTINGS, PAPER_SETTINGS
+    assert f"[default: {d['samples']}; --paper: {p['samples']}]" in text
+    assert f"[default: {d['algorithm']}; --paper: {p['algorithm']}]" in text
+    hidden = [",".join(map(str, s["hidden"])) for s in (d, p)]
+    assert f"[default: {hidden[0]}; --paper: {hidden[1]}]" in text
+    assert f"[default: {d['max_nfev']}; --paper: {p['max_nfev']}]" in text
