@@ -6,10 +6,10 @@ general takes k-1 substeps that reuse the same factorisation, which raises the
 order by one per substep (Li et al., the paper's ref. 41); the paper goes to
 the fifth order.
 
-All frames are solved together with stacked linear algebra; a frame stops
-being updated (and counted) once it has a status. The factorisation is a
-batched LU-based inverse (numpy.linalg.inv), computed once per iteration and
-applied to each substep's residual as a matrix-vector product.
+The iteration itself is one compiled per-frame kernel (``kernels.py``, numba):
+this module checks arguments, allocates the outputs, calls it (frames in
+parallel over ``threads``) and names the statuses. A frame stops being updated
+(and counted) once it has a status.
 
 Safeguards the paper lacks:
 - stop rules in consistent units beside Eq. 16 (``STOP_RULES``);
@@ -21,6 +21,12 @@ Safeguards the paper lacks:
   the closed pose: without fallback orders 2/3/5/8 converge on 1984/1836/
   1405/1287, with it on 1998/2000/2000/1997 (step halving on Newton's
   direction instead did worse than plain Newton: 1973 at order 2);
+- Levenberg-Marquardt that stops lowering ||F|| at a non-zero residual (a
+  local minimum: lengths no pose reaches) ends as ``no_solution`` within a few
+  iterations, not at the cap;
+- below ``kernels.PRECISE_TOL`` the final iterations evaluate the residual in
+  double-double arithmetic, so tolerances down to 1e-15 are reached instead of
+  stagnating at the round-off of the residual;
 - a per-frame status instead of an exception (``STATUSES``).
 """
 
@@ -30,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import residual, residual_and_jacobian
+from . import kernels
 
 STATUSES = (
     "converged",  # the stop rule was met
@@ -41,8 +47,10 @@ STATUSES = (
     "no_solution",  # Levenberg-Marquardt cannot lower a non-zero residual: unreachable
     "invalid_input",  # NaN lengths or guess: the frame was not solved
 )
-_RUNNING = -1
 CODE = {name: i for i, name in enumerate(STATUSES)}
+assert all(  # the kernels' status codes are indices into STATUSES
+    CODE[name] == getattr(kernels, name.upper()) for name in STATUSES
+)
 
 STOP_RULES = {
     "step": "Eq. 16: infinity norm of the step in X, metres and radians mixed (the paper's)",
@@ -50,12 +58,8 @@ STOP_RULES = {
     "residual": "largest leg-length error |F(X)|, metres",
 }
 ORDERS = range(2, 9)
-COND_MAX = 1e12
-# Below this many ulps of the pose (or of the lengths) a step or a residual is round-off.
-ROUNDOFF_ULPS = 1e3
-MU_START, MU_MIN, MU_MAX = 1e-3, 1e-12, 1e12
-# Per-frame mode: the order asked for, or (after a fallback) Levenberg-Marquardt.
-_HIGH, _DAMPED = 0, 1
+COND_MAX = kernels.COND_MAX
+ROUNDOFF_ULPS = kernels.ROUNDOFF_ULPS
 
 
 @dataclass
@@ -85,192 +89,47 @@ class FKResult:
         return self.status == "converged"
 
 
-def _inverse(J: np.ndarray):
-    """Batched inverse and 1-norm condition number; exactly singular frames get inf."""
-    try:
-        Jinv = np.linalg.inv(J)
-    except np.linalg.LinAlgError:
-        sv = np.linalg.svd(J, compute_uv=False)
-        exact = ~(sv[:, -1] > np.finfo(float).eps * sv[:, 0])
-        J = J.copy()
-        J[exact] = np.eye(J.shape[-1])
-        Jinv = np.linalg.inv(J)
-        cond = np.linalg.norm(J, 1, axis=(1, 2)) * np.linalg.norm(Jinv, 1, axis=(1, 2))
-        cond[exact] = np.inf
-        return Jinv, cond
-    cond = np.linalg.norm(J, 1, axis=(1, 2)) * np.linalg.norm(Jinv, 1, axis=(1, 2))
-    return Jinv, np.where(np.isfinite(cond), cond, np.inf)
+def available_threads() -> int:
+    """Threads the kernels may use: all cores (or NUMBA_NUM_THREADS)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
 
 
-def _matvec(A, x):
-    return np.einsum("tij,tj->ti", A, x)
+def set_threads(threads: int | None) -> int:
+    """Set the kernels' thread count (None: all cores); returns the count in use.
 
-
-def step_norm(step: np.ndarray, stop: str, radius: float) -> np.ndarray:
-    """Per-frame size of a step under a stop rule (m or m/rad mixed): (T,)."""
-    if stop == "scaled":
-        return np.maximum(np.abs(step[:, :3]).max(1), radius * np.abs(step[:, 3:]).max(1))
-    return np.abs(step).max(1)
-
-
-def wrap_angles(X: np.ndarray) -> np.ndarray:
-    out = X.copy()
-    out[:, 3:] = (out[:, 3:] + np.pi) % (2 * np.pi) - np.pi
-    return out
-
-
-def solve_fk(
-    lengths: np.ndarray,
-    skull: np.ndarray,
-    mandible: np.ndarray,
-    guess: np.ndarray,
-    *,
-    order: int = 3,
-    tol: float = 1e-10,
-    stop: str = "step",
-    max_iter: int = 50,
-    fallback: bool = True,
-    radius: float | None = None,
-    record: bool = False,
-) -> FKResult:
-    """Solve F(X) = 0 (Eq. 7) for every frame.
-
-    Parameters
-    ----------
-    lengths : (T, 6) float, metres -- leg lengths; NaN rows become invalid_input
-    skull, mandible : (6, 3) float, metres
-    guess : (T, 6) or (6,) float, m/rad -- initial poses
-    order : int in 2..8 -- convergence order (2 Newton, 3 Darvishi-Barati)
-    tol : float -- stop tolerance in the unit of ``stop`` (see STOP_RULES)
-    stop : "step" | "scaled" | "residual"
-    max_iter : int -- iteration cap
-    fallback : bool -- Levenberg-Marquardt for frames whose residual grows
-    radius : float, metres -- angle-to-length scale of the "scaled" rule
-        (default: mean |b_i|)
-    record : bool -- keep every iterate in ``history`` (for convergence plots)
+    Raises ValueError for fewer than one thread.
     """
+    import numba
+
+    n = available_threads() if threads is None else threads
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"threads must be a whole number of at least 1, got {threads!r}")
+    numba.set_num_threads(min(int(n), available_threads()))
+    return numba.get_num_threads()
+
+
+def check_settings(order: int, tol: float, stop: str, max_iter: int) -> None:
+    """ValueError naming the setting when one is out of range."""
     if order not in ORDERS:
         raise ValueError(f"order must be in 2..8, got {order}")
     if stop not in STOP_RULES:
         raise ValueError(f"stop must be one of {sorted(STOP_RULES)}, got {stop!r}")
-    lengths = np.atleast_2d(np.asarray(lengths, dtype=float))
-    T = lengths.shape[0]
-    X = np.array(np.broadcast_to(guess, (T, 6)), dtype=float)
-    if radius is None:
-        radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
-    runaway = 10.0 * (np.abs(skull).max() + np.abs(mandible).max() + np.nanmax(lengths, initial=0))
-    eps = np.finfo(float).eps
+    if not (tol >= 0 and np.isfinite(tol)):
+        raise ValueError(f"tol must be a finite number >= 0, got {tol}")
+    if max_iter < 1:
+        raise ValueError(f"max_iter must be at least 1, got {max_iter}")
 
-    code = np.full(T, _RUNNING)
-    code[~(np.isfinite(lengths).all(1) & np.isfinite(X).all(1))] = CODE["invalid_input"]
-    iterations = np.zeros(T, dtype=int)
-    mode = np.full(T, _HIGH)
-    mu = np.full(T, MU_START)
-    cond = np.full(T, np.nan)
-    prev_res = np.full(T, np.inf)
-    prev_step = np.full(T, np.inf)
-    X_prev = X.copy()
-    history = [X.copy()] if record else []
-    # Round-off level of a leg-length residual, per frame.
-    res_floor = ROUNDOFF_ULPS * eps * np.where(np.isfinite(lengths), lengths, 0).max(1)
 
-    for _ in range(max_iter):
-        idx = np.flatnonzero(code == _RUNNING)
-        if idx.size == 0:
-            break
-        L = lengths[idx]
-        F, J = residual_and_jacobian(X[idx], L, skull, mandible)
-        res = np.abs(F).max(1)
+def kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m=np.inf) -> np.ndarray:
+    """The kernels' settings vector: [order, tol, stop code, max_iter, fallback, radius, jump]."""
+    code = kernels.STOP_CODES[stop]
+    return np.array([order, tol, code, max_iter, float(fallback), radius, jump_m], dtype=float)
 
-        if fallback:
-            # A step that raised the residual (the higher orders have a smaller basin
-            # than Newton) is undone, and the frame goes on with Levenberg-Marquardt.
-            back = (mode[idx] == _HIGH) & ~(res <= prev_res[idx]) & (res > res_floor[idx])
-            if back.any():
-                g = idx[back]
-                mode[g] = _DAMPED
-                X[g] = X_prev[g]
-                F[back], J[back] = residual_and_jacobian(X[g], lengths[g], skull, mandible)
-                res[back] = np.abs(F[back]).max(1)
 
-        bad = ~np.isfinite(res) | (np.abs(X[idx, :3]).max(1) > runaway)
-        code[idx[bad]] = CODE["diverged"]
-
-        if stop == "residual":
-            done = ~bad & (res < tol)
-            code[idx[done]] = CODE["converged"]
-            bad |= done
-
-        Jinv, c = _inverse(np.where(bad[:, None, None], np.eye(6), J) if bad.any() else J)
-        cond[idx] = c
-        sing = ~bad & (c > COND_MAX)
-        code[idx[sing]] = CODE["singular"]
-        keep = ~(bad | sing)
-        idx, F, J, Jinv, L, res = idx[keep], F[keep], J[keep], Jinv[keep], L[keep], res[keep]
-        if idx.size == 0:
-            continue
-
-        # Eq. 5 (k = 2), Eq. 13-14 (k = 3), and k-1 frozen-Jacobian substeps in general.
-        step = -_matvec(Jinv, F)
-        hi = mode[idx] == _HIGH
-        if hi.any() and order > 2:
-            Jh, x0 = Jinv[hi], X[idx[hi]]
-            y = x0 + step[hi]
-            for _sub in range(order - 2):
-                y = y - _matvec(Jh, residual(y, L[hi], skull, mandible))
-            step[hi] = y - x0
-        lo = mode[idx] == _DAMPED
-        if lo.any():
-            m = mu[idx[lo]]
-            step[lo], failed = _levenberg_marquardt_step(
-                X[idx[lo]],
-                F[lo],
-                J[lo],
-                step[lo],
-                L[lo],
-                skull,
-                mandible,
-                res_floor[idx[lo]],
-                m,
-            )
-            mu[idx[lo]] = m
-            if failed.any():
-                f = np.flatnonzero(lo)[failed]
-                code[idx[f]] = CODE["no_solution"]
-                step[f] = 0.0
-
-        moving = code[idx] == _RUNNING
-        res_before = prev_res[idx]
-        X_prev[idx] = X[idx]
-        prev_res[idx] = res
-        X[idx[moving]] += step[moving]
-        iterations[idx[moving]] += 1
-        if record:
-            history.append(X.copy())
-
-        snorm = step_norm(step, stop, radius)
-        roundoff = ROUNDOFF_ULPS * eps * np.maximum(1.0, np.abs(X[idx]).max(1))
-        if stop != "residual":
-            conv = moving & (snorm < tol)
-            code[idx[conv]] = CODE["converged"]
-            moving &= ~conv
-        # Stagnation: at round-off, and no longer shrinking (the step, or for the
-        # residual rule the residual too).
-        stalled = moving & (snorm <= roundoff)
-        if stop == "residual":
-            stalled &= (res <= res_floor[idx]) & (res >= 0.5 * res_before)
-        else:
-            stalled &= snorm >= 0.5 * prev_step[idx]
-        code[idx[stalled]] = CODE["stagnated"]
-        prev_step[idx] = snorm
-        runaway_now = moving & ~(np.isfinite(X[idx]).all(1))
-        code[idx[runaway_now]] = CODE["diverged"]
-
-    code[code == _RUNNING] = CODE["max_iterations"]
-    final_res = np.abs(residual(X, lengths, skull, mandible)).max(1)
-    status = np.asarray(STATUSES, dtype=object)[code]
-    X[code == CODE["invalid_input"]] = np.nan
-    settings = {
+def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
+    return {
         "order": order,
         "tol": tol,
         "stop": stop,
@@ -279,66 +138,148 @@ def solve_fk(
         "fallback": fallback,
         "radius_m": radius,
         "cond_max": COND_MAX,
+        "precise_residual_below_tol": kernels.PRECISE_TOL,
+        "solver": "masticate_cli.kernels (numba)",
     }
-    return FKResult(
-        wrap_angles(X), iterations, final_res, status, mode != _HIGH, cond, settings, history
+
+
+def _lengths_array(lengths) -> np.ndarray:
+    return np.ascontiguousarray(np.atleast_2d(np.asarray(lengths, dtype=np.float64)))
+
+
+def _geometry_arrays(skull, mandible):
+    return (
+        np.ascontiguousarray(skull, dtype=np.float64),
+        np.ascontiguousarray(mandible, dtype=np.float64),
     )
 
 
-def _levenberg_marquardt_step(X, F, J, newton, L, skull, mandible, res_floor, mu):
-    """One Levenberg-Marquardt step per frame: (J'J + mu diag(J'J)) dx = -J'F.
+def _result(pose, iterations, residual, code, fellback, cond, settings, history=None):
+    status = np.asarray(STATUSES, dtype=object)[code]
+    return FKResult(pose, iterations, residual, status, fellback, cond, settings, history or [])
 
-    mu (per frame, updated in place) rises until ||F||^2 decreases and falls
-    after a success, so the step turns from Newton towards scaled gradient
-    descent near singular or unreachable configurations. Frames whose residual
-    is already at round-off take the plain Newton step, for the stop rule to
-    judge. Returns the steps (n, 6) and a mask of frames for which no mu up to
-    MU_MAX lowered the residual.
+
+def _outputs(T):
+    return (
+        np.empty((T, 6)),
+        np.empty(T, dtype=np.int64),
+        np.empty(T),
+        np.empty(T, dtype=np.int8),
+        np.empty(T, dtype=bool),
+        np.empty(T),
+    )
+
+
+def solve_fk(
+    lengths: np.ndarray,
+    skull: np.ndarray,
+    mandible: np.ndarray,
+    guess: np.ndarray | None = None,
+    *,
+    order: int = 3,
+    tol: float = 1e-10,
+    stop: str = "step",
+    max_iter: int = 50,
+    fallback: bool = True,
+    radius: float | None = None,
+    record: bool = False,
+    model=None,
+    threads: int | None = None,
+) -> FKResult:
+    """Solve F(X) = 0 (Eq. 7) for every frame, frames in parallel.
+
+    Parameters
+    ----------
+    lengths : (T, 6) float, metres -- leg lengths; NaN rows become invalid_input
+    skull, mandible : (6, 3) float, metres
+    guess : (T, 6) or (6,) float, m/rad -- initial poses (ignored with ``model``)
+    order : int in 2..8 -- convergence order (2 Newton, 3 Darvishi-Barati)
+    tol : float -- stop tolerance in the unit of ``stop`` (see STOP_RULES)
+    stop : "step" | "scaled" | "residual"
+    max_iter : int -- iteration cap
+    fallback : bool -- Levenberg-Marquardt for frames whose residual grows
+    radius : float, metres -- angle-to-length scale of the "scaled" rule
+        (default: mean |b_i|)
+    record : bool -- keep every iterate in ``history`` (for convergence plots;
+        (max_iter + 1) x T x 6 floats, so for short tracks)
+    model : network.MLP or None -- the initial-guess network, run inside the kernel
+    threads : int or None -- threads for the batch (None: leave as set; see set_threads)
     """
-    phi0 = np.einsum("ti,ti->t", F, F)
-    JtJ = np.einsum("tki,tkj->tij", J, J)
-    g = np.einsum("tki,tk->ti", J, F)
-    diag = np.einsum("tii->ti", JtJ)
-    step = newton.copy()
-    accepted = np.abs(F).max(1) <= res_floor
-    while True:
-        todo = np.flatnonzero(~accepted & (mu <= MU_MAX))
-        if todo.size == 0:
-            break
-        A = JtJ[todo] + mu[todo, None, None] * (diag[todo, :, None] * np.eye(6))
-        dx = -np.linalg.solve(A, g[todo][..., None])[..., 0]
-        Ft = residual(X[todo] + dx, L[todo], skull, mandible)
-        ok = np.einsum("ti,ti->t", Ft, Ft) < phi0[todo]
-        step[todo[ok]] = dx[ok]
-        accepted[todo[ok]] = True
-        mu[todo[ok]] = np.maximum(mu[todo[ok]] / 3, MU_MIN)
-        mu[todo[~ok]] *= 4
-    return step, ~accepted
+    check_settings(order, tol, stop, max_iter)
+    L = _lengths_array(lengths)
+    T = L.shape[0]
+    skull, mandible = _geometry_arrays(skull, mandible)
+    if radius is None:
+        radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
+    if threads is not None:
+        set_threads(threads)
+    if model is not None:
+        net = kernels.net_arrays(model)
+        start = np.zeros((1, 6))
+    else:
+        if guess is None:
+            raise ValueError("solve_fk needs a guess or a model")
+        net = kernels.no_net()
+        start = np.asarray(guess, dtype=np.float64)
+        start = np.ascontiguousarray(start.reshape(1, 6) if start.size == 6 else start)
+        if start.shape != (T, 6) and start.shape != (1, 6):
+            raise ValueError(f"guess must be (6,) or ({T}, 6), got {start.shape}")
+    out = _outputs(T)
+    hist = np.empty((max_iter + 1, T, 6)) if record else np.empty((1, 1, 6))
+    cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius)
+    kernels.solve_batch(L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
+    history = []
+    if record:
+        n = int(out[1].max(initial=0)) + 1
+        history = [hist[k] for k in range(min(n, max_iter + 1))]
+    settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
+    return _result(*out, settings, history)
 
 
 def solve_fk_sequential(
-    lengths: np.ndarray, skull: np.ndarray, mandible: np.ndarray, first_guess: np.ndarray, **kw
+    lengths: np.ndarray,
+    skull: np.ndarray,
+    mandible: np.ndarray,
+    first_guess: np.ndarray | None = None,
+    *,
+    order: int = 3,
+    tol: float = 1e-10,
+    stop: str = "step",
+    max_iter: int = 50,
+    fallback: bool = True,
+    radius: float | None = None,
+    model=None,
+    jump_m: float = np.inf,
 ) -> FKResult:
-    """Warm start: each frame starts from the previous frame's solution.
+    """Warm start: each frame starts from the last converged frame's solution.
 
-    Sequential by nature, so this loops over frames (each a batch of one). A
-    frame that does not converge hands on the last converged pose instead.
+    Sequential by nature (one compiled loop, ``kernels.solve_sequential``, the
+    kernel of ``FKSolver.step``). Without ``model`` the first frame starts from
+    ``first_guess`` and a frame that does not converge hands on the last
+    converged pose. With ``model`` the network starts the first frame, every
+    frame after a failure, and frames whose lengths moved more than ``jump_m``
+    (metres, on any leg) since the last converged one.
     """
-    lengths = np.atleast_2d(np.asarray(lengths, dtype=float))
-    T = lengths.shape[0]
-    guess = np.asarray(first_guess, dtype=float).reshape(6)
-    parts = []
-    for i in range(T):
-        r = solve_fk(lengths[i : i + 1], skull, mandible, guess, **kw)
-        parts.append(r)
-        if r.status[0] == "converged":
-            guess = r.pose[0]
-    return FKResult(
-        np.concatenate([p.pose for p in parts]),
-        np.concatenate([p.iterations for p in parts]),
-        np.concatenate([p.residual for p in parts]),
-        np.concatenate([p.status for p in parts]),
-        np.concatenate([p.fallback for p in parts]),
-        np.concatenate([p.cond for p in parts]),
-        parts[0].settings if parts else {},
-    )
+    check_settings(order, tol, stop, max_iter)
+    L = _lengths_array(lengths)
+    skull, mandible = _geometry_arrays(skull, mandible)
+    if radius is None:
+        radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
+    if model is not None:
+        net, first = kernels.net_arrays(model), np.zeros(6)
+    else:
+        if first_guess is None:
+            raise ValueError("solve_fk_sequential needs a first guess or a model")
+        net, first = kernels.no_net(), np.ascontiguousarray(first_guess, dtype=float).reshape(6)
+    out = _outputs(L.shape[0])
+    cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m)
+    kernels.solve_sequential(L, first, skull, mandible, cfg, *net, model is not None, *out)
+    settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
+    settings["guess"] = "previous"
+    return _result(*out, settings)
+
+
+def wrap_angles(X: np.ndarray) -> np.ndarray:
+    out = X.copy()
+    out[:, 3:] = (out[:, 3:] + np.pi) % (2 * np.pi) - np.pi
+    return out

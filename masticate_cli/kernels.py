@@ -1,0 +1,834 @@
+"""Compiled per-frame kernels of forward kinematics (numba): the one FK iteration.
+
+Everything ``fk.solve_fk`` and ``FKSolver`` do per frame happens here, in one
+compiled function per frame (``_solve_frame``):
+
+- the residual F(X) of Eq. 7 and its pose Jacobian (Eq. 8), with the rotation
+  of Eq. 2, R = Rz(gamma) Ry(beta) Rx(alpha), exactly as ``kinematics.py`` and
+  ``rotation.py`` write them (those numpy functions stay the readable reference,
+  and the tests compare the two);
+- a 6x6 LU factorisation with partial pivoting, written out, its solve, and the
+  1-norm condition number from the factors (six solves);
+- the order-k iteration: k-1 substeps reusing one factorisation (Eq. 5 for
+  k = 2, Eq. 13-14 for k = 3), every stop rule, the undo-and-Levenberg-Marquardt
+  fallback and the per-frame status codes;
+- the residual in double-double arithmetic (TwoSum, Dekker's TwoProduct and a
+  double-double sine and cosine) for the final iterations at tolerances below
+  ``PRECISE_TOL``: the iterate stays in double, but the step is no longer
+  drowned by the round-off of the residual, so 1e-15 is reached;
+- the initial-guess network's forward pass (the MLP of ``network.py``), from
+  flat weight arrays so any hidden layout works (``net_arrays``).
+
+Batches run in parallel over frames (``prange`` over chunks of frames, one set
+of scratch buffers per chunk). The warm start (``solve_sequential``,
+``step_frame``) is sequential by nature: each frame starts from the last one.
+Status codes are indices into ``fk.STATUSES``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# Status codes: the order of fk.STATUSES (fk checks it).
+RUNNING = -1
+CONVERGED, MAX_ITERATIONS, DIVERGED, SINGULAR, STAGNATED, NO_SOLUTION, INVALID_INPUT = range(7)
+STOP_STEP, STOP_SCALED, STOP_RESIDUAL = 0, 1, 2
+STOP_CODES = {"step": STOP_STEP, "scaled": STOP_SCALED, "residual": STOP_RESIDUAL}
+
+COND_MAX = 1e12
+# Below this many ulps of the pose (or of the lengths) a step or a residual is round-off.
+ROUNDOFF_ULPS = 1e3
+MU_START, MU_MIN, MU_MAX = 1e-3, 1e-12, 1e12
+# Tolerances below this get the double-double residual in the final iterations, which
+# start once the step (or residual) is below PRECISE_FROM.
+PRECISE_TOL = 1e-12
+PRECISE_FROM = 1e-7
+# Levenberg-Marquardt that lowers ||F|| by less than this fraction in STALL_ITERS
+# iterations in a row, on a residual above round-off, has reached a local minimum
+# of ||F|| that is not a solution: no pose gives these lengths.
+STALL_DECREASE = 1e-3
+STALL_ITERS = 3
+EPS = 2.220446049250313e-16
+# Frames per parallel chunk (each chunk allocates its scratch once).
+CHUNK = 256
+# Scratch sizes: vectors (rows of 6) and 6x6 matrices per frame.
+N_VECS, N_MATS = 12, 4
+
+_HIGH, _DAMPED = 0, 1
+
+
+# ---------------------------------------------------------------- kinematics
+
+
+@njit(cache=True)
+def _rotation(x):
+    # Eq. 2, the same expressions as rotation.euler_to_matrix.
+    cg, sg = math.cos(x[3]), math.sin(x[3])
+    cb, sb = math.cos(x[4]), math.sin(x[4])
+    ca, sa = math.cos(x[5]), math.sin(x[5])
+    return (
+        cg * cb,
+        cg * sb * sa - sg * ca,
+        cg * sb * ca + sg * sa,
+        sg * cb,
+        sg * sb * sa + cg * ca,
+        sg * sb * ca - cg * sa,
+        -sb,
+        cb * sa,
+        cb * ca,
+        cg,
+        sg,
+        cb,
+        sb,
+    )
+
+
+@njit(cache=True)
+def residual_frame(x, L, skull, mandible, F):
+    """F(X) of Eq. 7 for one frame into F (6,): |P + R b_i - a_i| - L_i, metres."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x)
+    for i in range(6):
+        b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
+        s0 = x[0] + (r00 * b0 + r01 * b1 + r02 * b2) - skull[i, 0]
+        s1 = x[1] + (r10 * b0 + r11 * b1 + r12 * b2) - skull[i, 1]
+        s2 = x[2] + (r20 * b0 + r21 * b1 + r22 * b2) - skull[i, 2]
+        F[i] = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) - L[i]
+
+
+@njit(cache=True)
+def residual_jacobian_frame(x, L, skull, mandible, F, J):
+    """F(X) (Eq. 7) into F (6,) and dF/dX (Eq. 8) into J (6, 6), one frame.
+
+    Row i: u_i = s_i / S_i, then (R b_i x u_i) times the angle-rate map E of
+    ``rotation.angle_rate_matrix`` (columns gamma, beta, alpha).
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, cg, sg, cb, sb = _rotation(x)
+    for i in range(6):
+        b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
+        q0 = r00 * b0 + r01 * b1 + r02 * b2
+        q1 = r10 * b0 + r11 * b1 + r12 * b2
+        q2 = r20 * b0 + r21 * b1 + r22 * b2
+        s0 = x[0] + q0 - skull[i, 0]
+        s1 = x[1] + q1 - skull[i, 1]
+        s2 = x[2] + q2 - skull[i, 2]
+        S = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        F[i] = S - L[i]
+        u0, u1, u2 = s0 / S, s1 / S, s2 / S
+        w0 = q1 * u2 - q2 * u1
+        w1 = q2 * u0 - q0 * u2
+        w2 = q0 * u1 - q1 * u0
+        J[i, 0], J[i, 1], J[i, 2] = u0, u1, u2
+        J[i, 3] = w2
+        J[i, 4] = -sg * w0 + cg * w1
+        J[i, 5] = cg * cb * w0 + sg * cb * w1 - sb * w2
+
+
+# ---------------------------------------------------------------- double-double
+
+_SPLIT = 134217729.0  # 2^27 + 1, Dekker's splitter
+
+
+@njit(cache=True)
+def _two_sum(a, b):
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True)
+def _two_prod(a, b):
+    # Dekker's TwoProduct: a*b = p + e exactly.
+    p = a * b
+    t = _SPLIT * a
+    ah = t - (t - a)
+    al = a - ah
+    t = _SPLIT * b
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True)
+def _dd_add(ah, al, bh, bl):
+    s, e = _two_sum(ah, bh)
+    e += al + bl
+    return _two_sum(s, e)
+
+
+@njit(cache=True)
+def _dd_mul(ah, al, bh, bl):
+    p, e = _two_prod(ah, bh)
+    e += ah * bl + al * bh
+    return _two_sum(p, e)
+
+
+def _dd_constant(num: int, den: int):
+    from fractions import Fraction
+
+    exact = Fraction(num, den)
+    hi = float(exact)
+    return hi, float(exact - Fraction(hi))
+
+
+def _taylor(first: int) -> np.ndarray:
+    # (-1)^k / (first + 2k)! as double-double pairs, k = 0..9.
+    out = np.empty((10, 2))
+    for k in range(10):
+        out[k] = _dd_constant((-1) ** k, math.factorial(first + 2 * k))
+    return out
+
+
+_SIN_TAYLOR = _taylor(1)
+_COS_TAYLOR = _taylor(0)
+
+
+@njit(cache=True)
+def _dd_sincos(theta):
+    """sin and cos of a double angle as double-double pairs (about 1e-30 absolute).
+
+    Halve the angle until below 0.07 rad, sum ten Taylor terms, double back.
+    """
+    t = theta
+    m = 0
+    while abs(t) > 0.07 and m < 60:
+        t *= 0.5
+        m += 1
+    t2h, t2l = _two_prod(t, t)
+    sh, sl = _SIN_TAYLOR[9, 0], _SIN_TAYLOR[9, 1]
+    ch, cl = _COS_TAYLOR[9, 0], _COS_TAYLOR[9, 1]
+    for k in range(8, -1, -1):
+        sh, sl = _dd_mul(sh, sl, t2h, t2l)
+        sh, sl = _dd_add(sh, sl, _SIN_TAYLOR[k, 0], _SIN_TAYLOR[k, 1])
+        ch, cl = _dd_mul(ch, cl, t2h, t2l)
+        ch, cl = _dd_add(ch, cl, _COS_TAYLOR[k, 0], _COS_TAYLOR[k, 1])
+    sh, sl = _dd_mul(sh, sl, t, 0.0)
+    for _ in range(m):
+        # sin 2t = 2 sin t cos t; cos 2t = 1 - 2 sin^2 t (accurate for small t).
+        ph, pl = _dd_mul(sh, sl, ch, cl)
+        qh, ql = _dd_mul(sh, sl, sh, sl)
+        sh, sl = 2.0 * ph, 2.0 * pl
+        ch, cl = _dd_add(1.0, 0.0, -2.0 * qh, -2.0 * ql)
+    return sh, sl, ch, cl
+
+
+@njit(cache=True)
+def _dd_mul3(a, b, c):
+    h, lo = _dd_mul(a[0], a[1], b[0], b[1])
+    return _dd_mul(h, lo, c[0], c[1])
+
+
+@njit(cache=True)
+def residual_frame_dd(x, L, skull, mandible, F):
+    """F(X) of Eq. 7 in double-double arithmetic, rounded to double at the end.
+
+    F_i = (|s_i|^2 - L_i^2) / (|s_i| + L_i), with s_i and |s_i|^2 - L_i^2 carried
+    as double-double, so the cancellation of |s_i| - L_i costs no digits.
+    """
+    sg_h, sg_l, cg_h, cg_l = _dd_sincos(x[3])
+    sb_h, sb_l, cb_h, cb_l = _dd_sincos(x[4])
+    sa_h, sa_l, ca_h, ca_l = _dd_sincos(x[5])
+    cg, sg, cb, sb, ca, sa = (
+        (cg_h, cg_l),
+        (sg_h, sg_l),
+        (cb_h, cb_l),
+        (sb_h, sb_l),
+        (
+            ca_h,
+            ca_l,
+        ),
+        (sa_h, sa_l),
+    )
+    # R entries of Eq. 2 (as in rotation.euler_to_matrix), double-double.
+    r00 = _dd_mul(cg[0], cg[1], cb[0], cb[1])
+    p = _dd_mul3(cg, sb, sa)
+    q = _dd_mul(sg[0], sg[1], ca[0], ca[1])
+    r01 = _dd_add(p[0], p[1], -q[0], -q[1])
+    p = _dd_mul3(cg, sb, ca)
+    q = _dd_mul(sg[0], sg[1], sa[0], sa[1])
+    r02 = _dd_add(p[0], p[1], q[0], q[1])
+    r10 = _dd_mul(sg[0], sg[1], cb[0], cb[1])
+    p = _dd_mul3(sg, sb, sa)
+    q = _dd_mul(cg[0], cg[1], ca[0], ca[1])
+    r11 = _dd_add(p[0], p[1], q[0], q[1])
+    p = _dd_mul3(sg, sb, ca)
+    q = _dd_mul(cg[0], cg[1], sa[0], sa[1])
+    r12 = _dd_add(p[0], p[1], -q[0], -q[1])
+    r20 = (-sb[0], -sb[1])
+    r21 = _dd_mul(cb[0], cb[1], sa[0], sa[1])
+    r22 = _dd_mul(cb[0], cb[1], ca[0], ca[1])
+    rows = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+    for i in range(6):
+        ssh, ssl = 0.0, 0.0
+        for k in range(3):
+            r = rows[k]
+            h, lo = _two_sum(x[k], -skull[i, k])
+            for j in range(3):
+                ph, pl = _dd_mul(r[j][0], r[j][1], mandible[i, j], 0.0)
+                h, lo = _dd_add(h, lo, ph, pl)
+            qh, ql = _dd_mul(h, lo, h, lo)
+            ssh, ssl = _dd_add(ssh, ssl, qh, ql)
+        lh, ll = _two_prod(L[i], L[i])
+        dh, dl = _dd_add(ssh, ssl, -lh, -ll)
+        F[i] = (dh + dl) / (math.sqrt(ssh) + L[i])
+
+
+# ---------------------------------------------------------------- linear algebra
+
+
+@njit(cache=True)
+def lu_factor(A, piv):
+    """LU with partial pivoting of a 6x6, in place (L unit lower, U upper).
+
+    piv[k] is the row swapped with row k at step k. Returns False on a zero or
+    non-finite pivot (exactly singular).
+    """
+    for k in range(6):
+        p = k
+        m = abs(A[k, k])
+        for i in range(k + 1, 6):
+            a = abs(A[i, k])
+            if a > m:
+                m, p = a, i
+        piv[k] = p
+        if not (m > 0.0) or not math.isfinite(m):
+            return False
+        if p != k:
+            for j in range(6):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, 6):
+            f = A[i, k] * inv
+            A[i, k] = f
+            for j in range(k + 1, 6):
+                A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(A, piv, b):
+    """Solve (LU) x = b in place (b (6,)), with the factors of ``lu_factor``."""
+    for k in range(6):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(6):
+        acc = b[i]
+        for j in range(i):
+            acc -= A[i, j] * b[j]
+        b[i] = acc
+    for i in range(5, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, 6):
+            acc -= A[i, j] * b[j]
+        b[i] = acc / A[i, i]
+
+
+@njit(cache=True)
+def cond1(J, LU, piv, col):
+    """1-norm condition number ||J||_1 ||J^-1||_1, the inverse's norm from six solves."""
+    nJ = 0.0
+    for j in range(6):
+        c = 0.0
+        for i in range(6):
+            c += abs(J[i, j])
+        nJ = max(nJ, c)
+    nI = 0.0
+    for j in range(6):
+        for i in range(6):
+            col[i] = 0.0
+        col[j] = 1.0
+        lu_solve(LU, piv, col)
+        c = 0.0
+        for i in range(6):
+            c += abs(col[i])
+        nI = max(nI, c)
+    out = nJ * nI
+    return out if math.isfinite(out) else np.inf
+
+
+# ---------------------------------------------------------------- small helpers
+
+
+@njit(cache=True)
+def _maxabs(v):
+    m = 0.0
+    for i in range(v.shape[0]):
+        a = abs(v[i])
+        if a != a:
+            return np.nan
+        if a > m:
+            m = a
+    return m
+
+
+@njit(cache=True)
+def _maxabs2(a):
+    m = 0.0
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            m = max(m, abs(a[i, j]))
+    return m
+
+
+@njit(cache=True)
+def _norm2(v):
+    # Scaled, so lengths of 1e300 m do not overflow.
+    m = _maxabs(v)
+    if not (m > 0.0) or not math.isfinite(m):
+        return m
+    s = 0.0
+    for i in range(v.shape[0]):
+        r = v[i] / m
+        s += r * r
+    return m * math.sqrt(s)
+
+
+@njit(cache=True)
+def _step_norm(step, stop, radius):
+    if stop == STOP_SCALED:
+        a = max(abs(step[0]), abs(step[1]), abs(step[2]))
+        b = radius * max(abs(step[3]), abs(step[4]), abs(step[5]))
+        return max(a, b)
+    return _maxabs(step)
+
+
+@njit(cache=True)
+def _residual(x, L, skull, mandible, F, precise):
+    if precise:
+        residual_frame_dd(x, L, skull, mandible, F)
+    else:
+        residual_frame(x, L, skull, mandible, F)
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+# ---------------------------------------------------------------- network
+
+
+def net_arrays(net) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An ``network.MLP`` as the kernels' arrays: (weights, sizes, scalers).
+
+    weights : flat float64, per layer W (n_in, n_out) row-major then b (n_out,)
+    sizes : int64 [6, h1, ..., 6]
+    scalers : (4, 6) float64 -- x_mean, x_scale, y_mean, y_scale (SI)
+    """
+    weights = np.concatenate(
+        [p for W, b in zip(net.W, net.b, strict=True) for p in (np.ravel(W), np.ravel(b))]
+    ).astype(np.float64)
+    sizes = np.array([6, *(w.shape[1] for w in net.W)], dtype=np.int64)
+    scalers = np.ascontiguousarray(
+        np.stack([net.x_mean, net.x_scale, net.y_mean, net.y_scale]), dtype=np.float64
+    )
+    return weights, sizes, scalers
+
+
+def no_net() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Placeholder network arrays (same types) for calls without a network."""
+    return np.zeros(1), np.array([6, 6], dtype=np.int64), np.ones((4, 6))
+
+
+@njit(cache=True)
+def net_forward(L, weights, sizes, scalers, buf, out):
+    """The MLP of network.py on one frame: standardise, sigmoid layers, linear, unscale.
+
+    L (6,) metres -> out (6,) m/rad; buf (2, widest layer) is scratch.
+    """
+    for i in range(6):
+        buf[0, i] = (L[i] - scalers[0, i]) / scalers[1, i]
+    cur = 0
+    off = 0
+    n_layers = sizes.shape[0] - 1
+    for layer in range(n_layers):
+        n_in, n_out = sizes[layer], sizes[layer + 1]
+        nxt = 1 - cur
+        bias = off + n_in * n_out
+        for j in range(n_out):
+            buf[nxt, j] = weights[bias + j]
+        for i in range(n_in):
+            a = buf[cur, i]
+            row = off + i * n_out
+            for j in range(n_out):
+                buf[nxt, j] += a * weights[row + j]
+        if layer < n_layers - 1:
+            for j in range(n_out):
+                buf[nxt, j] = 1.0 / (1.0 + math.exp(-buf[nxt, j]))
+        off = bias + n_out
+        cur = nxt
+    for i in range(6):
+        out[i] = buf[cur, i] * scalers[3, i] + scalers[2, i]
+
+
+@njit(parallel=True, cache=True)
+def net_predict(lengths, weights, sizes, scalers, out):
+    """The network on every frame (T, 6) -> out (T, 6), in parallel."""
+    T = lengths.shape[0]
+    width = max(6, sizes.max())
+    for c in prange((T + CHUNK - 1) // CHUNK):
+        buf = np.empty((2, width))
+        for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
+            net_forward(lengths[t], weights, sizes, scalers, buf, out[t])
+
+
+# ---------------------------------------------------------------- the iteration
+
+
+@njit(cache=True)
+def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
+    """One Levenberg-Marquardt step: (J'J + mu diag(J'J)) dx = -J'F.
+
+    mu rises (x4) until ||F|| decreases and falls (/3) after a success, so the step
+    turns from Gauss-Newton towards scaled gradient descent near singular or
+    unreachable configurations. A residual at round-off keeps the Newton step in
+    ``step``, for the stop rule to judge. Returns (accepted, mu, ||F(x + step)||).
+    """
+    if _maxabs(F) <= res_floor:
+        return True, mu, -1.0
+    JtJ, A = mats[2], mats[3]
+    g, dx, xt, Ft = vecs[6], vecs[7], vecs[8], vecs[9]
+    phi0 = _norm2(F)
+    for i in range(6):
+        acc = 0.0
+        for k in range(6):
+            acc += J[k, i] * F[k]
+        g[i] = acc
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += J[k, i] * J[k, j]
+            JtJ[i, j] = acc
+    while mu <= MU_MAX:
+        for i in range(6):
+            for j in range(6):
+                A[i, j] = JtJ[i, j]
+            A[i, i] += mu * JtJ[i, i]
+            dx[i] = -g[i]
+        if lu_factor(A, piv):
+            lu_solve(A, piv, dx)
+            for i in range(6):
+                xt[i] = x[i] + dx[i]
+            residual_frame(xt, L, skull, mandible, Ft)
+            phi = _norm2(Ft)
+            if phi < phi0:
+                for i in range(6):
+                    step[i] = dx[i]
+                return True, max(mu / 3.0, MU_MIN), phi
+        mu *= 4.0
+    return False, mu, phi0
+
+
+@njit(cache=True)
+def _solve_frame(
+    L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv, hist, t
+):
+    """Solve F(X) = 0 for one frame, starting from x (updated in place).
+
+    Returns (status code, iterations, fell back to LM, 1-norm cond of the last J,
+    residual was double-double at the end). ``hist`` (max_iter + 1, T, 6) receives
+    the iterates when it has more than one row.
+    """
+    xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
+    col = vecs[5]
+    J, LU = mats[0], mats[1]
+    record = hist.shape[0] > 1
+    if record:
+        for i in range(6):
+            hist[0, t, i] = x[i]
+    finite = True
+    Lmax = 0.0
+    for i in range(6):
+        if not (math.isfinite(L[i]) and math.isfinite(x[i])):
+            finite = False
+        else:
+            Lmax = max(Lmax, abs(L[i]))
+    if not finite:
+        if record:
+            for k in range(1, hist.shape[0]):
+                for i in range(6):
+                    hist[k, t, i] = np.nan
+        return INVALID_INPUT, 0, False, np.nan, False
+    runaway = 10.0 * (_maxabs2(skull) + _maxabs2(mandible) + Lmax)
+    res_floor = ROUNDOFF_ULPS * EPS * Lmax
+    allow_precise = tol < PRECISE_TOL
+    precise = False
+    code = RUNNING
+    iterations = 0
+    mode = _HIGH
+    mu = MU_START
+    cond = np.nan
+    prev_res = np.inf
+    prev_step = np.inf
+    stall = 0
+    for i in range(6):
+        xp[i] = x[i]
+    for _ in range(max_iter):
+        if code != RUNNING:
+            break
+        residual_jacobian_frame(x, L, skull, mandible, F, J)
+        if precise:
+            residual_frame_dd(x, L, skull, mandible, F)
+        res = _maxabs(F)
+        if fallback and mode == _HIGH and not (res <= prev_res) and res > res_floor:
+            # A step that raised the residual (the higher orders have a smaller basin
+            # than Newton) is undone; the frame goes on with Levenberg-Marquardt.
+            mode = _DAMPED
+            for i in range(6):
+                x[i] = xp[i]
+            residual_jacobian_frame(x, L, skull, mandible, F, J)
+            _residual(x, L, skull, mandible, F, precise)
+            res = _maxabs(F)
+        big = False
+        for i in range(3):
+            if abs(x[i]) > runaway:
+                big = True
+        if not math.isfinite(res) or big:
+            code = DIVERGED
+            break
+        if stop == STOP_RESIDUAL and res < tol:
+            code = CONVERGED
+            break
+        for i in range(6):
+            for j in range(6):
+                LU[i, j] = J[i, j]
+        if lu_factor(LU, piv):
+            cond = cond1(J, LU, piv, col)
+        else:
+            cond = np.inf
+        if cond > COND_MAX:
+            code = SINGULAR
+            break
+        # Eq. 5 (k = 2), Eq. 13-14 (k = 3), and k-1 frozen-Jacobian substeps in general.
+        for i in range(6):
+            step[i] = -F[i]
+        lu_solve(LU, piv, step)
+        if mode == _HIGH and order > 2:
+            # The step is the sum of the substeps, not the rounded difference y - x, so
+            # the stop rule sees the step the method computes even below one ulp of x.
+            for _sub in range(order - 2):
+                for i in range(6):
+                    y[i] = x[i] + step[i]
+                _residual(y, L, skull, mandible, Fy, precise)
+                lu_solve(LU, piv, Fy)
+                for i in range(6):
+                    step[i] -= Fy[i]
+        elif mode == _DAMPED:
+            ok, mu, phi = _lm_step(
+                x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv
+            )
+            if not ok:
+                code = NO_SOLUTION
+                break
+            # A local minimum of ||F|| above round-off is no solution: LM creeps.
+            phi0 = _norm2(F)
+            if phi >= 0.0 and phi0 > res_floor and phi > (1.0 - STALL_DECREASE) * phi0:
+                stall += 1
+            else:
+                stall = 0
+        res_before = prev_res
+        for i in range(6):
+            xp[i] = x[i]
+            x[i] += step[i]
+        prev_res = res
+        iterations += 1
+        if record:
+            for i in range(6):
+                hist[iterations, t, i] = x[i]
+        snorm = _step_norm(step, stop, radius)
+        if stop != STOP_RESIDUAL and snorm < tol:
+            code = CONVERGED
+            break
+        if stall >= STALL_ITERS:
+            code = NO_SOLUTION
+            break
+        roundoff = ROUNDOFF_ULPS * EPS * max(1.0, _maxabs(x))
+        # Stagnation: at round-off, and no longer shrinking (the step, or for the
+        # residual rule the residual too).
+        if snorm <= roundoff:
+            if stop == STOP_RESIDUAL:
+                stalled = res <= res_floor and res >= 0.5 * res_before
+            else:
+                stalled = snorm >= 0.5 * prev_step
+            if stalled and allow_precise and not precise:
+                stalled = False  # first confirm with the double-double residual
+            if stalled:
+                code = STAGNATED
+                break
+        prev_step = snorm
+        if allow_precise and (snorm < PRECISE_FROM or res < PRECISE_FROM * 1e-3):
+            precise = True
+        for i in range(6):
+            if not math.isfinite(x[i]):
+                code = DIVERGED
+        if code != RUNNING:
+            break
+    if code == RUNNING:
+        code = MAX_ITERATIONS
+    if record:
+        for k in range(iterations + 1, hist.shape[0]):
+            for i in range(6):
+                hist[k, t, i] = x[i]
+    return code, iterations, mode == _DAMPED, cond, precise
+
+
+@njit(cache=True)
+def _finish(x, L, skull, mandible, code, precise, F, pose_out):
+    """Final residual (max |F|, metres) at x; the pose, angles wrapped, into pose_out."""
+    if code == INVALID_INPUT:
+        for i in range(6):
+            pose_out[i] = np.nan
+        return np.nan
+    _residual(x, L, skull, mandible, F, precise)
+    for i in range(6):
+        pose_out[i] = x[i] if i < 3 else _wrap(x[i])
+    return _maxabs(F)
+
+
+@njit(parallel=True, cache=True)
+def solve_batch(
+    lengths,
+    guess,
+    skull,
+    mandible,
+    settings,
+    weights,
+    sizes,
+    scalers,
+    use_net,
+    pose,
+    iterations,
+    residual,
+    code,
+    fellback,
+    cond,
+    hist,
+):
+    """Every frame of lengths (T, 6) m, in parallel; results into the given outputs.
+
+    guess : (T, 6) or (1, 6) m/rad, used when ``use_net`` is false; else the
+        network (weights, sizes, scalers; see ``net_arrays``) gives each guess.
+    settings : float64 [order, tol, stop code, max_iter, fallback, radius_m]
+    outputs : pose (T, 6), iterations (T,) int64, residual (T,) m, code (T,) int8,
+        fellback (T,) bool, cond (T,); hist (max_iter + 1, T, 6) or (1, 1, 6).
+    """
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    T = lengths.shape[0]
+    width = max(6, sizes.max())
+    for c in prange((T + CHUNK - 1) // CHUNK):
+        vecs = np.empty((N_VECS, 6))
+        mats = np.empty((N_MATS, 6, 6))
+        piv = np.empty(6, dtype=np.int64)
+        buf = np.empty((2, width))
+        x = np.empty(6)
+        for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
+            L = lengths[t]
+            if use_net:
+                net_forward(L, weights, sizes, scalers, buf, x)
+            else:
+                g = guess[t] if guess.shape[0] > 1 else guess[0]
+                for i in range(6):
+                    x[i] = g[i]
+            k, n, fb, cn, precise = _solve_frame(
+                L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats,
+                piv, hist, t,
+            )  # fmt: skip
+            residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], pose[t])
+            code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
+
+
+# ---------------------------------------------------------------- warm start
+
+# state: [has warm start, warm pose (6), last lengths (6)]
+STATE_SIZE = 13
+
+
+@njit(cache=True)
+def step_frame(
+    L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
+    mats, piv, buf, x, hist, out,
+):  # fmt: skip
+    """One frame of the warm-started solver (``FKSolver.step``, ``solve_sequential``).
+
+    Starts from the last converged pose in ``state``; the network (or, without
+    one, ``first_guess``) starts the first frame, the frame after a failure, and a
+    frame whose lengths moved more than settings[6] metres on some leg since the
+    last converged one. NaN lengths give invalid_input and keep the warm start.
+    hist : (1, 1, 6) scratch (no history here); out (11,): pose (6), iterations,
+    residual (m), code, fell back, cond.
+    """
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    max_iter, fallback, radius, jump = (
+        int(settings[3]),
+        settings[4] != 0.0,
+        settings[5],
+        settings[6],
+    )
+    warm = state[0] != 0.0
+    if warm and use_net:
+        for i in range(6):
+            if not (abs(L[i] - state[7 + i]) <= jump):
+                warm = False
+    if warm:
+        for i in range(6):
+            x[i] = state[1 + i]
+    elif use_net:
+        net_forward(L, weights, sizes, scalers, buf, x)
+    else:
+        for i in range(6):
+            x[i] = first_guess[i]
+    k, n, fb, cn, precise = _solve_frame(
+        L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
+        hist, 0,
+    )  # fmt: skip
+    out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], out[0:6])
+    out[6], out[8], out[9], out[10] = n, k, fb, cn
+    if k == CONVERGED:
+        state[0] = 1.0
+        for i in range(6):
+            state[1 + i] = x[i]
+            state[7 + i] = L[i]
+    elif k != INVALID_INPUT and use_net:
+        state[0] = 0.0  # a failure: the next frame starts from the network again
+
+
+@njit(cache=True)
+def solve_sequential(
+    lengths,
+    first_guess,
+    skull,
+    mandible,
+    settings,
+    weights,
+    sizes,
+    scalers,
+    use_net,
+    pose,
+    iterations,
+    residual,
+    code,
+    fellback,
+    cond,
+):
+    """``step_frame`` over every frame in order: sequential by nature (warm start)."""
+    state = np.zeros(STATE_SIZE)
+    vecs = np.empty((N_VECS, 6))
+    mats = np.empty((N_MATS, 6, 6))
+    piv = np.empty(6, dtype=np.int64)
+    buf = np.empty((2, max(6, sizes.max())))
+    x = np.empty(6)
+    out = np.empty(11)
+    hist = np.empty((1, 1, 6))
+    for t in range(lengths.shape[0]):
+        step_frame(
+            lengths[t], first_guess, skull, mandible, settings, weights, sizes, scalers,
+            use_net, state, vecs, mats, piv, buf, x, hist, out,
+        )  # fmt: skip
+        for i in range(6):
+            pose[t, i] = out[i]
+        iterations[t], residual[t], code[t] = int(out[6]), out[7], int(out[8])
+        fellback[t], cond[t] = out[9] != 0.0, out[10]
