@@ -7,3 +7,15 @@ is SI (m, s, rad); files speak mm, s and degrees (see ``columns``).
 """
 
 __version__ = "0.1.0"
+
+# Public names loaded on first use, so importing the package imports neither numba
+# nor the compiled kernels.
+_LAZY = {"FKSolver": "solver", "StepResult": "solver"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,6 +26,11 @@ N_LEGS = 6
 NAME_RE = re.compile(r"^[a-z0-9_]+$")
 # A leg shorter than this at the rest pose is taken as zero length.
 MIN_LENGTH_MM = 1e-6
+# [solver] warm_start_jump_mm: a warm-started FK frame (FKSolver.step, --guess previous)
+# whose lengths moved further than this on some leg since the last converged frame
+# starts from the network instead.
+DEFAULT_WARM_START_JUMP_MM = 2.0
+SOLVER_KEYS = ("warm_start_jump_mm",)
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +57,7 @@ class Geometry:
     workspace: dict = field(default_factory=dict)
     source: str = ""
     path: str = "<built-in>"
+    warm_start_jump_mm: float = DEFAULT_WARM_START_JUMP_MM
 
     @property
     def fingerprint(self) -> str:
@@ -116,6 +122,30 @@ def _vector(value, *, what: str, origin: str, n: int = 3) -> np.ndarray:
     return arr
 
 
+def _solver_block(doc: dict, origin: str) -> float:
+    """The optional [solver] table: warm_start_jump_mm (positive, mm)."""
+    block = doc.get("solver", {})
+    if not isinstance(block, dict):
+        raise GeometryError(f"config {origin}: [solver] must be a table, got {block!r}")
+    unknown = sorted(set(block) - set(SOLVER_KEYS))
+    if unknown:
+        raise GeometryError(
+            f"config {origin}: unknown key(s) in [solver]: {', '.join(unknown)} "
+            f"(known: {', '.join(SOLVER_KEYS)})"
+        )
+    value = block.get("warm_start_jump_mm", DEFAULT_WARM_START_JUMP_MM)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise GeometryError(
+            f"config {origin}: solver.warm_start_jump_mm must be a positive number (mm), "
+            f"got {value!r}"
+        )
+    return float(value)
+
+
 def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     """Validate a config's TOML text and build the Geometry (mm -> m)."""
     try:
@@ -175,6 +205,7 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
         )
 
     geometry = Geometry(
+        warm_start_jump_mm=_solver_block(doc, origin),
         name=str(doc.get("name", "")),
         muscles=tuple(names),
         skull=np.stack(skull) / MM_PER_M,

@@ -46,10 +46,10 @@ MU_START, MU_MIN, MU_MAX = 1e-3, 1e-12, 1e12
 # start once the step (or residual) is below PRECISE_FROM.
 PRECISE_TOL = 1e-12
 PRECISE_FROM = 1e-7
-# Levenberg-Marquardt that lowers ||F|| by less than this fraction in STALL_ITERS
+# Levenberg-Marquardt that lowers ||F|| by less than this fraction in each of STALL_ITERS
 # iterations in a row, on a residual above round-off, has reached a local minimum
 # of ||F|| that is not a solution: no pose gives these lengths.
-STALL_DECREASE = 1e-3
+STALL_DECREASE = 1e-2
 STALL_ITERS = 3
 EPS = 2.220446049250313e-16
 # Frames per parallel chunk (each chunk allocates its scratch once).
@@ -221,26 +221,31 @@ def _dd_mul3(a, b, c):
 
 
 @njit(cache=True)
-def residual_frame_dd(x, L, skull, mandible, F):
-    """F(X) of Eq. 7 in double-double arithmetic, rounded to double at the end.
+def _dd_sincos_sum(hi, lo):
+    # sin, cos of hi + lo, |lo| below an ulp of hi: first order in lo is exact enough.
+    sh, sl, ch, cl = _dd_sincos(hi)
+    if lo != 0.0:
+        ph, pl = _dd_mul(ch, cl, lo, 0.0)
+        qh, ql = _dd_mul(sh, sl, -lo, 0.0)
+        sh, sl = _dd_add(sh, sl, ph, pl)
+        ch, cl = _dd_add(ch, cl, qh, ql)
+    return sh, sl, ch, cl
+
+
+@njit(cache=True)
+def residual_frame_dd(x, lo, L, skull, mandible, F):
+    """F(X) of Eq. 7 in double-double arithmetic at X = x + lo, rounded to double.
 
     F_i = (|s_i|^2 - L_i^2) / (|s_i| + L_i), with s_i and |s_i|^2 - L_i^2 carried
-    as double-double, so the cancellation of |s_i| - L_i costs no digits.
+    as double-double, so the cancellation of |s_i| - L_i costs no digits. ``lo``
+    (below an ulp of x) lets a substep be evaluated at a point that is not a double.
     """
-    sg_h, sg_l, cg_h, cg_l = _dd_sincos(x[3])
-    sb_h, sb_l, cb_h, cb_l = _dd_sincos(x[4])
-    sa_h, sa_l, ca_h, ca_l = _dd_sincos(x[5])
-    cg, sg, cb, sb, ca, sa = (
-        (cg_h, cg_l),
-        (sg_h, sg_l),
-        (cb_h, cb_l),
-        (sb_h, sb_l),
-        (
-            ca_h,
-            ca_l,
-        ),
-        (sa_h, sa_l),
-    )
+    sg_h, sg_l, cg_h, cg_l = _dd_sincos_sum(x[3], lo[3])
+    sb_h, sb_l, cb_h, cb_l = _dd_sincos_sum(x[4], lo[4])
+    sa_h, sa_l, ca_h, ca_l = _dd_sincos_sum(x[5], lo[5])
+    cg, sg = (cg_h, cg_l), (sg_h, sg_l)
+    cb, sb = (cb_h, cb_l), (sb_h, sb_l)
+    ca, sa = (ca_h, ca_l), (sa_h, sa_l)
     # R entries of Eq. 2 (as in rotation.euler_to_matrix), double-double.
     r00 = _dd_mul(cg[0], cg[1], cb[0], cb[1])
     p = _dd_mul3(cg, sb, sa)
@@ -264,11 +269,11 @@ def residual_frame_dd(x, L, skull, mandible, F):
         ssh, ssl = 0.0, 0.0
         for k in range(3):
             r = rows[k]
-            h, lo = _two_sum(x[k], -skull[i, k])
+            h, e = _dd_add(x[k], lo[k], -skull[i, k], 0.0)
             for j in range(3):
                 ph, pl = _dd_mul(r[j][0], r[j][1], mandible[i, j], 0.0)
-                h, lo = _dd_add(h, lo, ph, pl)
-            qh, ql = _dd_mul(h, lo, h, lo)
+                h, e = _dd_add(h, e, ph, pl)
+            qh, ql = _dd_mul(h, e, h, e)
             ssh, ssl = _dd_add(ssh, ssl, qh, ql)
         lh, ll = _two_prod(L[i], L[i])
         dh, dl = _dd_add(ssh, ssl, -lh, -ll)
@@ -396,9 +401,10 @@ def _step_norm(step, stop, radius):
 
 
 @njit(cache=True)
-def _residual(x, L, skull, mandible, F, precise):
+def _residual(x, lo, L, skull, mandible, F, precise):
+    # F at x (+ lo when precise): double-double in the final iterations.
     if precise:
-        residual_frame_dd(x, L, skull, mandible, F)
+        residual_frame_dd(x, lo, L, skull, mandible, F)
     else:
         residual_frame(x, L, skull, mandible, F)
 
@@ -533,8 +539,10 @@ def _solve_frame(
     the iterates when it has more than one row.
     """
     xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
-    col = vecs[5]
+    col, zero, ylo = vecs[5], vecs[10], vecs[11]
     J, LU = mats[0], mats[1]
+    for i in range(6):
+        zero[i] = 0.0
     record = hist.shape[0] > 1
     if record:
         for i in range(6):
@@ -571,7 +579,7 @@ def _solve_frame(
             break
         residual_jacobian_frame(x, L, skull, mandible, F, J)
         if precise:
-            residual_frame_dd(x, L, skull, mandible, F)
+            residual_frame_dd(x, zero, L, skull, mandible, F)
         res = _maxabs(F)
         if fallback and mode == _HIGH and not (res <= prev_res) and res > res_floor:
             # A step that raised the residual (the higher orders have a smaller basin
@@ -580,7 +588,7 @@ def _solve_frame(
             for i in range(6):
                 x[i] = xp[i]
             residual_jacobian_frame(x, L, skull, mandible, F, J)
-            _residual(x, L, skull, mandible, F, precise)
+            _residual(x, zero, L, skull, mandible, F, precise)
             res = _maxabs(F)
         big = False
         for i in range(3):
@@ -611,8 +619,8 @@ def _solve_frame(
             # the stop rule sees the step the method computes even below one ulp of x.
             for _sub in range(order - 2):
                 for i in range(6):
-                    y[i] = x[i] + step[i]
-                _residual(y, L, skull, mandible, Fy, precise)
+                    y[i], ylo[i] = _two_sum(x[i], step[i])
+                _residual(y, ylo, L, skull, mandible, Fy, precise)
                 lu_solve(LU, piv, Fy)
                 for i in range(6):
                     step[i] -= Fy[i]
@@ -659,8 +667,9 @@ def _solve_frame(
                 code = STAGNATED
                 break
         prev_step = snorm
-        if allow_precise and (snorm < PRECISE_FROM or res < PRECISE_FROM * 1e-3):
+        if allow_precise and not precise and (snorm < PRECISE_FROM or res < PRECISE_FROM * 1e-3):
             precise = True
+            prev_step = np.inf  # the first precise step is not compared with a noisy one
         for i in range(6):
             if not math.isfinite(x[i]):
                 code = DIVERGED
@@ -676,13 +685,13 @@ def _solve_frame(
 
 
 @njit(cache=True)
-def _finish(x, L, skull, mandible, code, precise, F, pose_out):
+def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     """Final residual (max |F|, metres) at x; the pose, angles wrapped, into pose_out."""
     if code == INVALID_INPUT:
         for i in range(6):
             pose_out[i] = np.nan
         return np.nan
-    _residual(x, L, skull, mandible, F, precise)
+    _residual(x, zero, L, skull, mandible, F, precise)
     for i in range(6):
         pose_out[i] = x[i] if i < 3 else _wrap(x[i])
     return _maxabs(F)
@@ -737,7 +746,7 @@ def solve_batch(
                 L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats,
                 piv, hist, t,
             )  # fmt: skip
-            residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], pose[t])
+            residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
             code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
 
 
@@ -785,7 +794,7 @@ def step_frame(
         L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
         hist, 0,
     )  # fmt: skip
-    out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], out[0:6])
+    out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], out[0:6])
     out[6], out[8], out[9], out[10] = n, k, fb, cn
     if k == CONVERGED:
         state[0] = 1.0

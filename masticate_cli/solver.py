@@ -1,0 +1,189 @@
+"""``FKSolver``: forward kinematics for a controller in Python, batch or frame by frame.
+
+``solve`` runs a whole trajectory (frames in parallel); ``step`` solves one
+frame in one call of a compiled kernel, warm-started from the last converged
+frame, with buffers allocated once in the constructor, so a control loop pays
+no allocation beyond the small result. Both run the one FK kernel of
+``kernels.py`` that ``mastic fk`` runs.
+
+Example
+-------
+>>> import masticate_cli as mc
+>>> solver = mc.FKSolver(order=3, tol=1e-10)
+>>> out = solver.step(lengths_m)           # (6,) metres
+>>> out.pose, out.status, out.iterations   # (6,) m/rad, 'converged', 1
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels
+from .fk import (
+    STATUSES,
+    FKResult,
+    check_settings,
+    kernel_settings,
+    set_threads,
+    solve_fk,
+    solve_fk_sequential,
+)
+from .geometry import Geometry, load_geometry
+
+GUESSES = ("nn", "rest", "previous")
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """One frame of ``FKSolver.step``.
+
+    pose : (6,) float, m/rad -- NaN for invalid_input
+    status : str -- one of fk.STATUSES
+    iterations : int
+    residual : float, metres -- max |leg-length error| at ``pose``
+    """
+
+    pose: np.ndarray
+    status: str
+    iterations: int
+    residual: float
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+class FKSolver:
+    """The hybrid FK solver (network guess + Newton-type iteration of order k).
+
+    Parameters
+    ----------
+    geometry : Geometry or None -- default: the bundled jaw (``load_geometry()``)
+    model : network.MLP or None -- default: the bundled network for ``geometry``
+    order : int in 2..8 -- 2 Newton (Eq. 5), 3 Darvishi-Barati (Eq. 13-14)
+    tol : float -- stop tolerance in the unit of ``stop``
+    stop : "step" | "scaled" | "residual" (fk.STOP_RULES)
+    max_iter : int -- iteration cap per frame
+    threads : int or None -- threads for ``solve`` (None: all cores)
+    fallback : bool -- Levenberg-Marquardt for frames whose residual grows
+
+    ``step`` starts from the last converged frame; the network starts the first
+    frame, the frame after a failure, and a frame whose lengths moved more than
+    the geometry's ``[solver] warm_start_jump_mm`` on some leg. NaN lengths give
+    ``invalid_input`` and keep the warm start; lengths no pose reaches give
+    ``no_solution`` (or another failure status) and the next frame starts
+    afresh. Neither raises.
+    """
+
+    def __init__(
+        self,
+        geometry: Geometry | None = None,
+        model=None,
+        *,
+        order: int = 3,
+        tol: float = 1e-10,
+        stop: str = "step",
+        max_iter: int = 50,
+        threads: int | None = None,
+        fallback: bool = True,
+    ):
+        check_settings(order, tol, stop, max_iter)
+        self.geometry = geometry if geometry is not None else load_geometry()
+        if model is None:
+            from .network import load_model
+
+            model = load_model(geometry=self.geometry)
+        self.model = model
+        self.order, self.tol, self.stop, self.max_iter = order, tol, stop, max_iter
+        self.fallback = fallback
+        self.threads = set_threads(threads)
+        g = self.geometry
+        self._skull = np.ascontiguousarray(g.skull, dtype=np.float64)
+        self._mandible = np.ascontiguousarray(g.mandible, dtype=np.float64)
+        self._radius = g.size()
+        self._net = kernels.net_arrays(model)
+        self._cfg = kernel_settings(
+            order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_mm / 1000.0
+        )
+        # Everything step() touches, allocated once.
+        self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
+        self._L = np.empty(6)
+        self._state = np.zeros(kernels.STATE_SIZE)
+        self._vecs = np.empty((kernels.N_VECS, 6))
+        self._mats = np.empty((kernels.N_MATS, 6, 6))
+        self._piv = np.empty(6, dtype=np.int64)
+        self._buf = np.empty((2, max(6, int(self._net[1].max()))))
+        self._x = np.empty(6)
+        self._hist = np.empty((1, 1, 6))
+        self._out = np.empty(11)
+
+    def _kw(self) -> dict:
+        return dict(
+            order=self.order,
+            tol=self.tol,
+            stop=self.stop,
+            max_iter=self.max_iter,
+            fallback=self.fallback,
+            radius=self._radius,
+        )
+
+    def solve(self, lengths: np.ndarray, guess="nn") -> FKResult:
+        """Solve a trajectory: lengths (T, 6) metres -> FKResult (poses m/rad).
+
+        guess : "nn" (network), "rest" (the rest pose), "previous" (warm start
+            along the trajectory, sequential by nature) or an array (6,) or (T, 6).
+        """
+        g = self.geometry
+        if isinstance(guess, str):
+            if guess not in GUESSES:
+                raise ValueError(f"guess must be one of {', '.join(GUESSES)} or an array")
+            if guess == "previous":
+                return solve_fk_sequential(
+                    lengths,
+                    g.skull,
+                    g.mandible,
+                    g.rest_pose,
+                    model=self.model,
+                    jump_m=g.warm_start_jump_mm / 1000.0,
+                    **self._kw(),
+                )
+            if guess == "nn":
+                return solve_fk(
+                    lengths,
+                    g.skull,
+                    g.mandible,
+                    model=self.model,
+                    threads=self.threads,
+                    **self._kw(),
+                )
+            guess = g.rest_pose
+        return solve_fk(lengths, g.skull, g.mandible, guess, threads=self.threads, **self._kw())
+
+    def step(self, lengths) -> StepResult:
+        """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+        self._L[:] = lengths
+        kernels.step_frame(
+            self._L,
+            self._rest,
+            self._skull,
+            self._mandible,
+            self._cfg,
+            *self._net,
+            True,
+            self._state,
+            self._vecs,
+            self._mats,
+            self._piv,
+            self._buf,
+            self._x,
+            self._hist,
+            self._out,
+        )
+        out = self._out
+        return StepResult(out[:6].copy(), STATUSES[int(out[8])], int(out[6]), float(out[7]))
+
+    def reset(self) -> None:
+        """Forget the warm start: the next ``step`` starts from the network."""
+        self._state[0] = 0.0
