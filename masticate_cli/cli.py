@@ -209,6 +209,10 @@ def fk_cmd(
             "--fallback/--no-fallback", help="Levenberg-Marquardt for frames whose residual grows."
         ),
     ] = True,
+    threads: Annotated[
+        int | None,
+        typer.Option(help="Threads of the compiled FK kernel. Default: all cores."),
+    ] = None,
 ):
     """Forward kinematics: muscle lengths -> pose, hybrid network + Newton of order k."""
     from .pipeline import fk
@@ -224,10 +228,11 @@ def fk_cmd(
         model=model,
         config=config,
         fallback=fallback,
+        threads=threads,
     )
     s = report.summary
     typer.echo(f"mastic fk: {s['frames']} frames from {s['input']} -> {output}")
-    typer.echo(f"  guess {guess}, order {order}, stop {stop} < {tol:g}")
+    typer.echo(f"  guess {guess}, order {order}, stop {stop} < {tol:g}, threads {s['threads']}")
     typer.echo(
         f"  converged {s['converged']}/{s['frames']}   statuses: "
         + ", ".join(f"{k} {v}" for k, v in s["statuses"].items())
@@ -618,6 +623,9 @@ def run_cmd(
     model: Annotated[Path | None, typer.Option(help="Network model (.npz).")] = None,
     order: Annotated[int, typer.Option(help="FK order (2..8).")] = 3,
     tol: Annotated[float, typer.Option(help="FK stop tolerance (Eq. 16, m/rad).")] = 1e-10,
+    threads: Annotated[
+        int | None, typer.Option(help="Threads of the FK kernel. Default: all cores.")
+    ] = None,
     figures: Annotated[
         bool,
         typer.Option("--figures/--no-figures", help="Also draw the figures (needs matplotlib)."),
@@ -634,6 +642,7 @@ def run_cmd(
         model=model,
         order=order,
         tol=tol,
+        threads=threads,
         figures=figures,
     )
     s = report.summary

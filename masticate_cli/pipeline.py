@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si
-from .errors import BadDataError, UsageError
+from .errors import BadDataError, ModelMismatchError, UsageError
 from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
@@ -128,9 +128,20 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
             f"{geometry.name!r} (expected {', '.join(cols)})"
         )
     time_s = numeric_column(df, TIME, source=source)
-    lengths = np.column_stack([numeric_column(df, c, source=source) for c in cols]) / MM_PER_M
+    lengths = np.empty((len(df), len(cols)))
+    for k, c in enumerate(cols):
+        lengths[:, k] = numeric_column(df, c, source=source)
+        negative = np.flatnonzero(lengths[:, k] < 0)
+        if negative.size:
+            row = int(negative[0])
+            raise BadDataError(
+                f"{source}: column {c!r} row {row} is a negative length: {lengths[row, k]!r} mm"
+            )
+    valid = valid_column(df, source=source)
+    del df
+    lengths /= MM_PER_M
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
-    return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)
+    return LengthsTable(time_s, lengths, valid, meta)
 
 
 def fk(
@@ -145,9 +156,13 @@ def fk(
     model: str | Path | None = None,
     config: str | Path | None = None,
     fallback: bool = True,
+    threads: int | None = None,
     command: str = "mastic fk",
 ) -> Report:
-    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics."""
+    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics.
+
+    ``threads``: threads of the compiled FK kernel (None: all cores).
+    """
     if order not in ORDERS:
         raise UsageError(f"--order must be in 2..8, got {order}")
     if not (tol > 0 and np.isfinite(tol)):
@@ -158,6 +173,7 @@ def fk(
         raise UsageError(f"--guess must be one of {', '.join(GUESSES)}, got {guess!r}")
     if max_iter < 1:
         raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+    check_threads(threads)
     geometry = load_geometry(config)
     warnings: list[str] = []
     if input_path is None:
@@ -171,7 +187,7 @@ def fk(
             f"{input_path}: lengths were computed for geometry {src_fp}, solving with "
             f"{geometry.fingerprint} ({geometry.path})"
         )
-    lengths = table.lengths.copy()
+    lengths = table.lengths
     if table.valid is not None:
         lengths[~table.valid] = np.nan
     nan_rows = ~np.isfinite(lengths).all(1)
@@ -182,23 +198,38 @@ def fk(
             "(status invalid_input)"
         )
 
+    from .fk import set_threads
+    from .network import load_model
+
+    threads_used = set_threads(threads)
     t0 = time.perf_counter()
-    model_info = None
+    net = None
     kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter, fallback=fallback)
     if guess == "nn":
-        from .network import load_model
-
         net = load_model(model, geometry=geometry)
-        start = net.predict(lengths)
-        model_info = net.describe()
-        result = solve_fk(lengths, geometry.skull, geometry.mandible, start, **kw)
+        result = solve_fk(lengths, geometry.skull, geometry.mandible, model=net, **kw)
     elif guess == "rest":
         result = solve_fk(lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw)
     else:
+        # The kernel of FKSolver.step: the network restarts it where it has one for this
+        # geometry; without one, the rest pose starts it.
+        try:
+            net = load_model(model, geometry=geometry)
+        except ModelMismatchError:
+            if model is not None:
+                raise
         result = solve_fk_sequential(
-            lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw
+            lengths,
+            geometry.skull,
+            geometry.mandible,
+            geometry.rest_pose,
+            model=net,
+            jump_m=geometry.warm_start_jump_mm / MM_PER_M,
+            **kw,
         )
     elapsed = time.perf_counter() - t0
+    model_info = net.describe() if net is not None else None
+    del lengths
 
     df = fk_frame(table.time_s, result, table.valid)
     meta = provenance(
@@ -216,7 +247,7 @@ def fk(
             "fallback": fallback,
         },
         geometry=geometry,
-        solver=result.settings | {"guess": guess},
+        solver=result.settings | {"guess": guess, "threads": threads_used},
         model=model_info,
     )
     write_parquet(df, output_path, meta)
@@ -235,14 +266,27 @@ def fk(
         "statuses": {str(k): int(v) for k, v in statuses.items()},
         "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
         "iterations_max": int(result.iterations.max(initial=0)),
-        "residual_max_mm": float(np.nanmax(result.residual * MM_PER_M, initial=0))
-        if solved.any()
-        else float("nan"),
+        "residual_max_mm": worst_residual_mm(result.residual[solved]),
         "fallback_frames": int(result.fallback.sum()),
         "time_s": elapsed,
+        "threads": threads_used,
         "settings": result.settings | {"guess": guess},
     }
     return Report([Path(output_path)], summary, warnings, df)
+
+
+def check_threads(threads) -> None:
+    if threads is not None and (isinstance(threads, bool) or threads < 1):
+        raise UsageError(f"--threads must be at least 1, got {threads}")
+
+
+def worst_residual_mm(residual_m: np.ndarray) -> float:
+    """Largest residual of the solved frames, mm; a non-finite one makes it inf (NaN: none)."""
+    if residual_m.size == 0:
+        return float("nan")
+    if not np.isfinite(residual_m).all():
+        return float("inf")
+    return float(residual_m.max() * MM_PER_M)
 
 
 def fk_frame(time_s, result, valid) -> pd.DataFrame:
@@ -256,8 +300,9 @@ def fk_frame(time_s, result, valid) -> pd.DataFrame:
     df["status"] = result.status.astype(str)
     df["fallback"] = result.fallback
     df["jacobian_cond"] = result.cond
-    if valid is not None:
-        df[VALID] = valid
+    # Always a valid column, so readers of ik-style tables accept fk's output.
+    solved = result.status != "invalid_input"
+    df[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
     return df
 
 
@@ -614,9 +659,11 @@ def run(
     model: str | Path | None = None,
     order: int = 3,
     tol: float = 1e-10,
+    threads: int | None = None,
     figures: bool = True,
 ) -> Report:
     """The whole pipeline on one recording: ingest, IK, FK, harmonics and summaries."""
+    check_threads(threads)
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     input_path = (
@@ -647,6 +694,7 @@ def run(
         guess="nn",
         model=model,
         config=config,
+        threads=threads,
         command="mastic run",
     )
     reports["harmonics"] = harmonics(
