@@ -135,7 +135,7 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
         if negative.size:
             row = int(negative[0])
             raise BadDataError(
-                f"{source}: column {c!r} row {row} is a negative length: {lengths[row, k]!r} mm"
+                f"{source}: column {c!r} row {row} is a negative length: {float(lengths[row, k]):g} mm"
             )
     valid = valid_column(df, source=source)
     del df

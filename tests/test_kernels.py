@@ -1,0 +1,162 @@
+"""The compiled kernels against the numpy reference (kinematics.py) and extended precision."""
+
+import math
+from decimal import Decimal, getcontext
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from masticate_cli import kernels as K
+from masticate_cli.fk import solve_fk
+from masticate_cli.kinematics import jacobian_pose, leg_lengths, residual_and_jacobian
+from masticate_cli.network import load_model
+from masticate_cli.workspace import sample_poses
+
+from .conftest import random_poses
+
+
+def test_kernel_residual_and_jacobian_equal_the_numpy_reference(jaw):
+    X = random_poses(50, seed=3)
+    L = leg_lengths(random_poses(50, seed=4), jaw.skull, jaw.mandible)
+    F_ref, J_ref = residual_and_jacobian(X, L, jaw.skull, jaw.mandible)
+    F, J, F2 = np.empty(6), np.empty((6, 6)), np.empty(6)
+    for t in range(50):
+        K.residual_jacobian_frame(X[t], L[t], jaw.skull, jaw.mandible, F, J)
+        K.residual_frame(X[t], L[t], jaw.skull, jaw.mandible, F2)
+        np.testing.assert_allclose(F, F_ref[t], rtol=0, atol=1e-16)
+        np.testing.assert_allclose(F2, F_ref[t], rtol=0, atol=1e-16)
+        np.testing.assert_allclose(J, J_ref[t], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            J, jacobian_pose(X[t : t + 1], jaw.skull, jaw.mandible)[0], atol=1e-14
+        )
+
+
+def test_kernel_jacobian_matches_finite_differences(jaw):
+    x = random_poses(1, seed=5)[0]
+    L = np.zeros(6)
+    F, J = np.empty(6), np.empty((6, 6))
+    K.residual_jacobian_frame(x, L, jaw.skull, jaw.mandible, F, J)
+    h = 1e-7
+    for j in range(6):
+        Fp, Fm = np.empty(6), np.empty(6)
+        e = np.zeros(6)
+        e[j] = h
+        K.residual_frame(x + e, L, jaw.skull, jaw.mandible, Fp)
+        K.residual_frame(x - e, L, jaw.skull, jaw.mandible, Fm)
+        np.testing.assert_allclose(J[:, j], (Fp - Fm) / (2 * h), atol=1e-8)
+
+
+def test_lu_solve_and_condition_number_equal_numpy():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        A = rng.standard_normal((6, 6))
+        b = rng.standard_normal(6)
+        LU, piv, x, col = A.copy(), np.empty(6, dtype=np.int64), b.copy(), np.empty(6)
+        assert K.lu_factor(LU, piv)
+        K.lu_solve(LU, piv, x)
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10)
+        assert K.cond1(A, LU, piv, col) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
+    singular = np.ones((6, 6))
+    assert not K.lu_factor(singular.copy(), np.empty(6, dtype=np.int64))
+
+
+def test_kernel_network_equals_the_numpy_forward_pass(jaw):
+    net = load_model(geometry=jaw)
+    L = leg_lengths(random_poses(100, seed=6), jaw.skull, jaw.mandible)
+    out = np.empty((100, 6))
+    K.net_predict(L, *K.net_arrays(net), out)
+    np.testing.assert_allclose(out, net.predict(L), rtol=0, atol=1e-13)
+
+
+def _ik_longdouble(x, skull, mandible):
+    # Eq. 1-4 in numpy's extended precision (80-bit on x86 Linux), as the reference.
+    x = np.asarray(x, dtype=np.longdouble)
+    cg, sg = np.cos(x[3]), np.sin(x[3])
+    cb, sb = np.cos(x[4]), np.sin(x[4])
+    ca, sa = np.cos(x[5]), np.sin(x[5])
+    R = np.array(
+        [
+            [cg * cb, cg * sb * sa - sg * ca, cg * sb * ca + sg * sa],
+            [sg * cb, sg * sb * sa + cg * ca, sg * sb * ca - cg * sa],
+            [-sb, cb * sa, cb * ca],
+        ],
+        dtype=np.longdouble,
+    )
+    s = x[:3] + mandible.astype(np.longdouble) @ R.T - skull.astype(np.longdouble)
+    return np.sqrt((s**2).sum(1))
+
+
+def test_double_double_residual_matches_extended_precision_ik(jaw):
+    X = random_poses(40, seed=7, ang_deg=40)
+    L = leg_lengths(X, jaw.skull, jaw.mandible)  # residuals near zero: all cancellation
+    Fdd, Fd, zero = np.empty(6), np.empty(6), np.zeros(6)
+    err_dd, err_d = [], []
+    for t in range(40):
+        K.residual_frame_dd(X[t], zero, L[t], jaw.skull, jaw.mandible, Fdd)
+        K.residual_frame(X[t], L[t], jaw.skull, jaw.mandible, Fd)
+        ref = _ik_longdouble(X[t], jaw.skull, jaw.mandible) - L[t].astype(np.longdouble)
+        err_dd.append(float(np.abs(Fdd - ref).max()))
+        err_d.append(float(np.abs(Fd - ref).max()))
+    if np.finfo(np.longdouble).eps == np.finfo(float).eps:
+        pytest.skip("no extended long double on this platform (e.g. Windows, macOS arm64)")
+    # long double has 64-bit mantissas: about 5e-21 m at 50 mm legs.
+    assert max(err_dd) < 5e-20
+    assert max(err_d) > 100 * max(err_dd)  # plain double is not that close
+
+
+def _exact(value) -> Fraction:
+    return Fraction(float(value))
+
+
+def test_double_double_residual_equals_exact_rational_arithmetic():
+    # Mandible points at the origin: R drops out and F_i = |P - a_i| - L_i, which
+    # exact rational arithmetic (and a 40-digit square root) gives independently.
+    rng = np.random.default_rng(10)
+    skull = rng.uniform(-0.06, 0.06, (6, 3))
+    mandible = np.zeros((6, 3))
+    x = np.r_[rng.uniform(-0.01, 0.01, 3), 0.3, -0.2, 0.1]
+    L = np.linalg.norm(x[:3] - skull, axis=1)  # residual of round-off size only
+    F = np.empty(6)
+    K.residual_frame_dd(x, np.zeros(6), L, skull, mandible, F)
+    getcontext().prec = 40
+    for i in range(6):
+        ss = sum((_exact(x[k]) - _exact(skull[i, k])) ** 2 for k in range(3))
+        S = Decimal(ss.numerator) / Decimal(ss.denominator)
+        exact = S.sqrt() - Decimal(_exact(L[i]).numerator) / Decimal(_exact(L[i]).denominator)
+        assert abs(Decimal(F[i]) - exact) <= abs(exact) * Decimal(1e-15) + Decimal(1e-30)
+    plain = np.empty(6)
+    K.residual_frame(x, L, skull, mandible, plain)
+    assert np.any(plain != F)  # the double residual gets these wrong
+
+
+def _sin_series(t: Fraction, terms: int = 30) -> Fraction:
+    return sum((-1) ** k * t ** (2 * k + 1) / math.factorial(2 * k + 1) for k in range(terms))
+
+
+def test_double_double_sine_and_cosine_are_accurate():
+    for t in (1e-3, 0.3, 1.0, -2.5, 3.0):
+        sh, sl, ch, cl = K._dd_sincos(t)
+        exact = _sin_series(Fraction(t))
+        assert abs(Fraction(sh) + Fraction(sl) - exact) < Fraction(1, 10**29)
+        exact_cos = 1 - 2 * _sin_series(Fraction(t) / 2) ** 2
+        assert abs(Fraction(ch) + Fraction(cl) - exact_cos) < Fraction(1, 10**29)
+
+
+@pytest.mark.parametrize("order", [2, 3, 5])
+def test_kernel_fk_of_ik_round_trips(jaw, order):
+    X = sample_poses(jaw, 100, np.random.default_rng(8))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    r = solve_fk(L, jaw.skull, jaw.mandible, X + 1e-3, order=order, tol=1e-12, threads=1)
+    assert r.converged.all()
+    np.testing.assert_allclose(leg_lengths(r.pose, jaw.skull, jaw.mandible), L, atol=1e-15)
+    np.testing.assert_allclose(r.pose, X, atol=1e-12)
+
+
+def test_threads_do_not_change_results(jaw):
+    X = random_poses(600, seed=9)
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    one = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=1)
+    two = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=2)
+    np.testing.assert_array_equal(one.pose, two.pose)
+    np.testing.assert_array_equal(one.iterations, two.iterations)
