@@ -411,6 +411,9 @@ def _residual(x, lo, L, skull, mandible, F, precise):
 
 @njit(cache=True)
 def _wrap(a):
+    # Only outside [-pi, pi]: adding pi to a small angle would cost it its last digits.
+    if -math.pi <= a <= math.pi:
+        return a
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 

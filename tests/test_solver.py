@@ -1,0 +1,115 @@
+"""FKSolver: batch and frame-by-frame FK for a controller, checked against IK."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import masticate_cli as mc
+from masticate_cli.errors import GeometryError
+from masticate_cli.geometry import default_config_text, parse_geometry
+from masticate_cli.kinematics import leg_lengths
+from masticate_cli.pipeline import data_path
+from masticate_cli.tables import read_pose_table
+
+
+@pytest.fixture(scope="module")
+def track(jaw):
+    poses = read_pose_table(data_path("sample_tracks/chewing_truth.csv"))
+    X = poses.pose[poses.mask][:300]
+    return X, leg_lengths(X, jaw.skull, jaw.mandible)
+
+
+@pytest.fixture(scope="module")
+def solver():
+    return mc.FKSolver()
+
+
+def test_package_import_does_not_import_numba():
+    code = "import sys, masticate_cli; assert 'numba' not in sys.modules; masticate_cli.FKSolver"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize("guess", ["nn", "rest", "previous"])
+def test_solve_recovers_the_trajectory_for_every_guess(solver, track, guess):
+    X, L = track
+    r = solver.solve(L, guess=guess)
+    assert r.converged.all()
+    np.testing.assert_allclose(r.pose, X, atol=1e-12)
+
+
+def test_solve_takes_an_array_guess(solver, track):
+    X, L = track
+    r = solver.solve(L, guess=X + 1e-3)
+    assert r.converged.all() and np.abs(r.pose - X).max() < 1e-12
+
+
+def test_step_follows_a_trajectory_warm_started(solver, track):
+    X, L = track
+    solver.reset()
+    out = [solver.step(L[t]) for t in range(len(L))]
+    assert all(o.status == "converged" for o in out)
+    np.testing.assert_allclose(np.stack([o.pose for o in out]), X, atol=1e-12)
+    # Warm start from the previous frame equals the batch 'previous' solve.
+    batch = solver.solve(L, guess="previous")
+    np.testing.assert_array_equal([o.iterations for o in out], batch.iterations)
+
+
+def test_step_on_nan_is_invalid_input_and_keeps_its_warm_start(solver, track):
+    X, L = track
+    solver.reset()
+    a = solver.step(L[10])
+    bad = solver.step(np.full(6, np.nan))
+    assert bad.status == "invalid_input" and np.isnan(bad.pose).all() and bad.iterations == 0
+    warm = solver.step(L[10])
+    assert warm.converged and warm.iterations < a.iterations  # started at the solution
+
+
+def test_step_on_unreachable_lengths_is_no_solution_then_recovers(solver, track, jaw):
+    X, L = track
+    solver.reset()
+    solver.step(L[0])
+    for bad in (np.full(6, 0.05), 10 * jaw.rest_lengths(), np.zeros(6)):
+        r = solver.step(bad)
+        assert r.status == "no_solution"
+        assert r.iterations < 25  # the cap is 50
+        ok = solver.step(L[1])
+        assert ok.converged and np.abs(ok.pose - X[1]).max() < 1e-12
+
+
+def test_step_uses_the_network_after_a_jump(track, jaw):
+    X, L = track
+    far = X[0] + np.r_[0, 0, -0.0005, 0, np.deg2rad(0.5), 0]  # legs move < 2 mm
+    L_far = leg_lengths(far[None], jaw.skull, jaw.mandible)[0]
+    small = mc.FKSolver(geometry=jaw)
+    tiny_jump = mc.FKSolver(
+        geometry=parse_geometry(default_config_text() + "\n[solver]\nwarm_start_jump_mm = 0.01\n")
+    )
+    first = [s.step(L[0]) for s in (small, tiny_jump)][0]
+    via_net = tiny_jump.step(L_far)
+    via_warm = small.step(L_far)
+    from_net = mc.FKSolver(geometry=jaw).step(L_far)  # a first call: the network starts it
+    from_warm = small.solve(L_far[None], guess=first.pose)
+    np.testing.assert_array_equal(via_net.pose, from_net.pose)
+    np.testing.assert_array_equal(via_warm.pose, from_warm.pose[0])
+    assert via_net.iterations == from_net.iterations
+    assert via_warm.iterations == from_warm.iterations[0]
+    assert not np.array_equal(via_net.pose, via_warm.pose)  # two different starts
+
+
+def test_warm_start_jump_config_is_validated():
+    for bad in ("-1", "0", '"far"', "nan"):
+        with pytest.raises(GeometryError, match="warm_start_jump_mm"):
+            parse_geometry(default_config_text() + f"\n[solver]\nwarm_start_jump_mm = {bad}\n")
+    with pytest.raises(GeometryError, match="unknown key"):
+        parse_geometry(default_config_text() + "\n[solver]\njump = 1\n")
+
+
+def test_solver_settings_are_validated():
+    with pytest.raises(ValueError, match="order"):
+        mc.FKSolver(order=9)
+    with pytest.raises(ValueError, match="threads"):
+        mc.FKSolver(threads=0)
+    with pytest.raises(ValueError, match="guess"):
+        mc.FKSolver().solve(np.zeros((1, 6)), guess="best")
