@@ -134,8 +134,9 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
         negative = np.flatnonzero(lengths[:, k] < 0)
         if negative.size:
             row = int(negative[0])
+            value = float(lengths[row, k])
             raise BadDataError(
-                f"{source}: column {c!r} row {row} is a negative length: {float(lengths[row, k]):g} mm"
+                f"{source}: column {c!r} row {row} is a negative length: {value:g} mm"
             )
     valid = valid_column(df, source=source)
     del df

@@ -313,3 +313,99 @@ def test_residual_rule_below_round_off_stagnates_instead_of_looping(jaw, workspa
     r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-19, stop="residual")
     assert (r.status == "stagnated").mean() > 0.9
     assert r.iterations.max() < 20
+
+
+# ----------------------------------------------------------------- issue 12 / 14
+
+
+@pytest.mark.parametrize("track", ["chewing", "opening"])
+@pytest.mark.parametrize("order, guess", [(2, "rest"), (3, "nn"), (3, "rest"), (5, "nn")])
+def test_every_frame_converges_at_1e_15_on_the_bundled_tracks(jaw, track, order, guess):
+    from masticate_cli.network import load_model
+    from masticate_cli.pipeline import data_path
+    from masticate_cli.tables import read_pose_table
+
+    poses = read_pose_table(data_path(f"sample_tracks/{track}_truth.csv"))
+    X = poses.pose[poses.mask]
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    kw = {"model": load_model(geometry=jaw)} if guess == "nn" else {"guess": jaw.rest_pose}
+    r = solve_fk(L, jaw.skull, jaw.mandible, order=order, tol=1e-15, **kw)
+    assert (r.status == "converged").all(), np.unique(r.status, return_counts=True)
+    assert np.abs(r.pose - X).max() < 1e-14
+
+
+@pytest.mark.parametrize("case", ["all_50_mm", "ten_times", "zero"])
+def test_unreachable_lengths_end_as_no_solution_well_before_the_cap(jaw, case):
+    rest = jaw.rest_lengths()
+    L = {"all_50_mm": np.full(6, 0.05), "ten_times": 10 * rest, "zero": np.zeros(6)}[case]
+    for guess in (np.zeros(6), np.r_[0, 0, -0.01, 0, 0.3, 0]):
+        r = solve_fk(L[None], jaw.skull, jaw.mandible, guess, order=3, max_iter=50)
+        assert r.status[0] == "no_solution"
+        assert r.iterations[0] <= 25
+        assert r.residual[0] > 1e-3
+
+
+def test_fk_output_always_has_valid(run, jaw, tmp_path):
+    L = leg_lengths(np.zeros((30, 6)), jaw.skull, jaw.mandible)
+    L[1, 0] = np.nan
+    src = write_lengths(tmp_path / "l.parquet", jaw, L)  # no valid column
+    out = tmp_path / "fk.parquet"
+    assert run("fk", src, "-o", out, "--guess", "rest").exit_code == 0
+    df = pd.read_parquet(out)
+    assert df.valid.tolist() == [True, False] + [True] * 28
+    # ... so ik reads fk's output back.
+    result = run("ik", out, "-o", tmp_path / "l2.parquet")
+    assert result.exit_code == 0, result.stderr
+
+
+def test_negative_lengths_are_bad_data_naming_column_and_row(run, jaw, tmp_path):
+    L = leg_lengths(np.zeros((3, 6)), jaw.skull, jaw.mandible)
+    L[2, 3] = -0.01
+    src = write_lengths(tmp_path / "l.parquet", jaw, L)
+    out = tmp_path / "fk.parquet"
+    line = one_line_error(run("fk", src, "-o", out), 1)
+    assert f"{jaw.muscles[3]}_mm" in line and "row 2" in line and "negative" in line
+    assert not out.exists()
+
+
+def test_huge_lengths_report_their_residual_honestly(run, jaw, tmp_path):
+    src = write_lengths(tmp_path / "l.parquet", jaw, np.full((2, 6), 1e300))
+    result = run("fk", src, "-o", tmp_path / "fk.parquet", "--guess", "rest")
+    assert result.exit_code == 0
+    assert "worst residual 0 mm" not in result.stdout and "worst residual inf mm" in result.stdout
+    assert "RuntimeWarning" not in result.stderr
+    assert not pd.read_parquet(tmp_path / "fk.parquet").converged.any()
+
+
+@pytest.mark.parametrize("threads", ["0", "-2"])
+def test_threads_below_one_is_exit_2(run, tmp_path, threads):
+    out = tmp_path / "fk.parquet"
+    one_line_error(run("fk", "-o", out, "--threads", threads), 2)
+    assert not out.exists()
+
+
+def test_threads_option_reaches_the_kernel(run, tmp_path):
+    from masticate_cli.tables import read_metadata
+
+    out = tmp_path / "fk.parquet"
+    result = run("fk", "-o", out, "--threads", "1")
+    assert result.exit_code == 0 and "threads 1" in result.stdout
+    assert read_metadata(out)["solver"]["threads"] == 1
+
+
+def test_guess_previous_uses_the_warm_start_kernel(run, jaw, tmp_path):
+    out = tmp_path / "fk.parquet"
+    result = run("fk", "-o", out, "--guess", "previous")
+    assert result.exit_code == 0, result.stderr
+    df = pd.read_parquet(out)
+    assert df.converged[df.valid].all()
+    from masticate_cli.fk import solve_fk_sequential
+    from masticate_cli.network import load_model
+    from masticate_cli.pipeline import sample_lengths
+
+    t = sample_lengths(jaw)
+    L = t.lengths if t.valid is None else np.where(t.valid[:, None], t.lengths, np.nan)
+    ref = solve_fk_sequential(
+        L, jaw.skull, jaw.mandible, model=load_model(geometry=jaw), jump_m=2e-3
+    )
+    np.testing.assert_array_equal(df.iterations, ref.iterations)
