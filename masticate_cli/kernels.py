@@ -52,6 +52,9 @@ PRECISE_FROM = 1e-7
 STALL_DECREASE = 1e-2
 STALL_ITERS = 3
 EPS = 2.220446049250313e-16
+# Pivot ratios above this get the exact condition number in the iteration (see
+# _pivot_ratio): far enough below COND_MAX that no singular Jacobian slips through.
+PIVOT_SCREEN = 1e-4 * COND_MAX
 # Frames per parallel chunk (each chunk allocates its scratch once).
 CHUNK = 256
 # Scratch sizes: vectors (rows of 6) and 6x6 matrices per frame.
@@ -63,7 +66,7 @@ _HIGH, _DAMPED = 0, 1
 # ---------------------------------------------------------------- kinematics
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rotation(x):
     # Eq. 2, the same expressions as rotation.euler_to_matrix.
     cg, sg = math.cos(x[3]), math.sin(x[3])
@@ -86,7 +89,7 @@ def _rotation(x):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residual_frame(x, L, skull, mandible, F):
     """F(X) of Eq. 7 for one frame into F (6,): |P + R b_i - a_i| - L_i, metres."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x)
@@ -98,7 +101,7 @@ def residual_frame(x, L, skull, mandible, F):
         F[i] = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) - L[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residual_jacobian_frame(x, L, skull, mandible, F, J):
     """F(X) (Eq. 7) into F (6,) and dF/dX (Eq. 8) into J (6, 6), one frame.
 
@@ -131,14 +134,14 @@ def residual_jacobian_frame(x, L, skull, mandible, F, J):
 _SPLIT = 134217729.0  # 2^27 + 1, Dekker's splitter
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _two_sum(a, b):
     s = a + b
     bb = s - a
     return s, (a - (s - bb)) + (b - bb)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _two_prod(a, b):
     # Dekker's TwoProduct: a*b = p + e exactly.
     p = a * b
@@ -151,14 +154,14 @@ def _two_prod(a, b):
     return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dd_add(ah, al, bh, bl):
     s, e = _two_sum(ah, bh)
     e += al + bl
     return _two_sum(s, e)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dd_mul(ah, al, bh, bl):
     p, e = _two_prod(ah, bh)
     e += ah * bl + al * bh
@@ -185,7 +188,7 @@ _SIN_TAYLOR = _taylor(1)
 _COS_TAYLOR = _taylor(0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dd_sincos(theta):
     """sin and cos of a double angle as double-double pairs (about 1e-30 absolute).
 
@@ -214,13 +217,13 @@ def _dd_sincos(theta):
     return sh, sl, ch, cl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dd_mul3(a, b, c):
     h, lo = _dd_mul(a[0], a[1], b[0], b[1])
     return _dd_mul(h, lo, c[0], c[1])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dd_sincos_sum(hi, lo):
     # sin, cos of hi + lo, |lo| below an ulp of hi: first order in lo is exact enough.
     sh, sl, ch, cl = _dd_sincos(hi)
@@ -232,7 +235,7 @@ def _dd_sincos_sum(hi, lo):
     return sh, sl, ch, cl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residual_frame_dd(x, lo, L, skull, mandible, F):
     """F(X) of Eq. 7 in double-double arithmetic at X = x + lo, rounded to double.
 
@@ -283,7 +286,7 @@ def residual_frame_dd(x, lo, L, skull, mandible, F):
 # ---------------------------------------------------------------- linear algebra
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lu_factor(A, piv):
     """LU with partial pivoting of a 6x6, in place (L unit lower, U upper).
 
@@ -312,7 +315,7 @@ def lu_factor(A, piv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lu_solve(A, piv, b):
     """Solve (LU) x = b in place (b (6,)), with the factors of ``lu_factor``."""
     for k in range(6):
@@ -331,7 +334,18 @@ def lu_solve(A, piv, b):
         b[i] = acc / A[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _pivot_ratio(LU):
+    # max |u_ii| / min |u_ii|: for a 6x6 with partial pivoting the 1-norm condition
+    # number exceeds it by at most a modest factor (about n 2^(n-1) = 192).
+    lo, hi = np.inf, 0.0
+    for i in range(6):
+        a = abs(LU[i, i])
+        lo, hi = min(lo, a), max(hi, a)
+    return hi / lo
+
+
+@njit(cache=True, error_model="numpy")
 def cond1(J, LU, piv, col):
     """1-norm condition number ||J||_1 ||J^-1||_1, the inverse's norm from six solves."""
     nJ = 0.0
@@ -357,7 +371,7 @@ def cond1(J, LU, piv, col):
 # ---------------------------------------------------------------- small helpers
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _maxabs(v):
     m = 0.0
     for i in range(v.shape[0]):
@@ -369,7 +383,7 @@ def _maxabs(v):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _maxabs2(a):
     m = 0.0
     for i in range(a.shape[0]):
@@ -378,7 +392,7 @@ def _maxabs2(a):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _norm2(v):
     # Scaled, so lengths of 1e300 m do not overflow.
     m = _maxabs(v)
@@ -391,7 +405,7 @@ def _norm2(v):
     return m * math.sqrt(s)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_norm(step, stop, radius):
     if stop == STOP_SCALED:
         a = max(abs(step[0]), abs(step[1]), abs(step[2]))
@@ -400,7 +414,7 @@ def _step_norm(step, stop, radius):
     return _maxabs(step)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _residual(x, lo, L, skull, mandible, F, precise):
     # F at x (+ lo when precise): double-double in the final iterations.
     if precise:
@@ -409,7 +423,7 @@ def _residual(x, lo, L, skull, mandible, F, precise):
         residual_frame(x, L, skull, mandible, F)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap(a):
     # Only outside [-pi, pi]: adding pi to a small angle would cost it its last digits.
     if -math.pi <= a <= math.pi:
@@ -442,7 +456,7 @@ def no_net() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(1), np.array([6, 6], dtype=np.int64), np.ones((4, 6))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def net_forward(L, weights, sizes, scalers, buf, out):
     """The MLP of network.py on one frame: standardise, sigmoid layers, linear, unscale.
 
@@ -473,7 +487,7 @@ def net_forward(L, weights, sizes, scalers, buf, out):
         out[i] = buf[cur, i] * scalers[3, i] + scalers[2, i]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def net_predict(lengths, weights, sizes, scalers, out):
     """The network on every frame (T, 6) -> out (T, 6), in parallel."""
     T = lengths.shape[0]
@@ -487,7 +501,7 @@ def net_predict(lengths, weights, sizes, scalers, out):
 # ---------------------------------------------------------------- the iteration
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
     """One Levenberg-Marquardt step: (J'J + mu diag(J'J)) dx = -J'F.
 
@@ -531,7 +545,7 @@ def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
     return False, mu, phi0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _solve_frame(
     L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv, hist, t
 ):
@@ -607,7 +621,9 @@ def _solve_frame(
             for j in range(6):
                 LU[i, j] = J[i, j]
         if lu_factor(LU, piv):
-            cond = cond1(J, LU, piv, col)
+            # The exact condition number (six solves) only where the pivots say it may
+            # be large; the last Jacobian's is computed once at the end, for the output.
+            cond = cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
         else:
             cond = np.inf
         if cond > COND_MAX:
@@ -680,6 +696,11 @@ def _solve_frame(
             break
     if code == RUNNING:
         code = MAX_ITERATIONS
+    if cond < 0.0:
+        for i in range(6):
+            for j in range(6):
+                LU[i, j] = J[i, j]
+        cond = cond1(J, LU, piv, col) if lu_factor(LU, piv) else np.inf
     if record:
         for k in range(iterations + 1, hist.shape[0]):
             for i in range(6):
@@ -687,7 +708,7 @@ def _solve_frame(
     return code, iterations, mode == _DAMPED, cond, precise
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     """Final residual (max |F|, metres) at x; the pose, angles wrapped, into pose_out."""
     if code == INVALID_INPUT:
@@ -700,7 +721,7 @@ def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     return _maxabs(F)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def solve_batch(
     lengths,
     guess,
@@ -759,7 +780,7 @@ def solve_batch(
 STATE_SIZE = 13
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_frame(
     L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
     mats, piv, buf, x, hist, out,
@@ -808,7 +829,7 @@ def step_frame(
         state[0] = 0.0  # a failure: the next frame starts from the network again
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_sequential(
     lengths,
     first_guess,
