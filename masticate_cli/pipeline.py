@@ -17,7 +17,7 @@ import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si
 from .errors import BadDataError, ModelMismatchError, UsageError
-from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
+from .fk import ORDERS, STATUSES, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
 from .tables import (
@@ -119,8 +119,8 @@ class LengthsTable:
 def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
     """Read ``<muscle>_mm`` columns in the geometry's order; NaN lengths are allowed (fk)."""
     source = str(path)
-    df = read_table(path)
     cols = length_columns(geometry.muscles)
+    df = read_table(path, columns=[TIME, *cols, VALID])
     missing = [c for c in cols if c not in df.columns]
     if missing:
         raise BadDataError(
@@ -231,8 +231,32 @@ def fk(
     elapsed = time.perf_counter() - t0
     model_info = net.describe() if net is not None else None
     del lengths
+    table.lengths = None  # long tables: free the input before the output is built
 
-    df = fk_frame(table.time_s, result, table.valid)
+    codes = status_codes(result.status)
+    counts = np.bincount(codes, minlength=len(STATUSES))
+    statuses = {STATUSES[k]: int(n) for k, n in enumerate(counts) if n}
+    solved = codes != STATUSES.index("invalid_input")
+    converged = codes == STATUSES.index("converged")
+    not_conv = int((~converged & solved).sum())
+    if not_conv:
+        warnings.append(
+            f"{not_conv} frame(s) did not converge: "
+            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
+        )
+    summary = {
+        "input": str(input_path),
+        "frames": len(codes),
+        "converged": int(converged.sum()),
+        "statuses": statuses,
+        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
+        "iterations_max": int(result.iterations.max(initial=0)),
+        "residual_max_mm": worst_residual_mm(result.residual[solved]),
+        "fallback_frames": int(result.fallback.sum()),
+        "time_s": elapsed,
+        "threads": threads_used,
+        "settings": result.settings | {"guess": guess},
+    }
     meta = provenance(
         command,
         {
@@ -246,34 +270,62 @@ def fk(
             "model": model,
             "config": config,
             "fallback": fallback,
+            "threads": threads,
         },
         geometry=geometry,
         solver=result.settings | {"guess": guess, "threads": threads_used},
         model=model_info,
     )
-    write_parquet(df, output_path, meta)
-    statuses = dict(zip(*np.unique(result.status, return_counts=True), strict=True))
-    solved = result.status != "invalid_input"
-    not_conv = int((~result.converged & solved).sum())
-    if not_conv:
-        warnings.append(
-            f"{not_conv} frame(s) did not converge: "
-            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
-        )
-    summary = {
-        "input": str(input_path),
-        "frames": len(df),
-        "converged": int(result.converged.sum()),
-        "statuses": {str(k): int(v) for k, v in statuses.items()},
-        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
-        "iterations_max": int(result.iterations.max(initial=0)),
-        "residual_max_mm": worst_residual_mm(result.residual[solved]),
-        "fallback_frames": int(result.fallback.sum()),
-        "time_s": elapsed,
-        "threads": threads_used,
-        "settings": result.settings | {"guess": guess},
-    }
-    return Report([Path(output_path)], summary, warnings, df)
+    # Straight from the result arrays to Arrow (no DataFrame copy): long tables fit.
+    columns = fk_columns(table.time_s, result, table.valid, codes=codes, in_place=True)
+    del result
+    write_parquet(arrow_table(columns), output_path, meta)
+    return Report([Path(output_path)], summary, warnings)
+
+
+def status_codes(status: np.ndarray) -> np.ndarray:
+    """Per-frame status names -> their indices in fk.STATUSES (int8)."""
+    return pd.Categorical(status, categories=STATUSES).codes.astype(np.int8)
+
+
+def fk_columns(time_s, result, valid, *, codes=None, in_place=False) -> dict:
+    """The FK table's columns (CONTRACT.md) as arrays; ``status`` as pandas Categorical.
+
+    in_place converts result.pose to mm/deg in place (no copy; the result is spent).
+    """
+    pose = result.pose if in_place else result.pose.copy()
+    pose[:, :3] *= MM_PER_M
+    np.rad2deg(pose[:, 3:], out=pose[:, 3:])
+    codes = status_codes(result.status) if codes is None else codes
+    solved = codes != STATUSES.index("invalid_input")
+    cols = {TIME: time_s}
+    for k, c in enumerate(POSE_COLUMNS):
+        cols[c] = pose[:, k]
+    cols["iterations"] = result.iterations.astype("int64", copy=False)
+    cols["residual_mm"] = result.residual * MM_PER_M
+    cols["converged"] = codes == STATUSES.index("converged")
+    cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
+    cols["fallback"] = result.fallback
+    cols["jacobian_cond"] = result.cond
+    # Always a valid column, so readers of ik-style tables accept fk's output.
+    cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
+    return cols
+
+
+def arrow_table(columns: dict):
+    """Columns of arrays (Categorical as dictionary strings) as a pyarrow Table."""
+    import pyarrow as pa
+
+    arrays = {}
+    for name in list(columns):
+        col = columns.pop(name)
+        if isinstance(col, pd.Categorical):
+            arrays[name] = pa.DictionaryArray.from_arrays(
+                pa.array(col.codes), pa.array(list(col.categories), pa.string())
+            )
+        else:
+            arrays[name] = pa.array(np.ascontiguousarray(col))
+    return pa.table(arrays)
 
 
 def check_threads(threads) -> None:
@@ -291,20 +343,8 @@ def worst_residual_mm(residual_m: np.ndarray) -> float:
 
 
 def fk_frame(time_s, result, valid) -> pd.DataFrame:
-    pose = pose_from_si(result.pose)
-    df = pd.DataFrame({TIME: time_s})
-    for k, c in enumerate(POSE_COLUMNS):
-        df[c] = pose[:, k]
-    df["iterations"] = result.iterations.astype("int64")
-    df["residual_mm"] = result.residual * MM_PER_M
-    df["converged"] = result.converged
-    df["status"] = result.status.astype(str)
-    df["fallback"] = result.fallback
-    df["jacobian_cond"] = result.cond
-    # Always a valid column, so readers of ik-style tables accept fk's output.
-    solved = result.status != "invalid_input"
-    df[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
-    return df
+    """The FK table as a DataFrame (``fk_columns``)."""
+    return pd.DataFrame(fk_columns(time_s, result, valid))
 
 
 def sample_lengths(geometry: Geometry) -> LengthsTable:

@@ -27,14 +27,22 @@ from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
 from .errors import BadDataError
 
 
-def read_table(path: str | Path) -> pd.DataFrame:
-    """A Parquet or CSV file as a DataFrame; any failure is a BadDataError naming the file."""
+def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """A Parquet or CSV file as a DataFrame; any failure is a BadDataError naming the file.
+
+    ``columns``: read only those of these a Parquet file has (the rest are not loaded).
+    """
     path = Path(path)
     if not path.is_file():
         raise BadDataError(f"{path}: no such file")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
-            df = pq.read_table(path).to_pandas()
+            if columns is not None:
+                present = set(pq.read_schema(path).names)
+                columns = [c for c in columns if c in present]
+            df = pq.read_table(path, columns=columns).to_pandas(
+                split_blocks=True, self_destruct=True
+            )
         elif path.suffix.lower() in (".csv", ".txt"):
             df = pd.read_csv(path)
         else:
@@ -228,10 +236,10 @@ def commit_file(tmp: Path, path: str | Path) -> None:
     os.replace(tmp, path)
 
 
-def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
-    """Write ``df`` with column units and ``mastic`` metadata, atomically."""
+def write_parquet(df: pd.DataFrame | pa.Table, path: str | Path, meta: dict) -> Path:
+    """Write ``df`` (a DataFrame or an Arrow table) with column units and metadata, atomically."""
     path = Path(path)
-    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False)
     fields = [
         f.with_metadata({"unit": unit_of(f.name)}) if unit_of(f.name) else f for f in table.schema
     ]
