@@ -160,3 +160,23 @@ def test_threads_do_not_change_results(jaw):
     two = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=2)
     np.testing.assert_array_equal(one.pose, two.pose)
     np.testing.assert_array_equal(one.iterations, two.iterations)
+
+
+def test_every_call_form_reuses_one_compiled_signature(jaw):
+    # Stable argument types: one compilation (or cache load) per kernel per process.
+    from masticate_cli.fk import solve_fk_sequential
+    from masticate_cli.solver import FKSolver
+
+    net = load_model(geometry=jaw)
+    L = leg_lengths(random_poses(5, seed=1), jaw.skull, jaw.mandible)
+    solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6))
+    solve_fk(L.tolist(), jaw.skull.tolist(), jaw.mandible, np.zeros((5, 6), dtype=np.float32))
+    solve_fk(L[:, ::-1][:, ::-1], jaw.skull, jaw.mandible, model=net, record=True)
+    solve_fk_sequential(L, jaw.skull, jaw.mandible, np.zeros(6))
+    solve_fk_sequential(L, jaw.skull, jaw.mandible, model=net)
+    s = FKSolver(jaw, net)
+    s.step(L[0])
+    s.step(list(L[1]))
+    assert len(K.solve_batch.signatures) == 1
+    assert len(K.solve_sequential.signatures) == 1
+    assert len(K.step_frame.signatures) == 1
