@@ -73,19 +73,24 @@ def scipy_warm(L, a, b, x0, tol):
 
 
 def repeat(fn, n):
-    times, out = [], None
+    """Wall-clock times of n runs, the last output, and the median CPU time of this process."""
+    times, cpu, out = [], [], None
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return np.array(times), out
+        cpu.append(time.process_time() - c0)
+    return np.array(times), out, float(np.median(cpu))
 
 
-def stats_us(per_frame_s):
-    return {
+def stats_us(per_frame_s, cpu_s=None):
+    out = {
         "median_us": float(np.median(per_frame_s) * 1e6),
         "p99_us": float(np.percentile(per_frame_s, 99) * 1e6),
     }
+    if cpu_s is not None:  # CPU seconds of this process: less sensitive to other load
+        out["cpu_median_us"] = cpu_s * 1e6
+    return out
 
 
 def main():
@@ -131,21 +136,21 @@ def main():
     rows["scipy.optimize.root hybr, warm start, per call"] = stats_us(sp_t)
 
     set_threads(1)
-    t_ik, _ = repeat(lambda: leg_lengths(X, a, b), args.repeats)
-    rows["IK (numpy, Eq. 4), batched"] = stats_us(t_ik / n)
-    t_toh, r = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
+    t_ik, _, c = repeat(lambda: leg_lengths(X, a, b), args.repeats)
+    rows["IK (numpy, Eq. 4), batched"] = stats_us(t_ik / n, c / n)
+    t_toh, r, c = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
     assert r.converged.all()
-    rows["TOH + network, batched, 1 thread"] = stats_us(t_toh / n)
-    t_prev, r = repeat(
+    rows["TOH + network, batched, 1 thread"] = stats_us(t_toh / n, c / n)
+    t_prev, r, c = repeat(
         lambda: solve_fk_sequential(L, a, b, model=net, order=3, tol=tol, jump_m=2e-3),
         args.repeats,
     )
     assert r.converged.all()
-    rows['TOH, guess="previous" (sequential), 1 thread'] = stats_us(t_prev / n)
-    t_nr, r = repeat(lambda: solve_fk(L, a, b, g.rest_pose, order=2, tol=tol), args.repeats)
-    rows["NR from the rest pose, batched, 1 thread"] = stats_us(t_nr / n)
+    rows['TOH, guess="previous" (sequential), 1 thread'] = stats_us(t_prev / n, c / n)
+    t_nr, r, c = repeat(lambda: solve_fk(L, a, b, g.rest_pose, order=2, tol=tol), args.repeats)
+    rows["NR from the rest pose, batched, 1 thread"] = stats_us(t_nr / n, c / n)
     threads = set_threads(None)
-    t_all, r = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
+    t_all, r, _ = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
     rows[f"TOH + network, batched, {threads} threads"] = stats_us(t_all / n)
 
     scipy_us = rows["scipy.optimize.root hybr, warm start, per call"]["median_us"]
@@ -176,11 +181,14 @@ def main():
         f"{machine_info().get('cpu', '')}, {available_threads()} cores, load {load}"
     )
     print(f"first solve in this process (compile or cache load): {warmup_s:.2f} s")
-    print(f"{'stage':<58}{'median us':>10}{'p99 us':>10}{'frames/s':>12}{'x scipy':>9}")
+    print(
+        f"{'stage':<58}{'median us':>10}{'p99 us':>10}{'frames/s':>12}{'x scipy':>9}{'CPU us':>8}"
+    )
     for name, v in rows.items():
+        cpu = f"{v['cpu_median_us']:>8.3f}" if "cpu_median_us" in v else f"{'':>8}"
         print(
             f"{name:<58}{v['median_us']:>10.3f}{v['p99_us']:>10.3f}"
-            f"{v['frames_per_s']:>12.0f}{v['x_faster_than_scipy']:>9.1f}"
+            f"{v['frames_per_s']:>12.0f}{v['x_faster_than_scipy']:>9.1f}{cpu}"
         )
     for goal, met in goals.items():
         print(f"goal {goal}: {'met' if met else 'NOT met'}")
