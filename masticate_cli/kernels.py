@@ -66,7 +66,7 @@ _HIGH, _DAMPED = 0, 1
 # ---------------------------------------------------------------- kinematics
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotation(x):
     # Eq. 2, the same expressions as rotation.euler_to_matrix.
     cg, sg = math.cos(x[3]), math.sin(x[3])
@@ -89,7 +89,7 @@ def _rotation(x):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def residual_frame(x, L, skull, mandible, F):
     """F(X) of Eq. 7 for one frame into F (6,): |P + R b_i - a_i| - L_i, metres."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x)
@@ -101,7 +101,7 @@ def residual_frame(x, L, skull, mandible, F):
         F[i] = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) - L[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def residual_jacobian_frame(x, L, skull, mandible, F, J):
     """F(X) (Eq. 7) into F (6,) and dF/dX (Eq. 8) into J (6, 6), one frame.
 
@@ -286,7 +286,7 @@ def residual_frame_dd(x, lo, L, skull, mandible, F):
 # ---------------------------------------------------------------- linear algebra
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def lu_factor(A, piv):
     """LU with partial pivoting of a 6x6, in place (L unit lower, U upper).
 
@@ -315,7 +315,7 @@ def lu_factor(A, piv):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def lu_solve(A, piv, b):
     """Solve (LU) x = b in place (b (6,)), with the factors of ``lu_factor``."""
     for k in range(6):
@@ -334,7 +334,7 @@ def lu_solve(A, piv, b):
         b[i] = acc / A[i, i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _pivot_ratio(LU):
     # max |u_ii| / min |u_ii|: for a 6x6 with partial pivoting the 1-norm condition
     # number exceeds it by at most a modest factor (about n 2^(n-1) = 192).
@@ -371,7 +371,7 @@ def cond1(J, LU, piv, col):
 # ---------------------------------------------------------------- small helpers
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _maxabs(v):
     m = 0.0
     for i in range(v.shape[0]):
@@ -405,7 +405,7 @@ def _norm2(v):
     return m * math.sqrt(s)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _step_norm(step, stop, radius):
     if stop == STOP_SCALED:
         a = max(abs(step[0]), abs(step[1]), abs(step[2]))
@@ -414,7 +414,7 @@ def _step_norm(step, stop, radius):
     return _maxabs(step)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _residual(x, lo, L, skull, mandible, F, precise):
     # F at x (+ lo when precise): double-double in the final iterations.
     if precise:
@@ -423,7 +423,7 @@ def _residual(x, lo, L, skull, mandible, F, precise):
         residual_frame(x, L, skull, mandible, F)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _wrap(a):
     # Only outside [-pi, pi]: adding pi to a small angle would cost it its last digits.
     if -math.pi <= a <= math.pi:
@@ -456,7 +456,7 @@ def no_net() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(1), np.array([6, 6], dtype=np.int64), np.ones((4, 6))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def net_forward(L, weights, sizes, scalers, buf, out):
     """The MLP of network.py on one frame: standardise, sigmoid layers, linear, unscale.
 
@@ -555,11 +555,6 @@ def _solve_frame(
     residual was double-double at the end). ``hist`` (max_iter + 1, T, 6) receives
     the iterates when it has more than one row.
     """
-    xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
-    col, zero, ylo = vecs[5], vecs[10], vecs[11]
-    J, LU = mats[0], mats[1]
-    for i in range(6):
-        zero[i] = 0.0
     record = hist.shape[0] > 1
     if record:
         for i in range(6):
@@ -577,6 +572,11 @@ def _solve_frame(
                 for i in range(6):
                     hist[k, t, i] = np.nan
         return INVALID_INPUT, 0, False, np.nan, False
+    xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
+    col, zero, ylo = vecs[5], vecs[10], vecs[11]
+    J, LU = mats[0], mats[1]
+    for i in range(6):
+        zero[i] = 0.0
     runaway = 10.0 * (_maxabs2(skull) + _maxabs2(mandible) + Lmax)
     res_floor = ROUNDOFF_ULPS * EPS * Lmax
     allow_precise = tol < PRECISE_TOL
@@ -589,12 +589,14 @@ def _solve_frame(
     prev_res = np.inf
     prev_step = np.inf
     stall = 0
+    lu_ok = False
     for i in range(6):
         xp[i] = x[i]
     for _ in range(max_iter):
         if code != RUNNING:
             break
         residual_jacobian_frame(x, L, skull, mandible, F, J)
+        lu_ok = False  # LU no longer holds the factors of J
         if precise:
             residual_frame_dd(x, zero, L, skull, mandible, F)
         res = _maxabs(F)
@@ -620,7 +622,8 @@ def _solve_frame(
         for i in range(6):
             for j in range(6):
                 LU[i, j] = J[i, j]
-        if lu_factor(LU, piv):
+        lu_ok = lu_factor(LU, piv)
+        if lu_ok:
             # The exact condition number (six solves) only where the pivots say it may
             # be large; the last Jacobian's is computed once at the end, for the output.
             cond = cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
@@ -644,6 +647,7 @@ def _solve_frame(
                 for i in range(6):
                     step[i] -= Fy[i]
         elif mode == _DAMPED:
+            lu_ok = False  # the LM solve reuses piv
             ok, mu, phi = _lm_step(
                 x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv
             )
@@ -697,10 +701,12 @@ def _solve_frame(
     if code == RUNNING:
         code = MAX_ITERATIONS
     if cond < 0.0:
-        for i in range(6):
-            for j in range(6):
-                LU[i, j] = J[i, j]
-        cond = cond1(J, LU, piv, col) if lu_factor(LU, piv) else np.inf
+        if not lu_ok:
+            for i in range(6):
+                for j in range(6):
+                    LU[i, j] = J[i, j]
+            lu_ok = lu_factor(LU, piv)
+        cond = cond1(J, LU, piv, col) if lu_ok else np.inf
     if record:
         for k in range(iterations + 1, hist.shape[0]):
             for i in range(6):
