@@ -590,6 +590,7 @@ def _solve_frame(
     prev_step = np.inf
     stall = 0
     lu_ok = False
+    newton_norm = np.inf
     for i in range(6):
         xp[i] = x[i]
     for _ in range(max_iter):
@@ -647,6 +648,7 @@ def _solve_frame(
                 for i in range(6):
                     step[i] -= Fy[i]
         elif mode == _DAMPED:
+            newton_norm = _step_norm(step, stop, radius)
             lu_ok = False  # the LM solve reuses piv
             ok, mu, phi = _lm_step(
                 x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv
@@ -670,7 +672,9 @@ def _solve_frame(
             for i in range(6):
                 hist[iterations, t, i] = x[i]
         snorm = _step_norm(step, stop, radius)
-        if stop != STOP_RESIDUAL and snorm < tol:
+        # A damped step below tol is not convergence while the Newton step is not: LM
+        # creeping at a non-zero residual (the stall rule below ends it).
+        if stop != STOP_RESIDUAL and snorm < tol and (mode == _HIGH or newton_norm < tol):
             code = CONVERGED
             break
         if stall >= STALL_ITERS:

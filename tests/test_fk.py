@@ -409,3 +409,17 @@ def test_guess_previous_uses_the_warm_start_kernel(run, jaw, tmp_path):
         L, jaw.skull, jaw.mandible, model=load_model(geometry=jaw), jump_m=2e-3
     )
     np.testing.assert_array_equal(df.iterations, ref.iterations)
+
+
+def test_no_frame_claims_convergence_with_a_leftover_residual(jaw):
+    # Random lengths: most are no pose's. Converged must mean solved (the old solver
+    # reported lengths all 50 mm "converged" with a 2 mm residual, LM creeping).
+    L = np.random.default_rng(0).uniform(0.02, 0.12, (300, 6))
+    r = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), order=3, tol=1e-10)
+    assert r.converged.sum() > 20 and (r.status == "no_solution").sum() > 100
+    np.testing.assert_allclose(
+        leg_lengths(r.pose[r.converged], jaw.skull, jaw.mandible), L[r.converged], atol=1e-12
+    )
+    assert r.residual[r.status == "no_solution"].min() > 1e-6
+    single = solve_fk(np.full((1, 6), 0.05), jaw.skull, jaw.mandible, np.zeros(6))
+    assert single.status[0] == "no_solution"
