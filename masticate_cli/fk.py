@@ -19,8 +19,9 @@ Safeguards the paper lacks:
   towards scaled gradient descent where the Jacobian is near singular.
   ``fallback`` records it. Measured on 2000 jaw-workspace poses solved from
   the closed pose: without fallback orders 2/3/5/8 converge on 1984/1836/
-  1405/1287, with it on 1998/2000/2000/1997 (step halving on Newton's
-  direction instead did worse than plain Newton: 1973 at order 2);
+  1405/1287, with it on 1995/1999/2000/1995, from the network on 2000 (step
+  halving on Newton's direction instead did worse than plain Newton: 1973 at
+  order 2);
 - Levenberg-Marquardt that stops lowering ||F|| at a non-zero residual (a
   local minimum: lengths no pose reaches) ends as ``no_solution`` within a few
   iterations, not at the cap;
