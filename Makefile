@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DEMO   := demo_out
 
-.PHONY: demo test lint model bench bench-full speed clean
+.PHONY: demo test lint model bench bench-full speed memory clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,10 @@ bench-full: $(VENV)/.installed
 # IK / FK throughput on a long trajectory, with the scipy baseline.
 speed: $(VENV)/.installed
 	$(BIN)/python benchmarks/throughput.py
+
+# Peak memory of mastic fk on 2 M and 10 M frames (about 10 min; needs /usr/bin/time).
+memory: $(VENV)/.installed
+	$(BIN)/python benchmarks/memory_fk.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) bench_out .pytest_cache
