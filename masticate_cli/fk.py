@@ -228,7 +228,11 @@ def solve_fk(
     out = _outputs(T)
     hist = np.empty((max_iter + 1, T, 6)) if record else np.empty((1, 1, 6))
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius)
-    kernels.solve_batch(L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
+    import numba
+
+    parallel = T >= kernels.PARALLEL_MIN_FRAMES and numba.get_num_threads() > 1
+    kernel = kernels.solve_batch if parallel else kernels.solve_batch_serial
+    kernel(L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
     history = []
     if record:
         n = int(out[1].max(initial=0)) + 1

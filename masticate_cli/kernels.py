@@ -57,6 +57,9 @@ EPS = 2.220446049250313e-16
 PIVOT_SCREEN = 1e-4 * COND_MAX
 # Frames per parallel chunk (each chunk allocates its scratch once).
 CHUNK = 256
+# Shorter batches run on the calling thread: waking the pool costs more than it saves
+# (milliseconds on a loaded machine).
+PARALLEL_MIN_FRAMES = 4096
 # Scratch sizes: vectors (rows of 6) and 6x6 matrices per frame.
 N_VECS, N_MATS = 12, 4
 
@@ -731,57 +734,58 @@ def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     return _maxabs(F)
 
 
+@njit(cache=True, error_model="numpy")
+def _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                 use_net, pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
+    # Frames c*CHUNK .. (c+1)*CHUNK - 1, with one set of scratch buffers.
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    T = lengths.shape[0]
+    vecs = np.empty((N_VECS, 6))
+    mats = np.empty((N_MATS, 6, 6))
+    piv = np.empty(6, dtype=np.int64)
+    buf = np.empty((2, max(6, sizes.max())))
+    x = np.empty(6)
+    for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
+        L = lengths[t]
+        if use_net:
+            net_forward(L, weights, sizes, scalers, buf, x)
+        else:
+            g = guess[t] if guess.shape[0] > 1 else guess[0]
+            for i in range(6):
+                x[i] = g[i]
+        k, n, fb, cn, precise = _solve_frame(
+            L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats,
+            piv, hist, t,
+        )  # fmt: skip
+        residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
+        code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
-def solve_batch(
-    lengths,
-    guess,
-    skull,
-    mandible,
-    settings,
-    weights,
-    sizes,
-    scalers,
-    use_net,
-    pose,
-    iterations,
-    residual,
-    code,
-    fellback,
-    cond,
-    hist,
-):
+def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
+                pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
     """Every frame of lengths (T, 6) m, in parallel; results into the given outputs.
 
     guess : (T, 6) or (1, 6) m/rad, used when ``use_net`` is false; else the
         network (weights, sizes, scalers; see ``net_arrays``) gives each guess.
-    settings : float64 [order, tol, stop code, max_iter, fallback, radius_m]
+    settings : float64 [order, tol, stop code, max_iter, fallback, radius_m, jump_m]
     outputs : pose (T, 6), iterations (T,) int64, residual (T,) m, code (T,) int8,
         fellback (T,) bool, cond (T,); hist (max_iter + 1, T, 6) or (1, 1, 6).
     """
-    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
-    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
-    T = lengths.shape[0]
-    width = max(6, sizes.max())
-    for c in prange((T + CHUNK - 1) // CHUNK):
-        vecs = np.empty((N_VECS, 6))
-        mats = np.empty((N_MATS, 6, 6))
-        piv = np.empty(6, dtype=np.int64)
-        buf = np.empty((2, width))
-        x = np.empty(6)
-        for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
-            L = lengths[t]
-            if use_net:
-                net_forward(L, weights, sizes, scalers, buf, x)
-            else:
-                g = guess[t] if guess.shape[0] > 1 else guess[0]
-                for i in range(6):
-                    x[i] = g[i]
-            k, n, fb, cn, precise = _solve_frame(
-                L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats,
-                piv, hist, t,
-            )  # fmt: skip
-            residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
-            code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
+    for c in prange((lengths.shape[0] + CHUNK - 1) // CHUNK):
+        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                       use_net, pose, iterations, residual, code, fellback, cond,
+                       hist):  # fmt: skip
+    """``solve_batch`` on the calling thread: short batches, or one thread (no pool wake-up)."""
+    for c in range((lengths.shape[0] + CHUNK - 1) // CHUNK):
+        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
 
 
 # ---------------------------------------------------------------- warm start

@@ -177,6 +177,8 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     s = FKSolver(jaw, net)
     s.step(L[0])
     s.step(list(L[1]))
-    assert len(K.solve_batch.signatures) == 1
+    assert len(K.solve_batch_serial.signatures) == 1
+    solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
+    assert len(K.solve_batch.signatures) <= 1  # parallel on long batches (one compile)
     assert len(K.solve_sequential.signatures) == 1
     assert len(K.step_frame.signatures) == 1
