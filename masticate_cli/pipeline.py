@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID, length_columns, pose_from_si
-from .errors import BadDataError, UsageError
-from .fk import ORDERS, STOP_RULES, solve_fk, solve_fk_sequential
+from .errors import BadDataError, ModelMismatchError, UsageError
+from .fk import ORDERS, STATUSES, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
 from .tables import (
@@ -146,8 +146,8 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
         time_s, lengths, meta = read_sto_lengths(path, geometry.muscles)
         return LengthsTable(time_s, lengths, None, meta)
     source = str(path)
-    df = read_table(path)
     cols = length_columns(geometry.muscles)
+    df = read_table(path, columns=[TIME, *cols, VALID])
     missing = [c for c in cols if c not in df.columns]
     if missing:
         raise BadDataError(
@@ -155,9 +155,21 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
             f"{geometry.name!r} (expected {', '.join(cols)})"
         )
     time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
-    lengths = np.column_stack([numeric_column(df, c, source=source) for c in cols]) / MM_PER_M
+    lengths = np.empty((len(df), len(cols)))
+    for k, c in enumerate(cols):
+        lengths[:, k] = numeric_column(df, c, source=source)
+        negative = np.flatnonzero(lengths[:, k] < 0)
+        if negative.size:
+            row = int(negative[0])
+            value = float(lengths[row, k])
+            raise BadDataError(
+                f"{source}: column {c!r} row {row} is a negative length: {value:g} mm"
+            )
+    valid = valid_column(df, source=source)
+    del df
+    lengths /= MM_PER_M
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
-    return LengthsTable(time_s, lengths, valid_column(df, source=source), meta)
+    return LengthsTable(time_s, lengths, valid, meta)
 
 
 def check_fk_options(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
@@ -186,10 +198,15 @@ def fk(
     model: str | Path | None = None,
     config: str | Path | None = None,
     fallback: bool = True,
+    threads: int | None = None,
     command: str = "mastic fk",
 ) -> Report:
-    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics."""
+    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics.
+
+    ``threads``: threads of the compiled FK kernel (None: all cores).
+    """
     check_fk_options(order=order, tol=tol, stop=stop, guess=guess, max_iter=max_iter)
+    check_threads(threads)
     check_outputs(
         {"-o": output_path}, inputs=[input_path, model, config], formats={"-o": POSE_FORMATS}
     )
@@ -212,7 +229,7 @@ def fk(
             f"{input_path}: lengths were computed for geometry {src_fp}, solving with "
             f"{geometry.fingerprint} ({geometry.path})"
         )
-    lengths = table.lengths.copy()
+    lengths = table.lengths
     if table.valid is not None:
         lengths[~table.valid] = np.nan
     nan_rows = ~np.isfinite(lengths).all(1)
@@ -223,25 +240,64 @@ def fk(
             "(status invalid_input)"
         )
 
+    from .fk import set_threads
+    from .network import load_model
+
+    threads_used = set_threads(threads)
     t0 = time.perf_counter()
-    model_info = None
+    net = None
     kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter, fallback=fallback)
     if guess == "nn":
-        from .network import load_model
-
         net = load_model(model, geometry=geometry)
-        start = net.predict(lengths)
-        model_info = net.describe()
-        result = solve_fk(lengths, geometry.skull, geometry.mandible, start, **kw)
+        result = solve_fk(lengths, geometry.skull, geometry.mandible, model=net, **kw)
     elif guess == "rest":
         result = solve_fk(lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw)
     else:
+        # The kernel of FKSolver.step: the network restarts it where it has one for this
+        # geometry; without one, the rest pose starts it.
+        try:
+            net = load_model(model, geometry=geometry)
+        except ModelMismatchError:
+            if model is not None:
+                raise
         result = solve_fk_sequential(
-            lengths, geometry.skull, geometry.mandible, geometry.rest_pose, **kw
+            lengths,
+            geometry.skull,
+            geometry.mandible,
+            geometry.rest_pose,
+            model=net,
+            jump_m=geometry.warm_start_jump_mm / MM_PER_M,
+            **kw,
         )
     elapsed = time.perf_counter() - t0
+    model_info = net.describe() if net is not None else None
+    del lengths
+    table.lengths = None  # long tables: free the input before the output is built
 
-    df = fk_frame(table.time_s, result, table.valid)
+    codes = status_codes(result.status)
+    counts = np.bincount(codes, minlength=len(STATUSES))
+    statuses = {STATUSES[k]: int(n) for k, n in enumerate(counts) if n}
+    solved = codes != STATUSES.index("invalid_input")
+    converged = codes == STATUSES.index("converged")
+    not_conv = int((~converged & solved).sum())
+    if not_conv:
+        warnings.append(
+            f"{not_conv} frame(s) did not converge: "
+            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
+        )
+    summary = {
+        "input": str(input_path),
+        "frames": len(codes),
+        "converged": int(converged.sum()),
+        "statuses": statuses,
+        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
+        "iterations_max": int(result.iterations.max(initial=0)),
+        "residual_max_mm": worst_residual_mm(result.residual[solved]),
+        "fallback_frames": int(result.fallback.sum()),
+        "time_s": elapsed,
+        "threads": threads_used,
+        "settings": result.settings | {"guess": guess},
+    }
     meta = provenance(
         command,
         {
@@ -255,51 +311,84 @@ def fk(
             "model": model,
             "config": config,
             "fallback": fallback,
+            "threads": threads,
         },
         geometry=geometry,
-        solver=result.settings | {"guess": guess},
+        solver=result.settings | {"guess": guess, "threads": threads_used},
         model=model_info,
     )
-    write_table(df, output_path, meta)
-    statuses = dict(zip(*np.unique(result.status, return_counts=True), strict=True))
-    solved = result.status != "invalid_input"
-    not_conv = int((~result.converged & solved).sum())
-    if not_conv:
-        warnings.append(
-            f"{not_conv} frame(s) did not converge: "
-            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
-        )
-    summary = {
-        "input": str(input_path),
-        "frames": len(df),
-        "converged": int(result.converged.sum()),
-        "statuses": {str(k): int(v) for k, v in statuses.items()},
-        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
-        "iterations_max": int(result.iterations.max(initial=0)),
-        "residual_max_mm": float(np.nanmax(result.residual * MM_PER_M, initial=0))
-        if solved.any()
-        else float("nan"),
-        "fallback_frames": int(result.fallback.sum()),
-        "time_s": elapsed,
-        "settings": result.settings | {"guess": guess},
-    }
-    return Report([Path(output_path)], summary, warnings, df)
+    # Straight from the result arrays to Arrow (no DataFrame copy): long tables fit.
+    columns = fk_columns(table.time_s, result, table.valid, codes=codes, in_place=True)
+    del result
+    if Path(output_path).suffix.lower() == ".parquet":
+        write_parquet(arrow_table(columns), output_path, meta)
+    else:
+        write_table(pd.DataFrame(columns, copy=False), output_path, meta)
+    return Report([Path(output_path)], summary, warnings)
+
+
+def status_codes(status: np.ndarray) -> np.ndarray:
+    """Per-frame status names -> their indices in fk.STATUSES (int8)."""
+    return pd.Categorical(status, categories=STATUSES).codes.astype(np.int8)
+
+
+def fk_columns(time_s, result, valid, *, codes=None, in_place=False) -> dict:
+    """The FK table's columns (CONTRACT.md) as arrays; ``status`` as pandas Categorical.
+
+    in_place converts result.pose to mm/deg in place (no copy; the result is spent).
+    """
+    pose = result.pose if in_place else result.pose.copy()
+    pose[:, :3] *= MM_PER_M
+    np.rad2deg(pose[:, 3:], out=pose[:, 3:])
+    codes = status_codes(result.status) if codes is None else codes
+    solved = codes != STATUSES.index("invalid_input")
+    cols = {TIME: time_s}
+    for k, c in enumerate(POSE_COLUMNS):
+        cols[c] = pose[:, k]
+    cols["iterations"] = result.iterations.astype("int64", copy=False)
+    cols["residual_mm"] = result.residual * MM_PER_M
+    cols["converged"] = codes == STATUSES.index("converged")
+    cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
+    cols["fallback"] = result.fallback
+    cols["jacobian_cond"] = result.cond
+    # Always a valid column, so readers of ik-style tables accept fk's output.
+    cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
+    return cols
+
+
+def arrow_table(columns: dict):
+    """Columns of arrays (Categorical as dictionary strings) as a pyarrow Table."""
+    import pyarrow as pa
+
+    arrays = {}
+    for name in list(columns):
+        col = columns.pop(name)
+        if isinstance(col, pd.Categorical):
+            arrays[name] = pa.DictionaryArray.from_arrays(
+                pa.array(col.codes), pa.array(list(col.categories), pa.string())
+            )
+        else:
+            arrays[name] = pa.array(np.ascontiguousarray(col))
+    return pa.table(arrays)
+
+
+def check_threads(threads) -> None:
+    if threads is not None and (isinstance(threads, bool) or threads < 1):
+        raise UsageError(f"--threads must be at least 1, got {threads}")
+
+
+def worst_residual_mm(residual_m: np.ndarray) -> float:
+    """Largest residual of the solved frames, mm; a non-finite one makes it inf (NaN: none)."""
+    if residual_m.size == 0:
+        return float("nan")
+    if not np.isfinite(residual_m).all():
+        return float("inf")
+    return float(residual_m.max() * MM_PER_M)
 
 
 def fk_frame(time_s, result, valid) -> pd.DataFrame:
-    pose = pose_from_si(result.pose)
-    df = pd.DataFrame({TIME: time_s})
-    for k, c in enumerate(POSE_COLUMNS):
-        df[c] = pose[:, k]
-    df["iterations"] = result.iterations.astype("int64")
-    df["residual_mm"] = result.residual * MM_PER_M
-    df["converged"] = result.converged
-    df["status"] = result.status.astype(str)
-    df["fallback"] = result.fallback
-    df["jacobian_cond"] = result.cond
-    if valid is not None:
-        df[VALID] = valid
-    return df
+    """The FK table as a DataFrame (``fk_columns``)."""
+    return pd.DataFrame(fk_columns(time_s, result, valid))
 
 
 def sample_lengths(geometry: Geometry) -> LengthsTable:
@@ -761,6 +850,7 @@ def run(
     model: str | Path | None = None,
     order: int = 3,
     tol: float = 1e-10,
+    threads: int | None = None,
     figures: bool = True,
     rate_hz: float | None = None,
 ) -> Report:
@@ -771,6 +861,7 @@ def run(
     when the config sets any) and robot_report.csv.
     """
     check_fk_options(order=order, tol=tol, stop="step", guess="nn", max_iter=50)
+    check_threads(threads)
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
@@ -806,6 +897,7 @@ def run(
         guess="nn",
         model=model,
         config=config,
+        threads=threads,
         command="mastic run",
     )
     skipped = []

@@ -30,17 +30,25 @@ from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
 from .errors import BadDataError, UsageError
 
 
-def read_table(path: str | Path) -> pd.DataFrame:
-    """A Parquet or CSV file as a DataFrame; any failure is a BadDataError naming the file."""
+def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """A Parquet or CSV file as a DataFrame; any failure is a BadDataError naming the file.
+
+    ``columns``: read only those of these a Parquet file has (the rest are not loaded).
+    """
     path = Path(path)
     if not path.is_file():
         raise BadDataError(f"{path}: no such file")
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
             _refuse_duplicates(pq.read_schema(path).names, path)
+            if columns is not None:
+                present = set(pq.read_schema(path).names)
+                columns = [c for c in columns if c in present]
             # split_blocks + self_destruct free the Arrow buffers as pandas takes them
             # over, so reading costs about one copy of the table, not two.
-            df = pq.read_table(path).to_pandas(split_blocks=True, self_destruct=True)
+            df = pq.read_table(path, columns=columns).to_pandas(
+                split_blocks=True, self_destruct=True
+            )
             pa.default_memory_pool().release_unused()  # Arrow's cache back to the system
         elif path.suffix.lower() in (".csv", ".txt"):
             skip = _comment_lines(path)
@@ -423,10 +431,11 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
             tmp.unlink()
 
 
-def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
-    """Write ``df`` with column units and ``mastic`` metadata, atomically."""
+def write_parquet(df: pd.DataFrame | pa.Table, path: str | Path, meta: dict) -> Path:
+    """Write ``df`` (a DataFrame or an Arrow table) with column units and metadata, atomically."""
     path = Path(path)
-    table = pa.Table.from_pandas(df.iloc[:0], preserve_index=False)
+    is_arrow = isinstance(df, pa.Table)
+    table = df.slice(0, 0) if is_arrow else pa.Table.from_pandas(df.iloc[:0], preserve_index=False)
     fields = [
         f.with_metadata({"unit": unit_of(f.name)}) if unit_of(f.name) else f for f in table.schema
     ]
@@ -436,7 +445,11 @@ def write_parquet(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
     # Row groups converted one at a time: the Arrow copy of the table never exists whole.
     with atomic_write(path) as tmp, pq.ParquetWriter(tmp, schema) as writer:
         for lo in range(0, max(len(df), 1), ROW_GROUP_ROWS):
-            part = pa.Table.from_pandas(df.iloc[lo : lo + ROW_GROUP_ROWS], preserve_index=False)
+            part = (
+                df.slice(lo, ROW_GROUP_ROWS)
+                if is_arrow
+                else pa.Table.from_pandas(df.iloc[lo : lo + ROW_GROUP_ROWS], preserve_index=False)
+            )
             writer.write_table(part.cast(schema))
     return path
 
