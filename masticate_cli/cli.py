@@ -302,8 +302,8 @@ def ingest_cmd(
     input: Annotated[
         Path | None,
         typer.Argument(
-            help="Marker track: CSV (time_s or frame, <marker>_x/_y/_z in mm) or "
-            "OpenSim TRC. Default: the bundled chewing track."
+            help="Marker track: CSV (time_s or frame, <marker>_x/_y/_z in mm), "
+            "TRC (OpenSim, Vicon, Qualisys) or C3D. Default: the bundled chewing track."
         ),
     ] = None,
     output: Annotated[
@@ -332,7 +332,9 @@ def ingest_cmd(
     fps: Annotated[
         float | None,
         typer.Option(
-            "--fps", help="Frame rate, Hz, for tracks with a frame column instead of time_s."
+            "--fps",
+            help="Frame rate, Hz: overrides the file's own rate (time column, TRC DataRate, "
+            "C3D POINT:RATE); needed for a CSV with a frame column instead of time_s.",
         ),
     ] = None,
     filter: Annotated[
@@ -354,8 +356,8 @@ def ingest_cmd(
     )
     s, f = report.summary, report.summary["filter"]
     typer.echo(
-        f"mastic ingest: {s['frames']} frames at {s['rate_hz']:.6g} Hz from {s['input']} "
-        f"-> {output}"
+        f"mastic ingest: {s['frames']} frames at {s['rate_hz']:.6g} Hz ({s['rate_source']}) "
+        f"from {s['input']} -> {output}"
     )
     if f:
         typer.echo(
@@ -369,6 +371,51 @@ def ingest_cmd(
         f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
         f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
     )
+
+
+@app.command("markers")
+def markers_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Marker track: CSV, TRC or C3D. Default: the bundled chewing track."),
+    ] = None,
+    template: Annotated[
+        Path | None,
+        typer.Option(
+            "--template",
+            help="Also write a marker-set skeleton (.toml) listing every label under "
+            "mandible, to sort into skull and mandible.",
+        ),
+    ] = None,
+    fps: Annotated[
+        float | None,
+        typer.Option("--fps", help="Frame rate, Hz: overrides the file's own rate."),
+    ] = None,
+):
+    """What a recording holds: format, rate, frames, units; per marker % seen, longest gap."""
+    from .pipeline import markers
+
+    report = markers(input, template=template, fps=fps)
+    s, table = report.summary, report.table
+    typer.echo(f"mastic markers: {s['input']}")
+    typer.echo(
+        f"  {s['format']}, units {s['units']}, {s['rate_hz']:.6g} Hz ({s['rate_source']}), "
+        f"{s['frames']} frames, {s['duration_s']:.3f} s from t = {s['start_s']:.6g} s"
+    )
+    reader = s["reader"]
+    if "first_frame" in reader and reader["first_frame"] is not None:
+        typer.echo(f"  first frame in the file: {reader['first_frame']:g}")
+    if "analog" in reader:
+        typer.echo(f"  {reader['analog']}")
+    width = max(6, *(len(n) for n in table.marker))
+    typer.echo(f"  {'marker':<{width}}  seen %  longest gap s")
+    for row in table.itertuples():
+        typer.echo(f"  {row.marker:<{width}}  {row.seen_pct:6.1f}  {row.longest_gap_s:13.3f}")
+    if report.outputs:
+        typer.echo(
+            f"  -> {report.outputs[0]}: {s['markers']} labels under mandible; sort them into "
+            "skull and mandible, check rest_s and incisor_mm"
+        )
 
 
 @app.command("synth")

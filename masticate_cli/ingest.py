@@ -1,6 +1,9 @@
 """Markers in, incisor-point pose out: the first stage of the pipeline.
 
-1. Read a marker track: the CSV of CONTRACT.md or OpenSim's TRC (mm or m).
+1. Read a marker track: the CSV of CONTRACT.md, a TRC as OpenSim, Vicon or
+   Qualisys write it, or a C3D (``c3d.py``); mm or m. ``--fps`` overrides the
+   file's rate. Marker-set names are matched to the labels in full
+   (``Subject:Marker``) or by the part after the colon when that is unique.
 2. Fill short gaps (up to ``max_gap_s``, cubic spline, flagged); longer gaps stay
    missing and their frames invalid, never invented.
 3. Zero-lag Butterworth low-pass (scipy ``butter(..., output="sos")`` +
@@ -16,9 +19,11 @@
 
 from __future__ import annotations
 
+import difflib
+import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +33,7 @@ from scipy.signal import butter, sosfiltfilt
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .rotation import matrix_to_euler
-from .tables import UNIFORM_RTOL, PoseTable, numeric_column, read_table, sampling_rate
+from .tables import PoseTable, numeric_column, read_table, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
@@ -40,13 +45,25 @@ _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
 
 @dataclass
 class MarkerTrack:
-    """time_s (T,) s; xyz (T, M, 3) metres, lab frame, NaN where unseen."""
+    """A marker recording, SI.
+
+    time_s : (T,) float, seconds, uniformly spaced
+    names : list of M marker labels as the file writes them
+    xyz : (T, M, 3) float, metres, lab frame; NaN where the marker was not seen
+    rate_hz : float, Hz
+    source : the file
+    rate_source : where the rate came from: "time column", "DataRate", "POINT:RATE"
+        or "--fps" (which always overrides the file's own rate)
+    meta : what the reader found, for the provenance: format, units, first frame, ...
+    """
 
     time_s: np.ndarray
     names: list[str]
     xyz: np.ndarray
     rate_hz: float
     source: str
+    rate_source: str = "time column"
+    meta: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -63,8 +80,8 @@ class MarkerSet:
 
 
 def looks_like_marker_track(path: Path) -> bool:
-    """A .trc file, or a CSV with <marker>_x/_y/_z columns and no pose columns."""
-    if path.suffix.lower() == ".trc":
+    """A .trc or .c3d file, or a CSV with <marker>_x/_y/_z columns and no pose columns."""
+    if path.suffix.lower() in (".trc", ".c3d"):
         return True
     if path.suffix.lower() != ".csv" or not path.is_file():
         return False
@@ -73,6 +90,19 @@ def looks_like_marker_track(path: Path) -> bool:
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):
         return False
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
+
+
+def check_fps(fps: float | None) -> None:
+    """``--fps`` is a positive, finite rate (Hz) or absent; checked before any file is read."""
+    if fps is not None and not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise UsageError(f"--fps must be positive, got {fps}")
+
+
+def _fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:
+    """``n`` frames at ``fps`` from ``start_s``: the time axis when --fps overrides the file."""
+    if not math.isfinite(start_s):
+        raise BadDataError(f"{source}: the first time value is empty or not finite")
+    return start_s + np.arange(n) / fps
 
 
 def _numeric(df: pd.DataFrame, columns, source: str) -> np.ndarray:
@@ -94,11 +124,13 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
         raise BadDataError(f"{source}: no marker columns (<marker>_x, _y, _z) found")
     names = list(markers)
     xyz = _numeric(df, [markers[n][a] for n in names for a in AXES], source)
+    rate_source = "time column" if fps is None else "--fps"
     if TIME in df.columns:
         time_s = _numeric(df, [TIME], source)[:, 0]
-        rate = sampling_rate(time_s, source=source)
-        if fps is not None and abs(rate - fps) > UNIFORM_RTOL * fps:
-            raise UsageError(f"--fps {fps:g} disagrees with {source}'s time column ({rate:g} Hz)")
+        if fps is None:
+            rate = sampling_rate(time_s, source=source)
+        else:  # --fps overrides the time column; only its start is kept
+            time_s, rate = _fps_grid(time_s[0], len(df), fps, source), fps
     elif FRAME in df.columns:
         if fps is None:
             raise UsageError(f"{source} has a 'frame' column but no 'time_s': give --fps")
@@ -107,59 +139,289 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
         rate = sampling_rate(time_s, source=source)
     else:
         raise BadDataError(f"{source}: missing column 'time_s' (or 'frame' with --fps)")
-    return MarkerTrack(time_s, names, xyz.reshape(len(df), len(names), 3) / MM_PER_M, rate, source)
+    xyz = xyz.reshape(len(df), len(names), 3) / MM_PER_M
+    meta = {"format": "CSV", "units": "mm"}
+    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+
+
+TRC_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 
 
 def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
-    """OpenSim / Motion Analysis TRC: 5 header lines, then Frame#, Time, X1 Y1 Z1 ..."""
+    """A TRC marker file as OpenSim, Vicon, Qualisys and Motion Analysis write it.
+
+    Five header lines (PathFileType; the keys; their values; Frame#, Time and
+    the marker names; X1 Y1 Z1 ...), then one row per frame. Header lines are
+    split on any run of whitespace (some writers put double tabs between the
+    values); the names on tabs when there are tabs, since a name may hold a
+    space. Data rows are tab-separated, where an empty cell is a coordinate not
+    seen and a row that stops early has its trailing markers absent; or
+    space-separated, where no cell can be empty, so a row with another cell
+    count than the header is refused rather than read with shifted columns.
+
+    The rate is the header's DataRate when the Time column agrees with it to
+    within its printed rounding (3 decimals at 60 Hz gives steps of 0.016 and
+    0.017 s); times then follow the DataRate grid from the first time as
+    written (negative or late starts are kept). Without times, frames follow
+    DataRate from t = 0. ``fps`` overrides both.
+    """
     source = str(path)
     try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadDataError(f"{source}: cannot read ({exc})") from None
-    if len(lines) < 6 or not lines[0].startswith("PathFileType"):
-        raise BadDataError(f"{source}: not a TRC file (no PathFileType header)")
-    split = (lambda s: s.split("\t")) if "\t" in lines[3] else str.split
-    keys, values = split(lines[1].strip()), split(lines[2].strip())
-    header = dict(zip(keys, values, strict=False))
-    units = header.get("Units", "mm").strip().lower()
-    if units not in ("mm", "m"):
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise BadDataError(f"{source}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:  # Windows exports: names in a legacy code page
+        text = raw.decode("latin-1")
+    lines = text.splitlines()
+    if not lines or not lines[0].startswith("PathFileType"):
+        raise BadDataError(f"{source}: not a TRC file (line 1 does not start with PathFileType)")
+    if len(lines) < 5:
+        raise BadDataError(f"{source}: TRC header incomplete ({len(lines)} of its 5 lines)")
+    keys, values = lines[1].split(), lines[2].split()
+    if len(keys) != len(values):
+        raise BadDataError(
+            f"{source}: TRC line 3 has {len(values)} values for the {len(keys)} keys of line 2"
+        )
+    header = dict(zip(keys, values, strict=True))
+    units = header.get("Units")
+    if units is None:
+        raise BadDataError(f"{source}: TRC header has no Units (mm or m)")
+    if units.lower() not in TRC_UNITS:
         raise BadDataError(f"{source}: TRC Units must be mm or m, got {units!r}")
-    names = [n.strip() for n in split(lines[3])[2:] if n.strip()]
+    names = _trc_names(lines[3], source)
+    declared = _header_int(header, "NumMarkers", source)
+    if declared is not None and declared != len(names):
+        raise BadDataError(
+            f"{source}: NumMarkers is {declared} but line 4 names {len(names)} markers"
+        )
+    labels = lines[4].split()
+    if labels and len(labels) != 3 * len(names):
+        raise BadDataError(
+            f"{source}: TRC line 5 has {len(labels)} coordinate labels for {len(names)} "
+            f"markers (expected {3 * len(names)})"
+        )
+    line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
+    frames_declared = _header_int(header, "NumFrames", source)
+    if frames_declared is not None and len(cells) < frames_declared:
+        raise BadDataError(
+            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
+        )
+    data = _trc_numbers(cells, line_no, source)
+    time_s, rate, rate_source = _trc_time(
+        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
+    )
+    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
+    meta = {
+        "format": "TRC",
+        "units": units,
+        "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
+        "data_rate": header.get("DataRate"),
+        "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
+    }
+    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+
+
+def _trc_names(line: str, source: str) -> list[str]:
+    head = [c.strip() for c in (line.split("\t") if "\t" in line else line.split())]
+    if len(head) < 2 or not head[0].lower().startswith("frame") or head[1].lower() != "time":
+        raise BadDataError(f"{source}: TRC line 4 must start with Frame# and Time")
+    names = [c for c in head[2:] if c]
     if not names:
         raise BadDataError(f"{source}: TRC has no marker names on line 4")
-    rows = []
-    width = 2 + 3 * len(names)
-    for k, line in enumerate(lines[5:], start=6):
-        if not line.strip():
-            continue
-        cells = split(line.rstrip("\n"))
-        cells = (cells + [""] * width)[:width]
-        try:
-            rows.append([float(c) if c.strip() else np.nan for c in cells])
-        except ValueError:
-            raise BadDataError(f"{source}: line {k} has a cell that is not a number") from None
-    if not rows:
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise BadDataError(f"{source}: marker {twice[0]!r} is named twice on TRC line 4")
+    return names
+
+
+def _header_int(header: dict, key: str, source: str) -> int | None:
+    if key not in header:
+        return None
+    try:
+        return int(header[key])
+    except ValueError:
+        raise BadDataError(f"{source}: TRC {key} is not a whole number: {header[key]!r}") from None
+
+
+def _trc_rows(lines: list[str], width: int, source: str) -> tuple[list[int], list[list[str]]]:
+    """The data rows as ``width`` cells each (text parsing: one pass over the lines)."""
+    body = [(k, line) for k, line in enumerate(lines[5:], start=6) if line.strip()]
+    if not body:
         raise BadDataError(f"{source}: TRC has no data rows")
-    data = np.asarray(rows)
-    time_s = data[:, 1]
-    if np.isnan(time_s).all():
-        rate_hdr = fps or float(header.get("DataRate", "nan"))
-        time_s = (data[:, 0] - data[0, 0]) / rate_hdr
-    rate = sampling_rate(time_s, source=source)
-    scale = 1.0 if units == "m" else 1.0 / MM_PER_M
-    return MarkerTrack(
-        time_s, names, data[:, 2:].reshape(len(data), len(names), 3) * scale, rate, source
-    )
+    tabbed = "\t" in body[0][1]
+    what = f"Frame#, Time and 3 x {(width - 2) // 3} coordinates"
+    rows = []
+    for k, line in body:
+        row = line.split("\t") if tabbed else line.split()
+        if tabbed:
+            while len(row) > width and not row[-1].strip():
+                row.pop()
+            if len(row) > width:
+                raise BadDataError(
+                    f"{source}: line {k} has {len(row)} cells, more than its header's {width} "
+                    f"({what})"
+                )
+            row += [""] * (width - len(row))
+        elif len(row) != width:
+            raise BadDataError(
+                f"{source}: line {k} has {len(row)} cells, its header {width} ({what}); a "
+                "space-separated TRC cannot leave a cell empty, so its columns would shift"
+            )
+        rows.append(row)
+    return [k for k, _ in body], rows
+
+
+def _trc_numbers(cells: list[list[str]], line_no: list[int], source: str) -> np.ndarray:
+    """(rows, width) floats; empty cells NaN; any other non-number is refused."""
+    text = pd.Series(np.asarray(cells, dtype=object).ravel()).str.strip()
+    empty = text == ""
+    values = pd.to_numeric(text.mask(empty), errors="coerce").astype(float)
+    bad = values.isna() & ~empty & (text.str.lower() != "nan")
+    if bad.any():
+        k = int(np.flatnonzero(bad.to_numpy())[0])
+        row, col = divmod(k, len(cells[0]))
+        raise BadDataError(
+            f"{source}: line {line_no[row]} cell {col + 1} is not a number: {text.iloc[k]!r}"
+        )
+    return values.to_numpy().reshape(len(cells), len(cells[0]))
+
+
+def _positive(text: str | None) -> float | None:
+    """A header rate as a positive finite float, or None."""
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) and value > 0 else None
+
+
+def _print_resolution(texts: list[str]) -> float:
+    """The unit of the last printed decimal of a column of numbers (0 for exponent notation)."""
+    s = pd.Series(texts, dtype=object).str.strip()
+    if s.str.contains("[eE]", regex=True).any():
+        return 0.0
+    return 10.0 ** -int(s.str.partition(".")[2].str.len().max())
+
+
+def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Times of the frames from t = 0: by Frame# when it counts up, else by row."""
+    if np.isfinite(frame).all() and np.all(np.diff(frame) > 0):
+        return (frame - frame[0]) / rate_hz
+    return np.arange(len(frame)) / rate_hz
+
+
+def _trc_time(frame, time_s, time_text, header, fps, source):
+    """(time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
+    data_rate = _positive(header.get("DataRate"))
+    seen = np.isfinite(time_s)
+    if fps is not None:
+        if seen.any():
+            return _fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
+        time = _frame_time(frame, fps)
+        return time, sampling_rate(time, source=source), "--fps"
+    if not seen.any():
+        if data_rate is None:
+            raise BadDataError(
+                f"{source}: no Time values and DataRate {header.get('DataRate')!r} is not a "
+                "positive number; give --fps"
+            )
+        time = _frame_time(frame, data_rate)
+        sampling_rate(time, source=source)  # Frame# with holes: not uniform
+        return time, data_rate, "DataRate"
+    if not seen.all():
+        raise BadDataError(f"{source}: the Time column has empty cells (row {np.argmin(seen)})")
+    if data_rate is not None:
+        # Each written time is the true one rounded to its printed decimals, so
+        # the offsets from the DataRate grid spread over at most one unit.
+        offset = time_s - np.arange(len(time_s)) / data_rate
+        tolerance = _print_resolution(time_text) + 1e-9 * max(1.0, float(np.abs(time_s).max()))
+        if np.ptp(offset) <= tolerance:
+            return time_s[0] + np.arange(len(time_s)) / data_rate, data_rate, "DataRate"
+        rate = sampling_rate(time_s, source=source)  # not uniform at all: that error
+        raise BadDataError(
+            f"{source}: DataRate {header['DataRate']} Hz disagrees with the Time column "
+            f"({rate:.6g} Hz); give --fps to choose"
+        )
+    return time_s, sampling_rate(time_s, source=source), "time column"
 
 
 def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
+    """A marker track by its extension: ``.trc``, ``.c3d``, else a CSV/Parquet table.
+
+    Parameters
+    ----------
+    path : the file
+    fps : Hz, or None; when given it overrides the file's own rate (time column,
+        TRC DataRate, C3D POINT:RATE) and the track's ``rate_source`` says "--fps"
+
+    Returns
+    -------
+    MarkerTrack, with ``rate_source`` and the reader's findings in ``meta``
+    (format, units, and for C3D the first frame number and the analog channels ignored).
+    """
+    check_fps(fps)
     path = Path(path)
     if not path.is_file():
         raise BadDataError(f"{path}: no such file")
-    if path.suffix.lower() == ".trc":
+    suffix = path.suffix.lower()
+    if suffix == ".trc":
         return read_trc(path, fps=fps)
+    if suffix == ".c3d":
+        from .c3d import read_c3d
+
+        return read_c3d(path, fps=fps)
     return read_csv_track(path, fps=fps)
+
+
+def resolve_markers(
+    labels: list[str], wanted: list[str], *, source: str, markerset: str
+) -> dict[str, int]:
+    """The column of each marker-set name among a track's labels.
+
+    A name matches a label in full, or the part of a label after its last
+    colon (Vicon and C3D write ``Subject:Marker``) when exactly one label has
+    it. A name not found is refused with the closest labels (difflib); two
+    names that land on the same label are refused too.
+    """
+    full: dict[str, list[int]] = {}
+    short: dict[str, list[int]] = {}
+    for k, label in enumerate(labels):
+        full.setdefault(label, []).append(k)
+        short.setdefault(label.rsplit(":", 1)[-1], []).append(k)
+    index: dict[str, int] = {}
+    taken: dict[int, str] = {}
+    for name in wanted:
+        hits = full.get(name) or short.get(name) or []
+        if len(hits) > 1:
+            raise BadDataError(
+                f"{source}: marker {name!r} of marker set {markerset} matches "
+                f"{', '.join(labels[k] for k in hits)}; name it in full"
+            )
+        if not hits:
+            close = difflib.get_close_matches(name, labels, n=3, cutoff=0.5)
+            close += [
+                labels[short[s][0]]
+                for s in difflib.get_close_matches(name, list(short), n=3, cutoff=0.5)
+                if len(short[s]) == 1 and labels[short[s][0]] not in close
+            ]
+            hint = (
+                f"closest labels: {', '.join(close[:3])}"
+                if close
+                else f"it has {', '.join(labels[:8])}{', ...' if len(labels) > 8 else ''}"
+            )
+            raise BadDataError(
+                f"{source}: marker {name!r} of marker set {markerset} is not in the track; {hint}"
+            )
+        k = hits[0]
+        if k in taken and taken[k] != name:
+            raise BadDataError(
+                f"{source}: marker set {markerset} names label {labels[k]!r} twice "
+                f"({taken[k]!r} and {name!r})"
+            )
+        index[name], taken[k] = k, name
+    return index
 
 
 def read_markerset(path: str | Path | None = None) -> MarkerSet:
@@ -369,15 +631,13 @@ def track_to_poses(
         raise UsageError(f"--max-gap-s must be >= 0, got {max_gap_s}")
     if order < 1 or order > 10:
         raise UsageError(f"--filter-order must be in 1..10, got {order}")
+    check_fps(fps)
     track = read_track(path, fps=fps)
     mset = read_markerset(markers)
     source = track.source
-    for name in mset.skull + mset.mandible:
-        if name not in track.names:
-            raise BadDataError(
-                f"{source}: marker {name!r} of marker set {mset.source} is not in the track "
-                f"(has {', '.join(track.names)})"
-            )
+    index = resolve_markers(
+        track.names, mset.skull + mset.mandible, source=source, markerset=mset.source
+    )
     max_gap = int(round(max_gap_s * track.rate_hz))
     xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
     design = None
@@ -387,7 +647,6 @@ def track_to_poses(
     rest = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
     if rest.sum() < 1:
         raise BadDataError(f"{source}: no frames in the rest window {list(mset.rest_s)} s")
-    index = {n: k for k, n in enumerate(track.names)}
 
     def cluster(names):
         pts = xyz[:, [index[n] for n in names]]
@@ -435,7 +694,9 @@ def track_to_poses(
     df["gap_filled"] = filled.any(1)
     settings = {
         "rate_hz": track.rate_hz,
-        "rate_source": "time column" if fps is None else "--fps",
+        "rate_source": track.rate_source,
+        "track": track.meta,
+        "labels": {n: track.names[k] for n, k in index.items()},
         "filter": design,
         "max_gap_s": max_gap_s,
         "max_gap_frames": max_gap,
@@ -452,6 +713,7 @@ def track_to_poses(
     summary = {
         "frames": len(df),
         "rate_hz": track.rate_hz,
+        "rate_source": track.rate_source,
         "invalid_frames": int((~valid).sum()),
         "filled_samples": int(filled.sum()),
         "mandible_rms_mm_max": float(np.nanmax(df["mandible_rms_mm"], initial=0)),

@@ -348,11 +348,12 @@ def ingest(
     command: str = "mastic ingest",
 ) -> Report:
     """Marker track -> pose table, with the filter and fit settings in its metadata."""
-    from .ingest import track_to_poses
+    from .ingest import check_fps, track_to_poses
 
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
+    check_fps(fps)
     check_outputs({"-o": output_path}, inputs=[input_path, markers], formats={"-o": TABLE_FORMATS})
     result = track_to_poses(
         input_path,
@@ -382,6 +383,30 @@ def ingest(
         [Path(output_path)],
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
     )
+
+
+def markers(
+    input_path: str | Path | None = None,
+    *,
+    template: str | Path | None = None,
+    fps: float | None = None,
+) -> Report:
+    """What a marker recording holds (``Report.table``: per marker % seen, longest gap).
+
+    With ``template``, also writes a marker-set skeleton (TOML) listing every
+    label, for the user to sort into skull and mandible.
+    """
+    from .ingest import check_fps, read_track
+    from .markers import marker_table, recording_summary, write_template
+
+    input_path = (
+        Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
+    )
+    check_fps(fps)
+    check_outputs({"--template": template}, inputs=[input_path], formats={"--template": (".toml",)})
+    track = read_track(input_path, fps=fps)
+    outputs = [write_template(track, template)] if template is not None else []
+    return Report(outputs, recording_summary(track), table=marker_table(track))
 
 
 def synth(
