@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from masticate_cli.columns import POSE_COLUMNS
 from masticate_cli.errors import BadDataError, UsageError
-from masticate_cli.ingest import read_trc, read_track, resolve_markers, track_to_poses
+from masticate_cli.ingest import read_track, read_trc, resolve_markers, track_to_poses
 from masticate_cli.synth import markerset_toml
 from masticate_cli.tables import read_metadata
 
