@@ -333,3 +333,10 @@ def test_ingest_of_any_trc_text_exits_0_or_one_line_1_and_leaves_no_file_on_erro
         return
     line = one_line_error(result, 1)
     assert "internal error" not in line and not out.exists()
+
+
+def test_trc_names_in_a_legacy_code_page_are_read(tmp_path):
+    lines = [*HEADER[:3], "Frame#\tTime\tMüller\t\t\tB", *HEADER[4:], *ROWS]
+    path = tmp_path / "latin1.trc"
+    path.write_bytes(("\r\n".join(lines) + "\r\n").encode("latin-1"))
+    assert read_trc(path).names == ["Müller", "B"]
