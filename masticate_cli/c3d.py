@@ -45,11 +45,14 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
     except ImportError:  # pragma: no cover - a core dependency
         raise BadDataError(f"{path}: reading C3D needs ezc3d (pip install ezc3d)") from None
     source = str(path)
+    n_frames = _check_layout(source)
     try:
         c = ezc3d.c3d(source)
     except _EZC3D_ERRORS as exc:
         reason = str(exc).split(":")[0].strip() or type(exc).__name__
         raise BadDataError(f"{source}: not a readable C3D file ({reason})") from None
+    if "POINT" not in c["parameters"].keys():
+        raise BadDataError(f"{source}: the C3D has no POINT parameter group")
     point = c["parameters"]["POINT"]
     n_points = int(c["header"]["points"]["size"])
     points = np.asarray(c["data"]["points"], dtype=float)
@@ -57,15 +60,18 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
         raise BadDataError(f"{source}: the C3D holds no 3D points (POINT:USED is 0)")
     first = int(c["header"]["points"]["first_frame"])
     scale = float(_value(point, "SCALE", [-1.0])[0])
-    _check_complete(c, source, n_points, points.shape[2], scale)
+    if n_frames is not None and points.shape[2] != n_frames:
+        what = "truncated C3D" if points.shape[2] < n_frames else "inconsistent C3D"
+        raise BadDataError(
+            f"{source}: {what}: {points.shape[2]} frames read, its header promises {n_frames}"
+        )
+    if points.shape[2] < 2:
+        raise BadDataError(f"{source}: need at least 2 frames, the C3D has {points.shape[2]}")
 
-    units = " ".join(str(u) for u in _value(point, "UNITS", [])).strip()
+    units = str(_value(point, "UNITS", [""])[0]).strip()
     if units.lower() not in C3D_UNITS:
         raise BadDataError(f"{source}: POINT:UNITS must be mm or m, got {units or '(none)'!r}")
-    labels = _labels(point, n_points)
-    twice = sorted({n for n in labels if labels.count(n) > 1})
-    if twice:
-        raise BadDataError(f"{source}: label {twice[0]!r} appears twice in POINT:LABELS")
+    labels = _labels(point, n_points)  # a label twice is refused only if a marker set uses it
 
     residuals = np.asarray(c["data"]["meta_points"]["residuals"], dtype=float)
     xyz = points[:3].transpose(2, 1, 0) * C3D_UNITS[units.lower()]
@@ -97,8 +103,9 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
     trial = c["parameters"]["TRIAL"] if "TRIAL" in c["parameters"].keys() else None
     if trial is not None and "ACTUAL_START_FIELD" in trial.keys():
         start = np.asarray(trial["ACTUAL_START_FIELD"]["value"], dtype=float).ravel()
-        if start.size:  # two 16-bit words, low first
-            meta["trial_start_frame"] = int(start[0] + (start[1] * 65536 if start.size > 1 else 0))
+        if start.size:  # two 16-bit words, low first, as Vicon writes them
+            words = [int(w) % 65536 for w in start[:2]]
+            meta["trial_start_frame"] = words[0] + (words[1] << 16 if len(words) > 1 else 0)
     time_s = _fps_grid(0.0, xyz.shape[0], rate, source)
     return MarkerTrack(time_s, labels, xyz, rate, source, rate_source, meta)
 
@@ -112,50 +119,106 @@ def _value(group, name: str, default):
 
 
 def _labels(point, n_points: int) -> list[str]:
-    """POINT:LABELS, LABELS2, ... stripped; points past the labels get POINT<k>."""
+    """POINT:LABELS, LABELS2, ... stripped; points without a label get POINT<k> (from 1)."""
     labels = [str(s).strip() for s in _value(point, "LABELS", [])]
     k = 2
     while f"LABELS{k}" in point.keys():
         labels += [str(s).strip() for s in _value(point, f"LABELS{k}", [])]
         k += 1
-    labels = labels[:n_points]
-    return labels + [f"POINT{k + 1}" for k in range(len(labels), n_points)]
+    labels = labels[:n_points] + [""] * (n_points - len(labels))
+    return [label or f"POINT{k + 1}" for k, label in enumerate(labels)]
 
 
-def _header_frames(source: str) -> int | None:
-    """The frame count the file's own header gives (words 4-5), or None when it cannot say.
+def _check_parameters(section: bytes, order: str, source: str) -> None:
+    """Walk the parameter section's chain of groups and parameters (C3D manual, ch. 3).
 
-    ezc3d shortens its copy of the header to the frames it could read, so a
-    truncated file is only seen against the bytes on disk. Recordings of more
-    than 65535 frames saturate these words; their count is then not checked.
+    Each entry: name length (negative: locked), group id (negative: a group),
+    the name, a 2-byte offset to the next entry (0: the last); a parameter then
+    has its type (-1 char, 1 byte, 2 int, 4 float), dimensions and data; both
+    end with a description. A corrupted entry can make ezc3d loop or crash, so
+    every field must stay inside its entry and every parameter must belong to
+    a group before ezc3d is given the file.
     """
+    end, p = len(section), 4
+    groups, members = set(), []
+    while p + 2 <= end:
+        nchar, gid = struct.unpack_from("bb", section, p)
+        if nchar == 0 or gid == 0:
+            break
+        n = abs(nchar)
+        name = section[p + 2 : p + 2 + n]
+        if p + 4 + n > end or not all(0x20 < c < 0x7F for c in name):
+            raise BadDataError(f"{source}: corrupted C3D parameter section (entry at byte {p})")
+        q = p + 2 + n  # the offset field; the next entry starts at q + offset
+        (offset,) = struct.unpack_from(order + "H", section, q)
+        limit = q + offset if offset else end
+        at = q + 2
+        if gid > 0:  # a parameter: type, dimensions, data
+            if at + 2 > limit:
+                at = end + 1
+            else:
+                kind, ndim = struct.unpack_from("bB", section, at)
+                dims = section[at + 2 : at + 2 + ndim]
+                size = abs(kind) * int(np.prod(list(dims), dtype=np.int64))
+                at = at + 2 + ndim + size if kind in (-1, 1, 2, 4) else end + 1
+            members.append((gid, name))
+        else:
+            groups.add(-gid)
+        if at >= limit or at + 1 + section[at] > limit:  # the description must fit too
+            raise BadDataError(
+                f"{source}: corrupted C3D parameter section ({name.decode()} overruns its entry)"
+            )
+        if offset == 0:
+            break
+        p = limit
+    orphans = [name.decode() for gid, name in members if gid not in groups]
+    if orphans:
+        raise BadDataError(
+            f"{source}: corrupted C3D parameter section (parameter {orphans[0]} has no group)"
+        )
+
+
+def _check_layout(source: str) -> int | None:
+    """Refuse a file shorter than its own header says, before ezc3d reads it.
+
+    ezc3d reads what is there: it shortens its copy of the header to the frames
+    it found, and it can crash on a file cut inside its parameter section. So
+    the header block, the parameter blocks and the data the header promises
+    are checked against the bytes on disk. Returns the frame count the header
+    gives (None above 65535 frames, where these 16-bit words saturate and the
+    count cannot be checked).
+    """
+    size = os.path.getsize(source)
     with open(source, "rb") as fh:
         head = fh.read(BLOCK_BYTES)
-        fh.seek(max(head[0] - 1, 0) * BLOCK_BYTES + 3)
-        processor = fh.read(1)
-    order = ">" if processor == b"V" else "<"  # 84 Intel, 85 DEC: little-endian; 86 MIPS
-    first, last = struct.unpack(order + "HH", head[6:10])
+        if len(head) < BLOCK_BYTES or head[1] != 0x50 or head[0] == 0:
+            raise BadDataError(f"{source}: not a C3D file (no C3D header block)")
+        fh.seek((head[0] - 1) * BLOCK_BYTES)
+        params = fh.read(4)
+    if len(params) < 4:
+        raise BadDataError(f"{source}: truncated C3D: {size} bytes, no parameter section")
+    n_blocks, processor = params[2], params[3]
+    if processor not in (84, 85, 86):  # Intel, DEC, MIPS
+        raise BadDataError(f"{source}: not a C3D file (processor type {processor})")
+    if size < (head[0] - 1 + n_blocks) * BLOCK_BYTES:
+        raise BadDataError(
+            f"{source}: truncated C3D: {size} bytes, its parameter section needs "
+            f"{(head[0] - 1 + n_blocks) * BLOCK_BYTES}"
+        )
+    order = ">" if processor == 86 else "<"
+    with open(source, "rb") as fh:
+        fh.seek((head[0] - 1) * BLOCK_BYTES)
+        _check_parameters(fh.read(n_blocks * BLOCK_BYTES), order, source)
+    n_points, analog, first, last = struct.unpack(order + "4H", head[2:10])
+    (data_start,) = struct.unpack(order + "H", head[16:18])
+    sign_byte = {84: 15, 85: 13, 86: 12}[processor]  # where the scale's sign bit sits
+    integer = not head[sign_byte] & 0x80
     if last >= 65535 or last < first:
         return None
-    return last - first + 1
-
-
-def _check_complete(c, source: str, n_points: int, n_read: int, scale: float):
-    """Refuse a file shorter than its header promises (ezc3d reads what is there)."""
-    n_frames = _header_frames(source)
-    if n_frames is not None and n_read != n_frames:
+    frames = last - first + 1
+    need = (data_start - 1) * BLOCK_BYTES + frames * (4 * n_points + analog) * (2 if integer else 4)
+    if data_start > 0 and size < need:
         raise BadDataError(
-            f"{source}: truncated C3D: {n_read} of the {n_frames} frames its header promises"
+            f"{source}: truncated C3D: {size} bytes, its header promises {need} ({frames} frames)"
         )
-    start = int(_value(c["parameters"]["POINT"], "DATA_START", [0])[0])
-    rate = float(c["header"]["points"]["frame_rate"])
-    per_frame = 4 * n_points
-    if rate > 0:
-        sub = round(float(c["header"]["analogs"]["frame_rate"]) / rate)
-        per_frame += int(c["header"]["analogs"]["size"]) * sub
-    need = (start - 1) * BLOCK_BYTES + n_read * per_frame * (2 if scale > 0 else 4)
-    size = os.path.getsize(source)
-    if start > 0 and size < need:
-        raise BadDataError(
-            f"{source}: truncated C3D: {size} bytes, its header promises {need} ({n_read} frames)"
-        )
+    return frames

@@ -208,6 +208,8 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
         raise BadDataError(
             f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
         )
+    if len(cells) < 2:
+        raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
     data = _trc_numbers(cells, line_no, source)
     time_s, rate, rate_source = _trc_time(
         data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
@@ -394,6 +396,11 @@ def resolve_markers(
     taken: dict[int, str] = {}
     for name in wanted:
         hits = full.get(name) or short.get(name) or []
+        if len(hits) > 1 and name in full:
+            raise BadDataError(
+                f"{source}: label {name!r} of marker set {markerset} appears "
+                f"{len(hits)} times in the file: ambiguous"
+            )
         if len(hits) > 1:
             raise BadDataError(
                 f"{source}: marker {name!r} of marker set {markerset} matches "

@@ -29,6 +29,7 @@ def write_c3d(
     occluded: np.ndarray | None = None,
     analog_channels: int = 0,
     analog_per_frame: int = 10,
+    trial_start_frame: int | None = None,
 ) -> Path:
     """Write (T, M, 3) points (NaN allowed) with ezc3d; ``occluded`` (T, M) gets residual -1."""
     c = ezc3d.c3d()
@@ -53,6 +54,9 @@ def write_c3d(
         c["data"]["analogs"] = np.random.default_rng(0).normal(
             size=(1, analog_channels, T * analog_per_frame)
         )
+    if trial_start_frame is not None:  # Vicon's TRIAL:ACTUAL_START_FIELD: two 16-bit words
+        words = [trial_start_frame % 65536, trial_start_frame // 65536]
+        c.add_parameter("TRIAL", "ACTUAL_START_FIELD", words)
     c.write(str(path))
     return path
 

@@ -85,7 +85,9 @@ def test_occluded_points_are_missing_whether_residual_negative_or_nan(tmp_path):
 
 
 def test_metadata_has_first_frame_and_ignored_analogs_and_time_starts_at_0(run, tmp_path):
-    path, rec, expected = _c3d(tmp_path, "float", first_frame=251, analog_channels=2)
+    path, rec, expected = _c3d(
+        tmp_path, "float", first_frame=251, analog_channels=2, trial_start_frame=70251
+    )
     _, ms = _files(tmp_path, rec, expected)
     out = tmp_path / "pose.parquet"
     result = run("ingest", path, "--markers", ms, "-o", out, "--no-filter")
@@ -93,6 +95,7 @@ def test_metadata_has_first_frame_and_ignored_analogs_and_time_starts_at_0(run, 
     assert "100 Hz (POINT:RATE)" in result.stdout
     track = read_metadata(out)["ingest"]["track"]
     assert track["format"] == "C3D" and track["first_frame"] == 251
+    assert track["trial_start_frame"] == 70251
     assert track["analog_channels_ignored"] == 2 and "analog channels ignored" in track["analog"]
     assert pd.read_parquet(out).time_s.iloc[0] == 0.0
 
@@ -117,9 +120,9 @@ def test_fps_overrides_point_rate(tmp_path):
 
 
 def test_labels_continue_in_labels2_and_are_stripped():
-    point = {"LABELS": {"value": [" A ", "B"]}, "LABELS2": {"value": ["C  "]}}
-    assert _labels(point, 4) == ["A", "B", "C", "POINT4"]
-    assert _labels(point, 2) == ["A", "B"]
+    point = {"LABELS": {"value": [" A ", "  "]}, "LABELS2": {"value": ["C  "]}}
+    assert _labels(point, 4) == ["A", "POINT2", "C", "POINT4"]
+    assert _labels(point, 1) == ["A"]
 
 
 def _truncated(tmp_path):
@@ -151,7 +154,7 @@ def _junk(tmp_path):
 BAD_C3D = {
     "truncated": (_truncated, "truncated C3D"),
     "no points": (_no_points, "holds no 3D points"),
-    "not a C3D": (_junk, "not a readable C3D file"),
+    "not a C3D": (_junk, "not a C3D file"),
     "units in cm": (lambda p: _c3d(p, "float", units="cm")[0], "got 'cm'"),
     "no units": (lambda p: _c3d(p, "float", units=None)[0], "POINT:UNITS must be mm or m"),
 }

@@ -223,6 +223,8 @@ def test_set_names_match_subject_prefixed_labels_when_unique():
         resolve_markers(labels, ["CH1"], source="f", markerset="m")
     with pytest.raises(BadDataError, match="names label 'Jaw:FH1' twice"):
         resolve_markers(labels, ["FH1", "Jaw:FH1"], source="f", markerset="m")
+    with pytest.raises(BadDataError, match="label 'CH2' of marker set m appears 2 times"):
+        resolve_markers([*labels, "CH2"], ["CH2"], source="f", markerset="m")
 
 
 def test_absent_marker_names_list_the_closest_labels(run, tmp_path):
