@@ -61,7 +61,7 @@ def write_c3d(
     return path
 
 
-def _parameter_offsets(buf: bytearray, base: int) -> dict[tuple[str, str], int]:
+def parameter_offsets(buf: bytearray, base: int) -> dict[tuple[str, str], int]:
     """Byte offset of each parameter's data, by (group, name), in a parameter section."""
     entries, groups = [], {}
     p = base + 4
@@ -93,7 +93,7 @@ def to_integer_storage(path: Path, xyz_mm: np.ndarray, scale_mm: float, seen: np
     param_block, _ = struct.unpack_from("<BB", buf, 0)
     struct.pack_into("<f", buf, 12, scale_mm)  # header words 7-8: the point scale
     (data_start,) = struct.unpack_from("<H", buf, 16)
-    at = _parameter_offsets(buf, (param_block - 1) * BLOCK)[("POINT", "SCALE")]
+    at = parameter_offsets(buf, (param_block - 1) * BLOCK)[("POINT", "SCALE")]
     struct.pack_into("<f", buf, at, scale_mm)
     T, M, _ = xyz_mm.shape
     words = np.zeros((T, M, 4), dtype="<i2")

@@ -11,7 +11,7 @@ from masticate_cli.ingest import track_to_poses
 from masticate_cli.synth import markerset_toml
 from masticate_cli.tables import read_metadata
 
-from .c3d_files import on_grid, to_integer_storage, write_c3d
+from .c3d_files import on_grid, parameter_offsets, to_integer_storage, write_c3d
 from .conftest import one_line_error
 from .recordings import jaw_recording
 
@@ -132,6 +132,22 @@ def _truncated(tmp_path):
     return path
 
 
+def _cut_in_parameters(tmp_path):  # ezc3d itself crashes on this one
+    path, _, _ = _c3d(tmp_path, "float", name="cut_params.c3d")
+    data = path.read_bytes()
+    path.write_bytes(data[: (data[0] - 1) * 512 + 8])
+    return path
+
+
+def _corrupted_parameter(tmp_path):  # a description running into the next entry
+    path, _, _ = _c3d(tmp_path, "float", name="corrupt.c3d")
+    buf = bytearray(path.read_bytes())
+    at = parameter_offsets(buf, (buf[0] - 1) * 512)[("POINT", "SCALE")]
+    buf[at + 4] = 250  # after the float: the description length
+    path.write_bytes(bytes(buf))
+    return path
+
+
 def _no_points(tmp_path):
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
@@ -153,6 +169,8 @@ def _junk(tmp_path):
 
 BAD_C3D = {
     "truncated": (_truncated, "truncated C3D"),
+    "cut in its parameters": (_cut_in_parameters, "truncated C3D"),
+    "corrupted parameter": (_corrupted_parameter, "corrupted C3D parameter section (SCALE"),
     "no points": (_no_points, "holds no 3D points"),
     "not a C3D": (_junk, "not a C3D file"),
     "units in cm": (lambda p: _c3d(p, "float", units="cm")[0], "got 'cm'"),
