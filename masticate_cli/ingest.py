@@ -19,7 +19,9 @@
 
 from __future__ import annotations
 
+import csv
 import difflib
+import io
 import math
 import re
 import tomllib
@@ -277,6 +279,24 @@ def _trc_rows(lines: list[str], width: int, source: str) -> tuple[list[int], lis
 
 def _trc_numbers(cells: list[list[str]], line_no: list[int], source: str) -> np.ndarray:
     """(rows, width) floats; empty cells NaN; any other non-number is refused."""
+    width = len(cells[0])
+    try:  # pandas' C parser on the normalised rows; the slow path finds a bad cell
+        values = pd.read_csv(
+            io.StringIO("\n".join("\t".join(row) for row in cells)),
+            sep="\t",
+            header=None,
+            names=range(width),
+            dtype=float,
+            keep_default_na=False,
+            na_values=["", "nan", "NaN"],
+            quoting=csv.QUOTE_NONE,
+            skip_blank_lines=False,
+            engine="c",
+        ).to_numpy()
+        if values.shape == (len(cells), width):
+            return values
+    except (ValueError, pd.errors.ParserError):
+        pass
     text = pd.Series(np.asarray(cells, dtype=object).ravel()).str.strip()
     empty = text == ""
     values = pd.to_numeric(text.mask(empty), errors="coerce").astype(float)
@@ -301,10 +321,10 @@ def _positive(text: str | None) -> float | None:
 
 def _print_resolution(texts: list[str]) -> float:
     """The unit of the last printed decimal of a column of numbers (0 for exponent notation)."""
-    s = pd.Series(texts, dtype=object).str.strip()
-    if s.str.contains("[eE]", regex=True).any():
+    texts = [t.strip() for t in texts]
+    if any("e" in t or "E" in t for t in texts):
         return 0.0
-    return 10.0 ** -int(s.str.partition(".")[2].str.len().max())
+    return 10.0 ** -max(len(t.partition(".")[2]) for t in texts)
 
 
 def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
