@@ -129,7 +129,7 @@ def _labels(point, n_points: int) -> list[str]:
     return [label or f"POINT{k + 1}" for k, label in enumerate(labels)]
 
 
-def _check_parameters(section: bytes, order: str, source: str) -> None:
+def _check_parameters(section: bytes, order: str, source: str) -> dict:
     """Walk the parameter section's chain of groups and parameters (C3D manual, ch. 3).
 
     Each entry: name length (negative: locked), group id (negative: a group),
@@ -137,10 +137,11 @@ def _check_parameters(section: bytes, order: str, source: str) -> None:
     has its type (-1 char, 1 byte, 2 int, 4 float), dimensions and data; both
     end with a description. A corrupted entry can make ezc3d loop or crash, so
     every field must stay inside its entry and every parameter must belong to
-    a group before ezc3d is given the file.
+    a group before ezc3d is given the file. Returns (group, name) -> (type,
+    number of values, offset of the data in ``section``).
     """
     end, p = len(section), 4
-    groups, members = set(), []
+    groups, members = {}, []
     while p + 2 <= end:
         nchar, gid = struct.unpack_from("bb", section, p)
         if nchar == 0 or gid == 0:
@@ -158,24 +159,37 @@ def _check_parameters(section: bytes, order: str, source: str) -> None:
                 at = end + 1
             else:
                 kind, ndim = struct.unpack_from("bB", section, at)
-                dims = section[at + 2 : at + 2 + ndim]
-                size = abs(kind) * int(np.prod(list(dims), dtype=np.int64))
-                at = at + 2 + ndim + size if kind in (-1, 1, 2, 4) else end + 1
-            members.append((gid, name))
+                dims = list(section[at + 2 : at + 2 + ndim])
+                count = int(np.prod(dims, dtype=np.int64))
+                members.append((gid, name, kind, count, at + 2 + ndim))
+                at = at + 2 + ndim + abs(kind) * count if kind in (-1, 1, 2, 4) else end + 1
         else:
-            groups.add(-gid)
-        if at >= limit or at + 1 + section[at] > limit:  # the description must fit too
+            groups[-gid] = name.decode()
+        if limit > end or at >= limit or at + 1 + section[at] > limit:  # the description too
             raise BadDataError(
                 f"{source}: corrupted C3D parameter section ({name.decode()} overruns its entry)"
             )
         if offset == 0:
             break
         p = limit
-    orphans = [name.decode() for gid, name in members if gid not in groups]
+    orphans = [name.decode() for gid, name, *_ in members if gid not in groups]
     if orphans:
         raise BadDataError(
             f"{source}: corrupted C3D parameter section (parameter {orphans[0]} has no group)"
         )
+    return {(groups[g], n.decode()): (kind, count, at) for g, n, kind, count, at in members}
+
+
+def _check_analog_parameters(params: dict, section: bytes, order: str, source: str) -> None:
+    """With analog data, ANALOG:SCALE and OFFSET must give every channel (ezc3d crashes else)."""
+    kind, count, at = params.get(("ANALOG", "USED"), (0, 0, 0))
+    used = struct.unpack_from(order + "h", section, at)[0] if kind == 2 and count else 0
+    for name in ("SCALE", "OFFSET"):
+        have = params.get(("ANALOG", name), (0, 0, 0))[1]
+        if have < used:
+            raise BadDataError(
+                f"{source}: C3D with {used} analog channels has {have} ANALOG:{name} values"
+            )
 
 
 def _check_layout(source: str) -> int | None:
@@ -208,8 +222,11 @@ def _check_layout(source: str) -> int | None:
     order = ">" if processor == 86 else "<"
     with open(source, "rb") as fh:
         fh.seek((head[0] - 1) * BLOCK_BYTES)
-        _check_parameters(fh.read(n_blocks * BLOCK_BYTES), order, source)
+        section = fh.read(n_blocks * BLOCK_BYTES)
+    params = _check_parameters(section, order, source)
     n_points, analog, first, last = struct.unpack(order + "4H", head[2:10])
+    if analog:
+        _check_analog_parameters(params, section, order, source)
     (data_start,) = struct.unpack(order + "H", head[16:18])
     sign_byte = {84: 15, 85: 13, 86: 12}[processor]  # where the scale's sign bit sits
     integer = not head[sign_byte] & 0x80
