@@ -61,8 +61,8 @@ def write_c3d(
     return path
 
 
-def parameter_offsets(buf: bytearray, base: int) -> dict[tuple[str, str], int]:
-    """Byte offset of each parameter's data, by (group, name), in a parameter section."""
+def parameter_offsets(buf: bytearray, base: int, *, of: str = "data") -> dict:
+    """Byte offset of each parameter's data (or ``of="name"``: its name), by (group, name)."""
     entries, groups = [], {}
     p = base + 4
     while p + 2 < len(buf):
@@ -76,7 +76,7 @@ def parameter_offsets(buf: bytearray, base: int) -> dict[tuple[str, str], int]:
             groups[-gid] = name
         else:
             ndim = buf[q + 3]
-            entries.append((gid, name, q + 4 + ndim))
+            entries.append((gid, name, q + 4 + ndim if of == "data" else p + 2))
         if offset == 0:
             break
         p = q + offset

@@ -148,6 +148,15 @@ def _corrupted_parameter(tmp_path):  # a description running into the next entry
     return path
 
 
+def _analog_without_scale(tmp_path):  # ezc3d itself crashes on this one
+    path, _, _ = _c3d(tmp_path, "float", name="no_scale.c3d", analog_channels=2)
+    buf = bytearray(path.read_bytes())
+    at = parameter_offsets(buf, (buf[0] - 1) * 512, of="name")[("ANALOG", "SCALE")]
+    buf[at] = ord("Q")  # ANALOG:QCALE
+    path.write_bytes(bytes(buf))
+    return path
+
+
 def _no_points(tmp_path):
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
@@ -172,6 +181,7 @@ BAD_C3D = {
     "cut in its parameters": (_cut_in_parameters, "truncated C3D"),
     "corrupted parameter": (_corrupted_parameter, "corrupted C3D parameter section (SCALE"),
     "no points": (_no_points, "holds no 3D points"),
+    "analogs without ANALOG:SCALE": (_analog_without_scale, "has 0 ANALOG:SCALE values"),
     "not a C3D": (_junk, "not a C3D file"),
     "units in cm": (lambda p: _c3d(p, "float", units="cm")[0], "got 'cm'"),
     "no units": (lambda p: _c3d(p, "float", units=None)[0], "POINT:UNITS must be mm or m"),
