@@ -480,7 +480,7 @@ def ingest(
     in the lab frame or (``markers_frame="skull"``) in {S}, the frame of the
     ``mastic osim`` model, where OpenSim's IK can fit them.
     """
-    from .ingest import read_markerset, skull_frame_markers, track_to_poses
+    from .ingest import check_fps, read_markerset, skull_frame_markers, track_to_poses
 
     if markers_frame not in MARKER_FRAMES:
         raise UsageError(
@@ -490,6 +490,7 @@ def ingest(
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
+    check_fps(fps)
     check_outputs(
         {"-o": output_path, "--markers-out": markers_out},
         inputs=[input_path, markers],
@@ -534,6 +535,30 @@ def ingest(
         outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
     )
+
+
+def markers(
+    input_path: str | Path | None = None,
+    *,
+    template: str | Path | None = None,
+    fps: float | None = None,
+) -> Report:
+    """What a marker recording holds (``Report.table``: per marker % seen, longest gap).
+
+    With ``template``, also writes a marker-set skeleton (TOML) listing every
+    label, for the user to sort into skull and mandible.
+    """
+    from .ingest import check_fps, read_track
+    from .markers import marker_table, recording_summary, write_template
+
+    input_path = (
+        Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
+    )
+    check_fps(fps)
+    check_outputs({"--template": template}, inputs=[input_path], formats={"--template": (".toml",)})
+    track = read_track(input_path, fps=fps)
+    outputs = [write_template(track, template)] if template is not None else []
+    return Report(outputs, recording_summary(track), table=marker_table(track))
 
 
 def synth(
