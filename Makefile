@@ -59,9 +59,9 @@ bench-full: $(VENV)/.installed
 speed: $(VENV)/.installed
 	$(BIN)/python benchmarks/throughput.py
 
-# Peak memory of mastic fk on 2 M and 10 M frames (about 10 min; needs /usr/bin/time).
+# Peak memory of mastic ik and fk on 2 M and 10 M frames (about 10 min; needs /usr/bin/time).
 memory: $(VENV)/.installed
-	$(BIN)/python benchmarks/memory_fk.py
+	$(BIN)/python benchmarks/memory.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) bench_out .pytest_cache

@@ -1,6 +1,8 @@
-"""Peak memory of `mastic ik` (and `mastic fk`) on long pose tables, against the tables' size.
+"""Peak memory of `mastic ik` and `mastic fk` on long tables, against the tables' size.
 
-Not part of `make test`. Run: `python benchmarks/memory.py [--frames 2000000 10000000]`.
+Not part of `make test`. Run: `make memory` or
+`python benchmarks/memory.py [--frames 2000000 10000000] [--commands ik fk]`;
+`fk` solves the lengths `ik` wrote.
 Each run is a separate `mastic` process measured with `/usr/bin/time -v` (maximum
 resident set size). "Tables" is the in-memory size of the input and output tables
 (8 bytes a number, 1 a flag), the issue's yardstick: peak RSS should stay within
@@ -52,10 +54,16 @@ def peak_rss_mb(args: list[str]) -> tuple[float, float]:
     return rss_kb / 1024, 3600 * h + 60 * m + s
 
 
-def output_bytes(path: Path) -> int:
+def table_bytes(path: Path, *, read_by_fk: bool = False) -> int:
+    """In-memory size of a table's columns (8 bytes a number, 1 a flag).
+
+    read_by_fk: count only what ``fk`` reads of a lengths table (time, lengths, valid).
+    """
     meta = pq.read_metadata(path)
-    schema = pq.read_schema(path)
-    width = sum(1 if pa.types.is_boolean(f.type) else 8 for f in schema)
+    fields = pq.read_schema(path)
+    if read_by_fk:
+        fields = [f for f in fields if f.name in ("time_s", "valid") or f.name.endswith("_mm")]
+    width = sum(1 if pa.types.is_boolean(f.type) else 8 for f in fields)
     return meta.num_rows * width
 
 
@@ -79,7 +87,8 @@ def main():
                 argv, src, out, src_bytes = steps[cmd]
                 out = out or work / "fk.parquet"
                 rss, wall = peak_rss_mb(argv)
-                tables = (src_bytes or output_bytes(src)) + output_bytes(out)
+                read = src_bytes or table_bytes(src, read_by_fk=cmd == "fk")
+                tables = read + table_bytes(out)
                 row = {
                     "command": cmd,
                     "frames": n,
