@@ -8,9 +8,21 @@ is SI (m, s, rad); files speak mm, s and degrees (see ``columns``).
 
 __version__ = "0.1.0"
 
-# Public names loaded on first use, so importing the package imports neither numba
-# nor the compiled kernels.
-_LAZY = {"FKSolver": "solver", "StepResult": "solver"}
+# The notebook API (CONTRACT.md), loaded on first use: importing the package
+# imports neither numba nor the compiled kernels, nor pandas.
+_LAZY = {
+    "FKSolver": "solver",
+    "StepResult": "solver",
+    "load_geometry": "api",
+    "read_markers": "api",
+    "markers_to_poses": "api",
+    "inverse_kinematics": "api",
+    "forward_kinematics": "api",
+    "load_model": "api",
+    "train_network": "api",
+    "fit_harmonics": "api",
+}
+__all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name: str):
@@ -19,3 +31,7 @@ def __getattr__(name: str):
 
         return getattr(import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

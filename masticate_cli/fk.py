@@ -36,8 +36,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from . import kernels
+from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
 
 STATUSES = (
     "converged",  # the stop rule was met
@@ -74,6 +76,7 @@ class FKResult:
     fallback : (T,) bool -- the frame switched to Levenberg-Marquardt
     cond : (T,) float -- 1-norm condition number of the last Jacobian
     history : list of (T, 6) arrays -- the iterates, when recorded
+    time_s : (T,) float, s, or None -- the frames' times, when known
     """
 
     pose: np.ndarray
@@ -84,10 +87,50 @@ class FKResult:
     cond: np.ndarray
     settings: dict
     history: list = field(default_factory=list)
+    time_s: np.ndarray | None = None  # the frames' times (s), when the input had them
 
     @property
     def converged(self) -> np.ndarray:
         return self.status == "converged"
+
+    def status_codes(self) -> np.ndarray:
+        """Per-frame status as its index in STATUSES: (T,) int8."""
+        return pd.Categorical(self.status, categories=STATUSES).codes.astype(np.int8)
+
+    def columns(self, time_s=None, valid=None, *, codes=None, in_place=False) -> dict:
+        """The FK table's columns (CONTRACT.md, mm/deg) as arrays; ``status`` Categorical.
+
+        Parameters
+        ----------
+        time_s : (T,) float, s, or None -- the frames' times (None: ``self.time_s``, or
+            without it a ``frame`` column)
+        valid : (T,) bool or None -- the input's own valid flags; ``valid`` is
+            always written, false also where the frame was not solved
+        codes : status codes, when already computed
+        in_place : convert ``pose`` to mm/deg in place (no copy; the result is spent)
+        """
+        pose = self.pose if in_place else self.pose.copy()
+        pose[:, :3] *= MM_PER_M
+        np.rad2deg(pose[:, 3:], out=pose[:, 3:])
+        codes = self.status_codes() if codes is None else codes
+        solved = codes != STATUSES.index("invalid_input")
+        time_s = self.time_s if time_s is None else time_s
+        cols = {FRAME: np.arange(len(pose))} if time_s is None else {TIME: time_s}
+        for k, c in enumerate(POSE_COLUMNS):
+            cols[c] = pose[:, k]
+        cols["iterations"] = self.iterations.astype("int64", copy=False)
+        cols["residual_mm"] = self.residual * MM_PER_M
+        cols["converged"] = codes == STATUSES.index("converged")
+        cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
+        cols["fallback"] = self.fallback
+        cols["jacobian_cond"] = self.cond
+        # Always a valid column, so readers of ik-style tables accept fk's output.
+        cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
+        return cols
+
+    def to_frame(self, time_s=None, valid=None) -> pd.DataFrame:
+        """The FK table of CONTRACT.md: pose columns (mm, deg), iterations, status, valid."""
+        return pd.DataFrame(self.columns(time_s, valid), copy=False)
 
 
 def available_threads() -> int:

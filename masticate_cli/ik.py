@@ -30,9 +30,11 @@ class IKResult:
     accel: np.ndarray | None
     valid: np.ndarray | None
     settings: dict
+    muscles: tuple[str, ...] | None = None
 
-    def to_frame(self, muscles) -> pd.DataFrame:
-        """The lengths table of CONTRACT.md (mm, mm/s, mm/s^2)."""
+    def to_frame(self, muscles=None) -> pd.DataFrame:
+        """The lengths table of CONTRACT.md (mm, mm/s, mm/s^2); names from the geometry."""
+        muscles = self.muscles if muscles is None else muscles
         cols = {TIME: self.time_s}
         parts = [(length_columns(muscles), self.lengths)]
         if self.speed is not None:
@@ -79,4 +81,4 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
             X_dot, X_ddot = derivatives(X[c0:c1], rate_hz)
             inner = slice(lo - c0, hi - c0)
             speed[lo:hi], accel[lo:hi] = length_rates(X[lo:hi], X_dot[inner], X_ddot[inner], a, b)
-    return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings)
+    return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings, geometry.muscles)

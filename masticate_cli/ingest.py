@@ -824,11 +824,47 @@ def track_to_poses(
     fps: float | None = None,
     filter: bool = True,
 ) -> IngestResult:
-    """Marker track -> IP pose table (CONTRACT.md), with fit diagnostics."""
+    """Marker track file -> IP pose table (CONTRACT.md), with fit diagnostics.
+
+    Reads the track and the marker set (None: the sample tracks' set), then
+    ``markers_to_poses``.
+    """
     check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     check_fps(fps)
     track = read_track(path, fps=fps)
     mset = read_markerset(markers)
+    return markers_to_poses(
+        track, mset, cutoff_hz=cutoff_hz, order=order, max_gap_s=max_gap_s, filter=filter
+    )
+
+
+def markers_to_poses(
+    track: MarkerTrack,
+    markerset: MarkerSet,
+    *,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    order: int = DEFAULT_FILTER_ORDER,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    filter: bool = True,
+) -> IngestResult:
+    """Markers in memory -> IP poses: gap filling, zero-lag low-pass, rigid fits.
+
+    Parameters
+    ----------
+    track : MarkerTrack -- time_s (T,) s, xyz (T, M, 3) metres in the lab, NaN unseen
+    markerset : MarkerSet -- which markers are skull and mandible, rest window, IP
+    cutoff_hz : float, Hz -- the -3 dB point of the zero-lag Butterworth low-pass
+    order : int -- Butterworth order per pass (the double pass has twice it)
+    max_gap_s : float, s -- gaps up to this long are filled; longer ones stay missing
+    filter : bool -- low-pass the markers (False: the raw data)
+
+    Returns
+    -------
+    IngestResult -- ``poses`` (PoseTable, SI), ``table`` (the pose table of
+    CONTRACT.md, mm/deg), settings, summary and the filtered ``markers``.
+    """
+    check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
+    mset = markerset
     source = track.source
     check_marker_values(track)
     index = resolve_markers(

@@ -27,6 +27,7 @@ from .tables import (
     POSE_FORMATS,
     TABLE_FORMATS,
     PoseTable,
+    arrow_table,
     check_outputs,
     numeric_column,
     provenance,
@@ -274,7 +275,7 @@ def fk(
     del lengths
     table.lengths = None  # long tables: free the input before the output is built
 
-    codes = status_codes(result.status)
+    codes = result.status_codes()
     counts = np.bincount(codes, minlength=len(STATUSES))
     statuses = {STATUSES[k]: int(n) for k, n in enumerate(counts) if n}
     solved = codes != STATUSES.index("invalid_input")
@@ -318,58 +319,13 @@ def fk(
         model=model_info,
     )
     # Straight from the result arrays to Arrow (no DataFrame copy): long tables fit.
-    columns = fk_columns(table.time_s, result, table.valid, codes=codes, in_place=True)
+    columns = result.columns(table.time_s, table.valid, codes=codes, in_place=True)
     del result
     if Path(output_path).suffix.lower() == ".parquet":
         write_parquet(arrow_table(columns), output_path, meta)
     else:
         write_table(pd.DataFrame(columns, copy=False), output_path, meta)
     return Report([Path(output_path)], summary, warnings)
-
-
-def status_codes(status: np.ndarray) -> np.ndarray:
-    """Per-frame status names -> their indices in fk.STATUSES (int8)."""
-    return pd.Categorical(status, categories=STATUSES).codes.astype(np.int8)
-
-
-def fk_columns(time_s, result, valid, *, codes=None, in_place=False) -> dict:
-    """The FK table's columns (CONTRACT.md) as arrays; ``status`` as pandas Categorical.
-
-    in_place converts result.pose to mm/deg in place (no copy; the result is spent).
-    """
-    pose = result.pose if in_place else result.pose.copy()
-    pose[:, :3] *= MM_PER_M
-    np.rad2deg(pose[:, 3:], out=pose[:, 3:])
-    codes = status_codes(result.status) if codes is None else codes
-    solved = codes != STATUSES.index("invalid_input")
-    cols = {TIME: time_s}
-    for k, c in enumerate(POSE_COLUMNS):
-        cols[c] = pose[:, k]
-    cols["iterations"] = result.iterations.astype("int64", copy=False)
-    cols["residual_mm"] = result.residual * MM_PER_M
-    cols["converged"] = codes == STATUSES.index("converged")
-    cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
-    cols["fallback"] = result.fallback
-    cols["jacobian_cond"] = result.cond
-    # Always a valid column, so readers of ik-style tables accept fk's output.
-    cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
-    return cols
-
-
-def arrow_table(columns: dict):
-    """Columns of arrays (Categorical as dictionary strings) as a pyarrow Table."""
-    import pyarrow as pa
-
-    arrays = {}
-    for name in list(columns):
-        col = columns.pop(name)
-        if isinstance(col, pd.Categorical):
-            arrays[name] = pa.DictionaryArray.from_arrays(
-                pa.array(col.codes), pa.array(list(col.categories), pa.string())
-            )
-        else:
-            arrays[name] = pa.array(np.ascontiguousarray(col))
-    return pa.table(arrays)
 
 
 def check_threads(threads) -> None:
@@ -384,11 +340,6 @@ def worst_residual_mm(residual_m: np.ndarray) -> float:
     if not np.isfinite(residual_m).all():
         return float("inf")
     return float(residual_m.max() * MM_PER_M)
-
-
-def fk_frame(time_s, result, valid) -> pd.DataFrame:
-    """The FK table as a DataFrame (``fk_columns``)."""
-    return pd.DataFrame(fk_columns(time_s, result, valid))
 
 
 def sample_lengths(geometry: Geometry) -> LengthsTable:

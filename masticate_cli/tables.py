@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
+from .columns import POSE_COLUMNS, TIME, VALID, pose_from_si, pose_to_si, unit_of
 from .errors import BadDataError, UsageError
 
 
@@ -249,6 +249,14 @@ class PoseTable:
     def mask(self) -> np.ndarray:
         return np.ones(len(self.time_s), bool) if self.valid is None else self.valid
 
+    def to_frame(self) -> pd.DataFrame:
+        """The pose table of CONTRACT.md: time_s, x/y/z_mm, gamma/beta/alpha_deg, valid."""
+        pose = pose_from_si(self.pose)
+        cols = {TIME: self.time_s}
+        cols.update((c, pose[:, k]) for k, c in enumerate(POSE_COLUMNS))
+        cols[VALID] = self.mask
+        return pd.DataFrame(cols)
+
 
 def read_pose_table(path: str | Path) -> PoseTable:
     """Read a pose table (CONTRACT.md) or an OpenSim .mot; NaN in a row not marked invalid
@@ -429,6 +437,24 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def arrow_table(columns: dict) -> pa.Table:
+    """Columns of arrays (Categorical as dictionary strings) as a pyarrow Table.
+
+    Takes the columns out of ``columns`` one by one, so a long table is never
+    held twice.
+    """
+    arrays = {}
+    for name in list(columns):
+        col = columns.pop(name)
+        if isinstance(col, pd.Categorical):
+            arrays[name] = pa.DictionaryArray.from_arrays(
+                pa.array(col.codes), pa.array(list(col.categories), pa.string())
+            )
+        else:
+            arrays[name] = pa.array(np.ascontiguousarray(col))
+    return pa.table(arrays)
 
 
 def write_parquet(df: pd.DataFrame | pa.Table, path: str | Path, meta: dict) -> Path:

@@ -1,0 +1,263 @@
+"""The notebook API: the pipeline on arrays, SI throughout (m, s, rad).
+
+Every function takes and returns arrays or small value types, reads no file
+unless given a path, and runs on built-in defaults (the default jaw geometry,
+the bundled network). A typical session::
+
+    import masticate_cli as mc
+
+    g = mc.load_geometry()
+    poses = mc.markers_to_poses(mc.read_markers("track.c3d"), "markers.toml")
+    ik = mc.inverse_kinematics(poses, g, rates=True)
+    fk = mc.forward_kinematics(ik, g)
+    fk.to_frame()                      # the FK table of CONTRACT.md (mm, deg)
+
+Errors are the package's domain exceptions (``errors.BadDataError`` for data,
+``errors.UsageError`` for values out of range), each with a message naming the
+input and what was wrong.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsageError
+from .fk import FKResult, solve_fk, solve_fk_sequential
+from .geometry import Geometry
+from .geometry import load_geometry as _load_geometry
+from .harmonics import DEFAULT_HARMONICS, HarmonicFit
+from .harmonics import fit_harmonics as _fit_harmonics
+from .ik import IKResult
+from .ik import inverse_kinematics as _inverse_kinematics
+from .ingest import (
+    DEFAULT_CUTOFF_HZ,
+    DEFAULT_FILTER_ORDER,
+    DEFAULT_MAX_GAP_S,
+    MarkerSet,
+    MarkerTrack,
+    check_fps,
+    read_markerset,
+    read_track,
+)
+from .ingest import markers_to_poses as _markers_to_poses
+from .network import MLP, training_settings
+from .network import load_model as _load_model
+from .network import train as _train
+from .tables import PoseTable
+
+GUESSES = ("nn", "rest", "previous")
+
+
+def load_geometry(path: str | Path | None = None) -> Geometry:
+    """The platform of a geometry config (TOML, mm); None gives the default jaw.
+
+    Returns
+    -------
+    Geometry -- ``skull``, ``mandible`` (6, 3) metres, ``muscles`` names, ``rest_pose``
+    (6,) m/rad, optional actuator limits.
+    """
+    return _load_geometry(path)
+
+
+def _geometry(geometry: Geometry | str | Path | None) -> Geometry:
+    return geometry if isinstance(geometry, Geometry) else _load_geometry(geometry)
+
+
+def read_markers(path: str | Path, fps: float | None = None) -> MarkerTrack:
+    """A marker recording: CSV (CONTRACT.md), TRC or C3D.
+
+    Parameters
+    ----------
+    path : the recording
+    fps : float, Hz, or None -- overrides the file's own rate (and its time column)
+
+    Returns
+    -------
+    MarkerTrack -- ``time_s`` (T,) s, ``names`` (M,), ``xyz`` (T, M, 3) metres in the
+    lab frame (NaN where a marker was not seen), ``rate_hz``.
+    """
+    check_fps(fps)
+    return read_track(path, fps=fps)
+
+
+def markers_to_poses(
+    track: MarkerTrack,
+    markerset: MarkerSet | str | Path | None = None,
+    *,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    filter: bool = True,
+    filter_order: int = DEFAULT_FILTER_ORDER,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+) -> PoseTable:
+    """Markers -> incisor-point poses: gap filling, zero-lag low-pass, rigid fits.
+
+    Parameters
+    ----------
+    track : MarkerTrack -- from ``read_markers``, or built from arrays:
+        ``MarkerTrack(time_s, names, xyz_m, rate_hz, source)``
+    markerset : MarkerSet, a marker-set TOML path, or None (the sample tracks' set)
+    cutoff_hz : float, Hz -- -3 dB point of the zero-lag Butterworth low-pass
+    filter : bool -- low-pass the markers (False: the raw data)
+    filter_order : int -- Butterworth order per pass
+    max_gap_s : float, s -- marker gaps up to this long are filled
+
+    Returns
+    -------
+    PoseTable -- ``time_s`` (T,) s, ``pose`` (T, 6) m/rad (x, y, z, gamma, beta,
+    alpha of CONTRACT.md), ``valid`` (T,) bool; ``meta["ingest"]`` holds the
+    filter and fit settings. ``to_frame()`` gives the pose table in mm/deg.
+    """
+    mset = markerset if isinstance(markerset, MarkerSet) else read_markerset(markerset)
+    result = _markers_to_poses(
+        track, mset, cutoff_hz=cutoff_hz, order=filter_order, max_gap_s=max_gap_s, filter=filter
+    )
+    return result.poses
+
+
+def _as_poses(poses, rate_hz: float | None) -> PoseTable:
+    if isinstance(poses, PoseTable):
+        return poses
+    X = np.atleast_2d(np.asarray(poses, dtype=float))
+    if X.ndim != 2 or X.shape[1] != 6:
+        raise UsageError(f"poses must be a PoseTable or a (T, 6) array, got shape {X.shape}")
+    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise UsageError(f"rate_hz must be a positive number of Hz, got {rate_hz}")
+    t = np.arange(len(X)) / (rate_hz or 1.0)
+    valid = np.isfinite(X).all(1)
+    return PoseTable(t, X, None if valid.all() else valid, "<array>", {})
+
+
+def inverse_kinematics(
+    poses: PoseTable | np.ndarray,
+    geometry: Geometry | str | Path | None = None,
+    *,
+    rates: bool = False,
+    rate_hz: float | None = None,
+) -> IKResult:
+    """Muscle lengths of a pose trajectory (Eq. 4), optionally their speed and acceleration.
+
+    Parameters
+    ----------
+    poses : PoseTable, or (T, 6) float, m/rad -- rows with NaN are invalid frames
+    geometry : Geometry, a config path, or None (the default jaw)
+    rates : bool -- also the lengthening speed and acceleration (needs uniform
+        sampling: a PoseTable's times, or ``rate_hz`` for an array)
+    rate_hz : float, Hz -- the sampling rate of an array of poses
+
+    Returns
+    -------
+    IKResult -- ``lengths`` (T, 6) metres (NaN on invalid frames), ``speed`` m/s and
+    ``accel`` m/s^2 (or None); ``to_frame()`` gives the lengths table of CONTRACT.md.
+    """
+    if rates and not isinstance(poses, PoseTable) and rate_hz is None:
+        raise UsageError("rates=True on an array of poses needs rate_hz (the sampling rate)")
+    return _inverse_kinematics(_as_poses(poses, rate_hz), _geometry(geometry), rates=rates)
+
+
+def forward_kinematics(
+    lengths: IKResult | np.ndarray,
+    geometry: Geometry | str | Path | None = None,
+    *,
+    guess: str | np.ndarray = "nn",
+    order: int = 3,
+    tol: float = 1e-10,
+    stop: str = "step",
+    max_iter: int = 50,
+    model: MLP | str | Path | None = None,
+) -> FKResult:
+    """Poses from muscle lengths: the hybrid method (network guess, Newton-type of order k).
+
+    Parameters
+    ----------
+    lengths : IKResult, or (T, 6) float, metres -- NaN rows end as ``invalid_input``
+    geometry : Geometry, a config path, or None (the default jaw)
+    guess : "nn" (the network), "rest" (the rest pose), "previous" (each frame from
+        the last converged one, the network restarting it), or a (6,) or (T, 6)
+        array of poses, m/rad
+    order : int, 2..8 -- 2 Newton (Eq. 5), 3 Darvishi-Barati (Eq. 13-14)
+    tol : float -- stop tolerance in the unit of ``stop`` (Eq. 16 for "step": m and rad)
+    stop : "step", "scaled" or "residual" (fk.STOP_RULES)
+    max_iter : int -- iteration cap per frame
+    model : MLP, a model path, or None (the bundled network) -- for "nn" and "previous"
+
+    Returns
+    -------
+    FKResult -- ``pose`` (T, 6) m/rad, ``status`` (T,) str, ``iterations`` (T,) int,
+    ``residual`` (T,) m; ``to_frame()`` gives the FK table of CONTRACT.md.
+    """
+    g = _geometry(geometry)
+    time_s = lengths.time_s if isinstance(lengths, IKResult) else None
+    L = lengths.lengths if isinstance(lengths, IKResult) else np.asarray(lengths, dtype=float)
+    kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter)
+    if isinstance(guess, str) and guess not in GUESSES:
+        raise UsageError(f"guess must be one of {', '.join(GUESSES)} or an array, got {guess!r}")
+    if isinstance(guess, str) and guess in ("nn", "previous"):
+        net = model if isinstance(model, MLP) else _load_model(model, geometry=g)
+        if guess == "nn":
+            result = solve_fk(L, g.skull, g.mandible, model=net, **kw)
+        else:
+            jump_m = g.warm_start_jump_mm / 1000.0
+            result = solve_fk_sequential(L, g.skull, g.mandible, model=net, jump_m=jump_m, **kw)
+    else:
+        start = g.rest_pose if isinstance(guess, str) else np.asarray(guess, dtype=float)
+        result = solve_fk(L, g.skull, g.mandible, start, **kw)
+    result.time_s = time_s
+    return result
+
+
+def load_model(
+    path: str | Path | None = None, *, geometry: Geometry | str | Path | None = None
+) -> MLP:
+    """A network model (.npz, plain arrays); None gives the bundled default.
+
+    With ``geometry`` the model must have been trained for it (ModelMismatchError).
+    ``predict(lengths)`` maps (T, 6) metres to (T, 6) m/rad initial guesses.
+    """
+    return _load_model(path, geometry=None if geometry is None else _geometry(geometry))
+
+
+def train_network(
+    geometry: Geometry | str | Path | None = None,
+    *,
+    samples: int | None = None,
+    hidden: tuple[int, ...] | None = None,
+    algorithm: str | None = None,
+    seed: int = 0,
+    paper: bool = False,
+) -> MLP:
+    """Train an initial-guess network on workspace samples (lengths from IK).
+
+    The defaults are those of ``mastic train`` (the bundled network's);
+    ``paper=True`` gives the paper's 15-20 network, 500 samples, Levenberg-Marquardt.
+    Save it with ``network.save_model(net, path)``.
+    """
+    settings = training_settings(
+        paper=paper, samples=samples, hidden=hidden, algorithm=algorithm, max_nfev=None
+    )
+    return _train(_geometry(geometry), seed=seed, **settings)
+
+
+def fit_harmonics(
+    time_s: np.ndarray,
+    lengths: np.ndarray,
+    *,
+    harmonics: int = DEFAULT_HARMONICS,
+    f0_hz: float | None = None,
+) -> HarmonicFit:
+    """Muscle lengths as one shared-f0 Fourier series: mean + sum a_k cos(2 pi k f0 t + phase_k).
+
+    Parameters
+    ----------
+    time_s : (T,) float, s
+    lengths : (T, M) float, metres (NaN rows left out)
+    harmonics : int -- K
+    f0_hz : float, Hz, or None (estimated; refused without a periodic component)
+
+    Returns
+    -------
+    HarmonicFit -- ``f0_hz``, ``mean`` (M,) m, ``amplitude`` and ``phase`` (M, K) m and
+    rad, ``r2``, ``rms`` (M,); ``evaluate(t)`` gives the series (N, M) metres.
+    """
+    return _fit_harmonics(time_s, lengths, harmonics=harmonics, f0_hz=f0_hz)
