@@ -171,7 +171,9 @@ def ik_cmd(
     ] = True,
     summary: Annotated[
         Path | None,
-        typer.Option("--summary", help="Also write the muscle summary table (CSV) here."),
+        typer.Option(
+            "--summary", help="Also write the muscle summary table here (.csv or .parquet)."
+        ),
     ] = None,
 ):
     """Inverse kinematics: pose -> six muscle lengths (mm), speeds and accelerations."""

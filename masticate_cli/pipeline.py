@@ -94,10 +94,9 @@ def ik(
     check_outputs(
         {"-o": output_path, "--summary": summary_path},
         inputs=[input_path, markers, config],
-        formats={"-o": LENGTHS_FORMATS, "--summary": (".csv",)},
+        formats={"-o": LENGTHS_FORMATS, "--summary": TABLE_FORMATS},
     )
     from .harmonics import muscle_summary
-    from .tables import write_text
 
     geometry = load_geometry(config)
     poses = load_poses(input_path, markers=markers)
@@ -119,7 +118,7 @@ def ik(
     del result
     outputs = [write_table(df, output_path, meta)]
     if summary_path is not None:
-        outputs.append(write_text(pd.DataFrame(muscles).to_csv(index=False), summary_path))
+        outputs.append(write_table(pd.DataFrame(muscles), summary_path, meta))
     summary = {
         "input": str(input_path),
         "frames": len(df),

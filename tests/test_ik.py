@@ -156,11 +156,12 @@ def test_unwritable_output_folder_is_one_line(run, tmp_path):
     assert "does not exist" in line
 
 
-def test_muscle_summary_is_written_as_a_table(run, jaw, tmp_path):
-    out, table = tmp_path / "l.parquet", tmp_path / "summary.csv"
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_muscle_summary_is_written_as_a_table(run, jaw, tmp_path, suffix):
+    out, table = tmp_path / "l.parquet", tmp_path / f"summary{suffix}"
     result = run("ik", "-o", out, "--summary", table)
     assert result.exit_code == 0, result.stderr
-    df = pd.read_csv(table)
+    df = pd.read_csv(table, comment="#") if suffix == ".csv" else pd.read_parquet(table)
     assert set(df.muscle) == set(jaw.muscles) and list(df["rank"]) == list(range(1, 7))
     lengths = pd.read_parquet(out)
     top = df.iloc[0]
