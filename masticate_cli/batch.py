@@ -249,6 +249,11 @@ def check_batch_options(jobs: int | None, **options) -> int:
         from .pipeline import check_rate_hz
 
         check_rate_hz(options["rate_hz"])
+    # The config and model every recording shares: one line now, not one per recording.
+    from .geometry import load_geometry
+    from .network import load_model
+
+    load_model(options.get("model"), geometry=load_geometry(options.get("config")))
     return jobs
 
 

@@ -162,8 +162,8 @@ def check_settings(order: int, tol: float, stop: str, max_iter: int) -> None:
         raise ValueError(f"stop must be one of {sorted(STOP_RULES)}, got {stop!r}")
     if not (tol >= 0 and np.isfinite(tol)):
         raise ValueError(f"tol must be a finite number >= 0, got {tol}")
-    if max_iter < 1:
-        raise ValueError(f"max_iter must be at least 1, got {max_iter}")
+    if not 1 <= max_iter <= 10**6:
+        raise ValueError(f"max_iter must be in 1..1000000, got {max_iter}")
 
 
 def kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m=np.inf) -> np.ndarray:

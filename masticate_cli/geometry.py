@@ -174,12 +174,34 @@ def _solver_block(doc: dict, origin: str) -> float:
     return float(value)
 
 
+# The top-level keys a config may have (CONTRACT.md and the tables this file reads).
+CONFIG_KEYS = frozenset(
+    {
+        "name",
+        "units",
+        "muscle",
+        "rest",
+        "condyles",
+        "workspace",
+        "provenance",
+        "actuators",
+        "solver",
+    }
+)
+
+
 def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     """Validate a config's TOML text and build the Geometry (mm -> m)."""
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise GeometryError(f"config {origin}: not valid TOML ({exc})") from None
+    unknown = sorted(set(doc) - CONFIG_KEYS)
+    if unknown:
+        raise GeometryError(
+            f"config {origin}: unknown key {unknown[0]!r} (a typo?); known keys: "
+            + ", ".join(sorted(CONFIG_KEYS))
+        )
     units = doc.get("units", "mm")
     if units != "mm":
         raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")

@@ -9,6 +9,7 @@ import pandas as pd
 
 from .columns import MM_PER_M, TIME, VALID, accel_columns, length_columns, speed_columns
 from .differentiate import derivatives, savgol_settings
+from .errors import BadDataError
 from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
 from .tables import PoseTable, sampling_rate
@@ -66,6 +67,11 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
         settings["rate_hz"] = rate_hz
         settings["differentiator"] = savgol_settings(rate_hz)
         window = settings["differentiator"]["window_samples"]
+        if len(X) < window:
+            raise BadDataError(
+                f"{poses.source}: {len(X)} frames are too few for the speeds and "
+                f"accelerations ({window} at {rate_hz:g} Hz); use --no-rates"
+            )
     # Chunks of frames bound the temporaries (leg vectors are (T, 6, 3)), so the peak
     # memory follows the tables, not ten times them; each chunk is vectorised.
     T = len(X)

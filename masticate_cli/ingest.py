@@ -25,7 +25,6 @@ import io
 import math
 import re
 import tomllib
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,6 +51,7 @@ DEFAULT_MAX_GAP_S = 0.1
 # Butterworth designs below this fraction of the frame rate are numerically singular
 # (measured: order 4 fails near 1e-10, order 1 near 1e-20); 1e-6 keeps a margin.
 MIN_CUTOFF_RATIO = 1e-6
+FPS_RANGE = (1e-3, 1e6)
 MIN_CLUSTER = 3
 # Degenerate clusters (checked at the rest pose, and per frame on the markers seen):
 # two markers closer than DISTINCT_MM are one marker (a marker ball is >= 4 mm wide);
@@ -114,9 +114,16 @@ def looks_like_marker_track(path: Path) -> bool:
 
 
 def check_fps(fps: float | None) -> None:
-    """``--fps`` is a positive, finite rate (Hz) or absent; checked before any file is read."""
+    """``--fps`` is a positive, finite rate (Hz) or absent; checked before any file is read.
+
+    Rates outside FPS_RANGE (1 mHz to 1 MHz) are no motion-capture rate: refused too.
+    """
     if fps is not None and not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
         raise UsageError(f"--fps must be positive, got {fps}")
+    if fps is not None and not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        raise UsageError(
+            f"--fps must be in {FPS_RANGE[0]:g}..{FPS_RANGE[1]:g} Hz (a frame rate), got {fps:g}"
+        )
 
 
 def _fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:
@@ -803,6 +810,18 @@ def check_cluster_shape(ref_mm: np.ndarray, names: list[str], *, source: str) ->
         )
 
 
+def rest_mean(values: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 of the seen (finite) samples; NaN where none was seen.
+
+    np.nanmean would say "Mean of empty slice" on the terminal for a marker
+    never seen at rest; here that marker is NaN, and the caller names it.
+    """
+    seen = np.isfinite(values)
+    n = seen.sum(axis=0)
+    total = np.where(seen, values, 0.0).sum(axis=0)
+    return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
 @dataclass
 class IngestResult:
     """poses and their table; ``markers``: the track after gap filling and low-pass."""
@@ -886,8 +905,7 @@ def markers_to_poses(
 
     def cluster(names):
         pts = xyz[:, [index[n] for n in names]]
-        with np.errstate(invalid="ignore"):
-            ref = np.nanmean(pts[rest], axis=0)
+        ref = rest_mean(pts[rest])
         if not np.isfinite(ref).all():
             lost = [n for n, ok in zip(names, np.isfinite(ref).all(1), strict=True) if not ok]
             raise BadDataError(f"{source}: marker {lost[0]!r} is not seen in the rest window")
@@ -982,9 +1000,7 @@ def skull_frame_markers(track: MarkerTrack, mset: MarkerSet):
     rest_rows = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
     if not rest_rows.any():
         raise BadDataError(f"{track.source}: no frames in the rest window {list(mset.rest_s)} s")
-    with warnings.catch_warnings():  # a marker unseen at rest: NaN, said by the caller
-        warnings.simplefilter("ignore", RuntimeWarning)
-        ref = np.nanmean(track.xyz[rest_rows], axis=0)  # (M, 3), lab frame at rest
+    ref = rest_mean(track.xyz[rest_rows])  # (M, 3), lab frame at rest
     if mset.skull:
         cols = [index[n] for n in mset.skull]
         R_s, t_s, _, _ = rigid_fit(ref[cols], track.xyz[:, cols])

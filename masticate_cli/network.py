@@ -46,6 +46,9 @@ PAPER_MODEL = "models/jaw_paper.npz"
 DEFAULT_SETTINGS = {"samples": 4000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
 # The paper's network (Section 2.2.2.1): 15 and 20 sigmoid neurons, 500 samples,
 # Levenberg-Marquardt; `mastic train --paper`, and the bundled paper model.
+# Ranges of the training options: beyond them a run would not fit in memory or time.
+MAX_SAMPLES, MAX_NFEV, MAX_LAYERS, MAX_WIDTH = 200_000, 100_000, 8, 1000
+MAX_LM_JACOBIAN_GB = 2.0
 PAPER_SETTINGS = {"samples": 500, "hidden": (15, 20), "algorithm": "lm", "max_nfev": 400}
 
 
@@ -366,15 +369,24 @@ def train(
     """
     if algorithm not in ALGORITHMS:
         raise UsageError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
-    if samples < 20:
-        raise UsageError(f"--samples must be at least 20, got {samples}")
+    if not 20 <= samples <= MAX_SAMPLES:
+        raise UsageError(f"--samples must be in 20..{MAX_SAMPLES}, got {samples}")
     if not 0 <= seed < 2**63:
         raise UsageError(f"--seed must be a non-negative integer, got {seed}")
-    if max_nfev < 1:
-        raise UsageError(f"--max-nfev must be at least 1, got {max_nfev}")
+    if not 1 <= max_nfev <= MAX_NFEV:
+        raise UsageError(f"--max-nfev must be in 1..{MAX_NFEV}, got {max_nfev}")
     hidden = tuple(int(h) for h in hidden)
-    if not hidden or any(h < 1 for h in hidden):
-        raise UsageError(f"--hidden must be positive layer sizes, got {hidden}")
+    if not hidden or len(hidden) > MAX_LAYERS or any(not 1 <= h <= MAX_WIDTH for h in hidden):
+        raise UsageError(
+            f"--hidden must be 1 to {MAX_LAYERS} layer sizes in 1..{MAX_WIDTH}, got {hidden}"
+        )
+    n_params = sum(n_in * n_out + n_out for n_in, n_out in _shapes(hidden))
+    jac_gb = samples * 6 * n_params * 8 / 1e9  # MINPACK's lm holds the whole Jacobian
+    if algorithm == "lm" and jac_gb > MAX_LM_JACOBIAN_GB:
+        raise UsageError(
+            f"--algorithm lm with {samples} samples and hidden {hidden} needs a "
+            f"{jac_gb:.3g} GB Jacobian (at most {MAX_LM_JACOBIAN_GB:g}); use lm-normal"
+        )
     t0 = time.perf_counter()
     poses, lengths, dropped = training_samples(geometry, samples, seed=seed)
     n_test = max(int(round(HELD_OUT_FRACTION * samples)), 1)
@@ -447,8 +459,8 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 def save_model(net: MLP, path: str | Path) -> Path:
     path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    if path.suffix.lower() != ".npz":
+        raise UsageError(f"-o {path}: a model file must end in .npz")
     arrays = _arrays(net)
     meta = dict(net.meta, weights_sha256=_digest(arrays))
     with atomic_write(path) as tmp, open(tmp, "wb") as fh:
@@ -475,7 +487,8 @@ def load_model(path: str | Path | None = None, *, geometry: Geometry | None = No
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise BadDataError(f"model {path}: not a readable mastic model ({exc})") from None
+        why = "it holds pickled objects, which mastic never loads" if "pickle" in str(exc) else exc
+        raise BadDataError(f"model {path}: not a readable mastic model ({why})") from None
     try:
         meta = json.loads(str(data.pop("meta")))
         hidden = tuple(int(h) for h in meta["hidden"])

@@ -183,6 +183,12 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
             raise BadDataError(f"{source}: data row {k} has a cell that is not a number") from None
     if not data:
         raise BadDataError(f"{source}: the table has no rows")
+    declared = header.get("nrows")
+    if declared is not None and declared.strip() != str(len(data)):
+        raise BadDataError(
+            f"{source}: the header says nRows={declared.strip()} but the file has "
+            f"{len(data)} data rows (truncated file?)"
+        )
     return header, labels, np.asarray(data, dtype=float)
 
 

@@ -7,6 +7,7 @@ from Python without Typer.
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -23,7 +24,7 @@ from .ik import inverse_kinematics
 from .tables import (
     LENGTHS_FORMATS,
     MARKER_FORMATS,
-    MAX_ABS_S,
+    MAX_ABS_MM,
     POSE_FORMATS,
     TABLE_FORMATS,
     PoseTable,
@@ -35,12 +36,15 @@ from .tables import (
     read_pose_table,
     read_table,
     table_columns,
+    time_column,
     valid_column,
     write_parquet,
     write_table,
 )
 
 GUESSES = ("nn", "rest", "previous")
+MAX_ITER = 10_000  # FK iteration cap's upper end (the kernels count in int64)
+MAX_REPEATS = 1000  # bench timings
 # Longest synthesised series: ten million rows (some 500 MB of table).
 MAX_SERIES_ROWS = 10_000_000
 MARKER_FRAMES = ("lab", "skull")  # ingest --markers-frame
@@ -154,10 +158,11 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
             f"{source}: missing length column(s) {', '.join(missing)} for geometry "
             f"{geometry.name!r} (expected {', '.join(cols)})"
         )
-    time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
+    time_s = time_column(df, source=source, increasing=True)
     lengths = np.empty((len(df), len(cols)))
     for k, c in enumerate(cols):
-        lengths[:, k] = numeric_column(df, c, source=source)
+        # NaN is a dropout (a status, CONTRACT.md); inf or 1e300 is bad data.
+        lengths[:, k] = numeric_column(df, c, source=source, limit=MAX_ABS_MM)
         negative = np.flatnonzero(lengths[:, k] < 0)
         if negative.size:
             row = int(negative[0])
@@ -182,8 +187,8 @@ def check_fk_options(*, order: int, tol: float, stop: str, guess: str, max_iter:
         raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
     if guess not in GUESSES:
         raise UsageError(f"--guess must be one of {', '.join(GUESSES)}, got {guess!r}")
-    if max_iter < 1:
-        raise UsageError(f"--max-iter must be at least 1, got {max_iter}")
+    if not 1 <= max_iter <= MAX_ITER:
+        raise UsageError(f"--max-iter must be in 1..{MAX_ITER}, got {max_iter}")
 
 
 def fk(
@@ -372,13 +377,8 @@ def train(
     settings = training_settings(
         paper=paper, samples=samples, algorithm=algorithm, hidden=hidden, max_nfev=max_nfev
     )
-    out = Path(output_path)
-    if out.is_dir() or not out.parent.is_dir():  # before minutes of training, not after
-        raise BadDataError(
-            f"{out}: is a folder; give a file name for the model"
-            if out.is_dir()
-            else f"{out}: folder {out.parent} does not exist"
-        )
+    # Before minutes of training, not after: a model is a plain .npz, never a config or device.
+    check_outputs({"-o": output_path}, inputs=[config], formats={"-o": (".npz",)})
     geometry = load_geometry(config)
     net = train_network(geometry, seed=seed, progress=progress, **settings)
     net.meta["training"]["paper"] = paper
@@ -506,6 +506,9 @@ def markers(
     )
     check_fps(fps)
     check_outputs({"--template": template}, inputs=[input_path], formats={"--template": (".toml",)})
+    if template is not None and Path(template).exists():
+        # A marker set is edited by hand: a skeleton never replaces one.
+        raise UsageError(f"--template {template}: exists; give the name of a new file")
     track = read_track(input_path, fps=fps)
     outputs = [write_template(track, template)] if template is not None else []
     return Report(outputs, recording_summary(track), table=marker_table(track))
@@ -617,10 +620,19 @@ def bench(
     from .network import load_model
     from .tables import write_text
 
-    if repeats < 1:
-        raise UsageError(f"--repeats must be at least 1, got {repeats}")
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise UsageError(f"--repeats must be in 1..{MAX_REPEATS}, got {repeats}")
     if stop not in STOP_RULES:
         raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
+    if output_dir is not None:  # before the minutes of timing, not after
+        out = Path(output_dir)
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"-o {out}: exists and is not a folder")
+        names = ("bench.parquet", "bench.csv", "bench_frames.parquet", "bench.md")
+        check_outputs(
+            {f"-o {name}": out / name for name in names} if out.is_dir() else {},
+            inputs=[*(tracks or []), model, config],
+        )
     geometry = load_geometry(config)
     net = load_model(model, geometry=geometry)
     paper_net, paper_note = _paper_network(geometry)
@@ -746,6 +758,11 @@ def harmonics(
         raise UsageError(f"--resample-hz must be a positive number, got {resample_hz}")
     if cycles < 1:
         raise UsageError(f"--cycles must be at least 1, got {cycles}")
+    for option, value in (("--start-s", start_s), ("--end-s", end_s)):
+        if value is not None and not np.isfinite(value):
+            raise UsageError(f"{option} must be a finite time in s, got {value}")
+    if start_s is not None and end_s is not None and not start_s < end_s:
+        raise UsageError(f"--start-s {start_s:g} must be before --end-s {end_s:g}")
     if resample_hz is not None and resampled_path is None:
         resampled_path = Path(output_path).with_name(Path(output_path).stem + "_series.parquet")
     check_outputs(
@@ -840,16 +857,46 @@ def run(
     input_path = (
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
-    actuators = check_run_rate(input_path, rate_hz, config) if rate_hz is not None else None
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: exists and is not a folder")
     if not input_path.is_file():
         raise BadDataError(f"{input_path}: no such file")
+    from .ingest import looks_like_marker_track, read_markerset
+    from .network import load_model
+
+    # What the stages will load, loaded before anything is written.
+    actuators = check_run_rate(input_path, rate_hz, config) if rate_hz is not None else None
+    load_model(model, geometry=load_geometry(config))
+    if looks_like_marker_track(input_path):
+        read_markerset(markers)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    reports: dict[str, Report] = {}
+    try:
+        return _run_stages(
+            input_path, out, reports, markers=markers, config=config, model=model,
+            order=order, tol=tol, threads=threads, figures=figures, rate_hz=rate_hz,
+            actuators=actuators,
+        )  # fmt: skip
+    except BaseException:
+        # All or nothing: a recording that fails leaves none of this run's tables behind
+        # (what was in the folder before stays).
+        for report in reports.values():
+            for path in report.outputs:
+                Path(path).unlink(missing_ok=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run_stages(
+    input_path: Path, out: Path, reports: dict, *, markers, config, model, order, tol,
+    threads, figures, rate_hz, actuators,
+) -> Report:  # fmt: skip
+    """The stages of ``run``, in order, into the folder ``out``; ``reports`` fills as they end."""
     from .ingest import looks_like_marker_track
 
-    reports = {}
     if looks_like_marker_track(input_path):
         reports["ingest"] = ingest(
             input_path, out / "pose.parquet", markers=markers, command="mastic run"
@@ -1206,7 +1253,13 @@ def check_run_rate(input_path: Path, rate_hz: float, config):
     actuators = load_geometry(config).actuators
     if input_path.suffix.lower() in TABLE_FORMATS and TIME in table_columns(input_path):
         t = numeric_column(read_table(input_path), TIME, source=str(input_path))
-        dt = np.diff(t[np.isfinite(t)])
+        t = t[np.isfinite(t)]
+        if t.size and (t[-1] - t[0]) > MAX_SETPOINTS / rate_hz:
+            raise UsageError(
+                f"--rate-hz {rate_hz:g}: {t[-1] - t[0]:.4g} s of recording would take more "
+                f"than {MAX_SETPOINTS} setpoints; lower the rate"
+            )
+        dt = np.diff(t)
         if dt.size and np.median(dt) > 0 and rate_hz < (1 - 1e-9) / np.median(dt):
             raise UsageError(
                 f"--rate-hz {rate_hz:g} is below the rate of {input_path} "

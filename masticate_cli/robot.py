@@ -196,7 +196,9 @@ class Setpoints:
 
 def setpoint_count(motion, rate_hz: float, *, time_scale: float = 1.0) -> int:
     """How many setpoints ``sample`` writes: the slowed duration at rate_hz, ends included."""
-    return int(np.floor((motion.end_s - motion.start_s) * time_scale * rate_hz + 1e-9)) + 1
+    rows = np.floor((motion.end_s - motion.start_s) * time_scale * rate_hz + 1e-9) + 1
+    # Beyond int64 (e.g. --rate-hz 1e308) the count is only compared with the cap.
+    return int(rows) if rows < 2**62 else 2**62
 
 
 def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:

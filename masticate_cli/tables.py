@@ -200,12 +200,19 @@ def numeric_column(
     return out
 
 
-def time_column(df: pd.DataFrame, *, source: str) -> np.ndarray:
-    """``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S."""
+def time_column(df: pd.DataFrame, *, source: str, increasing: bool = False) -> np.ndarray:
+    """``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S.
+
+    increasing: also strictly increasing (tables of frames; a marker track's
+    rate check says it its own way).
+    """
     time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
     if not np.all(np.isfinite(time_s)):
         row = int(np.flatnonzero(~np.isfinite(time_s))[0])
         raise BadDataError(f"{source}: column {TIME!r} row {row} is empty or NaN")
+    if increasing and time_s.size > 1 and np.any(np.diff(time_s) <= 0):
+        row = int(np.flatnonzero(np.diff(time_s) <= 0)[0]) + 1
+        raise BadDataError(f"{source}: time_s is not strictly increasing at row {row}")
     return time_s
 
 
@@ -267,17 +274,12 @@ def read_pose_table(path: str | Path) -> PoseTable:
         return read_mot(path)
     source = str(path)
     df = read_table(path)
-    time_s = time_column(df, source=source)
+    time_s = time_column(df, source=source, increasing=True)
     pose_mm = np.column_stack(
         [numeric_column(df, c, source=source, limit=_pose_limit(c)) for c in POSE_COLUMNS]
     )
     valid = valid_column(df, source=source)
     check_finite(pose_mm, POSE_COLUMNS, valid, source=source)
-    if not np.all(np.isfinite(time_s)):
-        raise BadDataError(f"{source}: column 'time_s' has NaN or infinite values")
-    if time_s.size > 1 and np.any(np.diff(time_s) <= 0):
-        row = int(np.flatnonzero(np.diff(time_s) <= 0)[0]) + 1
-        raise BadDataError(f"{source}: time_s is not strictly increasing at row {row}")
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
 
@@ -379,6 +381,8 @@ def check_writable(path: str | Path, *, option: str = "-o") -> None:
             f"{option} {path}: exists and is not a regular file (device, fifo or socket); "
             "refusing to write over it"
         )
+    if st is not None and not st.st_mode & 0o222:  # the rename would bypass it, even as root
+        raise UsageError(f"{option} {path}: exists and is read-only; refusing to replace it")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise BadDataError(f"{option} {path}: folder {parent} does not exist")

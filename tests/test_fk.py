@@ -368,13 +368,17 @@ def test_negative_lengths_are_bad_data_naming_column_and_row(run, jaw, tmp_path)
     assert not out.exists()
 
 
-def test_huge_lengths_report_their_residual_honestly(run, jaw, tmp_path):
-    src = write_lengths(tmp_path / "l.parquet", jaw, np.full((2, 6), 1e300))
-    result = run("fk", src, "-o", tmp_path / "fk.parquet", "--guess", "rest")
-    assert result.exit_code == 0
-    assert "worst residual 0 mm" not in result.stdout and "worst residual inf mm" in result.stdout
-    assert "RuntimeWarning" not in result.stderr
-    assert not pd.read_parquet(tmp_path / "fk.parquet").converged.any()
+def test_huge_lengths_are_bad_data_in_a_file_and_an_honest_residual_in_the_solver(
+    run, jaw, tmp_path
+):
+    for bad in (1e300, np.inf):
+        src = write_lengths(tmp_path / "l.parquet", jaw, np.full((2, 6), bad))
+        line = one_line_error(run("fk", src, "-o", tmp_path / "fk.parquet"), 1)
+        assert "row 0" in line and "_mm" in line
+        assert not (tmp_path / "fk.parquet").exists()
+    # Past the reader, the solver still says what happened instead of a 0 mm residual.
+    r = solve_fk(np.full((2, 6), 1e297), jaw.skull, jaw.mandible, jaw.rest_pose)
+    assert not r.converged.any() and not np.isfinite(r.residual).all()
 
 
 @pytest.mark.parametrize("threads", ["0", "-2"])

@@ -289,14 +289,21 @@ def test_train_command_bad_options_are_exit_2(run, tmp_path):
 @pytest.mark.parametrize(
     "args, words",
     [
-        (("--max-nfev", "0"), "--max-nfev must be at least 1"),
-        (("--max-nfev", "-5", "--algorithm", "lm"), "--max-nfev must be at least 1"),
+        (("--max-nfev", "0"), "--max-nfev must be in 1.."),
+        (("--max-nfev", "-5", "--algorithm", "lm"), "--max-nfev must be in 1.."),
+        (("--samples", "99999999999999999999"), "--samples must be in 20.."),
+        (("--hidden", "99999999999"), "--hidden must be 1 to"),
+        (("--samples", "100000", "--algorithm", "lm"), "GB Jacobian"),
+        (("-o", "x.csv"), "use .npz"),
         (("--seed", "-1"), "--seed must be a non-negative integer"),
         (("--paper", "--hidden", "30,30"), "--paper fixes --hidden"),
         (("--paper", "--samples", "500"), "--paper fixes --samples"),
     ],
 )
-def test_train_command_out_of_range_options_are_one_line_exit_2(run, tmp_path, args, words):
+def test_train_command_out_of_range_options_are_one_line_exit_2(
+    run, tmp_path, monkeypatch, args, words
+):
+    monkeypatch.chdir(tmp_path)
     line = one_line_error(run("train", "-o", tmp_path / "m.npz", *args), 2)
     assert words in line and "internal error" not in line
     assert not list(tmp_path.iterdir())
