@@ -198,7 +198,7 @@ def forward_kinematics(
         if guess == "nn":
             result = solve_fk(L, g.skull, g.mandible, model=net, **kw)
         else:
-            jump_m = g.warm_start_jump_mm / 1000.0
+            jump_m = g.warm_start_jump_m
             result = solve_fk_sequential(L, g.skull, g.mandible, model=net, jump_m=jump_m, **kw)
     else:
         start = g.rest_pose if isinstance(guess, str) else np.asarray(guess, dtype=float)

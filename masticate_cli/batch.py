@@ -259,11 +259,10 @@ def check_batch_options(jobs: int | None, **options) -> int:
 
 def check_batch_output(output_dir: Path, inputs: Sequence[Path], **options) -> list[Path]:
     """Refuse an output folder the batch cannot use, before anything is read; the cohort paths."""
-    from .tables import check_outputs
+    from .tables import check_output_folder, check_outputs
 
     out = Path(output_dir)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
+    check_output_folder(out)
     cohort_paths = [out / name for name in COHORT_FILES]
     if out.is_dir():
         check_outputs(

@@ -94,6 +94,11 @@ class Geometry:
         blob = json.dumps(payload, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
+    @property
+    def warm_start_jump_m(self) -> float:
+        """``[solver] warm_start_jump_mm`` in metres, as the solver uses it."""
+        return self.warm_start_jump_mm / MM_PER_M
+
     def rest_lengths(self) -> np.ndarray:
         """(6,) leg lengths at the rest pose, metres."""
         R = euler_to_matrix(self.rest_pose[3:])

@@ -29,6 +29,7 @@ from .tables import (
     TABLE_FORMATS,
     PoseTable,
     arrow_table,
+    check_output_folder,
     check_outputs,
     numeric_column,
     provenance,
@@ -271,7 +272,7 @@ def fk(
             geometry.mandible,
             geometry.rest_pose,
             model=net,
-            jump_m=geometry.warm_start_jump_mm / MM_PER_M,
+            jump_m=geometry.warm_start_jump_m,
             **kw,
         )
     elapsed = time.perf_counter() - t0
@@ -626,8 +627,7 @@ def bench(
         raise UsageError(f"--stop must be one of {', '.join(STOP_RULES)}, got {stop!r}")
     if output_dir is not None:  # before the minutes of timing, not after
         out = Path(output_dir)
-        if out.exists() and not out.is_dir():
-            raise UsageError(f"-o {out}: exists and is not a folder")
+        check_output_folder(out)
         names = ("bench.parquet", "bench.csv", "bench_frames.parquet", "bench.md")
         check_outputs(
             {f"-o {name}": out / name for name in names} if out.is_dir() else {},
@@ -858,8 +858,7 @@ def run(
         Path(input_path) if input_path is not None else data_path("sample_tracks/chewing.csv")
     )
     out = Path(output_dir)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"-o {out}: exists and is not a folder")
+    check_output_folder(out)
     if not input_path.is_file():
         raise BadDataError(f"{input_path}: no such file")
     from .ingest import looks_like_marker_track, read_markerset
@@ -1096,9 +1095,7 @@ def robot_motion(input_path, geometry: Geometry, *, cycles: int | None, warnings
         table = read_lengths_table(input_path, geometry)
     if cycles is not None:
         raise UsageError(f"--cycles applies to a harmonics table; {source} is a lengths table")
-    t = table.time_s
-    if not np.all(np.isfinite(t)) or (t.size > 1 and np.any(np.diff(t) <= 0)):
-        raise BadDataError(f"{source}: time_s must be finite and strictly increasing")
+    t = table.time_s  # finite and strictly increasing: read_lengths_table saw to it
     check_finite(table.lengths, length_columns(geometry.muscles), table.valid, source=source)
     keep = np.ones(t.size, bool) if table.valid is None else table.valid
     if keep.sum() < 2:

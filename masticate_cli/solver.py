@@ -105,7 +105,7 @@ class FKSolver:
         self._radius = g.size()
         self._net = kernels.net_arrays(model)
         self._cfg = kernel_settings(
-            order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_mm / 1000.0
+            order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_m
         )
         # Everything step() touches, allocated once.
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
@@ -146,7 +146,7 @@ class FKSolver:
                     g.mandible,
                     g.rest_pose,
                     model=self.model,
-                    jump_m=g.warm_start_jump_mm / 1000.0,
+                    jump_m=g.warm_start_jump_m,
                     **self._kw(),
                 )
             if guess == "nn":

@@ -388,6 +388,13 @@ def check_writable(path: str | Path, *, option: str = "-o") -> None:
         raise BadDataError(f"{option} {path}: folder {parent} does not exist")
 
 
+def check_output_folder(path: str | Path, *, option: str = "-o") -> None:
+    """An output folder may exist already, but as a folder (exit 2 otherwise)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: exists and is not a folder")
+
+
 def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> None:
     """Validate every output path of a command before any input is read.
 
