@@ -33,7 +33,7 @@ from masticate_cli.network import (
     pose_errors,
     train,
 )
-from masticate_cli.pipeline import data_path
+from masticate_cli.resources import data_path
 from masticate_cli.tables import read_pose_table
 from masticate_cli.workspace import sample_poses
 

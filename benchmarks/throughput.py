@@ -31,7 +31,7 @@ from masticate_cli.fk import available_threads, set_threads, solve_fk, solve_fk_
 from masticate_cli.geometry import load_geometry
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.network import load_model
-from masticate_cli.pipeline import data_path
+from masticate_cli.resources import data_path
 from masticate_cli.solver import FKSolver
 from masticate_cli.tables import read_pose_table
 

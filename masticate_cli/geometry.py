@@ -13,13 +13,13 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from .columns import MM_PER_M, pose_to_si
 from .errors import GeometryError, UsageError
+from .resources import default_config_text
 from .rotation import euler_to_matrix
 from .tables import MAX_ABS_MM
 
@@ -120,10 +120,6 @@ class Geometry:
             "muscles": list(self.muscles),
             "content": self.source,
         }
-
-
-def default_config_text() -> str:
-    return resources.files("masticate_cli").joinpath("data/jaw_default.toml").read_text()
 
 
 def load_geometry(path: str | Path | None = None) -> Geometry:

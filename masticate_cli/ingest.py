@@ -34,6 +34,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
+from .resources import default_markerset_path
 from .rotation import matrix_to_euler
 from .tables import (
     MAX_ABS_MM,
@@ -489,9 +490,7 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
     Every key is checked (type, shape, finiteness); an unknown key is refused,
     since a typo (``skul =``) would otherwise silently mean head-fixed data.
     """
-    from .pipeline import data_path
-
-    path = Path(path) if path is not None else data_path("sample_tracks/markers.toml")
+    path = Path(path) if path is not None else default_markerset_path()
     source = str(path)
     try:
         doc = tomllib.loads(path.read_text())

@@ -22,7 +22,6 @@ import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -33,14 +32,13 @@ from . import __version__
 from .columns import MM_PER_M
 from .errors import BadDataError, ModelMismatchError, UsageError
 from .geometry import Geometry
+from .resources import default_model_path
 from .tables import atomic_write
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"
 ALGORITHMS = ("lm", "lm-normal", "lbfgs")
 HELD_OUT_FRACTION = 0.2
-DEFAULT_MODEL = "models/jaw_default.npz"
-PAPER_MODEL = "models/jaw_paper.npz"
 # What `mastic train` does with no option, and what made the bundled default model:
 # chosen by the mean TOH iterations it buys on the bundled tracks (README, "train").
 DEFAULT_SETTINGS = {"samples": 4000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
@@ -466,16 +464,6 @@ def save_model(net: MLP, path: str | Path) -> Path:
     with atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
     return path
-
-
-def default_model_path() -> Path:
-    """The bundled default network (``make model``; DEFAULT_SETTINGS)."""
-    return Path(str(resources.files("masticate_cli").joinpath(DEFAULT_MODEL)))
-
-
-def paper_model_path() -> Path:
-    """The bundled paper network (``make model-paper``; PAPER_SETTINGS)."""
-    return Path(str(resources.files("masticate_cli").joinpath(PAPER_MODEL)))
 
 
 def load_model(path: str | Path | None = None, *, geometry: Geometry | None = None) -> MLP:

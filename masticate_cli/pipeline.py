@@ -10,7 +10,6 @@ from __future__ import annotations
 import shutil
 import time
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from .errors import BadDataError, ModelMismatchError, UsageError
 from .fk import ORDERS, STATUSES, STOP_RULES, solve_fk, solve_fk_sequential
 from .geometry import Geometry, load_geometry
 from .ik import inverse_kinematics
+from .resources import data_path, default_pose_path
 from .tables import (
     LENGTHS_FORMATS,
     MARKER_FORMATS,
@@ -59,15 +59,6 @@ class Report:
     summary: dict
     warnings: list[str] = field(default_factory=list)
     table: pd.DataFrame | None = None
-
-
-def data_path(name: str) -> Path:
-    """A file bundled with the package (sample tracks, default marker set)."""
-    return Path(str(resources.files("masticate_cli").joinpath("data", name)))
-
-
-def default_pose_path() -> Path:
-    return data_path("sample_tracks/chewing_truth.csv")
 
 
 def load_poses(path: str | Path, **ingest_options) -> PoseTable:
@@ -729,7 +720,8 @@ def bench(
 def _paper_network(geometry: Geometry):
     """The bundled paper network for TOH-paper, or None and why (another geometry)."""
     from .errors import ModelMismatchError
-    from .network import load_model, paper_model_path
+    from .network import load_model
+    from .resources import paper_model_path
 
     try:
         return load_model(paper_model_path(), geometry=geometry), ""

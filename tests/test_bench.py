@@ -7,8 +7,9 @@ import pytest
 from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2
 from masticate_cli.fk import solve_fk
 from masticate_cli.kinematics import leg_lengths
-from masticate_cli.network import default_model_path, load_model, paper_model_path
-from masticate_cli.pipeline import data_path, track_names
+from masticate_cli.network import load_model
+from masticate_cli.pipeline import track_names
+from masticate_cli.resources import data_path, default_model_path, paper_model_path
 from masticate_cli.tables import read_metadata, read_pose_table
 
 from .conftest import one_line_error

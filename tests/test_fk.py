@@ -322,7 +322,7 @@ def test_residual_rule_below_round_off_stagnates_instead_of_looping(jaw, workspa
 @pytest.mark.parametrize("order, guess", [(2, "rest"), (3, "nn"), (3, "rest"), (5, "nn")])
 def test_every_frame_converges_at_1e_15_on_the_bundled_tracks(jaw, track, order, guess):
     from masticate_cli.network import load_model
-    from masticate_cli.pipeline import data_path
+    from masticate_cli.resources import data_path
     from masticate_cli.tables import read_pose_table
 
     poses = read_pose_table(data_path(f"sample_tracks/{track}_truth.csv"))
@@ -431,7 +431,7 @@ def test_no_frame_claims_convergence_with_a_leftover_residual(jaw):
 
 @pytest.mark.parametrize("suffix", [".csv", ".mot"])
 def test_fk_writes_csv_and_mot_by_extension_with_the_true_poses(run, tmp_path, suffix):
-    from masticate_cli.pipeline import default_pose_path
+    from masticate_cli.resources import default_pose_path
     from masticate_cli.tables import read_pose_table
 
     out = tmp_path / f"fk{suffix}"

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
 from masticate_cli.ingest import butter_design, lowpass, rigid_fit, track_to_poses
-from masticate_cli.pipeline import data_path
+from masticate_cli.resources import data_path
 from masticate_cli.synth import markerset_toml, synth_track
 from masticate_cli.tables import read_metadata
 
@@ -260,7 +260,7 @@ def test_synth_command_writes_a_track_its_truth_and_marker_set_into_a_new_folder
 
 def test_skull_frame_markers_take_out_head_motion(jaw):
     from masticate_cli.ingest import read_markerset, read_track, skull_frame_markers
-    from masticate_cli.pipeline import data_path
+    from masticate_cli.resources import data_path
 
     track = read_track(data_path("sample_tracks/chewing.csv"))
     mset = read_markerset()

@@ -15,16 +15,15 @@ from masticate_cli.network import (
     PAPER_SETTINGS,
     _init,
     _pack,
-    default_model_path,
     fit_lm_normal,
     load_model,
     normal_equations,
-    paper_model_path,
     residuals_and_jacobian,
     save_model,
     train,
     training_settings,
 )
+from masticate_cli.resources import default_model_path, paper_model_path
 from masticate_cli.workspace import sample_poses, training_samples
 
 from .conftest import REPO, one_line_error
@@ -354,7 +353,8 @@ def test_workspace_samples_stay_in_the_configured_ranges(jaw):
 
 
 def test_length_limits_drop_samples_and_say_how_many(tmp_path):
-    from masticate_cli.geometry import default_config_text, parse_geometry
+    from masticate_cli.geometry import parse_geometry
+    from masticate_cli.resources import default_config_text
 
     text = (
         default_config_text()

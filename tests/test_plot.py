@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from masticate_cli.pipeline import data_path  # noqa: E402
+from masticate_cli.resources import data_path  # noqa: E402
 
 from .conftest import DATA, one_line_error  # noqa: E402
 

@@ -10,8 +10,9 @@ import pandas as pd
 import pytest
 
 from masticate_cli.errors import GeometryError, UsageError
-from masticate_cli.geometry import default_config_text, parse_geometry
-from masticate_cli.pipeline import data_path, robot
+from masticate_cli.geometry import parse_geometry
+from masticate_cli.pipeline import robot
+from masticate_cli.resources import data_path, default_config_text
 from masticate_cli.robot import SplineMotion
 from masticate_cli.tables import read_metadata
 

@@ -8,9 +8,9 @@ import pytest
 
 import masticate_cli as mc
 from masticate_cli.errors import GeometryError
-from masticate_cli.geometry import default_config_text, parse_geometry
+from masticate_cli.geometry import parse_geometry
 from masticate_cli.kinematics import leg_lengths
-from masticate_cli.pipeline import data_path
+from masticate_cli.resources import data_path, default_config_text
 from masticate_cli.tables import read_pose_table
 
 
