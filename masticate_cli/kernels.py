@@ -55,6 +55,10 @@ EPS = 2.220446049250313e-16
 # Pivot ratios above this get the exact condition number in the iteration (see
 # _pivot_ratio): far enough below COND_MAX that no singular Jacobian slips through.
 PIVOT_SCREEN = 1e-4 * COND_MAX
+# Fused multiply-adds where the kinematics, the LU and the network multiply and add
+# (one rounding instead of two). Never in the double-double functions, whose error-free
+# transformations need every product rounded on its own: they are compiled apart.
+CONTRACT = {"contract"}
 # Frames per parallel chunk (each chunk allocates its scratch once).
 CHUNK = 256
 # Shorter batches run on the calling thread: waking the pool costs more than it saves
@@ -293,7 +297,8 @@ def residual_frame_dd(x, lo, L, skull, mandible, F):
 def lu_factor(A, piv):
     """LU with partial pivoting of a 6x6, in place (L unit lower, U upper).
 
-    piv[k] is the row swapped with row k at step k. Returns False on a zero or
+    piv[k] is the row swapped with row k at step k. The diagonal holds 1 / u_kk,
+    so the solves multiply instead of divide. Returns False on a zero or
     non-finite pivot (exactly singular).
     """
     for k in range(6):
@@ -315,6 +320,7 @@ def lu_factor(A, piv):
             A[i, k] = f
             for j in range(k + 1, 6):
                 A[i, j] -= f * A[k, j]
+        A[k, k] = inv
     return True
 
 
@@ -334,13 +340,14 @@ def lu_solve(A, piv, b):
         acc = b[i]
         for j in range(i + 1, 6):
             acc -= A[i, j] * b[j]
-        b[i] = acc / A[i, i]
+        b[i] = acc * A[i, i]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _pivot_ratio(LU):
-    # max |u_ii| / min |u_ii|: for a 6x6 with partial pivoting the 1-norm condition
-    # number exceeds it by at most a modest factor (about n 2^(n-1) = 192).
+    # max |u_ii| / min |u_ii| (the diagonal holds 1 / u_ii: the same ratio): for a 6x6
+    # with partial pivoting the 1-norm condition number exceeds it by at most a modest
+    # factor (about n 2^(n-1) = 192).
     lo, hi = np.inf, 0.0
     for i in range(6):
         a = abs(LU[i, i])
@@ -348,7 +355,7 @@ def _pivot_ratio(LU):
     return hi / lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def cond1(J, LU, piv, col):
     """1-norm condition number ||J||_1 ||J^-1||_1, the inverse's norm from six solves."""
     nJ = 0.0
@@ -459,52 +466,112 @@ def no_net() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.zeros(1), np.array([6, 6], dtype=np.int64), np.ones((4, 6))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def net_forward(L, weights, sizes, scalers, buf, out):
-    """The MLP of network.py on one frame: standardise, sigmoid layers, linear, unscale.
+# exp(r) on |r| <= ln2 / 2: Taylor to degree 13, truncation below 1e-17 relative.
+_EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14))
+_LOG2E = 1.4426950408889634
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10  # fdlibm's split
 
-    L (6,) metres -> out (6,) m/rad; buf (2, widest layer) is scratch.
+
+def net_scratch(sizes: np.ndarray, frames: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Scratch of ``net_chunk`` for up to ``frames`` frames (default CHUNK)."""
+    m = frames or CHUNK
+    return np.empty((2 * max(6, int(sizes.max())) + 1, m)), np.empty(m, dtype=np.int64)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sigmoid_rows(Z, n, m, P, K):
+    """Z[:n, :m] <- 1 / (1 + exp(-Z)), in place.
+
+    exp is written out (range reduction to r = x - k ln2, a polynomial, and 2^k
+    built in the exponent bits) because numba's math.exp is a scalar libm call
+    that no loop vectorises: measured 0.41 us of the network's 0.66 us per frame.
+    Relative error within 2 ulps of ``np.exp``; NaN stays NaN.
     """
+    S = K.view(np.float64)
+    c0, c1, c2, c3, c4, c5, c6 = _EXP_TAYLOR[:7]
+    c7, c8, c9, c10, c11, c12, c13 = _EXP_TAYLOR[7:]
+    for j in range(n):
+        for t in range(m):
+            x = -Z[j, t]
+            if x > 709.0:
+                x = 709.0
+            if x < -708.0:
+                x = -708.0  # exp underflows to ~3e-308: the sigmoid is 1 either way
+            k = math.floor(x * _LOG2E + 0.5)
+            r = (x - k * _LN2_HI) - k * _LN2_LO
+            p = c13
+            p = p * r + c12
+            p = p * r + c11
+            p = p * r + c10
+            p = p * r + c9
+            p = p * r + c8
+            p = p * r + c7
+            p = p * r + c6
+            p = p * r + c5
+            p = p * r + c4
+            p = p * r + c3
+            p = p * r + c2
+            p = p * r + c1
+            P[t] = p * r + c0
+            K[t] = (np.int64(k) + 1023) << 52  # NaN: garbage bits, but P is NaN
+        for t in range(m):
+            Z[j, t] = 1.0 / (1.0 + P[t] * S[t])
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, out):
+    """The MLP of network.py on frames t0 .. t0 + m - 1 of lengths (T, 6) metres.
+
+    Standardise, sigmoid layers, linear output, unscale: out[:m] (m, 6) in m/rad.
+    The frames run side by side (activations stored unit by unit, frame-major),
+    so every layer is a loop over frames that vectorises (bias first, then the
+    inputs in order). nbuf, nk: ``net_scratch``.
+    """
+    width = (nbuf.shape[0] - 1) // 2
+    A, B, P = nbuf[:width], nbuf[width : 2 * width], nbuf[2 * width]
     for i in range(6):
-        buf[0, i] = (L[i] - scalers[0, i]) / scalers[1, i]
-    cur = 0
+        mu, scale = scalers[0, i], scalers[1, i]
+        for t in range(m):
+            A[i, t] = (lengths[t0 + t, i] - mu) / scale
     off = 0
     n_layers = sizes.shape[0] - 1
     for layer in range(n_layers):
         n_in, n_out = sizes[layer], sizes[layer + 1]
-        nxt = 1 - cur
         bias = off + n_in * n_out
         for j in range(n_out):
-            buf[nxt, j] = weights[bias + j]
+            bj = weights[bias + j]
+            for t in range(m):
+                B[j, t] = bj
         for i in range(n_in):
-            a = buf[cur, i]
-            row = off + i * n_out
             for j in range(n_out):
-                buf[nxt, j] += a * weights[row + j]
+                w = weights[off + i * n_out + j]
+                for t in range(m):
+                    B[j, t] += A[i, t] * w
         if layer < n_layers - 1:
-            for j in range(n_out):
-                buf[nxt, j] = 1.0 / (1.0 + math.exp(-buf[nxt, j]))
+            _sigmoid_rows(B, n_out, m, P, nk)
+        A, B = B, A
         off = bias + n_out
-        cur = nxt
     for i in range(6):
-        out[i] = buf[cur, i] * scalers[3, i] + scalers[2, i]
+        mean, scale = scalers[2, i], scalers[3, i]
+        for t in range(m):
+            out[t, i] = A[i, t] * scale + mean
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def net_predict(lengths, weights, sizes, scalers, out):
-    """The network on every frame (T, 6) -> out (T, 6), in parallel."""
+    """The network on every frame (T, 6) -> out (T, 6), chunks in parallel."""
     T = lengths.shape[0]
-    width = max(6, sizes.max())
     for c in prange((T + CHUNK - 1) // CHUNK):
-        buf = np.empty((2, width))
-        for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
-            net_forward(lengths[t], weights, sizes, scalers, buf, out[t])
+        nbuf = np.empty((2 * max(6, sizes.max()) + 1, CHUNK))
+        nk = np.empty(CHUNK, dtype=np.int64)
+        t0 = c * CHUNK
+        net_chunk(lengths, t0, min(CHUNK, T - t0), weights, sizes, scalers, nbuf, nk, out[t0:])
 
 
 # ---------------------------------------------------------------- the iteration
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
     """One Levenberg-Marquardt step: (J'J + mu diag(J'J)) dx = -J'F.
 
@@ -548,7 +615,7 @@ def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
     return False, mu, phi0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _solve_frame(
     L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv, hist, t
 ):
@@ -721,7 +788,7 @@ def _solve_frame(
     return code, iterations, mode == _DAMPED, cond, precise
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     """Final residual (max |F|, metres) at x; the pose, angles wrapped, into pose_out."""
     if code == INVALID_INPUT:
@@ -744,12 +811,19 @@ def _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, s
     vecs = np.empty((N_VECS, 6))
     mats = np.empty((N_MATS, 6, 6))
     piv = np.empty(6, dtype=np.int64)
-    buf = np.empty((2, max(6, sizes.max())))
     x = np.empty(6)
-    for t in range(c * CHUNK, min(T, (c + 1) * CHUNK)):
+    t0 = c * CHUNK
+    m = min(T, t0 + CHUNK) - t0
+    if use_net:
+        guesses = np.empty((m, 6))
+        nbuf = np.empty((2 * max(6, sizes.max()) + 1, m))
+        nk = np.empty(m, dtype=np.int64)
+        net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, guesses)
+    for t in range(t0, t0 + m):
         L = lengths[t]
         if use_net:
-            net_forward(L, weights, sizes, scalers, buf, x)
+            for i in range(6):
+                x[i] = guesses[t - t0, i]
         else:
             g = guess[t] if guess.shape[0] > 1 else guess[0]
             for i in range(6):
@@ -797,7 +871,7 @@ STATE_SIZE = 13
 @njit(cache=True, error_model="numpy")
 def step_frame(
     L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
-    mats, piv, buf, x, hist, out,
+    mats, piv, nbuf, nk, x, hist, out,
 ):  # fmt: skip
     """One frame of the warm-started solver (``FKSolver.step``, ``solve_sequential``).
 
@@ -824,7 +898,7 @@ def step_frame(
         for i in range(6):
             x[i] = state[1 + i]
     elif use_net:
-        net_forward(L, weights, sizes, scalers, buf, x)
+        net_chunk(L.reshape((1, 6)), 0, 1, weights, sizes, scalers, nbuf, nk, x.reshape((1, 6)))
     else:
         for i in range(6):
             x[i] = first_guess[i]
@@ -866,14 +940,15 @@ def solve_sequential(
     vecs = np.empty((N_VECS, 6))
     mats = np.empty((N_MATS, 6, 6))
     piv = np.empty(6, dtype=np.int64)
-    buf = np.empty((2, max(6, sizes.max())))
+    nbuf = np.empty((2 * max(6, sizes.max()) + 1, 1))
+    nk = np.empty(1, dtype=np.int64)
     x = np.empty(6)
     out = np.empty(11)
     hist = np.empty((1, 1, 6))
     for t in range(lengths.shape[0]):
         step_frame(
             lengths[t], first_guess, skull, mandible, settings, weights, sizes, scalers,
-            use_net, state, vecs, mats, piv, buf, x, hist, out,
+            use_net, state, vecs, mats, piv, nbuf, nk, x, hist, out,
         )  # fmt: skip
         for i in range(6):
             pose[t, i] = out[i]

@@ -114,7 +114,7 @@ class FKSolver:
         self._vecs = np.empty((kernels.N_VECS, 6))
         self._mats = np.empty((kernels.N_MATS, 6, 6))
         self._piv = np.empty(6, dtype=np.int64)
-        self._buf = np.empty((2, max(6, int(self._net[1].max()))))
+        self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
         self._x = np.empty(6)
         self._hist = np.empty((1, 1, 6))
         self._out = np.empty(11)
@@ -176,7 +176,8 @@ class FKSolver:
             self._vecs,
             self._mats,
             self._piv,
-            self._buf,
+            self._nbuf,
+            self._nk,
             self._x,
             self._hist,
             self._out,
