@@ -91,6 +91,7 @@ class FKResult:
 
     @property
     def converged(self) -> np.ndarray:
+        """Per frame: did the iteration converge? (T,) bool."""
         return self.status == "converged"
 
     def status_codes(self) -> np.ndarray:
@@ -98,7 +99,7 @@ class FKResult:
         return pd.Categorical(self.status, categories=STATUSES).codes.astype(np.int8)
 
     def columns(self, time_s=None, valid=None, *, codes=None, in_place=False) -> dict:
-        """The FK table's columns (CONTRACT.md, mm/deg) as arrays; ``status`` Categorical.
+        """Return the FK table's columns (CONTRACT.md, mm/deg) as arrays; ``status`` Categorical.
 
         Parameters
         ----------
@@ -129,7 +130,7 @@ class FKResult:
         return cols
 
     def to_frame(self, time_s=None, valid=None) -> pd.DataFrame:
-        """The FK table of CONTRACT.md: pose columns (mm, deg), iterations, status, valid."""
+        """Return the FK table of CONTRACT.md: pose (mm, deg), iterations, status, valid."""
         return pd.DataFrame(self.columns(time_s, valid), copy=False)
 
 
@@ -167,12 +168,13 @@ def check_settings(order: int, tol: float, stop: str, max_iter: int) -> None:
 
 
 def kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m=np.inf) -> np.ndarray:
-    """The kernels' settings vector: [order, tol, stop code, max_iter, fallback, radius, jump]."""
+    """Pack the kernels' settings: [order, tol, stop code, max_iter, fallback, radius, jump]."""
     code = kernels.STOP_CODES[stop]
     return np.array([order, tol, code, max_iter, float(fallback), radius, jump_m], dtype=float)
 
 
 def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
+    """Describe the solver settings for the provenance (radius in metres)."""
     return {
         "order": order,
         "tol": tol,
@@ -328,6 +330,7 @@ def solve_fk_sequential(
 
 
 def wrap_angles(X: np.ndarray) -> np.ndarray:
+    """Return poses X (T, 6) m/rad with the angles wrapped into [-pi, pi)."""
     out = X.copy()
     out[:, 3:] = (out[:, 3:] + np.pi) % (2 * np.pi) - np.pi
     return out

@@ -52,6 +52,7 @@ class StepResult:
 
     @property
     def converged(self) -> bool:
+        """Tell whether this frame converged."""
         return self.status == "converged"
 
 

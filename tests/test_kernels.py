@@ -63,10 +63,33 @@ def test_lu_solve_and_condition_number_equal_numpy():
 
 def test_kernel_network_equals_the_numpy_forward_pass(jaw):
     net = load_model(geometry=jaw)
-    L = leg_lengths(random_poses(100, seed=6), jaw.skull, jaw.mandible)
-    out = np.empty((100, 6))
+    # Two chunks, the second one short; a NaN frame gives a NaN guess and no other.
+    T = K.CHUNK + 44
+    L = leg_lengths(random_poses(T, seed=6), jaw.skull, jaw.mandible)
+    L[7, 2] = np.nan
+    out = np.empty((T, 6))
     K.net_predict(L, *K.net_arrays(net), out)
-    np.testing.assert_allclose(out, net.predict(L), rtol=0, atol=1e-13)
+    assert np.isnan(out[7]).all()
+    good = np.isfinite(L).all(axis=1)
+    np.testing.assert_allclose(out[good], net.predict(L[good]), rtol=0, atol=1e-13)
+
+
+def test_written_out_sigmoid_is_within_two_ulps_of_numpy():
+    rng = np.random.default_rng(3)
+    extremes = [-800.0, -745.0, -709.0, -40.0, -1e-300, 0.0, 1e-300, 40.0, 709.0, 800.0]
+    z = np.concatenate([rng.normal(scale=8.0, size=4000), extremes, [np.inf, -np.inf]])
+    Z = z.reshape(1, -1).copy()
+    P, Kb = np.empty(z.size), np.empty(z.size, dtype=np.int64)
+    K._sigmoid_rows(Z, 1, z.size, P, Kb)
+    with np.errstate(over="ignore"):
+        ref = 1.0 / (1.0 + np.exp(-z))
+    got = Z[0]
+    tiny = ref < 1e-300  # exp(-z) overflows: the kernel clips to about 1e-308, numpy to 0
+    assert np.all(got[tiny] < 1e-300)
+    np.testing.assert_allclose(got[~tiny], ref[~tiny], rtol=4 * np.finfo(float).eps, atol=0)
+    nan = np.array([[np.nan, 1.0]])
+    K._sigmoid_rows(nan, 1, 2, P, Kb)
+    assert np.isnan(nan[0, 0]) and nan[0, 1] == pytest.approx(1 / (1 + np.exp(-1.0)), rel=1e-15)
 
 
 def _ik_longdouble(x, skull, mandible):
