@@ -1,6 +1,7 @@
 """The command layer: version, help, usage errors (CONTRACT.md exit codes)."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -8,9 +9,10 @@ import time
 from pathlib import Path
 
 import pytest
+import typer
 
 from masticate_cli import __version__
-from masticate_cli.cli import Signalled, signals_as_exceptions
+from masticate_cli.cli import Signalled, app, signals_as_exceptions
 from masticate_cli.tables import atomic_write
 
 from .conftest import one_line_error
@@ -21,11 +23,25 @@ def test_version(run):
     assert result.exit_code == 0 and __version__ in result.stdout
 
 
+def _flat(text: str) -> str:
+    """Help text with its line wrapping undone (a wrap after a hyphen leaves '- ')."""
+    return " ".join(text.split()).replace("- ", "-")
+
+
 def test_every_stage_has_a_subcommand_with_help(run):
+    commands = typer.main.get_command(app).commands
     for cmd in ("ingest", "ik", "train", "fk", "bench", "harmonics", "plot", "run", "synth"):
         result = run(cmd, "--help")
         assert result.exit_code == 0, (cmd, result.stderr)
-        assert "--" in result.stdout
+        assert result.stdout.startswith(f"Usage: mastic {cmd} "), (cmd, result.stdout)
+        declared = commands[cmd]
+        summary = declared.help.split("\n\n")[0]
+        assert _flat(summary) in _flat(result.stdout), (cmd, summary)
+        flags = [f for p in declared.params for f in (*p.opts, *p.secondary_opts) if f[0] == "-"]
+        listed = set(re.findall(r"(?<![\w-])--?[a-z][\w-]*", result.stdout))
+        assert set(flags) | {"--help"} <= listed, (cmd, set(flags) - listed)
+    for sub in commands["plot"].commands:
+        assert sub in run("plot", "--help").stdout
 
 
 def test_help_gives_units(run):
@@ -46,7 +62,8 @@ def test_value_out_of_range_is_exit_2(run, tmp_path):
 
 
 def test_wrong_type_is_exit_2(run):
-    one_line_error(run("fk", "--tol", "small"), 2)
+    line = one_line_error(run("fk", "--tol", "small"), 2)
+    assert line.startswith("mastic fk: ") and "'--tol'" in line
 
 
 def test_console_script_runs_without_stdin():

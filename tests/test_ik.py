@@ -7,7 +7,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
+from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si, pose_to_si
 from masticate_cli.errors import BadDataError
 from masticate_cli.kinematics import leg_lengths, length_rates
 from masticate_cli.pipeline import ik
@@ -133,10 +133,18 @@ def test_nan_in_a_row_marked_invalid_is_accepted(jaw, tmp_path):
         "time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg,valid\n"
         "0,0,0,0,0,0,0,true\n0.004,,,,,,,false\n"
     )
-    ik(p, tmp_path / "l.parquet", rates=False)
+    report = ik(p, tmp_path / "l.parquet", rates=False)
+    df = pd.read_parquet(tmp_path / "l.parquet")
+    got = df[length_columns(jaw.muscles)].to_numpy()
+    # Row 0 is the closed pose: each length is the distance between the attachments.
+    closed_mm = np.linalg.norm(jaw.mandible - jaw.skull, axis=1) * 1000
+    np.testing.assert_allclose(got[0], closed_mm, rtol=1e-12)
+    assert np.isnan(got[1]).all()
+    assert df["valid"].tolist() == [True, False]
+    assert report.summary["invalid_frames"] == 1
 
 
-def test_irregular_time_is_refused_for_rates_but_fine_without(tmp_path):
+def test_irregular_time_is_refused_for_rates_but_fine_without(jaw, tmp_path):
     p = tmp_path / "p.csv"
     rows = ["time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg"]
     rows += [
@@ -146,7 +154,17 @@ def test_irregular_time_is_refused_for_rates_but_fine_without(tmp_path):
     p.write_text("\n".join(rows) + "\n")
     with pytest.raises(BadDataError, match="not uniformly spaced"):
         ik(p, tmp_path / "l.parquet")
+    assert not (tmp_path / "l.parquet").exists()
     ik(p, tmp_path / "l.parquet", rates=False)
+    df = pd.read_parquet(tmp_path / "l.parquet")
+    X = pose_to_si(pd.read_csv(p)[list(POSE_COLUMNS)].to_numpy())
+    np.testing.assert_allclose(
+        df[length_columns(jaw.muscles)].to_numpy(),
+        leg_lengths(X, jaw.skull, jaw.mandible) * 1000,
+        rtol=1e-12,
+    )
+    assert df["time_s"].tolist() == pd.read_csv(p)["time_s"].tolist()
+    assert not any(c.endswith("_mm_s") for c in df.columns)
 
 
 def test_unwritable_output_folder_is_one_line(run, tmp_path):

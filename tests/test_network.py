@@ -372,11 +372,33 @@ def test_length_limits_drop_samples_and_say_how_many(tmp_path):
         r"\1\nlength_mm = [1.0, 500.0]",
         text,
     )
-    g = parse_geometry(text)
+    g = parse_geometry(text, origin="limited.toml")
     X, L, dropped = training_samples(g, 200, seed=0)
-    assert dropped["length_limits"] > 0
     assert (L[:, :2] >= 0.028).all() and (L[:, :2] <= 0.033).all()
-    assert json.dumps(dropped)
+    np.testing.assert_array_equal(L, leg_lengths(X, g.skull, g.mandible))
+    # Replay the draws one sample at a time: what was refused before the 200th kept
+    # sample is the count; the kept ones are the samples returned, in order.
+    rng, kept, refused = np.random.default_rng(0), [], 0
+    while len(kept) < 200:
+        for x in sample_poses(g, max(200 - len(kept), 16) * 2, rng):
+            lengths = leg_lengths(x[None], g.skull, g.mandible)[0]
+            inside = (lengths >= g.length_limits[:, 0]) & (lengths <= g.length_limits[:, 1])
+            if not inside.all():
+                refused += 1
+                continue
+            kept.append(x)
+            if len(kept) == 200:
+                break
+    np.testing.assert_array_equal(X, np.array(kept))
+    assert refused > 0 and dropped == {"singular": 0, "length_limits": refused}
+    # The counts go into the model's metadata as plain JSON integers, and come back.
+    net = train(g, samples=40, hidden=(3,), algorithm="lm", max_nfev=5, seed=0)
+    expected = training_samples(g, 40, seed=0)[2]
+    back = load_model(save_model(net, tmp_path / "m.npz"), geometry=g)
+    assert back.meta["training"]["dropped"] == expected
+    assert json.loads(json.dumps(expected)) == expected
+    assert all(type(v) is int for v in back.meta["training"]["dropped"].values())
+    assert back.meta["training"]["dropped"]["length_limits"] > 0
 
 
 def test_train_help_states_the_defaults_and_the_papers_settings(run):
