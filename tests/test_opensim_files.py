@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
+from masticate_cli.geometry import load_geometry
 from masticate_cli.ingest import read_track, track_to_poses
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.opensim_files import COORDINATES, marker_frame, read_mot
@@ -300,6 +301,17 @@ def test_markers_out_csv_is_taken_as_a_marker_track_by_ik(run, tmp_path):
     ingest(None, tmp_path / "pose.parquet", markers_out=csv)
     result = run("ik", csv, "-o", tmp_path / "lengths.parquet")
     assert result.exit_code == 0, result.stderr
+    # Read as markers (ingested again, so low-passed a second time), not as a table:
+    # the same frames are invalid and the lengths are those of the first ingest's poses
+    # up to what a second 7 Hz pass takes off the chewing (0.24 mm measured).
+    got = pd.read_parquet(tmp_path / "lengths.parquet")
+    poses = read_pose_table(tmp_path / "pose.parquet")
+    np.testing.assert_array_equal(got["valid"], poses.mask)
+    jaw = load_geometry()
+    names = length_columns(jaw.muscles)
+    ok = poses.mask
+    want = leg_lengths(poses.pose[ok], jaw.skull, jaw.mandible) * 1000
+    assert np.abs(got.loc[ok, names].to_numpy() - want).max() < 0.5
 
 
 def test_fk_reads_a_sto_written_by_opensim(tmp_path, jaw):

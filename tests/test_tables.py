@@ -39,7 +39,10 @@ def test_csv_output_is_csv_with_the_contract_columns_and_provenance(run, jaw, tm
 def test_parquet_output_is_parquet(run, tmp_path):
     out = tmp_path / "lengths.parquet"
     assert run("ik", DATA / "pose_small.csv", "-o", out).exit_code == 0
-    assert pq.read_table(out).num_rows > 0
+    data = out.read_bytes()
+    assert data[:4] == b"PAR1" and data[-4:] == b"PAR1"  # the Parquet magic, both ends
+    rows = len((DATA / "pose_small.csv").read_text().splitlines()) - 1
+    assert pq.read_table(out).num_rows == rows
 
 
 @pytest.mark.parametrize("name", ["lengths.txt", "lengths", "lengths.parq"])

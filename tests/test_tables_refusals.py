@@ -14,7 +14,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from masticate_cli.columns import POSE_COLUMNS
+from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_to_si
+from masticate_cli.geometry import load_geometry
+from masticate_cli.kinematics import leg_lengths
 
 from .conftest import DATA, one_line_error
 
@@ -156,6 +158,10 @@ def test_an_implausible_value_is_refused_even_in_a_row_marked_invalid(run, tmp_p
     df.loc[3, "x_mm"] = np.nan  # NaN there is the contract's missing value
     df.to_csv(src, index=False)
     assert run("ik", src, "-o", tmp_path / "ok.parquet").exit_code == 0
+    got = pd.read_parquet(tmp_path / "ok.parquet")
+    assert got["valid"].tolist() == df["valid"].tolist()
+    assert got.filter(regex=r"_mm$").iloc[3].isna().all()
+    assert got.filter(regex=r"_mm$").drop(index=3).notna().all().all()
 
 
 def test_the_bounds_leave_large_but_plausible_values_alone(run, tmp_path, pose_df):
@@ -165,6 +171,15 @@ def test_the_bounds_leave_large_but_plausible_values_alone(run, tmp_path, pose_d
     df.to_csv(src, index=False)
     result = run("ik", src, "-o", tmp_path / "ok.parquet")
     assert result.exit_code == 0, result.stderr
+    got = pd.read_parquet(tmp_path / "ok.parquet")
+    np.testing.assert_array_equal(got["time_s"], df["time_s"])  # not rounded or shifted
+    X = pose_to_si(df[list(POSE_COLUMNS)].to_numpy())
+    jaw = load_geometry()
+    np.testing.assert_allclose(
+        got[length_columns(jaw.muscles)],
+        leg_lengths(X, jaw.skull, jaw.mandible) * 1000,
+        rtol=1e-12,
+    )
 
 
 # ------------------------------------------------------------- metadata
