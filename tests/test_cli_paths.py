@@ -143,14 +143,16 @@ def test_lengths_of_another_geometry_warn_once_on_stderr(run, jaw, tmp_path, mov
     assert lengths_error_mm(fk[ok], L[ok], moved).max() > 0.01
 
 
-def test_the_same_geometry_on_both_sides_gives_no_warning(run, tmp_path, moved_config):
+def test_the_same_geometry_on_both_sides_gives_no_warning(run, tmp_path, truth, moved_config):
     lengths = tmp_path / "moved_lengths.parquet"
     assert run("ik", TRUTH, "-o", lengths, "-c", moved_config, "--no-rates").exit_code == 0
-    result = run(
-        "fk", lengths, "-o", tmp_path / "fk.parquet", "-c", moved_config, "--guess", "rest"
-    )
+    out = tmp_path / "fk.parquet"
+    result = run("fk", lengths, "-o", out, "-c", moved_config, "--guess", "rest")
     assert result.exit_code == 0, result.stderr
     assert result.stderr == ""
+    fk, cols = pd.read_parquet(out), list(POSE_COLUMNS)
+    assert fk.converged.all()
+    np.testing.assert_allclose(fk[cols], truth[cols], rtol=0, atol=1e-9)
 
 
 # ------------------------------------------------------------- FK option checks
@@ -202,10 +204,11 @@ def test_max_iter_1_caps_every_frame_at_one_iteration(run, tmp_path, truth, trut
     result = run("fk", truth_lengths, "-o", out, "--max-iter", "1", "--guess", "rest")
     assert result.exit_code == 0, result.stderr
     fk = pd.read_parquet(out)
-    assert (fk.iterations == 1).all()
-    # One step from the rest pose solves only the frames where the jaw is at rest.
+    # One step from the rest pose solves only the frames where the jaw is at rest
+    # (the others are 1e-6 mm or deg away at least, the truth file's resolution).
     at_rest = (truth[list(POSE_COLUMNS)] == 0).all(axis=1).to_numpy()
     assert 0 < at_rest.sum() < 200
+    assert (fk.iterations <= 1).all() and (fk.iterations[~at_rest] == 1).all()
     np.testing.assert_array_equal(fk.status == "converged", at_rest)
     assert (fk.status[~at_rest] == "max_iterations").all()
     assert result.stderr.splitlines() == [
