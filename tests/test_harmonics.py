@@ -64,8 +64,8 @@ def test_a_window_shorter_than_two_periods_is_refused():
     y = 0.05 + 0.002 * np.cos(2 * np.pi * 1.2 * t)[:, None] * np.ones(6)
     with pytest.raises(BadDataError, match="shorter than 2 periods"):
         fit_harmonics(t, y, f0_hz=1.2)
-    with pytest.raises(BadDataError):
-        fit_harmonics(t, y)
+    with pytest.raises(BadDataError, match="shorter than 2 periods"):
+        fit_harmonics(t, y)  # f0 estimated from the window itself: still too short
 
 
 def test_harmonics_at_or_above_nyquist_are_a_usage_error():

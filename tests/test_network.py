@@ -265,7 +265,7 @@ def test_pickled_object_arrays_are_not_loaded(tmp_path):
     bad = tmp_path / "m.npz"
     with open(bad, "wb") as fh:
         np.savez(fh, meta=np.array([{"x": 1}], dtype=object))
-    with pytest.raises(BadDataError):
+    with pytest.raises(BadDataError, match="pickled objects, which mastic never loads"):
         load_model(bad)
 
 

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
+from masticate_cli.errors import BadDataError
 from masticate_cli.geometry import load_geometry
 from masticate_cli.ingest import read_track, track_to_poses
 from masticate_cli.kinematics import leg_lengths
@@ -262,7 +263,7 @@ def test_each_command_accepts_only_its_own_formats(run, tmp_path, args):
 
 def test_write_table_refuses_a_pose_table_as_sto(tmp_path):
     df, _ = pose_frame(3)
-    with pytest.raises(Exception, match="muscle lengths"):
+    with pytest.raises(BadDataError, match="a .sto holds muscle lengths"):
         write_table(df, tmp_path / "x.sto", {})
     assert not list(tmp_path.iterdir())
 
