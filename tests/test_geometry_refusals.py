@@ -1,5 +1,7 @@
 """Configs of the wrong shape: exit 1 naming the key, never an internal error (issue 14)."""
 
+import re
+
 import pytest
 
 from masticate_cli.errors import GeometryError
@@ -43,7 +45,7 @@ def test_a_config_of_the_wrong_shape_is_exit_1_naming_the_key(run, tmp_path, cas
     line = one_line_error(run("ik", DATA / "pose_small.csv", "-o", out, "-c", cfg), 1)
     assert words in line and "internal error" not in line, line
     assert not out.exists()
-    with pytest.raises(GeometryError):
+    with pytest.raises(GeometryError, match=re.escape(words)):
         parse_geometry(text)
 
 
