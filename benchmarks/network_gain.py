@@ -33,6 +33,7 @@ from masticate_cli.network import (
     pose_errors,
     train,
 )
+from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path
 from masticate_cli.tables import read_pose_table
 from masticate_cli.workspace import sample_poses
@@ -97,7 +98,7 @@ def main():
     out = {
         "tolerances": list(TOLERANCES),
         "load_average_at_end": list(os.getloadavg()),
-        "cpus": os.cpu_count(),
+        "machine": machine_info(),
         "rows": rows,
     }
     Path(__file__).with_name("network_gain.json").write_text(json.dumps(out, indent=2) + "\n")

@@ -45,7 +45,7 @@ from .ingest import markers_to_poses as _markers_to_poses
 from .network import MLP, training_settings
 from .network import load_model as _load_model
 from .network import train as _train
-from .tables import PoseTable
+from .track import PoseTable
 
 GUESSES = ("nn", "rest", "previous")
 

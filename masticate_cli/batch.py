@@ -259,7 +259,7 @@ def check_batch_options(jobs: int | None, **options) -> int:
 
 def check_batch_output(output_dir: Path, inputs: Sequence[Path], **options) -> list[Path]:
     """Refuse an output folder the batch cannot use, before anything is read; the cohort paths."""
-    from .tables import check_output_folder, check_outputs
+    from .outputs import check_output_folder, check_outputs
 
     out = Path(output_dir)
     check_output_folder(out)
@@ -302,7 +302,8 @@ def run_batch(
         model, order, tol, figures, ...)
     """
     from .geometry import load_geometry
-    from .tables import provenance, write_table
+    from .provenance import provenance
+    from .tables import write_table
 
     jobs = check_batch_options(jobs, **options)
     inputs = [Path(p) for p in inputs]

@@ -14,8 +14,6 @@ columns, never mixed with ours.
 
 from __future__ import annotations
 
-import os
-import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +27,9 @@ from .columns import MM_PER_M
 from .fk import FKResult, solve_fk, solve_fk_sequential
 from .geometry import Geometry
 from .kinematics import leg_lengths, residual_and_jacobian
+
+# Re-exported: the bench stage reads the machine description from here.
+from .provenance import machine_info as machine_info
 
 TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 
@@ -322,39 +323,6 @@ def table2(summary: pd.DataFrame, track: str) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
-
-
-def machine_info() -> dict:
-    import scipy
-    import sklearn
-
-    info = {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpus": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "scikit-learn": sklearn.__version__,
-    }
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    info["cpu"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        from threadpoolctl import threadpool_info
-
-        info["blas"] = [
-            {k: p.get(k) for k in ("internal_api", "version", "num_threads")}
-            for p in threadpool_info()
-        ]
-    except ImportError:
-        pass
-    return info
 
 
 def format_table(df: pd.DataFrame, floatfmt: dict | None = None) -> str:

@@ -15,6 +15,7 @@ import numpy as np
 
 from .columns import MM_PER_M
 from .errors import BadDataError
+from .track import MarkerTrack, fps_grid
 
 C3D_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 BLOCK_BYTES = 512
@@ -38,8 +39,6 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
         ``meta`` holds the storage, units, the file's first frame number and the
         analog channels ignored.
     """
-    from .ingest import MarkerTrack, _fps_grid
-
     try:
         import ezc3d
     except ImportError:  # pragma: no cover - a core dependency
@@ -106,7 +105,7 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
         if start.size:  # two 16-bit words, low first, as Vicon writes them
             words = [int(w) % 65536 for w in start[:2]]
             meta["trial_start_frame"] = words[0] + (words[1] << 16 if len(words) > 1 else 0)
-    time_s = _fps_grid(0.0, xyz.shape[0], rate, source)
+    time_s = fps_grid(0.0, xyz.shape[0], rate, source)
     return MarkerTrack(time_s, labels, xyz, rate, source, rate_source, meta)
 
 

@@ -12,7 +12,7 @@ from .differentiate import derivatives, savgol_settings
 from .errors import BadDataError
 from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
-from .tables import PoseTable, sampling_rate
+from .track import PoseTable, sampling_rate
 
 CHUNK_FRAMES = 1 << 14
 

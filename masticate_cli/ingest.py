@@ -25,26 +25,20 @@ import io
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
+from .c3d import read_c3d
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .resources import default_markerset_path
 from .rotation import matrix_to_euler
-from .tables import (
-    MAX_ABS_MM,
-    PoseTable,
-    numeric_column,
-    read_table,
-    sampling_rate,
-    table_columns,
-    time_column,
-)
+from .tables import MAX_ABS_MM, numeric_column, read_table, table_columns, time_column
+from .track import MarkerTrack, PoseTable, fps_grid, runs, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
@@ -63,29 +57,6 @@ MIN_SPREAD_MM = 2.0
 MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
-
-
-@dataclass
-class MarkerTrack:
-    """A marker recording, SI.
-
-    time_s : (T,) float, seconds, uniformly spaced
-    names : list of M marker labels as the file writes them
-    xyz : (T, M, 3) float, metres, lab frame; NaN where the marker was not seen
-    rate_hz : float, Hz
-    source : the file
-    rate_source : where the rate came from: "time column", "DataRate", "POINT:RATE"
-        or "--fps" (which always overrides the file's own rate)
-    meta : what the reader found, for the provenance: format, units, first frame, ...
-    """
-
-    time_s: np.ndarray
-    names: list[str]
-    xyz: np.ndarray
-    rate_hz: float
-    source: str
-    rate_source: str = "time column"
-    meta: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -127,13 +98,6 @@ def check_fps(fps: float | None) -> None:
         )
 
 
-def _fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:
-    """``n`` frames at ``fps`` from ``start_s``: the time axis when --fps overrides the file."""
-    if not math.isfinite(start_s):
-        raise BadDataError(f"{source}: the first time value is empty or not finite")
-    return start_s + np.arange(n) / fps
-
-
 def _numeric(df: pd.DataFrame, columns, source: str, limit: float | None = None) -> np.ndarray:
     return np.column_stack([numeric_column(df, c, source=source, limit=limit) for c in columns])
 
@@ -165,7 +129,7 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
         if fps is None:
             rate = sampling_rate(time_s, source=source)
         else:  # --fps overrides the time column; only its start is kept
-            time_s, rate = _fps_grid(time_s[0], len(df), fps, source), fps
+            time_s, rate = fps_grid(time_s[0], len(df), fps, source), fps
     elif FRAME in df.columns:
         if fps is None:
             raise UsageError(f"{source} has a 'frame' column but no 'time_s': give --fps")
@@ -373,7 +337,7 @@ def _trc_time(frame, time_s, time_text, header, fps, source):
     seen = np.isfinite(time_s)
     if fps is not None:
         if seen.any():
-            return _fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
+            return fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
         time = _frame_time(frame, fps)
         return time, sampling_rate(time, source=source), "--fps"
     if not seen.any():
@@ -424,8 +388,6 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
     if suffix == ".trc":
         return read_trc(path, fps=fps)
     if suffix == ".c3d":
-        from .c3d import read_c3d
-
         return read_c3d(path, fps=fps)
     return read_csv_track(path, fps=fps)
 
@@ -595,7 +557,7 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
     filled = np.zeros(xyz.shape[:2], dtype=bool)
     for m in range(xyz.shape[1]):
         seen = np.isfinite(xyz[:, m]).all(1)
-        for a, b in _runs(~seen):
+        for a, b in runs(~seen):
             if b - a > max_gap_frames or a == 0 or b == len(seen):
                 continue
             n = max(10, b - a)
@@ -608,12 +570,6 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
             out[a:b, m] = np.polynomial.polynomial.polyval(time_s[a:b] - t0, coef).T
             filled[a:b, m] = True
     return out, filled
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) of each run of True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
 def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
@@ -679,7 +635,7 @@ def lowpass(
     for j in range(flat.shape[1]):
         patterns.setdefault(finite[:, j].tobytes(), []).append(j)
     for cols in patterns.values():
-        for a, b in _runs(finite[:, cols[0]]):
+        for a, b in runs(finite[:, cols[0]]):
             if b - a > padlen:
                 out[a:b, cols] = sosfiltfilt(sos, flat[a:b, cols], axis=0)
     return out.reshape(values.shape), design

@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .ingest import MarkerTrack, _runs
-from .tables import atomic_write
+from .outputs import atomic_write
+from .track import MarkerTrack, runs
 
 TEMPLATE_REST_S = 0.4  # length of the rest window the template proposes, s
 
@@ -29,7 +29,7 @@ def marker_table(track: MarkerTrack) -> pd.DataFrame:
     rate): the unit of ``ingest --max-gap-s``, so gaps up to that are filled.
     """
     seen = np.isfinite(track.xyz).all(-1)  # (T, M)
-    longest = [max((b - a for a, b in _runs(~seen[:, m])), default=0) for m in range(seen.shape[1])]
+    longest = [max((b - a for a, b in runs(~seen[:, m])), default=0) for m in range(seen.shape[1])]
     return pd.DataFrame(
         {
             "marker": track.names,

@@ -32,8 +32,8 @@ from . import __version__
 from .columns import MM_PER_M
 from .errors import BadDataError, ModelMismatchError, UsageError
 from .geometry import Geometry
+from .outputs import atomic_write
 from .resources import default_model_path
-from .tables import atomic_write
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"

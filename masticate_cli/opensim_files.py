@@ -38,6 +38,9 @@ import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import BadDataError
+from .outputs import write_text
+from .provenance import json_default
+from .track import UNIFORM_RTOL, PoseTable
 
 # The model's coordinates in the order of our pose X (columns.POSE_COLUMNS).
 COORDINATES = ("x", "y", "z", "gamma", "beta", "alpha")
@@ -54,9 +57,7 @@ def _rows(data: np.ndarray, *, na: str) -> str:
 
 def metadata_json(meta: dict | None) -> str:
     """The provenance as one line of JSON without "=" (escaped), for header lines."""
-    from .tables import _json_default
-
-    text = json.dumps(meta or {}, default=_json_default, separators=(",", ":"))
+    text = json.dumps(meta or {}, default=json_default, separators=(",", ":"))
     # OpenSim splits a header line at its last '=': keep '=' out of the value (still JSON).
     return text.replace("=", "\\u003d")
 
@@ -121,16 +122,12 @@ def sto_from_lengths(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
 
 def write_mot(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     """Write a pose table as an OpenSim motion (m, deg, ``inDegrees=yes``), atomically."""
-    from .tables import write_text
-
     labels, data = mot_from_poses(df)
     return write_text(storage_text("mastic_pose", labels, data, in_degrees=True, meta=meta), path)
 
 
 def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     """Write a lengths table as an OpenSim storage (m, m/s, m/s^2), atomically."""
-    from .tables import write_text
-
     labels, data = sto_from_lengths(df)
     text = storage_text("mastic_lengths", labels, data, in_degrees=False, meta=meta)
     return write_text(text, path)
@@ -230,8 +227,6 @@ def _regrid(time_s: np.ndarray, values: np.ndarray):
     Returns (time_s, values, valid): valid is None when no frame was missing.
     Times that are not a uniform grid with whole frames missing are kept as they are.
     """
-    from .tables import UNIFORM_RTOL
-
     if time_s.size < 3:
         return time_s, values, None
     step = float(np.min(np.diff(time_s)))
@@ -256,8 +251,6 @@ def read_mot(path: str | Path):
     Rows that are NaN in all six coordinates, and frames missing from a uniform
     time grid, are invalid frames; NaN in some coordinates of a row is bad data.
     """
-    from .tables import PoseTable
-
     source = str(path)
     header, labels, data = read_storage(path)
     missing = [c for c in COORDINATES if _column(labels, c) is None]
@@ -354,8 +347,6 @@ def trc_text(df: pd.DataFrame, *, file_name: str, meta: dict | None) -> str:
 
 def write_trc(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     """Write a marker-track table as TRC (mm), atomically."""
-    from .tables import write_text
-
     if TIME not in df.columns or not any(c.endswith("_x") for c in df.columns):
         raise BadDataError("a .trc holds markers; the table has no <marker>_x/_y/_z columns")
     return write_text(trc_text(df, file_name=Path(path).name, meta=meta), path)

@@ -188,7 +188,7 @@ def write_osim(
     geometry: Geometry, path: str | Path, meta: dict | None = None, markers: dict | None = None
 ) -> Path:
     """Write the model (``model_tree``) atomically."""
-    from .tables import atomic_write
+    from .outputs import atomic_write
 
     tree = model_tree(geometry, meta=meta, markers=markers)
     with atomic_write(path) as tmp:

@@ -30,7 +30,7 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    from .tables import atomic_write
+    from .outputs import atomic_write
 
     try:
         with atomic_write(path) as tmp:

@@ -9,15 +9,7 @@ the target folder and renamed, so no half-written file is ever left.
 from __future__ import annotations
 
 import csv
-import datetime as _dt
 import json
-import os
-import platform
-import stat
-import sys
-import tempfile
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +17,27 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__
-from .columns import POSE_COLUMNS, TIME, VALID, pose_from_si, pose_to_si, unit_of
-from .errors import BadDataError, UsageError
+from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
+from .errors import BadDataError
+from .opensim_files import read_mot, write_mot, write_sto, write_trc
+
+# Re-exported: these lived here first, and every stage imports its output helpers,
+# provenance and value types from this one module.
+from .outputs import LENGTHS_FORMATS as LENGTHS_FORMATS
+from .outputs import MARKER_FORMATS as MARKER_FORMATS
+from .outputs import POSE_FORMATS as POSE_FORMATS
+from .outputs import TABLE_FORMATS as TABLE_FORMATS
+from .outputs import atomic_write as atomic_write
+from .outputs import check_output_folder as check_output_folder
+from .outputs import check_outputs as check_outputs
+from .outputs import check_writable as check_writable
+from .outputs import output_format as output_format
+from .outputs import write_text as write_text
+from .provenance import json_default
+from .provenance import provenance as provenance
+from .track import UNIFORM_RTOL as UNIFORM_RTOL
+from .track import PoseTable
+from .track import sampling_rate as sampling_rate
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -236,41 +246,10 @@ def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
     return mapped.to_numpy(dtype=bool)
 
 
-@dataclass
-class PoseTable:
-    """A pose trajectory in SI.
-
-    time_s : (T,) float, seconds
-    pose : (T, 6) float, m/rad; NaN allowed only where ``valid`` is false
-    valid : (T,) bool, or None when the file had no ``valid`` column
-    meta : dict -- the source file's ``mastic`` metadata, if any
-    """
-
-    time_s: np.ndarray
-    pose: np.ndarray
-    valid: np.ndarray | None
-    source: str
-    meta: dict
-
-    @property
-    def mask(self) -> np.ndarray:
-        return np.ones(len(self.time_s), bool) if self.valid is None else self.valid
-
-    def to_frame(self) -> pd.DataFrame:
-        """The pose table of CONTRACT.md: time_s, x/y/z_mm, gamma/beta/alpha_deg, valid."""
-        pose = pose_from_si(self.pose)
-        cols = {TIME: self.time_s}
-        cols.update((c, pose[:, k]) for k, c in enumerate(POSE_COLUMNS))
-        cols[VALID] = self.mask
-        return pd.DataFrame(cols)
-
-
 def read_pose_table(path: str | Path) -> PoseTable:
     """Read a pose table (CONTRACT.md) or an OpenSim .mot; NaN in a row not marked invalid
     is refused."""
     if Path(path).suffix.lower() == ".mot":
-        from .opensim_files import read_mot
-
         return read_mot(path)
     source = str(path)
     df = read_table(path)
@@ -288,29 +267,6 @@ def _pose_limit(column: str) -> float:
     return MAX_ABS_DEG if unit_of(column) == "deg" else MAX_ABS_MM
 
 
-# Relative spread of the sample intervals still counted as uniform sampling.
-UNIFORM_RTOL = 1e-3
-
-
-def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
-    """The rate (Hz) of a finite, strictly increasing, uniformly spaced time column."""
-    if time_s.size < 2:
-        raise BadDataError(f"{source}: need at least 2 frames to find the sampling rate")
-    if not np.all(np.isfinite(time_s)):
-        raise BadDataError(f"{source}: the time column has empty or NaN cells")
-    dt = np.diff(time_s)
-    if np.any(dt <= 0):
-        row = int(np.argmax(dt <= 0)) + 1
-        raise BadDataError(f"{source}: time is not strictly increasing at row {row}")
-    step = float(np.median(dt))
-    if np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
-        raise BadDataError(
-            f"{source}: time_s is not uniformly spaced (intervals {dt.min():.6g} to "
-            f"{dt.max():.6g} s); resample first, or for IK use --no-rates"
-        )
-    return 1.0 / step
-
-
 def check_finite(values: np.ndarray, columns, valid, *, source: str) -> None:
     """Refuse NaN/inf in rows that are not marked invalid (CONTRACT.md: missing values)."""
     rows_ok = np.ones(values.shape[0], bool) if valid is None else valid
@@ -323,131 +279,8 @@ def check_finite(values: np.ndarray, columns, valid, *, source: str) -> None:
         )
 
 
-def provenance(command: str, options: dict, *, geometry=None, **settings) -> dict:
-    """What produced an output: the ``mastic`` metadata of CONTRACT.md."""
-    meta = {
-        "tool": "mastic",
-        "version": __version__,
-        "command": command,
-        "options": {k: (str(v) if isinstance(v, Path) else v) for k, v in options.items()},
-        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "numpy": np.__version__,
-    }
-    if geometry is not None:
-        meta["geometry"] = geometry.metadata()
-    meta.update(settings)
-    return meta
-
-
-TABLE_FORMATS = (".parquet", ".csv")
 # Rows per Parquet row group (and per CSV write): bounds the copies made while writing.
 ROW_GROUP_ROWS = 1 << 16
-# What each kind of output accepts: OpenSim's own formats beside ours (opensim_files).
-POSE_FORMATS = (*TABLE_FORMATS, ".mot")
-LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
-MARKER_FORMATS = (".trc", ".csv")
-
-
-def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
-    """The format of an output, from its extension; any other extension is a UsageError."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in accepted:
-        raise UsageError(
-            f"{option} {path}: unknown output extension {suffix or '(none)'!r}; "
-            f"use {', '.join(accepted)}"
-        )
-    return suffix
-
-
-def check_writable(path: str | Path, *, option: str = "-o") -> None:
-    """Refuse an output that could not be replaced safely, before anything is written.
-
-    An existing target must be a regular file: renaming over a device, fifo or
-    socket (``-o /dev/null`` as root) would destroy it. The folder must exist.
-    """
-    path = Path(path)
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        st = None
-    except OSError as exc:
-        raise UsageError(f"{option} {path}: cannot use as output ({exc.strerror})") from None
-    if st is not None and stat.S_ISDIR(st.st_mode):
-        raise BadDataError(f"{option} {path}: is a folder; give a file name for the output")
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        raise UsageError(
-            f"{option} {path}: exists and is not a regular file (device, fifo or socket); "
-            "refusing to write over it"
-        )
-    if st is not None and not st.st_mode & 0o222:  # the rename would bypass it, even as root
-        raise UsageError(f"{option} {path}: exists and is read-only; refusing to replace it")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise BadDataError(f"{option} {path}: folder {parent} does not exist")
-
-
-def check_output_folder(path: str | Path, *, option: str = "-o") -> None:
-    """An output folder may exist already, but as a folder (exit 2 otherwise)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{option} {path}: exists and is not a folder")
-
-
-def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> None:
-    """Validate every output path of a command before any input is read.
-
-    Parameters
-    ----------
-    outputs : dict option -> path (None: not requested), e.g. {"-o": p, "--summary": s}
-    inputs : paths the command reads; an output may not be one of them
-    formats : dict option -> accepted extensions, for the outputs whose format
-        follows the extension
-
-    Paths are compared resolved, so symlinks and ``./`` spellings count.
-    """
-    ins = {Path(p).resolve(): str(p) for p in inputs if p is not None}
-    seen: dict[Path, str] = {}
-    for option, path in outputs.items():
-        if path is None:
-            continue
-        check_writable(path, option=option)
-        if formats and option in formats:
-            output_format(path, formats[option], option=option)
-        resolved = Path(path).resolve()
-        if resolved in ins:
-            raise UsageError(
-                f"{option} {path} is the input {ins[resolved]}; refusing to overwrite an input"
-            )
-        if resolved in seen:
-            raise UsageError(f"{option} {path} is the same file as {seen[resolved]}")
-        seen[resolved] = f"{option} {path}"
-
-
-@contextmanager
-def atomic_write(path: str | Path, *, option: str = "-o"):
-    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
-
-    On any failure (and on SIGINT/SIGTERM, which the CLI turns into exceptions)
-    the temporary file is removed, so no half-written output is ever left.
-    """
-    path = Path(path)
-    check_writable(path, option=option)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        # mkstemp makes the file private; give it the permissions a plain open() would.
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        check_writable(path, option=option)  # again: the target may have changed meanwhile
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def arrow_table(columns: dict) -> pa.Table:
@@ -477,7 +310,7 @@ def write_parquet(df: pd.DataFrame | pa.Table, path: str | Path, meta: dict) -> 
         f.with_metadata({"unit": unit_of(f.name)}) if unit_of(f.name) else f for f in table.schema
     ]
     schema_meta = dict(table.schema.metadata or {})
-    schema_meta[b"mastic"] = json.dumps(meta, default=_json_default).encode()
+    schema_meta[b"mastic"] = json.dumps(meta, default=json_default).encode()
     schema = pa.schema(fields, metadata=schema_meta)
     # Row groups converted one at a time: the Arrow copy of the table never exists whole.
     with atomic_write(path) as tmp, pq.ParquetWriter(tmp, schema) as writer:
@@ -500,7 +333,7 @@ def write_csv(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     """
     with atomic_write(path) as tmp, open(tmp, "w", newline="") as fh:
         if meta is not None:
-            fh.write(CSV_META_PREFIX + json.dumps(meta, default=_json_default) + "\n")
+            fh.write(CSV_META_PREFIX + json.dumps(meta, default=json_default) + "\n")
         df.to_csv(fh, index=False, chunksize=ROW_GROUP_ROWS)
     return Path(path)
 
@@ -513,8 +346,6 @@ def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
     (``opensim_files``). Which command accepts which is checked up front
     (``check_outputs`` with ``POSE_FORMATS``, ``LENGTHS_FORMATS``, ``MARKER_FORMATS``).
     """
-    from .opensim_files import write_mot, write_sto, write_trc
-
     writers = {
         ".parquet": write_parquet,
         ".csv": write_csv,
@@ -523,19 +354,3 @@ def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
         ".trc": write_trc,
     }
     return writers[output_format(path, tuple(writers))](df, path, meta)
-
-
-def write_text(text: str, path: str | Path) -> Path:
-    with atomic_write(path) as tmp:
-        tmp.write_text(text)
-    return Path(path)
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
