@@ -51,7 +51,7 @@ GUESSES = ("nn", "rest", "previous")
 
 
 def load_geometry(path: str | Path | None = None) -> Geometry:
-    """The platform of a geometry config (TOML, mm); None gives the default jaw.
+    """Load the platform of a geometry config (TOML, mm); None gives the default jaw.
 
     Returns
     -------
@@ -66,7 +66,7 @@ def _geometry(geometry: Geometry | str | Path | None) -> Geometry:
 
 
 def read_markers(path: str | Path, fps: float | None = None) -> MarkerTrack:
-    """A marker recording: CSV (CONTRACT.md), TRC or C3D.
+    """Read a marker recording: CSV (CONTRACT.md), TRC or C3D.
 
     Parameters
     ----------
@@ -210,7 +210,7 @@ def forward_kinematics(
 def load_model(
     path: str | Path | None = None, *, geometry: Geometry | str | Path | None = None
 ) -> MLP:
-    """A network model (.npz, plain arrays); None gives the bundled default.
+    """Load a network model (.npz, plain arrays); None gives the bundled default.
 
     With ``geometry`` the model must have been trained for it (ModelMismatchError).
     ``predict(lengths)`` maps (T, 6) metres to (T, 6) m/rad initial guesses.

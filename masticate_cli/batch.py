@@ -42,7 +42,7 @@ class Discovery:
 
 
 def _is_recording(path: Path) -> bool:
-    """A file a folder contributes: .c3d, .trc, or a CSV with marker columns."""
+    """Tell whether a file found in a folder is a recording: .c3d, .trc, or a marker CSV."""
     from .ingest import looks_like_marker_track
 
     suffix = path.suffix.lower()
@@ -109,7 +109,7 @@ def discover_inputs(specs: Sequence[str | Path]) -> Discovery:
     if len(unique) < len(found):
         notes.append(f"{len(found) - len(unique)} file(s) named twice run once")
     batch = len(specs) > 1 or any(
-        Path(s).is_dir() or not Path(s).exists() and _GLOB_CHARS & set(str(s)) for s in specs
+        Path(s).is_dir() or (not Path(s).exists() and _GLOB_CHARS & set(str(s))) for s in specs
     )
     return Discovery(list(unique.values()), notes, batch)
 
@@ -150,7 +150,7 @@ def result_names(paths: Sequence[Path]) -> list[str]:
 
 
 def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles) -> dict:
-    """The cohort row of a recording that completed, from ``pipeline.run``'s summary."""
+    """Return the cohort row of a recording that completed, from ``pipeline.run``'s summary."""
     ik = summary["ik"]
     frames = int(ik["frames"])
     rate_hz = (summary.get("ingest") or {}).get("rate_hz") or ik.get("rate_hz")
@@ -176,6 +176,7 @@ def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles
 
 
 def failed_row(name: str, input_path: Path, reason: str) -> dict:
+    """Return the cohort row of a recording that failed, with the one-line reason."""
     return {
         "recording": name,
         "input": str(input_path),
@@ -232,7 +233,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def check_batch_options(jobs: int | None, **options) -> int:
-    """The batch's option ranges, checked before any input is read; the number of jobs."""
+    """Check the batch's option ranges before any input is read; return the number of jobs."""
     from .pipeline import check_fk_options
 
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
@@ -361,7 +362,7 @@ def run_batch(
 
 
 def cohort_columns(muscles) -> list[str]:
-    """The cohort table's columns, in order."""
+    """Return the cohort table's columns, in order."""
     return [
         "recording",
         "input",

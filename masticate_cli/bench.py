@@ -36,6 +36,11 @@ TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 
 @dataclass(frozen=True)
 class Method:
+    """One FK method of the bench: Newton order, first guess, solver and network.
+
+    ``order`` is None for the scipy baseline (it picks its own steps).
+    """
+
     name: str
     order: int | None
     guess: str  # rest | nn | previous
@@ -326,7 +331,7 @@ def table2(summary: pd.DataFrame, track: str) -> pd.DataFrame:
 
 
 def format_table(df: pd.DataFrame, floatfmt: dict | None = None) -> str:
-    """A Markdown table (plain pipes; readable on a terminal too)."""
+    """Format a table as Markdown (plain pipes; readable on a terminal too)."""
     floatfmt = floatfmt or {}
     cols = list(df.columns)
 
@@ -344,6 +349,7 @@ def format_table(df: pd.DataFrame, floatfmt: dict | None = None) -> str:
 
 
 def methods_table(summary: pd.DataFrame, track: str) -> pd.DataFrame:
+    """Return one track's rows of the summary, the columns the report shows, ``tol`` as ``stop``."""
     cols = [
         "method",
         "tol",

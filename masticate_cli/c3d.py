@@ -24,7 +24,7 @@ _EZC3D_ERRORS = (OSError, RuntimeError, ValueError, IndexError, TypeError, Memor
 
 
 def read_c3d(path: str | Path, *, fps: float | None = None):
-    """A C3D file's 3D points as a marker track.
+    """Read a C3D file's 3D points as a marker track.
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
 
 
 def _value(group, name: str, default):
-    """A parameter's value, or ``default`` when the group lacks it or it is empty."""
+    """Return a parameter's value, or ``default`` when the group lacks it or it is empty."""
     if name not in group.keys():
         return default
     value = group[name]["value"]

@@ -26,7 +26,7 @@ def pose_to_si(pose_mm_deg: np.ndarray) -> np.ndarray:
 
 
 def pose_from_si(pose_si: np.ndarray) -> np.ndarray:
-    """(T, 6) m/rad -> (T, 6) mm/deg."""
+    """Convert poses (T, 6) from m/rad to mm/deg."""
     pose = np.asarray(pose_si, dtype=float)
     out = np.empty_like(pose)
     out[..., :3] = pose[..., :3] * MM_PER_M
@@ -35,19 +35,22 @@ def pose_from_si(pose_si: np.ndarray) -> np.ndarray:
 
 
 def length_columns(muscles) -> list[str]:
+    """Return the length columns (mm) of the given muscle names, in order."""
     return [f"{m}_mm" for m in muscles]
 
 
 def speed_columns(muscles) -> list[str]:
+    """Return the lengthening-rate columns (mm/s) of the given muscle names, in order."""
     return [f"{m}_mm_s" for m in muscles]
 
 
 def accel_columns(muscles) -> list[str]:
+    """Return the length-acceleration columns (mm/s^2) of the given muscle names, in order."""
     return [f"{m}_mm_s2" for m in muscles]
 
 
 def unit_of(column: str) -> str:
-    """The unit a column name carries (its suffix), '' for flags and counts."""
+    """Return the unit a column name carries (its suffix), '' for flags and counts."""
     for suffix, unit in (
         ("_mm_s2", "mm/s^2"),
         ("_mm_s", "mm/s"),

@@ -22,9 +22,9 @@ DEFAULT_POLYORDER = 5
 
 
 def savgol_settings(rate_hz: float, *, window_s: float = DEFAULT_WINDOW_S) -> dict:
-    """The window (odd number of samples) actually used at a given rate."""
+    """Return the Savitzky-Golay settings used at ``rate_hz``: the window in odd samples."""
     # odd, and long enough for the polynomial
-    window = max(int(round(window_s * rate_hz)) | 1, DEFAULT_POLYORDER + 2 | 1)
+    window = max(round(float(window_s * rate_hz)) | 1, DEFAULT_POLYORDER + 2 | 1)
     return {
         "method": "savitzky-golay",
         "window_samples": window,

@@ -106,13 +106,14 @@ class Geometry:
         return np.linalg.norm(s, axis=1)
 
     def size(self) -> float:
-        """A characteristic radius (m): the mean distance of b_i from the {M} origin.
+        """Return a characteristic radius (m): the mean distance of b_i from the {M} origin.
 
         Used to turn an angle into a displacement in consistent units.
         """
         return float(np.mean(np.linalg.norm(self.mandible, axis=1)))
 
     def metadata(self) -> dict:
+        """Return what an output records of its geometry: name, path, fingerprint, muscles, text."""
         return {
             "name": self.name,
             "path": self.path,
@@ -152,7 +153,7 @@ def _vector(value, *, what: str, origin: str, n: int = 3) -> np.ndarray:
 
 
 def _solver_block(doc: dict, origin: str) -> float:
-    """The optional [solver] table: warm_start_jump_mm (positive, mm)."""
+    """Read the optional [solver] table: warm_start_jump_mm (positive, mm)."""
     block = doc.get("solver", {})
     if not isinstance(block, dict):
         raise GeometryError(f"config {origin}: [solver] must be a table, got {block!r}")
@@ -294,7 +295,7 @@ ACTUATOR_KEYS = ("length_mm", "speed_mm_s", "accel_mm_s2")
 
 
 def _actuator_values(table: dict, *, where: str, origin: str, shared: bool) -> dict:
-    """The limits one [actuators] (or [actuators.<muscle>]) table sets, in mm units."""
+    """Read the limits one [actuators] (or [actuators.<muscle>]) table sets, in mm units."""
     values = {}
     for key, value in table.items():
         if shared and isinstance(value, dict):

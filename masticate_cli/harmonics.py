@@ -51,7 +51,7 @@ class HarmonicFit:
     f0_estimated: bool
 
     def evaluate(self, t: np.ndarray) -> np.ndarray:
-        """The series at times t (N,) s -> (N, M) metres."""
+        """Evaluate the series at times t (N,) s: (N, M) metres."""
         k = np.arange(1, self.amplitude.shape[1] + 1)
         arg = 2 * np.pi * self.f0_hz * np.asarray(t)[:, None, None] * k + self.phase[None]
         return self.mean + np.sum(self.amplitude[None] * np.cos(arg), axis=-1)
@@ -181,7 +181,7 @@ def fit_harmonics(
 
 
 def harmonics_rows(fit: HarmonicFit, muscles) -> list[dict]:
-    """The harmonics table of CONTRACT.md, one row per muscle (mm, deg)."""
+    """Return the harmonics table of CONTRACT.md, one row per muscle (mm, deg)."""
     rows = []
     for m, name in enumerate(muscles):
         row = {

@@ -34,7 +34,7 @@ class IKResult:
     muscles: tuple[str, ...] | None = None
 
     def to_frame(self, muscles=None) -> pd.DataFrame:
-        """The lengths table of CONTRACT.md (mm, mm/s, mm/s^2); names from the geometry."""
+        """Return the lengths table of CONTRACT.md (mm, mm/s, mm/s^2); names from the geometry."""
         muscles = self.muscles if muscles is None else muscles
         cols = {TIME: self.time_s}
         parts = [(length_columns(muscles), self.lengths)]

@@ -61,6 +61,22 @@ _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
 
 @dataclass
 class MarkerSet:
+    """Which markers are which, and the frame they define (a marker-set TOML, read).
+
+    Attributes
+    ----------
+    skull, mandible : list of str
+        The labels of each cluster (``skull`` may be empty: head fixed).
+    rest_s : (float, float), seconds
+        The rest window: the clusters' reference shapes are their means over it.
+    incisor : (3,) float, metres
+        The incisor point in the lab frame at rest.
+    axes : (3, 3) float
+        Rows are the skull axes x, y, z in lab coordinates.
+    source : str
+        The file, for messages.
+    """
+
     skull: list[str]
     mandible: list[str]
     rest_s: tuple[float, float]
@@ -73,7 +89,7 @@ class MarkerSet:
 
 
 def looks_like_marker_track(path: Path) -> bool:
-    """A .trc or .c3d file, or a CSV with <marker>_x/_y/_z columns and no pose columns."""
+    """Tell a marker track: a .trc or .c3d, or a CSV with <marker>_x/_y/_z and no pose columns."""
     if path.suffix.lower() in (".trc", ".c3d"):
         return True
     if path.suffix.lower() != ".csv" or not path.is_file():
@@ -103,6 +119,20 @@ def _numeric(df: pd.DataFrame, columns, source: str, limit: float | None = None)
 
 
 def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
+    """Read a marker-track table (CONTRACT.md: ``time_s``, ``<marker>_x/_y/_z`` in mm).
+
+    Parameters
+    ----------
+    path : Path
+        A .csv (or .parquet) table.
+    fps : float, Hz, optional
+        Overrides the rate of the time column (and replaces a ``frame`` column).
+
+    Returns
+    -------
+    MarkerTrack
+        Positions in metres, NaN where a marker was not seen.
+    """
     source = str(path)
     df = read_table(path)
     markers: dict[str, dict[str, str]] = {}
@@ -147,7 +177,7 @@ TRC_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 
 
 def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
-    """A TRC marker file as OpenSim, Vicon, Qualisys and Motion Analysis write it.
+    """Read a TRC marker file as OpenSim, Vicon, Qualisys and Motion Analysis write it.
 
     Five header lines (PathFileType; the keys; their values; Frame#, Time and
     the marker names; X1 Y1 Z1 ...), then one row per frame. Header lines are
@@ -247,7 +277,7 @@ def _header_int(header: dict, key: str, source: str) -> int | None:
 
 
 def _trc_rows(lines: list[str], width: int, source: str) -> tuple[list[int], list[list[str]]]:
-    """The data rows as ``width`` cells each (text parsing: one pass over the lines)."""
+    """Split the data rows into ``width`` cells each (text parsing: one pass over the lines)."""
     body = [(k, line) for k, line in enumerate(lines[5:], start=6) if line.strip()]
     if not body:
         raise BadDataError(f"{source}: TRC has no data rows")
@@ -308,7 +338,7 @@ def _trc_numbers(cells: list[list[str]], line_no: list[int], source: str) -> np.
 
 
 def _positive(text: str | None) -> float | None:
-    """A header rate as a positive finite float, or None."""
+    """Parse a header rate as a positive finite float, or None."""
     try:
         value = float(text)
     except (TypeError, ValueError):
@@ -317,7 +347,7 @@ def _positive(text: str | None) -> float | None:
 
 
 def _print_resolution(texts: list[str]) -> float:
-    """The unit of the last printed decimal of a column of numbers (0 for exponent notation)."""
+    """Return the unit of the last printed decimal of some numbers (0 for exponent notation)."""
     texts = [t.strip() for t in texts]
     if any("e" in t or "E" in t for t in texts):
         return 0.0
@@ -325,14 +355,14 @@ def _print_resolution(texts: list[str]) -> float:
 
 
 def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Times of the frames from t = 0: by Frame# when it counts up, else by row."""
+    """Time the frames from t = 0: by Frame# when it counts up, else by row."""
     if np.isfinite(frame).all() and np.all(np.diff(frame) > 0):
         return (frame - frame[0]) / rate_hz
     return np.arange(len(frame)) / rate_hz
 
 
 def _trc_time(frame, time_s, time_text, header, fps, source):
-    """(time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
+    """Return (time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
     data_rate = _positive(header.get("DataRate"))
     seen = np.isfinite(time_s)
     if fps is not None:
@@ -367,7 +397,7 @@ def _trc_time(frame, time_s, time_text, header, fps, source):
 
 
 def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
-    """A marker track by its extension: ``.trc``, ``.c3d``, else a CSV/Parquet table.
+    """Read a marker track by its extension: ``.trc``, ``.c3d``, else a CSV/Parquet table.
 
     Parameters
     ----------
@@ -395,7 +425,7 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
 def resolve_markers(
     labels: list[str], wanted: list[str], *, source: str, markerset: str
 ) -> dict[str, int]:
-    """The column of each marker-set name among a track's labels.
+    """Find the column of each marker-set name among a track's labels.
 
     A name matches a label in full, or the part of a label after its last
     colon (Vicon and C3D write ``Subject:Marker``) when exactly one label has
@@ -447,7 +477,7 @@ def resolve_markers(
 
 
 def read_markerset(path: str | Path | None = None) -> MarkerSet:
-    """A marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
+    """Read a marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
 
     Every key is checked (type, shape, finiteness); an unknown key is refused,
     since a typo (``skul =``) would otherwise silently mean head-fixed data.
@@ -531,7 +561,7 @@ def _short(value, width: int = 60) -> str:
 
 
 def _is_array(value, shape) -> bool:
-    """A TOML value is a nested list of numbers (not booleans) of exactly ``shape``."""
+    """Tell whether a TOML value is a nested list of numbers (not booleans) of ``shape``."""
     if not shape:
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     return (
@@ -642,7 +672,7 @@ def lowpass(
 
 
 def filter_padlen(sos: np.ndarray) -> int:
-    """sosfiltfilt's default edge padding (samples): a run must be longer than this."""
+    """Return ``sosfiltfilt``'s default edge padding (samples): a run must be longer."""
     return int(3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())))
 
 
@@ -716,7 +746,7 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 
 
 
 def check_ingest_options(*, max_gap_s: float, order: int, cutoff_hz: float, filter: bool) -> None:
-    """The ingest options' ranges, checked before any file is read."""
+    """Check the ingest options' ranges before any file is read."""
     if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
         raise UsageError(f"--max-gap-s must be a finite number >= 0 s, got {max_gap_s}")
     if order < 1 or order > 10:
@@ -845,7 +875,7 @@ def markers_to_poses(
         track.names, mset.skull + mset.mandible, source=source, markerset=mset.source
     )
     # A gap cannot be longer than the recording: the cap keeps a huge --max-gap-s finite.
-    max_gap = int(round(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
+    max_gap = round(float(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
     xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
     design = None
     if filter:
@@ -936,7 +966,7 @@ def markers_to_poses(
 
 
 def skull_frame_markers(track: MarkerTrack, mset: MarkerSet):
-    """A marker track expressed in the skull frame {S}, and each marker's rest position.
+    """Express a marker track in the skull frame {S}; also each marker's rest position.
 
     The skull cluster's rigid fit to its rest-window shape (as in
     ``track_to_poses``) takes out head motion; the IP and the skull axes of the

@@ -51,7 +51,7 @@ def recording_summary(track: MarkerTrack) -> dict:
         "units": meta.get("units", "?"),
         "rate_hz": float(track.rate_hz),
         "rate_source": track.rate_source,
-        "frames": int(len(track.time_s)),
+        "frames": len(track.time_s),
         "start_s": float(track.time_s[0]),
         "duration_s": len(track.time_s) / float(track.rate_hz),
         "markers": len(track.names),
@@ -60,7 +60,7 @@ def recording_summary(track: MarkerTrack) -> dict:
 
 
 def template_toml(track: MarkerTrack) -> str:
-    """A marker-set TOML with every label under ``mandible``, commented, to be sorted."""
+    """Write a marker-set TOML with every label under ``mandible``, commented, to be sorted."""
     start = float(track.time_s[0])
     rest = [start, min(start + TEMPLATE_REST_S, float(track.time_s[-1]))]
     labels = "".join(f"    {json.dumps(n)},\n" for n in track.names)

@@ -16,6 +16,7 @@ one is refused.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import time
 import warnings
@@ -64,6 +65,7 @@ class MLP:
 
     @property
     def hidden(self) -> tuple[int, ...]:
+        """Return the width of each hidden layer, input side first."""
         return tuple(w.shape[1] for w in self.W[:-1])
 
     def forward(self, z: np.ndarray) -> np.ndarray:
@@ -74,11 +76,12 @@ class MLP:
         return a @ self.W[-1] + self.b[-1]
 
     def predict(self, lengths: np.ndarray) -> np.ndarray:
-        """Initial guesses: lengths (T, 6) metres -> poses (T, 6) m/rad. NaN rows stay NaN."""
+        """Predict first guesses: lengths (T, 6) metres -> poses (T, 6) m/rad; NaN rows stay NaN."""
         z = (np.atleast_2d(lengths) - self.x_mean) / self.x_scale
         return self.forward(z) * self.y_scale + self.y_mean
 
     def describe(self) -> dict:
+        """Return what a report shows of the model: format, layers, training, geometry, path."""
         keys = ("format", "hidden", "algorithm", "geometry", "held_out", "training", "path")
         return {k: self.meta.get(k) for k in keys}
 
@@ -88,7 +91,7 @@ class MLP:
 
 def _shapes(hidden) -> list[tuple[int, int]]:
     sizes = [6, *hidden, 6]
-    return list(zip(sizes[:-1], sizes[1:], strict=True))
+    return list(itertools.pairwise(sizes))
 
 
 def _unpack(theta: np.ndarray, hidden):
@@ -187,7 +190,7 @@ def fit_lm(z, y, hidden, *, seed=0, max_nfev=400, progress: Callable | None = No
 
 
 def _forward_theta(theta, z, hidden) -> np.ndarray:
-    """The network's standardised outputs (N, 6) for packed weights ``theta``."""
+    """Evaluate the network's standardised outputs (N, 6) for packed weights ``theta``."""
     W, b = _unpack(theta, hidden)
     a = z
     for Wl, bl in zip(W[:-1], b[:-1], strict=True):
@@ -322,7 +325,7 @@ def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
 
 
 def training_settings(*, paper: bool = False, **given) -> dict:
-    """The settings of a training run: the defaults (or the paper's), then what was given.
+    """Merge the settings of a training run: the defaults (or the paper's), then those given.
 
     ``given`` holds samples, hidden, algorithm, max_nfev; None means not given.
     With ``paper`` those four are the paper's, and giving any of them is a
@@ -387,7 +390,7 @@ def train(
         )
     t0 = time.perf_counter()
     poses, lengths, dropped = training_samples(geometry, samples, seed=seed)
-    n_test = max(int(round(HELD_OUT_FRACTION * samples)), 1)
+    n_test = max(round(float(HELD_OUT_FRACTION * samples)), 1)
     train_x, test_x = lengths[:-n_test], lengths[-n_test:]
     train_y, test_y = poses[:-n_test], poses[-n_test:]
     x_mean, x_scale = train_x.mean(0), train_x.std(0)
@@ -456,6 +459,20 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 
 def save_model(net: MLP, path: str | Path) -> Path:
+    """Write a network as a plain .npz (arrays and JSON metadata, no pickle), atomically.
+
+    Parameters
+    ----------
+    net : MLP
+        The trained network.
+    path : str or Path
+        Must end in ``.npz`` (UsageError otherwise).
+
+    Returns
+    -------
+    Path
+        ``path``; its metadata records the SHA-256 of the weights, checked on load.
+    """
     path = Path(path)
     if path.suffix.lower() != ".npz":
         raise UsageError(f"-o {path}: a model file must end in .npz")

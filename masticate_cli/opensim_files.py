@@ -56,14 +56,14 @@ def _rows(data: np.ndarray, *, na: str) -> str:
 
 
 def metadata_json(meta: dict | None) -> str:
-    """The provenance as one line of JSON without "=" (escaped), for header lines."""
+    """Format the provenance as one line of JSON without "=" (escaped), for header lines."""
     text = json.dumps(meta or {}, default=json_default, separators=(",", ":"))
     # OpenSim splits a header line at its last '=': keep '=' out of the value (still JSON).
     return text.replace("=", "\\u003d")
 
 
 def storage_text(name: str, labels, data: np.ndarray, *, in_degrees: bool, meta) -> str:
-    """The text of an OpenSim Storage file (version 1) with tab-separated columns.
+    """Format an OpenSim Storage file (version 1) with tab-separated columns.
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
 
 
 def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
-    """An OpenSim Storage file (.mot/.sto): header keys, column labels, (T, C) data.
+    """Read an OpenSim Storage file (.mot/.sto): header keys, column labels, (T, C) data.
 
     The header is every line before ``endheader``; ``key=value`` lines become
     keys (lower-cased), others (the name line, notes) are kept under ''.
@@ -244,7 +244,7 @@ def _regrid(time_s: np.ndarray, values: np.ndarray):
 
 
 def read_mot(path: str | Path):
-    """An OpenSim motion of the jaw model -> PoseTable (SI).
+    """Read an OpenSim motion of the jaw model as a PoseTable (SI).
 
     Needs the six coordinates (``x y z gamma beta alpha``, or their
     ``/jointset/jaw/<c>/value`` paths) and an ``inDegrees`` header line.
@@ -319,7 +319,7 @@ def marker_frame(time_s: np.ndarray, names, xyz_m: np.ndarray) -> pd.DataFrame:
 
 
 def trc_text(df: pd.DataFrame, *, file_name: str, meta: dict | None) -> str:
-    """A marker-track table (time_s, <marker>_x/_y/_z in mm) as TRC text (mm)."""
+    """Format a marker-track table (time_s, <marker>_x/_y/_z in mm) as TRC text (mm)."""
     cols = [c for c in df.columns if c != TIME and c[-2:] in ("_x", "_y", "_z")]
     names = list(dict.fromkeys(c[:-2] for c in cols))
     time_s = df[TIME].to_numpy(float)

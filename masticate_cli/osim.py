@@ -104,7 +104,7 @@ def _comment(text: str) -> ET.Comment:
 def model_tree(
     geometry: Geometry, *, meta: dict | None = None, markers: dict | None = None
 ) -> ET.ElementTree:
-    """The OpenSim 4.x model of the platform as an XML tree (see module docstring).
+    """Build the OpenSim 4.x model of the platform as an XML tree (see module docstring).
 
     ``meta`` (provenance) goes on a ``mastic: {json}`` comment at the top of the model.
     ``markers``: name -> (``"ground"`` or ``"mandible"``, (3,) location in metres in
@@ -197,7 +197,7 @@ def write_osim(
 
 
 def opening_poses(geometry: Geometry) -> np.ndarray:
-    """The rest pose and the maximal opening of the workspace, (2, 6) m/rad.
+    """Return the rest pose and the maximal opening of the workspace, (2, 6) m/rad.
 
     Condylar workspace: the largest opening angle with the condyles at their
     most forward travel (down the eminence), no yaw, roll or side shift. Box
@@ -224,8 +224,11 @@ def opening_poses(geometry: Geometry) -> np.ndarray:
 
 
 def model_markers(rest: np.ndarray, names, skull, mandible) -> dict:
-    """Model markers from rest positions in {S}: skull ones on ground, mandible ones on
-    ``mandible`` ({M} is {S} at rest, so the same coordinates)."""
+    """Place the model markers from their rest positions (M, 3) metres in {S}.
+
+    Skull markers go on ``ground``, mandible ones on ``mandible`` ({M} is {S} at
+    rest, so the same coordinates).
+    """
     index = {n: k for k, n in enumerate(names)}
     out = {n: ("ground", rest[index[n]]) for n in skull}
     out.update({n: ("mandible", rest[index[n]]) for n in mandible})

@@ -25,7 +25,7 @@ MARKER_FORMATS = (".trc", ".csv")
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
-    """The format of an output, from its extension; any other extension is a UsageError."""
+    """Return the format of an output from its extension; any other one is a UsageError."""
     suffix = Path(path).suffix.lower()
     if suffix not in accepted:
         raise UsageError(
@@ -63,7 +63,7 @@ def check_writable(path: str | Path, *, option: str = "-o") -> None:
 
 
 def check_output_folder(path: str | Path, *, option: str = "-o") -> None:
-    """An output folder may exist already, but as a folder (exit 2 otherwise)."""
+    """Refuse an output folder that exists as something else (exit 2); a folder is fine."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path}: exists and is not a folder")
@@ -125,6 +125,7 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
 
 
 def write_text(text: str, path: str | Path) -> Path:
+    """Write ``text`` to ``path`` atomically (``atomic_write``); returns the path."""
     with atomic_write(path) as tmp:
         tmp.write_text(text)
     return Path(path)

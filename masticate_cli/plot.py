@@ -70,7 +70,7 @@ def trajectory(time_s, pose_mm_deg, path, *, title="Incisor-point trajectory") -
 
 
 def lengths(time_s, lengths_mm, muscles, path, *, fit=None) -> Path:
-    """The six muscles against time, one panel per muscle pair; harmonic fit dashed."""
+    """Plot the six muscles against time, one panel per muscle pair; harmonic fit dashed."""
     plt = _pyplot()
     pairs: dict[str, list[int]] = {}
     for k, m in enumerate(muscles):
@@ -149,7 +149,7 @@ def model(
     labels=("rest", "maximal opening"),
     title="The platform: six muscle paths",
 ) -> Path:
-    """The six paths (skull point to mandible point) at several poses, three views.
+    """Draw the six paths (skull point to mandible point) at several poses, three views.
 
     The mandible is drawn as thin spokes from the incisor point to its six points.
 

@@ -19,7 +19,7 @@ Update = Callable[..., None]
 def progress_bar(
     description: str, total: float | None, *, stream: TextIO | None = None
 ) -> Iterator[Update]:
-    """A progress bar on ``stream`` while the block runs; yields its update function.
+    """Show a progress bar on ``stream`` while the block runs; yield its update function.
 
     Parameters
     ----------

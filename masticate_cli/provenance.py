@@ -100,7 +100,7 @@ def machine_info() -> dict:
 
 
 def _cpu_model() -> str | None:
-    """The processor's model name from ``/proc/cpuinfo`` (None off Linux)."""
+    """Return the processor's model name from ``/proc/cpuinfo`` (None off Linux)."""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:

@@ -27,35 +27,35 @@ def data_path(name: str) -> Path:
 
 
 def sample_track(name: str = "chewing", *, truth: bool = False) -> Path:
-    """A bundled recording: the marker track, or with ``truth`` its true pose table."""
+    """Return a bundled recording: the marker track, or with ``truth`` its true pose table."""
     return data_path(f"sample_tracks/{name}{'_truth' if truth else ''}.csv")
 
 
 def default_pose_path() -> Path:
-    """The true pose table of the bundled chewing track (the default IK input)."""
+    """Return the true pose table of the bundled chewing track (the default IK input)."""
     return sample_track("chewing", truth=True)
 
 
 def default_markerset_path() -> Path:
-    """The marker set of the bundled tracks."""
+    """Return the marker set of the bundled tracks."""
     return bundled(DEFAULT_MARKERSET)
 
 
 def default_config_path() -> Path:
-    """The default jaw geometry (``configs/`` holds a copy for editing)."""
+    """Return the default jaw geometry (``configs/`` holds a copy for editing)."""
     return bundled(DEFAULT_CONFIG)
 
 
 def default_config_text() -> str:
-    """The default geometry config as TOML text."""
+    """Return the default geometry config as TOML text."""
     return default_config_path().read_text()
 
 
 def default_model_path() -> Path:
-    """The bundled default network (``make model``; DEFAULT_SETTINGS)."""
+    """Return the bundled default network (``make model``; DEFAULT_SETTINGS)."""
     return bundled(DEFAULT_MODEL)
 
 
 def paper_model_path() -> Path:
-    """The bundled paper network (``make model-paper``; PAPER_SETTINGS)."""
+    """Return the bundled paper network (``make model-paper``; PAPER_SETTINGS)."""
     return bundled(PAPER_MODEL)

@@ -50,7 +50,7 @@ class SplineMotion:
         self.start_s, self.end_s = float(time_s[0]), float(time_s[-1])
 
     def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
-        """The nu-th time derivative at t (N,) s -> (N, M), m/s^nu."""
+        """Evaluate the nu-th time derivative at t (N,) s: (N, M), m/s^nu."""
         return self.spline(t, nu)
 
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
@@ -89,7 +89,7 @@ class HarmonicMotion:
         self.start_s, self.end_s = 0.0, cycles / fit.f0_hz
 
     def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
-        """The nu-th time derivative at t (N,) s -> (N, M), m/s^nu.
+        """Evaluate the nu-th time derivative at t (N,) s: (N, M), m/s^nu.
 
         d^nu/dt^nu cos(w t + phi) = w^nu cos(w t + phi + nu pi / 2).
         """
@@ -126,7 +126,7 @@ class HarmonicMotion:
 
 
 def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicFit:
-    """The HarmonicFit of a harmonics table (CONTRACT.md; mm, deg), in the muscles' order."""
+    """Read the HarmonicFit of a harmonics table (CONTRACT.md; mm, deg), in the muscles' order."""
     for col in ("muscle", "f0_hz", "mean_mm", "a1_mm", "phase1_deg"):
         if col not in df.columns:
             raise BadDataError(f"{source}: harmonics table has no column {col!r}")
@@ -183,7 +183,7 @@ class Setpoints:
     accel: np.ndarray
 
     def to_frame(self, muscles) -> pd.DataFrame:
-        """The setpoints table: time_s, <muscle>_mm, <muscle>_mm_s, <muscle>_mm_s2."""
+        """Return the setpoints table: time_s, <muscle>_mm, <muscle>_mm_s, <muscle>_mm_s2."""
         data = {TIME: self.time_s}
         for names, values in (
             (length_columns(muscles), self.length),
@@ -232,7 +232,7 @@ class TimeScale:
 def time_scale(
     peak_speed: np.ndarray, peak_accel: np.ndarray, limits: ActuatorLimits | None
 ) -> TimeScale:
-    """k = max(1, v / v_lim, sqrt(a / a_lim)) over all muscles and limits.
+    """Return the time-scale factor k = max(1, v / v_lim, sqrt(a / a_lim)) over all limits.
 
     Parameters
     ----------
@@ -254,7 +254,7 @@ def _no_limits(M: int) -> ActuatorLimits:
 
 
 def first_violations(sp: Setpoints, limits: ActuatorLimits | None) -> dict[str, np.ndarray]:
-    """limit name -> (M,) time (s) of the first sample over that limit, NaN when none."""
+    """Map each limit name to (M,) times (s) of the first sample over it, NaN when none."""
     M = sp.length.shape[1]
     limits = _no_limits(M) if limits is None else limits
     lo, hi = limits.length[:, 0], limits.length[:, 1]
@@ -273,7 +273,7 @@ def first_violations(sp: Setpoints, limits: ActuatorLimits | None) -> dict[str, 
 
 
 def feasibility(sp: Setpoints, limits: ActuatorLimits | None, muscles, *, k: float) -> pd.DataFrame:
-    """The feasibility report of the setpoints as written: one row per muscle (mm units).
+    """Return the feasibility report of the setpoints as written: one row per muscle (mm units).
 
     Margins are percent headroom: for speed and acceleration (lim - peak) / lim;
     for the stroke (min - length_min) / stroke and (length_max - max) / stroke.

@@ -25,7 +25,7 @@ def euler_to_matrix(angles: np.ndarray) -> np.ndarray:
     angles = np.asarray(angles, dtype=float)
     cg, cb, ca = np.cos(angles[..., 0]), np.cos(angles[..., 1]), np.cos(angles[..., 2])
     sg, sb, sa = np.sin(angles[..., 0]), np.sin(angles[..., 1]), np.sin(angles[..., 2])
-    R = np.empty(angles.shape[:-1] + (3, 3))
+    R = np.empty((*angles.shape[:-1], 3, 3))
     R[..., 0, 0] = cg * cb
     R[..., 0, 1] = cg * sb * sa - sg * ca
     R[..., 0, 2] = cg * sb * ca + sg * sa
@@ -87,7 +87,7 @@ def angle_rate_matrix(angles: np.ndarray) -> np.ndarray:
     angles = np.asarray(angles, dtype=float)
     cg, sg = np.cos(angles[..., 0]), np.sin(angles[..., 0])
     cb, sb = np.cos(angles[..., 1]), np.sin(angles[..., 1])
-    E = np.zeros(angles.shape[:-1] + (3, 3))
+    E = np.zeros((*angles.shape[:-1], 3, 3))
     E[..., 2, 0] = 1.0
     E[..., 0, 1] = -sg
     E[..., 1, 1] = cg
@@ -104,7 +104,7 @@ def angle_rate_matrix_dot(angles: np.ndarray, rates: np.ndarray) -> np.ndarray:
     cg, sg = np.cos(angles[..., 0]), np.sin(angles[..., 0])
     cb, sb = np.cos(angles[..., 1]), np.sin(angles[..., 1])
     gd, bd = rates[..., 0], rates[..., 1]
-    Ed = np.zeros(angles.shape[:-1] + (3, 3))
+    Ed = np.zeros((*angles.shape[:-1], 3, 3))
     Ed[..., 0, 1] = -cg * gd
     Ed[..., 1, 1] = -sg * gd
     Ed[..., 0, 2] = -sg * cb * gd - cg * sb * bd
@@ -116,7 +116,7 @@ def angle_rate_matrix_dot(angles: np.ndarray, rates: np.ndarray) -> np.ndarray:
 def skew(v: np.ndarray) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) cross-product matrices."""
     v = np.asarray(v, dtype=float)
-    S = np.zeros(v.shape[:-1] + (3, 3))
+    S = np.zeros((*v.shape[:-1], 3, 3))
     S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
     S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
     S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]

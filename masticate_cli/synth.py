@@ -59,6 +59,7 @@ class Motion:
 
 
 def condyle_midpoint(geometry: Geometry) -> np.ndarray:
+    """Return the midpoint of the two condyles, (3,) metres in {S}: the jaw's turning centre."""
     if geometry.condyles is None:
         raise GeometryError(
             f"config {geometry.path}: synth needs a [condyles] table (its jaw motion turns "
@@ -125,7 +126,7 @@ def synth_track(
     dropouts: bool = True,
     head: bool = True,
 ):
-    """A marker recording and its truth.
+    """Simulate a marker recording and its truth.
 
     Returns
     -------
@@ -138,7 +139,7 @@ def synth_track(
     rng = np.random.default_rng(seed)
     if duration_s is None:
         duration_s = DURATION_S[kind]
-    t = np.arange(int(round(duration_s * fps))) / fps
+    t = np.arange(round(float(duration_s * fps))) / fps
     motion = (chewing_motion if kind == "chewing" else opening_motion)(t, rng)
     X = condylar_pose(
         motion.opening, motion.yaw, motion.roll, motion.condyle_shift, condyle_midpoint(geometry)
@@ -198,6 +199,8 @@ def _drop(markers: pd.DataFrame, name: str, t: np.ndarray, *, start: float, leng
 
 
 def markerset_toml(markerset: dict) -> str:
+    """Format a marker set (dict of lists: labels, seconds, mm) as marker-set TOML text."""
+
     def fmt(v):
         if isinstance(v, str):
             return f'"{v}"'

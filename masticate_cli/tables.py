@@ -41,7 +41,7 @@ from .track import sampling_rate as sampling_rate
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
-    """A Parquet or CSV file as a DataFrame; any failure is a BadDataError naming the file.
+    """Read a Parquet or CSV file as a DataFrame; any failure is a BadDataError naming it.
 
     ``columns``: read only those of these a Parquet file has (the rest are not loaded).
     """
@@ -107,7 +107,7 @@ CSV_META_PREFIX = "# mastic: "
 
 
 def _csv_header(path: Path, skip: int) -> list[str]:
-    """The raw header cells of a CSV, as written (pandas renames a repeat to 'x.1')."""
+    """Return the raw header cells of a CSV, as written (pandas renames a repeat to 'x.1')."""
     with open(path, encoding="utf-8", errors="replace", newline="") as fh:
         for _ in range(skip):
             fh.readline()
@@ -135,7 +135,7 @@ def _comment_lines(path: Path) -> int:
 
 
 def read_metadata(path: str | Path) -> dict:
-    """The ``mastic`` metadata of a Parquet or CSV file we wrote ({} if none)."""
+    """Return the ``mastic`` metadata of a Parquet or CSV file we wrote ({} if none)."""
     path = Path(path)
     if path.suffix.lower() == ".csv":
         with open(path, encoding="utf-8", errors="replace") as fh:
@@ -164,7 +164,7 @@ MAX_ABS_S = 1e10  # about 300 years: Unix-epoch time stamps still pass
 def numeric_column(
     df: pd.DataFrame, column: str, *, source: str, limit: float | None = None
 ) -> np.ndarray:
-    """A column as float, or a BadDataError naming the file, column and bad value.
+    """Return a column as float, or raise a BadDataError naming the file, column and value.
 
     Parameters
     ----------
@@ -211,7 +211,7 @@ def numeric_column(
 
 
 def time_column(df: pd.DataFrame, *, source: str, increasing: bool = False) -> np.ndarray:
-    """``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S.
+    """Return ``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S.
 
     increasing: also strictly increasing (tables of frames; a marker track's
     rate check says it its own way).
@@ -227,6 +227,11 @@ def time_column(df: pd.DataFrame, *, source: str, increasing: bool = False) -> n
 
 
 def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
+    """Return the ``valid`` column as (T,) bool, or None when the table has none.
+
+    Accepts booleans and the spellings true/false, 1/0, 1.0/0.0 (any case); any
+    other cell is a BadDataError naming its row.
+    """
     if VALID not in df.columns:
         return None
     col = df[VALID]
@@ -247,8 +252,10 @@ def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
 
 
 def read_pose_table(path: str | Path) -> PoseTable:
-    """Read a pose table (CONTRACT.md) or an OpenSim .mot; NaN in a row not marked invalid
-    is refused."""
+    """Read a pose table (CONTRACT.md) or an OpenSim .mot into SI.
+
+    NaN in a row not marked invalid is refused (BadDataError).
+    """
     if Path(path).suffix.lower() == ".mot":
         return read_mot(path)
     source = str(path)

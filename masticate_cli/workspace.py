@@ -63,7 +63,7 @@ def _range(ws: dict, key: str, origin: str) -> tuple[float, float]:
 
 
 def workspace_spec(geometry: Geometry) -> dict:
-    """The validated workspace of a geometry (mm/deg ranges), defaults filled in."""
+    """Return the validated workspace of a geometry (mm/deg ranges), defaults filled in."""
     ws = dict(geometry.workspace) or {"kind": "box", **DEFAULT_BOX}
     kind = ws.get("kind", "box")
     if kind == "condylar":
@@ -88,7 +88,7 @@ def workspace_spec(geometry: Geometry) -> dict:
 
 
 def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n poses (n, 6), m/rad, drawn uniformly in the workspace's parameters."""
+    """Draw n poses (n, 6), m/rad, uniformly in the workspace's parameters."""
     spec = workspace_spec(geometry)
 
     def u(key, scale):
@@ -113,7 +113,7 @@ def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.nda
 
 
 def training_samples(geometry: Geometry, n: int, *, seed: int = 0):
-    """n usable (pose, lengths) pairs from the workspace, and how many were dropped.
+    """Draw n usable (pose, lengths) pairs from the workspace; count those dropped.
 
     Samples that are near-singular (Jacobian condition above SAMPLE_COND_MAX) or
     have a length outside the config's ``length_mm`` limits are dropped and

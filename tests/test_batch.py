@@ -135,7 +135,7 @@ def test_inputs_that_name_nothing_are_refused(recordings, tmp_path):
         discover_inputs([str(tmp_path / "*.c3d")])
     with pytest.raises(BadDataError, match="no recordings"):
         discover_inputs([tmp_path])
-    with pytest.raises(UsageError, match="notes.txt"):
+    with pytest.raises(UsageError, match=r"notes\.txt"):
         discover_inputs([recordings / "notes.txt"])
 
 

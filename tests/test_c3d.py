@@ -75,7 +75,7 @@ def test_c3d_ingests_to_the_pose_of_the_csv_of_the_same_data(tmp_path, storage):
 
 
 def test_occluded_points_are_missing_whether_residual_negative_or_nan(tmp_path):
-    path, rec, expected = _c3d(tmp_path, "float")
+    path, _rec, expected = _c3d(tmp_path, "float")
     track = read_c3d(path)
     gone = ~np.isfinite(track.xyz).all(-1)
     np.testing.assert_array_equal(gone, ~np.isfinite(expected).all(-1))

@@ -62,7 +62,7 @@ def test_measured_convergence_order(jaw, order):
 
 
 def test_higher_order_takes_fewer_iterations(jaw, workspace_case):
-    X, L, guess = workspace_case
+    _X, L, guess = workspace_case
     n = {
         k: solve_fk(L, jaw.skull, jaw.mandible, guess, order=k, tol=1e-12).iterations.mean()
         for k in (2, 3, 5)
@@ -71,7 +71,7 @@ def test_higher_order_takes_fewer_iterations(jaw, workspace_case):
 
 
 def test_frames_are_independent_in_the_batch(jaw, workspace_case):
-    X, L, guess = workspace_case
+    _X, L, guess = workspace_case
     batch = solve_fk(L[:20], jaw.skull, jaw.mandible, guess[:20], order=3, tol=1e-10)
     for i in range(20):
         one = solve_fk(L[i : i + 1], jaw.skull, jaw.mandible, guess[i], order=3, tol=1e-10)
@@ -144,7 +144,7 @@ def test_singular_platform_is_reported_singular():
 
 
 def test_stagnation_at_round_off_is_reported_not_looped(jaw, workspace_case):
-    X, L, guess = workspace_case
+    _X, L, guess = workspace_case
     r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-18, max_iter=50)
     # Unreachable tolerance: frames stop as stagnated (or converged when a step is exactly
     # zero), long before the iteration cap.
@@ -309,7 +309,7 @@ def test_singular_platform_via_the_command_is_a_status_and_exit_0(run, tmp_path)
 
 
 def test_residual_rule_below_round_off_stagnates_instead_of_looping(jaw, workspace_case):
-    X, L, guess = workspace_case
+    _X, L, guess = workspace_case
     r = solve_fk(L, jaw.skull, jaw.mandible, guess, order=3, tol=1e-19, stop="residual")
     assert (r.status == "stagnated").mean() > 0.9
     assert r.iterations.max() < 20

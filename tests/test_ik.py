@@ -141,7 +141,7 @@ def test_irregular_time_is_refused_for_rates_but_fine_without(tmp_path):
     rows = ["time_s,x_mm,y_mm,z_mm,gamma_deg,beta_deg,alpha_deg"]
     rows += [
         f"{t},0,0,0,0,{t},0"
-        for t in (0, 0.004, 0.01, 0.02) + tuple(0.02 + 0.004 * k for k in range(1, 20))
+        for t in (0, 0.004, 0.01, 0.02, *(0.02 + 0.004 * k for k in range(1, 20)))
     ]
     p.write_text("\n".join(rows) + "\n")
     with pytest.raises(BadDataError, match="not uniformly spaced"):

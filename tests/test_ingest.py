@@ -65,7 +65,7 @@ def test_head_fixed_recording_without_skull_markers(jaw, tmp_path):
 
 
 def test_long_gap_in_a_cluster_gives_invalid_frames_not_invented_data(jaw, tmp_path):
-    markers, truth, mset = synth_track("chewing", jaw, seed=1)
+    markers, _truth, mset = synth_track("chewing", jaw, seed=1)
     path, ms = _write(tmp_path, markers, mset)
     result = track_to_poses(path, markers=ms)
     t = result.table.time_s
@@ -76,7 +76,7 @@ def test_long_gap_in_a_cluster_gives_invalid_frames_not_invented_data(jaw, tmp_p
 
 
 def test_short_gap_is_filled_and_flagged(jaw, tmp_path):
-    markers, truth, mset = synth_track("chewing", jaw, seed=1)
+    markers, _truth, mset = synth_track("chewing", jaw, seed=1)
     path, ms = _write(tmp_path, markers, mset)
     result = track_to_poses(path, markers=ms)
     t = result.table.time_s
@@ -90,7 +90,7 @@ def test_filter_passes_3_hz_stops_20_hz_without_lag():
     t = np.arange(0, 8, 1 / FS)
     for f, check in ((3.0, "pass"), (20.0, "stop")):
         x = np.sin(2 * np.pi * f * t)
-        y, design = lowpass(x[:, None], FS, cutoff_hz=7.0)
+        y, _design = lowpass(x[:, None], FS, cutoff_hz=7.0)
         inner = slice(500, -500)
         gain = np.std(y[inner, 0]) / np.std(x[inner])
         if check == "pass":
@@ -118,7 +118,7 @@ def test_rigid_fit_matches_scipy_align_vectors():
     R_true = Rotation.random(3, random_state=1).as_matrix()
     pts = np.einsum("tij,mj->tmi", R_true, ref) + rng.uniform(-5, 5, (3, 1, 3))
     pts += rng.normal(0, 0.1, pts.shape)
-    R, t, rms, n = rigid_fit(ref, pts)
+    R, _t, rms, n = rigid_fit(ref, pts)
     for k in range(3):
         rot, _ = Rotation.align_vectors(pts[k] - pts[k].mean(0), ref - ref.mean(0))
         np.testing.assert_allclose(R[k], rot.as_matrix(), atol=1e-9)
@@ -138,7 +138,7 @@ def test_rigid_fit_needs_three_markers():
 
 
 def test_trc_and_csv_give_the_same_pose(jaw, tmp_path):
-    markers, truth, mset = synth_track("opening", jaw, seed=4, duration_s=2.0)
+    markers, _truth, mset = synth_track("opening", jaw, seed=4, duration_s=2.0)
     path, ms = _write(tmp_path, markers, mset)
     names = [c[:-2] for c in markers.columns if c.endswith("_x")]
     lines = [
@@ -165,7 +165,7 @@ def test_trc_and_csv_give_the_same_pose(jaw, tmp_path):
 
 
 def test_frame_column_with_fps(jaw, tmp_path, run):
-    markers, truth, mset = synth_track("chewing", jaw, seed=5, duration_s=2.0)
+    markers, _truth, mset = synth_track("chewing", jaw, seed=5, duration_s=2.0)
     markers = markers.rename(columns={"time_s": "frame"})
     markers["frame"] = np.arange(len(markers))
     path, ms = _write(tmp_path, markers, mset)

@@ -21,7 +21,7 @@ MANDIBLE = ["CH1", "CH2", "CH3", "CH4"]
 @pytest.fixture(scope="module")
 def base(jaw):
     """A 2 s synthetic opening track (DataFrame, mm) and its marker set (dict)."""
-    markers, truth, mset = synth_track("opening", jaw, seed=11, duration_s=2.0)
+    markers, _truth, mset = synth_track("opening", jaw, seed=11, duration_s=2.0)
     return markers, mset
 
 
@@ -95,7 +95,7 @@ def test_rigid_fit_gives_nan_for_non_finite_frames_and_never_passes_them_to_lapa
         monkeypatch.setattr(np.linalg, name, _checked(getattr(np.linalg, name)))
     rng = np.random.default_rng(3)
     ref = rng.uniform(-30, 30, (4, 3))
-    pts = np.stack([ref + [1.0, 2.0, 3.0]] * 5)
+    pts = np.stack([ref + np.array([1.0, 2.0, 3.0])] * 5)
     pts[1, 2, 0] = 1e300  # overflows the cross-covariance
     pts[2, 0, 1] = np.inf  # infinite but "finite-looking" to nobody
     pts[3, 1] = np.nan  # unseen: the frame is still fitted on the other three
@@ -161,7 +161,7 @@ def test_frames_where_only_collinear_markers_are_seen_are_invalid_not_garbage():
     pts = np.stack([ref @ rot.T + 5.0] * 3)
     pts[1, 2] = np.nan  # CH3 unseen: three collinear markers left
     pts[2, 3] = np.nan  # CH4 unseen: a good triangle left
-    R, t, rms, n = rigid_fit(ref, pts, min_spread=2.0)
+    R, t, _rms, n = rigid_fit(ref, pts, min_spread=2.0)
     assert n.tolist() == [4, 3, 3]
     assert np.isnan(R[1]).all() and np.isnan(t[1]).all()
     np.testing.assert_allclose(R[[0, 2]], np.stack([rot, rot]), atol=1e-12)

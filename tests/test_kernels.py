@@ -124,7 +124,7 @@ def test_double_double_residual_equals_exact_rational_arithmetic():
         ss = sum((_exact(x[k]) - _exact(skull[i, k])) ** 2 for k in range(3))
         S = Decimal(ss.numerator) / Decimal(ss.denominator)
         exact = S.sqrt() - Decimal(_exact(L[i]).numerator) / Decimal(_exact(L[i]).denominator)
-        assert abs(Decimal(F[i]) - exact) <= abs(exact) * Decimal(1e-15) + Decimal(1e-30)
+        assert abs(Decimal(F[i]) - exact) <= abs(exact) * Decimal("1e-15") + Decimal("1e-30")
     plain = np.empty(6)
     K.residual_frame(x, L, skull, mandible, plain)
     assert np.any(plain != F)  # the double residual gets these wrong

@@ -1,5 +1,6 @@
 """The initial-guess network: forward pass, Jacobian, training, model files."""
 
+import itertools
 import json
 import re
 
@@ -149,7 +150,7 @@ def test_lm_normal_fits_a_function_the_network_can_represent():
         z, y, hidden, seed=0, max_iter=150, progress=lambda n, tot, mse: seen.append(mse)
     )
     assert info["train_mse_std"] < 1e-3 * y.var(axis=0).mean()
-    assert all(b <= a for a, b in zip(seen, seen[1:], strict=False))
+    assert all(b <= a for a, b in itertools.pairwise(seen))
     assert len(seen) == info["iterations"] and info["iterations"] <= 150
 
 
@@ -344,7 +345,7 @@ def test_fk_refuses_wrong_truncated_and_tampered_models_with_exit_1(run, tmp_pat
 
 
 def test_workspace_samples_stay_in_the_configured_ranges(jaw):
-    X, L, dropped = training_samples(jaw, 300, seed=3)
+    X, _L, dropped = training_samples(jaw, 300, seed=3)
     assert X.shape == (300, 6) and dropped == {"singular": 0, "length_limits": 0}
     beta = np.rad2deg(X[:, 4])
     assert beta.min() >= -2 and beta.max() <= 35
@@ -373,7 +374,7 @@ def test_length_limits_drop_samples_and_say_how_many(tmp_path):
         text,
     )
     g = parse_geometry(text)
-    X, L, dropped = training_samples(g, 200, seed=0)
+    _X, L, dropped = training_samples(g, 200, seed=0)
     assert dropped["length_limits"] > 0
     assert (L[:, :2] >= 0.028).all() and (L[:, :2] <= 0.033).all()
     assert json.dumps(dropped)

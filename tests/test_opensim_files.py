@@ -191,7 +191,7 @@ def test_marker_frame_is_the_contract_marker_track():
 
 
 def write_storage(path, header, labels, rows):
-    lines = header + ["endheader", "\t".join(labels)]
+    lines = [*header, "endheader", "\t".join(labels)]
     lines += ["\t".join(str(v) for v in r) for r in rows]
     path.write_text("\n".join(lines) + "\n")
     return path

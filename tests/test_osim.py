@@ -116,7 +116,7 @@ def test_coordinate_ranges_are_the_workspace(jaw_model, jaw):
 
 def test_path_lengths_equal_our_ik_at_500_workspace_poses(jaw_model, jaw):
     model, state = load(jaw_model)
-    X, L, _ = training_samples(jaw, 500, seed=11)
+    X, _L, _ = training_samples(jaw, 500, seed=11)
     ranges = coordinate_ranges(jaw)
     assert np.all((X >= ranges[:, 0] - 1e-12) & (X <= ranges[:, 1] + 1e-12))
     got = opensim_lengths(model, state, jaw.muscles, X)

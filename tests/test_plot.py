@@ -6,9 +6,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from masticate_cli.resources import data_path  # noqa: E402
+from masticate_cli.resources import data_path
 
-from .conftest import DATA, one_line_error  # noqa: E402
+from .conftest import DATA, one_line_error
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

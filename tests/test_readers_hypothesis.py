@@ -77,7 +77,7 @@ def mutations(names):
         st.one_of(
             st.tuples(st.just("drop"), col),
             st.tuples(st.just("dup"), col),
-            st.tuples(st.just("rename"), col, st.sampled_from(names + ["", "CH9_q", "valid"])),
+            st.tuples(st.just("rename"), col, st.sampled_from([*names, "", "CH9_q", "valid"])),
             st.tuples(st.just("extra"), st.sampled_from(["valid", "frame", "note", "CH4_x"])),
             st.tuples(st.just("cell"), row, col, CELLS),
             st.tuples(st.just("truncate"), st.integers(min_value=0, max_value=20)),
@@ -90,28 +90,42 @@ def mutations(names):
 def apply(header: list[str], rows: list[list[str]], edits) -> str:
     header, rows = list(header), [list(r) for r in rows]
     for edit in edits:
-        kind = edit[0]
-        if kind == "drop" and edit[1] < len(header):
-            del header[edit[1]]
-            for r in rows:
-                del r[edit[1]]
-        elif kind == "dup" and edit[1] < len(header):
-            header.append(header[edit[1]])
-            for r in rows:
-                r.append(r[edit[1]])
-        elif kind == "rename" and edit[1] < len(header):
-            header[edit[1]] = edit[2]
-        elif kind == "extra":
-            header.append(edit[1])
-            for k, r in enumerate(rows):
-                r.append("true" if edit[1] == "valid" else str(k))
-        elif kind == "cell" and rows and edit[2] < len(header):
-            rows[edit[1] % len(rows)][edit[2]] = _cell(edit[3])
-        elif kind == "truncate":
-            rows = rows[: edit[1]]
-        elif kind == "ragged" and rows:
-            rows[edit[1] % len(rows)].append("1.0")
+        if edit[0] in ("drop", "dup", "rename", "extra"):
+            _edit_columns(header, rows, edit)
+        else:
+            rows = _edit_rows(header, rows, edit)
     return "\n".join(",".join(r) for r in [header, *rows]) + "\n"
+
+
+def _edit_columns(header: list[str], rows: list[list[str]], edit) -> None:
+    """Apply one column edit in place."""
+    kind = edit[0]
+    if kind == "drop" and edit[1] < len(header):
+        del header[edit[1]]
+        for r in rows:
+            del r[edit[1]]
+    elif kind == "dup" and edit[1] < len(header):
+        header.append(header[edit[1]])
+        for r in rows:
+            r.append(r[edit[1]])
+    elif kind == "rename" and edit[1] < len(header):
+        header[edit[1]] = edit[2]
+    elif kind == "extra":
+        header.append(edit[1])
+        for k, r in enumerate(rows):
+            r.append("true" if edit[1] == "valid" else str(k))
+
+
+def _edit_rows(header: list[str], rows: list[list[str]], edit) -> list[list[str]]:
+    """Apply one row edit; returns the rows (a truncation makes a new list)."""
+    kind = edit[0]
+    if kind == "cell" and rows and edit[2] < len(header):
+        rows[edit[1] % len(rows)][edit[2]] = _cell(edit[3])
+    elif kind == "truncate":
+        rows = rows[: edit[1]]
+    elif kind == "ragged" and rows:
+        rows[edit[1] % len(rows)].append("1.0")
+    return rows
 
 
 # ------------------------------------------------------------------ a small marker track
@@ -120,7 +134,7 @@ def apply(header: list[str], rows: list[list[str]], edits) -> str:
 def _base_track(n: int = 40, rate_hz: float = 100.0):
     """Three mandible markers turning 0.1 rad about y; head-fixed; mm, lab frame."""
     t = np.arange(n) / rate_hz
-    ref = np.array([[0.0, 0, 0], [40, 0, 0], [10, 30, 5]]) + [100.0, 50, 1000]
+    ref = np.array([[0.0, 0, 0], [40, 0, 0], [10, 30, 5]]) + np.array([100.0, 50, 1000])
     a = 0.1 * np.sin(2 * np.pi * t)
     c, s = np.cos(a), np.sin(a)
     R = np.zeros((n, 3, 3))
@@ -304,7 +318,7 @@ def configs(draw):
     if how == "drop one":
         muscles = muscles[1:]
     elif how == "add one":
-        muscles = muscles + [dict(muscles[0], name="extra")]
+        muscles = [*muscles, dict(muscles[0], name="extra")]
     doc = {"muscle": draw(ANY) if how == "replace" else muscles}
     for key in draw(st.lists(st.sampled_from(list(TOP_LEVEL)), unique=True, max_size=3)):
         doc[key] = draw(TOP_LEVEL[key])

@@ -57,7 +57,7 @@ def test_step_follows_a_trajectory_warm_started(solver, track):
 
 
 def test_step_on_nan_is_invalid_input_and_keeps_its_warm_start(solver, track):
-    X, L = track
+    _X, L = track
     solver.reset()
     a = solver.step(L[10])
     bad = solver.step(np.full(6, np.nan))
@@ -86,7 +86,8 @@ def test_step_uses_the_network_after_a_jump(track, jaw):
     tiny_jump = mc.FKSolver(
         geometry=parse_geometry(default_config_text() + "\n[solver]\nwarm_start_jump_mm = 0.01\n")
     )
-    first = [s.step(L[0]) for s in (small, tiny_jump)][0]
+    first = small.step(L[0])
+    tiny_jump.step(L[0])  # both solvers start from the same frame
     via_net = tiny_jump.step(L_far)
     via_warm = small.step(L_far)
     from_net = mc.FKSolver(geometry=jaw).step(L_far)  # a first call: the network starts it
