@@ -193,78 +193,30 @@ CONFIG_KEYS = frozenset(
 
 
 def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
-    """Validate a config's TOML text and build the Geometry (mm -> m)."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise GeometryError(f"config {origin}: not valid TOML ({exc})") from None
-    unknown = sorted(set(doc) - CONFIG_KEYS)
-    if unknown:
-        raise GeometryError(
-            f"config {origin}: unknown key {unknown[0]!r} (a typo?); known keys: "
-            + ", ".join(sorted(CONFIG_KEYS))
-        )
-    units = doc.get("units", "mm")
-    if units != "mm":
-        raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")
-    muscles = doc.get("muscle")
-    if "muscle" in doc and not isinstance(muscles, list):
-        raise GeometryError(f"config {origin}: muscle must be [[muscle]] tables, got {muscles!r}")
-    if not isinstance(muscles, list) or len(muscles) != N_LEGS:
-        found = len(muscles) if isinstance(muscles, list) else 0
-        raise GeometryError(
-            f"config {origin}: expected exactly {N_LEGS} [[muscle]] tables, found {found}"
-        )
-    names, skull, mandible, limits = [], [], [], []
-    for i, m in enumerate(muscles, start=1):
-        if not isinstance(m, dict):
-            raise GeometryError(
-                f"config {origin}: muscle {i} must be a [[muscle]] table, got {m!r}"
-            )
-        name = m.get("name")
-        if not isinstance(name, str) or not NAME_RE.match(name):
-            raise GeometryError(
-                f"config {origin}: muscle {i} name must match [a-z0-9_]+, got {name!r}"
-            )
-        if name in names:
-            raise GeometryError(f"config {origin}: duplicate muscle name {name!r}")
-        for key in ("skull", "mandible"):
-            if key not in m:
-                raise GeometryError(f"config {origin}: muscle {name!r} has no {key!r} point")
-        names.append(name)
-        skull.append(_vector(m["skull"], what=f"muscle {name!r} skull", origin=origin))
-        mandible.append(_vector(m["mandible"], what=f"muscle {name!r} mandible", origin=origin))
-        if "length_mm" in m:
-            lo, hi = _vector(m["length_mm"], what=f"muscle {name!r} length_mm", origin=origin, n=2)
-            if not 0 <= lo < hi:
-                raise GeometryError(
-                    f"config {origin}: muscle {name!r} length_mm must be [min, max] "
-                    f"with 0 <= min < max, got {m['length_mm']!r}"
-                )
-            limits.append((lo, hi))
-    if limits and len(limits) != N_LEGS:
-        raise GeometryError(f"config {origin}: length_mm must be given for all muscles or none")
+    """Validate a config's TOML text and build the Geometry (mm -> m).
 
-    for key in ("rest", "condyles", "workspace"):
-        if key in doc and not isinstance(doc[key], dict):
-            raise GeometryError(f"config {origin}: {key} must be a [{key}] table, got {doc[key]!r}")
-    rest = np.zeros(6)
-    if "rest" in doc:
-        rest = pose_to_si(_vector(doc["rest"].get("pose"), what="rest.pose", origin=origin, n=6))
+    Parameters
+    ----------
+    text : str
+        The config (CONTRACT.md): six ``[[muscle]]`` tables with ``skull`` and
+        ``mandible`` points in mm, optional ``[rest]``, ``[condyles]``,
+        ``[workspace]``, ``[actuators]`` and ``[solver]`` tables.
+    origin : str
+        Where the text came from, for messages.
 
-    condyles = None
-    if "condyles" in doc:
-        c = doc["condyles"]
-        condyles = (
-            np.stack(
-                [
-                    _vector(c.get("left"), what="condyles.left", origin=origin),
-                    _vector(c.get("right"), what="condyles.right", origin=origin),
-                ]
-            )
-            / MM_PER_M
-        )
+    Returns
+    -------
+    Geometry
+        Points in metres, the rest pose in m/rad.
 
+    Raises
+    ------
+    GeometryError
+        On the first thing that cannot describe a 6-6 platform, named.
+    """
+    doc = _config_document(text, origin)
+    names, skull, mandible, limits = _muscles(doc, origin)
+    rest, condyles = _rest_and_condyles(doc, origin)
     geometry = Geometry(
         warm_start_jump_mm=_solver_block(doc, origin),
         name=str(doc.get("name", "")),
@@ -289,6 +241,91 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     if not math.isfinite(geometry.size()) or geometry.size() == 0:
         raise GeometryError(f"config {origin}: all mandible points are at the origin")
     return geometry
+
+
+def _config_document(text: str, origin: str) -> dict:
+    """Parse the TOML document; refuse an unknown top-level key and units other than mm."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise GeometryError(f"config {origin}: not valid TOML ({exc})") from None
+    unknown = sorted(set(doc) - CONFIG_KEYS)
+    if unknown:
+        raise GeometryError(
+            f"config {origin}: unknown key {unknown[0]!r} (a typo?); known keys: "
+            + ", ".join(sorted(CONFIG_KEYS))
+        )
+    units = doc.get("units", "mm")
+    if units != "mm":
+        raise GeometryError(f"config {origin}: units must be 'mm', got {units!r}")
+    return doc
+
+
+def _muscles(doc: dict, origin: str) -> tuple[list, list, list, list]:
+    """Read the names, skull and mandible points (mm) and length limits (mm) of the six legs."""
+    muscles = doc.get("muscle")
+    if "muscle" in doc and not isinstance(muscles, list):
+        raise GeometryError(f"config {origin}: muscle must be [[muscle]] tables, got {muscles!r}")
+    if not isinstance(muscles, list) or len(muscles) != N_LEGS:
+        found = len(muscles) if isinstance(muscles, list) else 0
+        raise GeometryError(
+            f"config {origin}: expected exactly {N_LEGS} [[muscle]] tables, found {found}"
+        )
+    names, skull, mandible, limits = [], [], [], []
+    for i, m in enumerate(muscles, start=1):
+        name = _muscle_name(m, i, names, origin)
+        names.append(name)
+        skull.append(_vector(m["skull"], what=f"muscle {name!r} skull", origin=origin))
+        mandible.append(_vector(m["mandible"], what=f"muscle {name!r} mandible", origin=origin))
+        if "length_mm" in m:
+            lo, hi = _vector(m["length_mm"], what=f"muscle {name!r} length_mm", origin=origin, n=2)
+            if not 0 <= lo < hi:
+                raise GeometryError(
+                    f"config {origin}: muscle {name!r} length_mm must be [min, max] "
+                    f"with 0 <= min < max, got {m['length_mm']!r}"
+                )
+            limits.append((lo, hi))
+    if limits and len(limits) != N_LEGS:
+        raise GeometryError(f"config {origin}: length_mm must be given for all muscles or none")
+    return names, skull, mandible, limits
+
+
+def _muscle_name(m, i: int, names: list[str], origin: str) -> str:
+    """Check the i-th [[muscle]] table: a new, well-formed name and both points; return the name."""
+    if not isinstance(m, dict):
+        raise GeometryError(f"config {origin}: muscle {i} must be a [[muscle]] table, got {m!r}")
+    name = m.get("name")
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise GeometryError(f"config {origin}: muscle {i} name must match [a-z0-9_]+, got {name!r}")
+    if name in names:
+        raise GeometryError(f"config {origin}: duplicate muscle name {name!r}")
+    for key in ("skull", "mandible"):
+        if key not in m:
+            raise GeometryError(f"config {origin}: muscle {name!r} has no {key!r} point")
+    return name
+
+
+def _rest_and_condyles(doc: dict, origin: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read the rest pose (6,) m/rad (zeros by default) and the condyles (2, 3) m, or None."""
+    for key in ("rest", "condyles", "workspace"):
+        if key in doc and not isinstance(doc[key], dict):
+            raise GeometryError(f"config {origin}: {key} must be a [{key}] table, got {doc[key]!r}")
+    rest = np.zeros(6)
+    if "rest" in doc:
+        rest = pose_to_si(_vector(doc["rest"].get("pose"), what="rest.pose", origin=origin, n=6))
+    condyles = None
+    if "condyles" in doc:
+        c = doc["condyles"]
+        condyles = (
+            np.stack(
+                [
+                    _vector(c.get("left"), what="condyles.left", origin=origin),
+                    _vector(c.get("right"), what="condyles.right", origin=origin),
+                ]
+            )
+            / MM_PER_M
+        )
+    return rest, condyles
 
 
 ACTUATOR_KEYS = ("length_mm", "speed_mm_s", "accel_mm_s2")

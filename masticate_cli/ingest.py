@@ -195,6 +195,33 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
     DataRate from t = 0. ``fps`` overrides both.
     """
     source = str(path)
+    lines = _trc_lines(path, source)
+    header, units, names = _trc_header(lines, source)
+    line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
+    frames_declared = _header_int(header, "NumFrames", source)
+    if frames_declared is not None and len(cells) < frames_declared:
+        raise BadDataError(
+            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
+        )
+    if len(cells) < 2:
+        raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
+    data = _trc_numbers(cells, line_no, source)
+    time_s, rate, rate_source = _trc_time(
+        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
+    )
+    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
+    meta = {
+        "format": "TRC",
+        "units": units,
+        "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
+        "data_rate": header.get("DataRate"),
+        "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
+    }
+    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+
+
+def _trc_lines(path: Path, source: str) -> list[str]:
+    """Read a TRC's lines: UTF-8 (with or without BOM), else Latin-1."""
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -203,7 +230,11 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:  # Windows exports: names in a legacy code page
         text = raw.decode("latin-1")
-    lines = text.splitlines()
+    return text.splitlines()
+
+
+def _trc_header(lines: list[str], source: str) -> tuple[dict, str, list[str]]:
+    """Check a TRC's five header lines; return its keys, its units and the marker names."""
     if not lines or not lines[0].startswith("PathFileType"):
         raise BadDataError(f"{source}: not a TRC file (line 1 does not start with PathFileType)")
     if len(lines) < 5:
@@ -231,27 +262,7 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
             f"{source}: TRC line 5 has {len(labels)} coordinate labels for {len(names)} "
             f"markers (expected {3 * len(names)})"
         )
-    line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
-    frames_declared = _header_int(header, "NumFrames", source)
-    if frames_declared is not None and len(cells) < frames_declared:
-        raise BadDataError(
-            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
-        )
-    if len(cells) < 2:
-        raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
-    data = _trc_numbers(cells, line_no, source)
-    time_s, rate, rate_source = _trc_time(
-        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
-    )
-    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
-    meta = {
-        "format": "TRC",
-        "units": units,
-        "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
-        "data_rate": header.get("DataRate"),
-        "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
-    }
-    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+    return header, units, names
 
 
 def _trc_names(line: str, source: str) -> list[str]:
@@ -484,34 +495,9 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
     """
     path = Path(path) if path is not None else default_markerset_path()
     source = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise BadDataError(f"marker set {source}: not a text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
-
-    def fail(key, message):
-        raise BadDataError(f"marker set {source}: {key} {message}")
-
-    unknown = [k for k in doc if k not in MARKERSET_KEYS]
-    if unknown:
-        fail(repr(unknown[0]), f"is not a marker-set key (known: {', '.join(MARKERSET_KEYS)})")
-
-    def names(key, *, required):
-        if key not in doc and required:
-            fail(key, "is missing (a list of marker names)")
-        v = doc.get(key, [])
-        if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
-            fail(key, f"must be a list of marker names, got {_short(v)}")
-        twice = [n for k, n in enumerate(v) if n in v[:k]]
-        if twice:
-            fail(key, f"lists marker {twice[0]!r} more than once")
-        return v
-
-    skull, mandible = names("skull", required=False), names("mandible", required=True)
+    doc = _markerset_document(path, source)
+    skull = _marker_names(doc, "skull", source, required=False)
+    mandible = _marker_names(doc, "mandible", source, required=True)
     if len(mandible) < MIN_CLUSTER or (skull and len(skull) < MIN_CLUSTER):
         raise BadDataError(
             f"marker set {source}: each cluster needs at least {MIN_CLUSTER} markers "
@@ -519,32 +505,24 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         )
     both = [n for n in mandible if n in skull]
     if both:
-        fail("skull/mandible", f"share marker {both[0]!r}: a marker belongs to one body")
-
-    def numbers(key, shape, default):
-        v = doc.get(key, default)
-        if v is None:
-            fail(key, "is missing")
-        if not _is_array(v, shape):
-            fail(key, f"must be {' x '.join(map(str, shape))} numbers, got {_short(v)}")
-        arr = np.asarray(v, dtype=float)
-        if not np.isfinite(arr).all():
-            fail(key, f"must be finite numbers, got {_short(v)}")
-        return arr
-
-    rest = numbers("rest_s", (2,), None)
+        raise _markerset_error(
+            source, "skull/mandible", f"share marker {both[0]!r}: a marker belongs to one body"
+        )
+    rest = _marker_numbers(doc, "rest_s", (2,), None, source)
     if not rest[0] < rest[1]:
-        fail("rest_s", f"must be [start, end] seconds with start < end, got {doc['rest_s']!r}")
-    incisor = numbers("incisor_mm", (3,), [0.0, 0.0, 0.0])
+        raise _markerset_error(
+            source,
+            "rest_s",
+            f"must be [start, end] seconds with start < end, got {doc['rest_s']!r}",
+        )
+    incisor = _marker_numbers(doc, "incisor_mm", (3,), [0.0, 0.0, 0.0], source)
     if np.abs(incisor).max() > MAX_ABS_MM:
-        fail("incisor_mm", f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}")
-    axes = numbers("skull_axes", (3, 3), np.eye(3).tolist())
-    # Entries of an orthonormal matrix are within [-1, 1]; checked first, so the
-    # product below cannot overflow.
-    if np.abs(axes).max() > 1 + 1e-6 or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
-        fail("skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)")
-    if np.linalg.det(axes) < 0:
-        fail("skull_axes", "is left-handed (det -1); the skull frame must be right-handed")
+        raise _markerset_error(
+            source,
+            "incisor_mm",
+            f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}",
+        )
+    axes = _skull_axes(doc, source)
     return MarkerSet(
         skull,
         mandible,
@@ -553,6 +531,75 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         axes,
         source,
     )
+
+
+def _markerset_error(source: str, key: str, message: str) -> BadDataError:
+    """Build the error for a bad marker-set key."""
+    return BadDataError(f"marker set {source}: {key} {message}")
+
+
+def _markerset_document(path: Path, source: str) -> dict:
+    """Read a marker-set TOML; refuse an unknown key."""
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise BadDataError(f"marker set {source}: not a text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
+    unknown = [k for k in doc if k not in MARKERSET_KEYS]
+    if unknown:
+        raise _markerset_error(
+            source,
+            repr(unknown[0]),
+            f"is not a marker-set key (known: {', '.join(MARKERSET_KEYS)})",
+        )
+    return doc
+
+
+def _marker_names(doc: dict, key: str, source: str, *, required: bool) -> list[str]:
+    """Read a cluster's list of marker names: non-empty strings, each once."""
+    if key not in doc and required:
+        raise _markerset_error(source, key, "is missing (a list of marker names)")
+    v = doc.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
+        raise _markerset_error(source, key, f"must be a list of marker names, got {_short(v)}")
+    twice = [n for k, n in enumerate(v) if n in v[:k]]
+    if twice:
+        raise _markerset_error(source, key, f"lists marker {twice[0]!r} more than once")
+    return v
+
+
+def _marker_numbers(doc: dict, key: str, shape: tuple, default, source: str) -> np.ndarray:
+    """Read a key holding finite numbers of ``shape`` (``default`` when absent)."""
+    v = doc.get(key, default)
+    if v is None:
+        raise _markerset_error(source, key, "is missing")
+    if not _is_array(v, shape):
+        raise _markerset_error(
+            source, key, f"must be {' x '.join(map(str, shape))} numbers, got {_short(v)}"
+        )
+    arr = np.asarray(v, dtype=float)
+    if not np.isfinite(arr).all():
+        raise _markerset_error(source, key, f"must be finite numbers, got {_short(v)}")
+    return arr
+
+
+def _skull_axes(doc: dict, source: str) -> np.ndarray:
+    """Read ``skull_axes`` (3, 3): orthonormal, right-handed rows (identity by default)."""
+    axes = _marker_numbers(doc, "skull_axes", (3, 3), np.eye(3).tolist(), source)
+    # Entries of an orthonormal matrix are within [-1, 1]; checked first, so the
+    # product below cannot overflow.
+    if np.abs(axes).max() > 1 + 1e-6 or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+        raise _markerset_error(
+            source, "skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)"
+        )
+    if np.linalg.det(axes) < 0:
+        raise _markerset_error(
+            source, "skull_axes", "is left-handed (det -1); the skull frame must be right-handed"
+        )
+    return axes
 
 
 def _short(value, width: int = 60) -> str:
