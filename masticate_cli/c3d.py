@@ -80,14 +80,7 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
     xyz[~seen] = np.nan
 
     file_rate = float(_value(point, "RATE", [c["header"]["points"]["frame_rate"]])[0])
-    if fps is not None:
-        rate, rate_source = fps, "--fps"
-    elif np.isfinite(file_rate) and file_rate > 0:
-        rate, rate_source = file_rate, "POINT:RATE"
-    else:
-        raise BadDataError(
-            f"{source}: POINT:RATE is {file_rate:g}, not a positive rate; give --fps"
-        )
+    rate, rate_source = _rate(file_rate, fps, source)
     n_analog = int(c["header"]["analogs"]["size"])
     meta = {
         "format": "C3D",
@@ -99,14 +92,34 @@ def read_c3d(path: str | Path, *, fps: float | None = None):
         "analog": f"{n_analog} analog channels ignored (only 3D points are read)",
         "analog_channels_ignored": n_analog,
     }
-    trial = c["parameters"]["TRIAL"] if "TRIAL" in c["parameters"].keys() else None
-    if trial is not None and "ACTUAL_START_FIELD" in trial.keys():
-        start = np.asarray(trial["ACTUAL_START_FIELD"]["value"], dtype=float).ravel()
-        if start.size:  # two 16-bit words, low first, as Vicon writes them
-            words = [int(w) % 65536 for w in start[:2]]
-            meta["trial_start_frame"] = words[0] + (words[1] << 16 if len(words) > 1 else 0)
+    trial_start = _trial_start_frame(c["parameters"])
+    if trial_start is not None:
+        meta["trial_start_frame"] = trial_start
     time_s = fps_grid(0.0, xyz.shape[0], rate, source)
     return MarkerTrack(time_s, labels, xyz, rate, source, rate_source, meta)
+
+
+def _rate(file_rate: float, fps: float | None, source: str) -> tuple[float, str]:
+    """Choose the frame rate (Hz) and say where it came from: ``--fps``, else POINT:RATE."""
+    if fps is not None:
+        return fps, "--fps"
+    if np.isfinite(file_rate) and file_rate > 0:
+        return file_rate, "POINT:RATE"
+    raise BadDataError(f"{source}: POINT:RATE is {file_rate:g}, not a positive rate; give --fps")
+
+
+def _trial_start_frame(parameters) -> int | None:
+    """Read TRIAL:ACTUAL_START_FIELD (two 16-bit words, low first, as Vicon writes them)."""
+    if "TRIAL" not in parameters.keys():
+        return None
+    trial = parameters["TRIAL"]
+    if "ACTUAL_START_FIELD" not in trial.keys():
+        return None
+    start = np.asarray(trial["ACTUAL_START_FIELD"]["value"], dtype=float).ravel()
+    if not start.size:
+        return None
+    words = [int(w) % 65536 for w in start[:2]]
+    return words[0] + (words[1] << 16 if len(words) > 1 else 0)
 
 
 def _value(group, name: str, default):

@@ -155,16 +155,34 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
         end = next(k for k, ln in enumerate(lines) if ln.strip().lower() == "endheader")
     except StopIteration:
         raise BadDataError(f"{source}: not an OpenSim storage file (no 'endheader' line)") from None
+    header = _storage_header(lines[:end])
+    rows = [ln for ln in lines[end + 1 :] if ln.strip()]
+    if not rows:
+        raise BadDataError(f"{source}: no column labels after 'endheader'")
+    labels, data = _storage_table(rows, source)
+    declared = header.get("nrows")
+    if declared is not None and declared.strip() != str(len(data)):
+        raise BadDataError(
+            f"{source}: the header says nRows={declared.strip()} but the file has "
+            f"{len(data)} data rows (truncated file?)"
+        )
+    return header, labels, data
+
+
+def _storage_header(lines: list[str]) -> dict:
+    """Split header lines into ``key=value`` keys (lower-cased) and the rest under ''."""
     header: dict = {"": []}
-    for ln in lines[:end]:
+    for ln in lines:
         key, eq, value = ln.partition("=")
         if eq and key.strip():
             header[key.strip().lower()] = value.strip()
         else:
             header[""].append(ln)
-    rows = [ln for ln in lines[end + 1 :] if ln.strip()]
-    if not rows:
-        raise BadDataError(f"{source}: no column labels after 'endheader'")
+    return header
+
+
+def _storage_table(rows: list[str], source: str) -> tuple[list[str], np.ndarray]:
+    """Parse the column labels and the (T, C) numbers of the lines after ``endheader``."""
     split = (lambda s: s.rstrip("\n").split("\t")) if "\t" in rows[0] else str.split
     labels = [c.strip() for c in split(rows[0])]
     data = []
@@ -180,13 +198,7 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
             raise BadDataError(f"{source}: data row {k} has a cell that is not a number") from None
     if not data:
         raise BadDataError(f"{source}: the table has no rows")
-    declared = header.get("nrows")
-    if declared is not None and declared.strip() != str(len(data)):
-        raise BadDataError(
-            f"{source}: the header says nRows={declared.strip()} but the file has "
-            f"{len(data)} data rows (truncated file?)"
-        )
-    return header, labels, np.asarray(data, dtype=float)
+    return labels, np.asarray(data, dtype=float)
 
 
 def _metadata(header: dict, source: str) -> dict:

@@ -144,35 +144,9 @@ def synth_track(
     X = condylar_pose(
         motion.opening, motion.yaw, motion.roll, motion.condyle_shift, condyle_midpoint(geometry)
     )
-    R_m = euler_to_matrix(X[:, 3:])
-    if head:
-        R_h, t_h = head_motion(t, rng)
-    else:
-        R_h, t_h = np.broadcast_to(np.eye(3), (t.size, 3, 3)), np.zeros((t.size, 3))
-    ip_lab = np.asarray(INCISOR_LAB_MM) / MM_PER_M
-
-    def to_lab(points_s):  # (T, 3) points in {S} -> lab, through the head pose
-        # Head rotation turns about the IP's rest position in the lab.
-        return np.einsum("tij,tj->ti", R_h, points_s) + ip_lab + t_h
-
     skull_markers = SKULL_MARKERS if head else {}
-    columns = {TIME: t}
-    for name, p in skull_markers.items():
-        columns[name] = to_lab(np.broadcast_to(np.asarray(p) / MM_PER_M, (t.size, 3)))
-    for name, p in MANDIBLE_MARKERS.items():
-        in_s = X[:, :3] + np.einsum("tij,j->ti", R_m, np.asarray(p) / MM_PER_M)
-        columns[name] = to_lab(in_s)
-
-    out = {TIME: t}
-    for name in list(skull_markers) + list(MANDIBLE_MARKERS):
-        xyz = columns[name] * MM_PER_M
-        xyz = xyz + noise_mm * rng.standard_normal(xyz.shape)
-        freqs = rng.uniform(15.0, 40.0, size=3)
-        phases = rng.uniform(0, 2 * np.pi, size=3)
-        xyz = xyz + jitter_mm * np.sin(2 * np.pi * freqs[None] * t[:, None] + phases[None])
-        for k, axis in enumerate("xyz"):
-            out[f"{name}_{axis}"] = xyz[:, k]
-    markers = pd.DataFrame(out)
+    columns = _lab_positions(t, X, skull_markers, head=head, rng=rng)
+    markers = _measured(columns, t, rng, noise_mm=noise_mm, jitter_mm=jitter_mm)
     if dropouts:
         _drop(markers, "CH4", t, start=1.3, length=0.06)  # short: filled
         if head:
@@ -190,6 +164,42 @@ def synth_track(
         "incisor_mm": list(INCISOR_LAB_MM),
     }
     return markers, truth, markerset
+
+
+def _lab_positions(t, X, skull_markers: dict, *, head: bool, rng) -> dict:
+    """Move the markers: name -> (T, 3) metres in the lab, through the jaw and head poses."""
+    R_m = euler_to_matrix(X[:, 3:])
+    if head:
+        R_h, t_h = head_motion(t, rng)
+    else:
+        R_h, t_h = np.broadcast_to(np.eye(3), (t.size, 3, 3)), np.zeros((t.size, 3))
+    ip_lab = np.asarray(INCISOR_LAB_MM) / MM_PER_M
+
+    def to_lab(points_s):  # (T, 3) points in {S} -> lab, through the head pose
+        # Head rotation turns about the IP's rest position in the lab.
+        return np.einsum("tij,tj->ti", R_h, points_s) + ip_lab + t_h
+
+    columns = {}
+    for name, p in skull_markers.items():
+        columns[name] = to_lab(np.broadcast_to(np.asarray(p) / MM_PER_M, (t.size, 3)))
+    for name, p in MANDIBLE_MARKERS.items():
+        in_s = X[:, :3] + np.einsum("tij,j->ti", R_m, np.asarray(p) / MM_PER_M)
+        columns[name] = to_lab(in_s)
+    return columns
+
+
+def _measured(columns: dict, t, rng, *, noise_mm: float, jitter_mm: float) -> pd.DataFrame:
+    """Measure the markers: white noise and a vibration of 15-40 Hz on each axis, in mm."""
+    out = {TIME: t}
+    for name, pos in columns.items():
+        xyz = pos * MM_PER_M
+        xyz = xyz + noise_mm * rng.standard_normal(xyz.shape)
+        freqs = rng.uniform(15.0, 40.0, size=3)
+        phases = rng.uniform(0, 2 * np.pi, size=3)
+        xyz = xyz + jitter_mm * np.sin(2 * np.pi * freqs[None] * t[:, None] + phases[None])
+        for k, axis in enumerate("xyz"):
+            out[f"{name}_{axis}"] = xyz[:, k]
+    return pd.DataFrame(out)
 
 
 def _drop(markers: pd.DataFrame, name: str, t: np.ndarray, *, start: float, length: float):
