@@ -21,8 +21,19 @@ CHUNK_FRAMES = 1 << 14
 class IKResult:
     """Muscle lengths along a trajectory, SI.
 
-    lengths : (T, 6) float, metres (NaN on invalid frames)
+    Attributes
+    ----------
+    time_s : (T,) float, seconds
+    lengths : (T, 6) float, metres
+        NaN on invalid frames.
     speed, accel : (T, 6) float, m/s and m/s^2, or None
+        None when the rates were not asked for.
+    valid : (T,) bool, or None
+        The pose table's flags (None: every frame valid).
+    settings : dict
+        What the provenance records: rates, rate_hz, the differentiator.
+    muscles : tuple of str, optional
+        The column names ``to_frame`` uses.
     """
 
     time_s: np.ndarray
@@ -49,11 +60,31 @@ class IKResult:
 
 
 def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = True) -> IKResult:
-    """Muscle lengths (Eq. 4) and, optionally, their speed and acceleration.
+    """Compute the muscle lengths (Eq. 4) and, optionally, their speed and acceleration.
 
     Speeds and accelerations come from the Jacobian and the pose rates
     (``kinematics.length_rates``); the pose rates from Savitzky-Golay
     differentiation (``differentiate``). Invalid frames carry NaN throughout.
+
+    Parameters
+    ----------
+    poses : PoseTable
+        Poses (T, 6) in m/rad; with ``rates``, uniformly sampled.
+    geometry : Geometry
+        The platform (attachments in metres).
+    rates : bool
+        Also compute the speeds and accelerations.
+
+    Returns
+    -------
+    IKResult
+        ``lengths`` (T, 6) metres; ``speed`` m/s and ``accel`` m/s^2, or None.
+
+    Raises
+    ------
+    BadDataError
+        With ``rates``, a time column that is not uniform, or fewer frames than
+        the differentiator's window.
     """
     all_valid = poses.valid is None or bool(poses.valid.all())
     X = poses.pose if all_valid else np.where(poses.valid[:, None], poses.pose, np.nan)

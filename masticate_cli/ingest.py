@@ -626,9 +626,22 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
 
     A cubic is fitted by least squares to the seen samples on both sides of the
     gap (as many as the gap is long, at least 10 a side), so the fill follows
-    the motion without threading the measurement noise. Returns the filled
-    array and a (T, M) mask of filled samples; runs at the ends of the
+    the motion without threading the measurement noise. Runs at the ends of the
     recording and longer runs stay NaN. Loops over gaps, not frames.
+
+    Parameters
+    ----------
+    xyz : (T, M, 3) float, metres
+        NaN where a marker was not seen.
+    time_s : (T,) float, seconds
+    max_gap_frames : int
+        The longest run filled, in frames.
+
+    Returns
+    -------
+    filled_xyz : (T, M, 3) float, metres
+    filled : (T, M) bool
+        The samples that were filled.
     """
     out = xyz.copy()
     filled = np.zeros(xyz.shape[:2], dtype=bool)
@@ -650,7 +663,29 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
 
 
 def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
-    """Design of the zero-lag low-pass with Winter's correction for the double pass."""
+    """Design the zero-lag low-pass, with Winter's correction for the double pass.
+
+    Parameters
+    ----------
+    cutoff_hz : float, Hz
+        The -3 dB point wanted of the double (forward-backward) pass.
+    rate_hz : float, Hz
+        The frame rate.
+    order : int
+        Butterworth order of one pass.
+
+    Returns
+    -------
+    dict
+        ``design_hz`` (the corrected design frequency, Hz) and the settings the
+        provenance records.
+
+    Raises
+    ------
+    UsageError
+        A cutoff outside (0, Nyquist), below ``MIN_CUTOFF_RATIO`` of the rate,
+        or whose correction reaches Nyquist.
+    """
     nyquist = rate_hz / 2
     if not 0 < cutoff_hz < nyquist:
         raise UsageError(
@@ -856,7 +891,21 @@ def rest_mean(values: np.ndarray) -> np.ndarray:
 
 @dataclass
 class IngestResult:
-    """poses and their table; ``markers``: the track after gap filling and low-pass."""
+    """What ingest produces: the poses, their table, and how they were made.
+
+    Attributes
+    ----------
+    poses : PoseTable
+        The IP poses (T, 6) in m/rad.
+    table : DataFrame
+        The pose table of CONTRACT.md (mm, deg, valid, fit diagnostics).
+    settings : dict
+        What the provenance records: filter design, gap filling, marker set.
+    summary : dict
+        Counts for the report: frames, valid frames, filled samples, fit residuals.
+    markers : MarkerTrack, optional
+        The track after gap filling and low-pass (xyz (T, M, 3) metres).
+    """
 
     poses: PoseTable
     table: pd.DataFrame
@@ -875,10 +924,24 @@ def track_to_poses(
     fps: float | None = None,
     filter: bool = True,
 ) -> IngestResult:
-    """Marker track file -> IP pose table (CONTRACT.md), with fit diagnostics.
+    """Turn a marker-track file into the IP pose table (CONTRACT.md), with fit diagnostics.
 
-    Reads the track and the marker set (None: the sample tracks' set), then
-    ``markers_to_poses``.
+    Reads the track and the marker set, then ``markers_to_poses``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The track: .csv (CONTRACT.md), .trc or .c3d; mm or m.
+    markers : str or Path, optional
+        The marker-set TOML; None gives the bundled sample tracks' set.
+    cutoff_hz, order, max_gap_s, filter
+        As in ``markers_to_poses`` (Hz; per-pass order; seconds; on/off).
+    fps : float, Hz, optional
+        Overrides the file's frame rate.
+
+    Returns
+    -------
+    IngestResult
     """
     check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     check_fps(fps)

@@ -11,7 +11,7 @@ from .rotation import angle_rate_matrix, angle_rate_matrix_dot, euler_to_matrix
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product on the last axis of (..., 3) arrays (np.cross is slower on stacks)."""
+    """Compute the cross product on the last axis of (..., 3) arrays (faster than np.cross)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
@@ -34,7 +34,7 @@ def _legs(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
 
 
 def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
-    """Leg vectors s_i = P + R b_i - a_i (Eq. 1, 3).
+    """Compute the leg vectors s_i = P + R b_i - a_i (Eq. 1, 3).
 
     Parameters
     ----------
@@ -51,12 +51,24 @@ def leg_vectors(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray):
 
 
 def norm(v: np.ndarray) -> np.ndarray:
-    """Euclidean norm on the last axis (faster than np.linalg.norm on stacks)."""
+    """Compute the Euclidean norm on the last axis (faster than np.linalg.norm on stacks)."""
     return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
 def leg_lengths(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
-    """Muscle lengths S_i = ||s_i|| (Eq. 4): (T, 6) metres."""
+    """Compute the muscle lengths S_i = ||s_i|| (Eq. 4).
+
+    Parameters
+    ----------
+    X : (T, 6) or (6,) float, m/rad
+        Poses of the IP in {S}.
+    skull, mandible : (6, 3) float, metres
+        Attachments a_i in {S} and b_i in {M}.
+
+    Returns
+    -------
+    (T, 6) float, metres
+    """
     s, _ = _legs(np.atleast_2d(np.asarray(X, dtype=float)), skull, mandible)
     return np.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
 
@@ -69,7 +81,12 @@ def _twist_rows(s: np.ndarray, Rb: np.ndarray, lengths: np.ndarray) -> np.ndarra
 
 
 def jacobian_twist(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
-    """Jacobian of Eq. 11: leg rates per twist [v, omega] of {M} in {S}.
+    """Compute the Jacobian of Eq. 11: leg rates per twist [v, omega] of {M} in {S}.
+
+    Parameters
+    ----------
+    X : (T, 6) float, m/rad
+    skull, mandible : (6, 3) float, metres
 
     Returns
     -------
@@ -86,9 +103,14 @@ def _pose_jacobian(X, s, Rb, lengths):
 
 
 def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.ndarray:
-    """Jacobian dS/dX with respect to the pose parameters (Eq. 8), the one Newton uses.
+    """Compute the Jacobian dS/dX with respect to the pose parameters (Eq. 8), as Newton uses it.
 
     The omega columns of Eq. 11 times the map E from angle rates to omega.
+
+    Parameters
+    ----------
+    X : (T, 6) float, m/rad
+    skull, mandible : (6, 3) float, metres
 
     Returns
     -------
@@ -100,14 +122,27 @@ def jacobian_pose(X: np.ndarray, skull: np.ndarray, mandible: np.ndarray) -> np.
 
 
 def residual(X, lengths, skull, mandible) -> np.ndarray:
-    """F(X) of Eq. 7: estimated minus actual lengths, (T, 6) metres."""
+    """Compute F(X) of Eq. 7: lengths at X (T, 6) m/rad minus ``lengths`` (T, 6), metres."""
     return leg_lengths(X, skull, mandible) - lengths
 
 
 def residual_and_jacobian(X, lengths, skull, mandible):
-    """F(X) (Eq. 7) and F'(X) (Eq. 8) from the same leg vectors: (T, 6), (T, 6, 6).
+    """Compute F(X) (Eq. 7) and F'(X) (Eq. 8) from the same leg vectors.
 
     The rows of ``jacobian_pose``, computed by component for speed.
+
+    Parameters
+    ----------
+    X : (T, 6) float, m/rad
+    lengths : (T, 6) float, metres
+        The lengths to reach.
+    skull, mandible : (6, 3) float, metres
+
+    Returns
+    -------
+    F : (T, 6) float, metres
+    J : (T, 6, 6) float
+        Rows legs, columns (x, y, z, gamma, beta, alpha): m/m and m/rad.
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     s, Rb = _legs(X, skull, mandible)
@@ -123,7 +158,7 @@ def residual_and_jacobian(X, lengths, skull, mandible):
 
 
 def length_rates(X, X_dot, X_ddot, skull, mandible):
-    """Lengthening speed and acceleration of each leg along a trajectory.
+    """Compute the lengthening speed and acceleration of each leg along a trajectory.
 
     speed = J(X) X_dot. For the acceleration, with s_dot = P_dot + omega x Rb and
     s_ddot = P_ddot + omega_dot x Rb + omega x (omega x Rb):
