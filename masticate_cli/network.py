@@ -311,7 +311,19 @@ def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
 
 
 def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
-    """Median / 95th percentile / max of the position error (mm) and angle error (deg)."""
+    """Summarise pose errors: median, 95th percentile and max, by position and angle.
+
+    Parameters
+    ----------
+    pred, truth : (N, 6) float, m/rad
+
+    Returns
+    -------
+    dict
+        ``position_mm`` (Euclidean distance of the IPs, mm) and ``angle_deg``
+        (largest of the three angle differences, degrees), each with
+        ``median``, ``p95`` and ``max``.
+    """
     pos = np.linalg.norm(pred[:, :3] - truth[:, :3], axis=1) * MM_PER_M
     ang = np.rad2deg(np.abs(pred[:, 3:] - truth[:, 3:]).max(1))
     stats = {}
@@ -484,7 +496,26 @@ def save_model(net: MLP, path: str | Path) -> Path:
 
 
 def load_model(path: str | Path | None = None, *, geometry: Geometry | None = None) -> MLP:
-    """Read a model file, check its integrity and (if given) its geometry."""
+    """Read a model file, check its integrity and (if given) its geometry.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A ``.npz`` written by ``save_model``; None gives the bundled default.
+    geometry : Geometry, optional
+        When given, the model must have been trained on it (same fingerprint).
+
+    Returns
+    -------
+    MLP
+
+    Raises
+    ------
+    BadDataError
+        A missing, unreadable, pickled or tampered file (weights' SHA-256).
+    ModelMismatchError
+        A model trained on another geometry.
+    """
     path = Path(path) if path is not None else default_model_path()
     if not path.is_file():
         raise BadDataError(f"model {path}: no such file (train one with 'mastic train -o MODEL')")

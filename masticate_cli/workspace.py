@@ -88,7 +88,22 @@ def workspace_spec(geometry: Geometry) -> dict:
 
 
 def sample_poses(geometry: Geometry, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Draw n poses (n, 6), m/rad, uniformly in the workspace's parameters."""
+    """Draw n poses uniformly in the workspace's parameters.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Its [workspace] table (``workspace_spec``) sets the ranges.
+    n : int
+        Number of poses.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (n, 6) float, m/rad
+        Condylar workspaces draw opening, yaw, roll and condyle shift; box
+        workspaces draw each pose coordinate about the rest pose.
+    """
     spec = workspace_spec(geometry)
 
     def u(key, scale):
@@ -118,6 +133,14 @@ def training_samples(geometry: Geometry, n: int, *, seed: int = 0):
     Samples that are near-singular (Jacobian condition above SAMPLE_COND_MAX) or
     have a length outside the config's ``length_mm`` limits are dropped and
     replaced by new draws.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    n : int
+        Number of pairs wanted.
+    seed : int
+        Seed of the random generator (same seed, same samples).
 
     Returns
     -------
