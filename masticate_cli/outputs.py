@@ -25,7 +25,27 @@ MARKER_FORMATS = (".trc", ".csv")
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
-    """Return the format of an output from its extension; any other one is a UsageError."""
+    """Return the format of an output from its extension.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output.
+    accepted : tuple of str
+        The extensions accepted, lower case with the dot (``TABLE_FORMATS``, ...).
+    option : str
+        The option that named the path, for the message.
+
+    Returns
+    -------
+    str
+        The extension, lower case (``".parquet"``).
+
+    Raises
+    ------
+    UsageError
+        Any other extension (exit 2).
+    """
     suffix = Path(path).suffix.lower()
     if suffix not in accepted:
         raise UsageError(
@@ -40,6 +60,20 @@ def check_writable(path: str | Path, *, option: str = "-o") -> None:
 
     An existing target must be a regular file: renaming over a device, fifo or
     socket (``-o /dev/null`` as root) would destroy it. The folder must exist.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output file.
+    option : str
+        The option that named it, for the message.
+
+    Raises
+    ------
+    UsageError
+        A device, fifo, socket or read-only file in the way, or an unusable path (exit 2).
+    BadDataError
+        A folder given as the output, or a folder that does not exist (exit 1).
     """
     path = Path(path)
     try:
@@ -72,14 +106,24 @@ def check_output_folder(path: str | Path, *, option: str = "-o") -> None:
 def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> None:
     """Validate every output path of a command before any input is read.
 
+    Paths are compared resolved, so symlinks and ``./`` spellings count.
+
     Parameters
     ----------
-    outputs : dict option -> path (None: not requested), e.g. {"-o": p, "--summary": s}
-    inputs : paths the command reads; an output may not be one of them
-    formats : dict option -> accepted extensions, for the outputs whose format
-        follows the extension
+    outputs : dict
+        Option -> path (None: not requested), e.g. ``{"-o": p, "--summary": s}``.
+    inputs : iterable of paths
+        The files the command reads; an output may not be one of them.
+    formats : dict, optional
+        Option -> accepted extensions, for the outputs whose format follows the extension.
 
-    Paths are compared resolved, so symlinks and ``./`` spellings count.
+    Raises
+    ------
+    UsageError
+        An output that is an input or another output, a bad extension, or a
+        target ``check_writable`` refuses (exit 2).
+    BadDataError
+        A missing output folder, or a folder given as an output (exit 1).
     """
     ins = {Path(p).resolve(): str(p) for p in inputs if p is not None}
     seen: dict[Path, str] = {}
@@ -105,6 +149,19 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
 
     On any failure (and on SIGINT/SIGTERM, which the CLI turns into exceptions)
     the temporary file is removed, so no half-written output is ever left.
+
+    Parameters
+    ----------
+    path : str or Path
+        The target; checked with ``check_writable`` before and again just before
+        the rename.
+    option : str
+        The option that named it, for messages.
+
+    Yields
+    ------
+    Path
+        The temporary file (same folder, so the rename is atomic) to write.
     """
     path = Path(path)
     check_writable(path, option=option)
