@@ -70,11 +70,23 @@ def _lstsq(t, Y, f0, K):
 
 
 def periodic_in_band(Z: np.ndarray, dt: float) -> bool:
-    """Whether any column has a periodogram peak in F0_BAND_HZ above white noise.
+    """Tell whether any column has a periodogram peak in F0_BAND_HZ above white noise.
 
     Fisher's g test on the unpadded periodogram (DC and Nyquist left out):
     g = max I_k / sum I_k, false-alarm probability about m (1 - g)^(m - 1).
     A constant column has no periodogram at all.
+
+    Parameters
+    ----------
+    Z : (N, M) float
+        Standardised columns (any unit: only the spectrum's shape matters).
+    dt : float, seconds
+        The sample interval.
+
+    Returns
+    -------
+    bool
+        True when some column's false-alarm probability is below PERIODIC_ALPHA.
     """
     n = Z.shape[0]
     freqs = np.fft.rfftfreq(n, dt)[1 : (n - 1) // 2 + 1]
@@ -91,10 +103,29 @@ def periodic_in_band(Z: np.ndarray, dt: float) -> bool:
 
 
 def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
-    """Shared fundamental (Hz) of the columns of Y.
+    """Estimate the fundamental frequency the columns of Y share.
 
     The peak of the summed, variance-normalised periodogram in F0_BAND_HZ, then
     refined by maximising the variance the K-harmonic series explains.
+
+    Parameters
+    ----------
+    t : (N,) float, seconds
+        Uniformly spaced.
+    Y : (N, M) float
+        The signals (any unit; each column is normalised by its spread).
+    K : int
+        Number of harmonics of the refining fit.
+
+    Returns
+    -------
+    float, Hz
+
+    Raises
+    ------
+    BadDataError
+        No periodic component in F0_BAND_HZ (Fisher's g test), or a recording
+        too short to resolve one.
     """
     varying = _varying(Y)
     Z = np.where(varying, (Y - Y.mean(0)) / np.where(varying, Y.std(0), 1.0), 0.0)

@@ -121,13 +121,43 @@ def sto_from_lengths(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
 
 
 def write_mot(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
-    """Write a pose table as an OpenSim motion (m, deg, ``inDegrees=yes``), atomically."""
+    """Write a pose table as an OpenSim motion (m, deg, ``inDegrees=yes``), atomically.
+
+    Parameters
+    ----------
+    df : DataFrame
+        The pose table of CONTRACT.md (``time_s``, x/y/z_mm, gamma/beta/alpha_deg);
+        rows marked invalid or unconverged are left out.
+    path : str or Path
+        The ``.mot`` to write.
+    meta : dict or None
+        The provenance, written on a ``mastic={json}`` header line.
+
+    Returns
+    -------
+    Path
+    """
     labels, data = mot_from_poses(df)
     return write_text(storage_text("mastic_pose", labels, data, in_degrees=True, meta=meta), path)
 
 
 def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
-    """Write a lengths table as an OpenSim storage (m, m/s, m/s^2), atomically."""
+    """Write a lengths table as an OpenSim storage (m, m/s, m/s^2), atomically.
+
+    Parameters
+    ----------
+    df : DataFrame
+        The lengths table of CONTRACT.md (``time_s``, ``<muscle>_mm`` and,
+        when present, ``_mm_s`` and ``_mm_s2``); incomplete rows are left out.
+    path : str or Path
+        The ``.sto`` to write.
+    meta : dict or None
+        The provenance, written on a ``mastic={json}`` header line.
+
+    Returns
+    -------
+    Path
+    """
     labels, data = sto_from_lengths(df)
     text = storage_text("mastic_lengths", labels, data, in_degrees=False, meta=meta)
     return write_text(text, path)
@@ -322,7 +352,20 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
 
 
 def marker_frame(time_s: np.ndarray, names, xyz_m: np.ndarray) -> pd.DataFrame:
-    """Markers (T, M, 3) metres -> the marker-track table of CONTRACT.md (mm)."""
+    """Build the marker-track table of CONTRACT.md from arrays.
+
+    Parameters
+    ----------
+    time_s : (T,) float, seconds
+    names : sequence of M str
+        Marker labels.
+    xyz_m : (T, M, 3) float, metres
+
+    Returns
+    -------
+    DataFrame
+        ``time_s`` then ``<name>_x/_y/_z`` in mm.
+    """
     df = pd.DataFrame({TIME: time_s})
     for k, name in enumerate(names):
         for a, axis in enumerate("xyz"):

@@ -4,6 +4,11 @@ Every Parquet file written carries schema metadata under the key ``mastic``
 (JSON: tool version, command and options, geometry, settings) and the unit of
 each column in its field metadata. Files are written to a temporary name in
 the target folder and renamed, so no half-written file is ever left.
+
+Layers: the value types and time grid come from ``track``, the output checks
+and atomic writes from ``outputs``, the metadata from ``provenance``, and the
+OpenSim formats from ``opensim_files``; none of them imports this module. The
+names the stages use from them are re-exported here.
 """
 
 from __future__ import annotations
@@ -43,7 +48,18 @@ from .track import sampling_rate as sampling_rate
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     """Read a Parquet or CSV file as a DataFrame; any failure is a BadDataError naming it.
 
-    ``columns``: read only those of these a Parquet file has (the rest are not loaded).
+    Parameters
+    ----------
+    path : str or Path
+        A ``.parquet``/``.pq`` or ``.csv``/``.txt`` table; leading ``#`` lines of
+        a CSV (our provenance, a user's notes) are skipped.
+    columns : list of str, optional
+        Read only those of these a Parquet file has (the rest are not loaded).
+
+    Returns
+    -------
+    DataFrame
+        At least one row; no column name twice.
     """
     path = Path(path)
     if not path.is_file():
@@ -213,8 +229,19 @@ def numeric_column(
 def time_column(df: pd.DataFrame, *, source: str, increasing: bool = False) -> np.ndarray:
     """Return ``time_s`` as float seconds: numbers, finite, within +-MAX_ABS_S.
 
-    increasing: also strictly increasing (tables of frames; a marker track's
-    rate check says it its own way).
+    Parameters
+    ----------
+    df : DataFrame
+        The table as read.
+    source : str
+        The file, for messages.
+    increasing : bool
+        Also require strictly increasing times (tables of frames; a marker
+        track's rate check says it its own way).
+
+    Returns
+    -------
+    (T,) float, seconds
     """
     time_s = numeric_column(df, TIME, source=source, limit=MAX_ABS_S)
     if not np.all(np.isfinite(time_s)):
@@ -275,7 +302,19 @@ def _pose_limit(column: str) -> float:
 
 
 def check_finite(values: np.ndarray, columns, valid, *, source: str) -> None:
-    """Refuse NaN/inf in rows that are not marked invalid (CONTRACT.md: missing values)."""
+    """Refuse NaN/inf in rows that are not marked invalid (CONTRACT.md: missing values).
+
+    Parameters
+    ----------
+    values : (T, C) float
+        The numbers read, in the file's units.
+    columns : sequence of C str
+        Their column names, for the message.
+    valid : (T,) bool or None
+        The rows marked valid (None: all of them).
+    source : str
+        The file, for the message.
+    """
     rows_ok = np.ones(values.shape[0], bool) if valid is None else valid
     bad = ~np.isfinite(values) & rows_ok[:, None]
     if bad.any():
