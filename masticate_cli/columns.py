@@ -15,9 +15,15 @@ POSE_UNITS = ("mm", "mm", "mm", "deg", "deg", "deg")
 
 MM_PER_M = 1000.0
 
+# Plausibility bounds at the file edge: beyond these a value is bad data (an
+# overflow, a unit slip, a sentinel such as 1e300), refused before any numerics.
+MAX_ABS_MM = 1e6  # 1 km: coordinates, positions
+MAX_ABS_DEG = 1e4  # about 28 turns
+MAX_ABS_S = 1e10  # about 300 years: Unix-epoch time stamps still pass
+
 
 def pose_to_si(pose_mm_deg: np.ndarray) -> np.ndarray:
-    """(T, 6) mm/deg -> (T, 6) m/rad."""
+    """Convert poses (T, 6) from mm/deg to m/rad."""
     pose = np.asarray(pose_mm_deg, dtype=float)
     out = np.empty_like(pose)
     out[..., :3] = pose[..., :3] / MM_PER_M

@@ -17,11 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .columns import MM_PER_M, pose_to_si
+from .columns import MAX_ABS_MM, MM_PER_M, pose_to_si
 from .errors import GeometryError, UsageError
 from .resources import default_config_text
 from .rotation import euler_to_matrix
-from .tables import MAX_ABS_MM
 
 N_LEGS = 6
 NAME_RE = re.compile(r"^[a-z0-9_]+$")

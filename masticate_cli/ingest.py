@@ -33,11 +33,11 @@ import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
 from .c3d import read_c3d
-from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
+from .columns import FRAME, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .resources import default_markerset_path
 from .rotation import matrix_to_euler
-from .tables import MAX_ABS_MM, numeric_column, read_table, table_columns, time_column
+from .tables import numeric_column, read_table, table_columns, time_column
 from .track import MarkerTrack, PoseTable, fps_grid, runs, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0

@@ -22,7 +22,16 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .columns import POSE_COLUMNS, TIME, VALID, pose_to_si, unit_of
+from .columns import (
+    MAX_ABS_DEG,
+    MAX_ABS_S,
+    POSE_COLUMNS,
+    TIME,
+    VALID,
+    pose_to_si,
+    unit_of,
+)
+from .columns import MAX_ABS_MM as MAX_ABS_MM
 from .errors import BadDataError
 from .opensim_files import read_mot, write_mot, write_sto, write_trc
 
@@ -168,13 +177,6 @@ def read_metadata(path: str | Path) -> dict:
     if not isinstance(meta, dict):
         raise BadDataError(f"{path}: its 'mastic' metadata is not a JSON object")
     return meta
-
-
-# Plausibility bounds at the file edge: beyond these a value is bad data (an
-# overflow, a unit slip, a sentinel such as 1e300), refused before any numerics.
-MAX_ABS_MM = 1e6  # 1 km: coordinates, positions
-MAX_ABS_DEG = 1e4  # about 28 turns
-MAX_ABS_S = 1e10  # about 300 years: Unix-epoch time stamps still pass
 
 
 def numeric_column(
