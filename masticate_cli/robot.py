@@ -171,7 +171,10 @@ def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicF
 class Setpoints:
     """Sampled actuator commands (SI).
 
-    time_s : (N,) float, seconds -- controller time, k times the motion's time
+    Attributes
+    ----------
+    time_s : (N,) float, seconds
+        Controller time, k times the motion's time.
     length : (N, M) float, metres
     speed : (N, M) float, m/s
     accel : (N, M) float, m/s^2
@@ -206,6 +209,20 @@ def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
 
     Controller time tau runs from k * start to k * end in steps of 1 / rate_hz;
     the commands are L(tau / k), L'(tau / k) / k and L''(tau / k) / k^2.
+
+    Parameters
+    ----------
+    motion : SplineMotion or HarmonicMotion
+        A C2 motion: ``motion(t, nu)`` is the nu-th derivative (N, M) in m/s^nu.
+    rate_hz : float, Hz
+        The controller rate.
+    time_scale : float
+        k >= 1; 1 plays the motion at its own speed.
+
+    Returns
+    -------
+    Setpoints
+        ``time_s`` (N,) s, then ``length`` (N, M) m, ``speed`` m/s, ``accel`` m/s^2.
     """
     k = float(time_scale)
     tau = np.arange(setpoint_count(motion, rate_hz, time_scale=k)) / rate_hz
@@ -217,10 +234,16 @@ def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
 class TimeScale:
     """The smallest uniform slow-down that respects the rate limits.
 
-    k : float >= 1
-    muscle : int or None -- index of the muscle whose limit binds (None: no rate limit)
-    limit : str -- 'speed' or 'accel' ('' when no rate limit)
-    ratio : float -- that muscle's v / v_lim or sqrt(a / a_lim) (k = max(1, ratio))
+    Attributes
+    ----------
+    k : float
+        The factor (>= 1) by which the motion is slowed.
+    muscle : int or None
+        Index of the muscle whose limit binds (None: no rate limit).
+    limit : str
+        ``"speed"`` or ``"accel"`` (``""`` when no rate limit).
+    ratio : float
+        That muscle's v / v_lim or sqrt(a / a_lim), so k = max(1, ratio).
     """
 
     k: float
@@ -236,8 +259,16 @@ def time_scale(
 
     Parameters
     ----------
-    peak_speed : (M,) m/s;  peak_accel : (M,) m/s^2 -- at the original speed
-    limits : the actuator limits (NaN: no limit), or None
+    peak_speed : (M,) float, m/s
+        Peak lengthening speed of each muscle at the original speed.
+    peak_accel : (M,) float, m/s^2
+        Peak length acceleration of each muscle at the original speed.
+    limits : ActuatorLimits or None
+        The actuator limits (NaN: no limit); None: no limits at all.
+
+    Returns
+    -------
+    TimeScale
     """
     if limits is None or not limits.has_rate_limit:
         return TimeScale(1.0, None, "", float("nan"))
