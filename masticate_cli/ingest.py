@@ -25,26 +25,20 @@ import io
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
-from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
+from .c3d import read_c3d
+from .columns import FRAME, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
 from .resources import default_markerset_path
 from .rotation import matrix_to_euler
-from .tables import (
-    MAX_ABS_MM,
-    PoseTable,
-    numeric_column,
-    read_table,
-    sampling_rate,
-    table_columns,
-    time_column,
-)
+from .tables import numeric_column, read_table, table_columns, time_column
+from .track import MarkerTrack, PoseTable, fps_grid, runs, sampling_rate
 
 DEFAULT_CUTOFF_HZ = 7.0
 DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
@@ -66,30 +60,23 @@ _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
 
 
 @dataclass
-class MarkerTrack:
-    """A marker recording, SI.
+class MarkerSet:
+    """Which markers are which, and the frame they define (a marker-set TOML, read).
 
-    time_s : (T,) float, seconds, uniformly spaced
-    names : list of M marker labels as the file writes them
-    xyz : (T, M, 3) float, metres, lab frame; NaN where the marker was not seen
-    rate_hz : float, Hz
-    source : the file
-    rate_source : where the rate came from: "time column", "DataRate", "POINT:RATE"
-        or "--fps" (which always overrides the file's own rate)
-    meta : what the reader found, for the provenance: format, units, first frame, ...
+    Attributes
+    ----------
+    skull, mandible : list of str
+        The labels of each cluster (``skull`` may be empty: head fixed).
+    rest_s : (float, float), seconds
+        The rest window: the clusters' reference shapes are their means over it.
+    incisor : (3,) float, metres
+        The incisor point in the lab frame at rest.
+    axes : (3, 3) float
+        Rows are the skull axes x, y, z in lab coordinates.
+    source : str
+        The file, for messages.
     """
 
-    time_s: np.ndarray
-    names: list[str]
-    xyz: np.ndarray
-    rate_hz: float
-    source: str
-    rate_source: str = "time column"
-    meta: dict = field(default_factory=dict)
-
-
-@dataclass
-class MarkerSet:
     skull: list[str]
     mandible: list[str]
     rest_s: tuple[float, float]
@@ -102,7 +89,7 @@ class MarkerSet:
 
 
 def looks_like_marker_track(path: Path) -> bool:
-    """A .trc or .c3d file, or a CSV with <marker>_x/_y/_z columns and no pose columns."""
+    """Tell a marker track: a .trc or .c3d, or a CSV with <marker>_x/_y/_z and no pose columns."""
     if path.suffix.lower() in (".trc", ".c3d"):
         return True
     if path.suffix.lower() != ".csv" or not path.is_file():
@@ -127,18 +114,25 @@ def check_fps(fps: float | None) -> None:
         )
 
 
-def _fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:
-    """``n`` frames at ``fps`` from ``start_s``: the time axis when --fps overrides the file."""
-    if not math.isfinite(start_s):
-        raise BadDataError(f"{source}: the first time value is empty or not finite")
-    return start_s + np.arange(n) / fps
-
-
 def _numeric(df: pd.DataFrame, columns, source: str, limit: float | None = None) -> np.ndarray:
     return np.column_stack([numeric_column(df, c, source=source, limit=limit) for c in columns])
 
 
 def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
+    """Read a marker-track table (CONTRACT.md: ``time_s``, ``<marker>_x/_y/_z`` in mm).
+
+    Parameters
+    ----------
+    path : Path
+        A .csv (or .parquet) table.
+    fps : float, Hz, optional
+        Overrides the rate of the time column (and replaces a ``frame`` column).
+
+    Returns
+    -------
+    MarkerTrack
+        Positions in metres, NaN where a marker was not seen.
+    """
     source = str(path)
     df = read_table(path)
     markers: dict[str, dict[str, str]] = {}
@@ -165,7 +159,7 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
         if fps is None:
             rate = sampling_rate(time_s, source=source)
         else:  # --fps overrides the time column; only its start is kept
-            time_s, rate = _fps_grid(time_s[0], len(df), fps, source), fps
+            time_s, rate = fps_grid(time_s[0], len(df), fps, source), fps
     elif FRAME in df.columns:
         if fps is None:
             raise UsageError(f"{source} has a 'frame' column but no 'time_s': give --fps")
@@ -183,7 +177,7 @@ TRC_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 
 
 def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
-    """A TRC marker file as OpenSim, Vicon, Qualisys and Motion Analysis write it.
+    """Read a TRC marker file as OpenSim, Vicon, Qualisys and Motion Analysis write it.
 
     Five header lines (PathFileType; the keys; their values; Frame#, Time and
     the marker names; X1 Y1 Z1 ...), then one row per frame. Header lines are
@@ -201,6 +195,33 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
     DataRate from t = 0. ``fps`` overrides both.
     """
     source = str(path)
+    lines = _trc_lines(path, source)
+    header, units, names = _trc_header(lines, source)
+    line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
+    frames_declared = _header_int(header, "NumFrames", source)
+    if frames_declared is not None and len(cells) < frames_declared:
+        raise BadDataError(
+            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
+        )
+    if len(cells) < 2:
+        raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
+    data = _trc_numbers(cells, line_no, source)
+    time_s, rate, rate_source = _trc_time(
+        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
+    )
+    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
+    meta = {
+        "format": "TRC",
+        "units": units,
+        "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
+        "data_rate": header.get("DataRate"),
+        "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
+    }
+    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+
+
+def _trc_lines(path: Path, source: str) -> list[str]:
+    """Read a TRC's lines: UTF-8 (with or without BOM), else Latin-1."""
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -209,7 +230,11 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:  # Windows exports: names in a legacy code page
         text = raw.decode("latin-1")
-    lines = text.splitlines()
+    return text.splitlines()
+
+
+def _trc_header(lines: list[str], source: str) -> tuple[dict, str, list[str]]:
+    """Check a TRC's five header lines; return its keys, its units and the marker names."""
     if not lines or not lines[0].startswith("PathFileType"):
         raise BadDataError(f"{source}: not a TRC file (line 1 does not start with PathFileType)")
     if len(lines) < 5:
@@ -237,27 +262,7 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
             f"{source}: TRC line 5 has {len(labels)} coordinate labels for {len(names)} "
             f"markers (expected {3 * len(names)})"
         )
-    line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
-    frames_declared = _header_int(header, "NumFrames", source)
-    if frames_declared is not None and len(cells) < frames_declared:
-        raise BadDataError(
-            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
-        )
-    if len(cells) < 2:
-        raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
-    data = _trc_numbers(cells, line_no, source)
-    time_s, rate, rate_source = _trc_time(
-        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
-    )
-    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
-    meta = {
-        "format": "TRC",
-        "units": units,
-        "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
-        "data_rate": header.get("DataRate"),
-        "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
-    }
-    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+    return header, units, names
 
 
 def _trc_names(line: str, source: str) -> list[str]:
@@ -283,7 +288,7 @@ def _header_int(header: dict, key: str, source: str) -> int | None:
 
 
 def _trc_rows(lines: list[str], width: int, source: str) -> tuple[list[int], list[list[str]]]:
-    """The data rows as ``width`` cells each (text parsing: one pass over the lines)."""
+    """Split the data rows into ``width`` cells each (text parsing: one pass over the lines)."""
     body = [(k, line) for k, line in enumerate(lines[5:], start=6) if line.strip()]
     if not body:
         raise BadDataError(f"{source}: TRC has no data rows")
@@ -344,7 +349,7 @@ def _trc_numbers(cells: list[list[str]], line_no: list[int], source: str) -> np.
 
 
 def _positive(text: str | None) -> float | None:
-    """A header rate as a positive finite float, or None."""
+    """Parse a header rate as a positive finite float, or None."""
     try:
         value = float(text)
     except (TypeError, ValueError):
@@ -353,7 +358,7 @@ def _positive(text: str | None) -> float | None:
 
 
 def _print_resolution(texts: list[str]) -> float:
-    """The unit of the last printed decimal of a column of numbers (0 for exponent notation)."""
+    """Return the unit of the last printed decimal of some numbers (0 for exponent notation)."""
     texts = [t.strip() for t in texts]
     if any("e" in t or "E" in t for t in texts):
         return 0.0
@@ -361,19 +366,19 @@ def _print_resolution(texts: list[str]) -> float:
 
 
 def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Times of the frames from t = 0: by Frame# when it counts up, else by row."""
+    """Time the frames from t = 0: by Frame# when it counts up, else by row."""
     if np.isfinite(frame).all() and np.all(np.diff(frame) > 0):
         return (frame - frame[0]) / rate_hz
     return np.arange(len(frame)) / rate_hz
 
 
 def _trc_time(frame, time_s, time_text, header, fps, source):
-    """(time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
+    """Return (time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
     data_rate = _positive(header.get("DataRate"))
     seen = np.isfinite(time_s)
     if fps is not None:
         if seen.any():
-            return _fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
+            return fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
         time = _frame_time(frame, fps)
         return time, sampling_rate(time, source=source), "--fps"
     if not seen.any():
@@ -403,7 +408,7 @@ def _trc_time(frame, time_s, time_text, header, fps, source):
 
 
 def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
-    """A marker track by its extension: ``.trc``, ``.c3d``, else a CSV/Parquet table.
+    """Read a marker track by its extension: ``.trc``, ``.c3d``, else a CSV/Parquet table.
 
     Parameters
     ----------
@@ -424,8 +429,6 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
     if suffix == ".trc":
         return read_trc(path, fps=fps)
     if suffix == ".c3d":
-        from .c3d import read_c3d
-
         return read_c3d(path, fps=fps)
     return read_csv_track(path, fps=fps)
 
@@ -433,7 +436,7 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
 def resolve_markers(
     labels: list[str], wanted: list[str], *, source: str, markerset: str
 ) -> dict[str, int]:
-    """The column of each marker-set name among a track's labels.
+    """Find the column of each marker-set name among a track's labels.
 
     A name matches a label in full, or the part of a label after its last
     colon (Vicon and C3D write ``Subject:Marker``) when exactly one label has
@@ -485,41 +488,16 @@ def resolve_markers(
 
 
 def read_markerset(path: str | Path | None = None) -> MarkerSet:
-    """A marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
+    """Read a marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
 
     Every key is checked (type, shape, finiteness); an unknown key is refused,
     since a typo (``skul =``) would otherwise silently mean head-fixed data.
     """
     path = Path(path) if path is not None else default_markerset_path()
     source = str(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise BadDataError(f"marker set {source}: not a text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
-
-    def fail(key, message):
-        raise BadDataError(f"marker set {source}: {key} {message}")
-
-    unknown = [k for k in doc if k not in MARKERSET_KEYS]
-    if unknown:
-        fail(repr(unknown[0]), f"is not a marker-set key (known: {', '.join(MARKERSET_KEYS)})")
-
-    def names(key, *, required):
-        if key not in doc and required:
-            fail(key, "is missing (a list of marker names)")
-        v = doc.get(key, [])
-        if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
-            fail(key, f"must be a list of marker names, got {_short(v)}")
-        twice = [n for k, n in enumerate(v) if n in v[:k]]
-        if twice:
-            fail(key, f"lists marker {twice[0]!r} more than once")
-        return v
-
-    skull, mandible = names("skull", required=False), names("mandible", required=True)
+    doc = _markerset_document(path, source)
+    skull = _marker_names(doc, "skull", source, required=False)
+    mandible = _marker_names(doc, "mandible", source, required=True)
     if len(mandible) < MIN_CLUSTER or (skull and len(skull) < MIN_CLUSTER):
         raise BadDataError(
             f"marker set {source}: each cluster needs at least {MIN_CLUSTER} markers "
@@ -527,32 +505,24 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
         )
     both = [n for n in mandible if n in skull]
     if both:
-        fail("skull/mandible", f"share marker {both[0]!r}: a marker belongs to one body")
-
-    def numbers(key, shape, default):
-        v = doc.get(key, default)
-        if v is None:
-            fail(key, "is missing")
-        if not _is_array(v, shape):
-            fail(key, f"must be {' x '.join(map(str, shape))} numbers, got {_short(v)}")
-        arr = np.asarray(v, dtype=float)
-        if not np.isfinite(arr).all():
-            fail(key, f"must be finite numbers, got {_short(v)}")
-        return arr
-
-    rest = numbers("rest_s", (2,), None)
+        raise _markerset_error(
+            source, "skull/mandible", f"share marker {both[0]!r}: a marker belongs to one body"
+        )
+    rest = _marker_numbers(doc, "rest_s", (2,), None, source)
     if not rest[0] < rest[1]:
-        fail("rest_s", f"must be [start, end] seconds with start < end, got {doc['rest_s']!r}")
-    incisor = numbers("incisor_mm", (3,), [0.0, 0.0, 0.0])
+        raise _markerset_error(
+            source,
+            "rest_s",
+            f"must be [start, end] seconds with start < end, got {doc['rest_s']!r}",
+        )
+    incisor = _marker_numbers(doc, "incisor_mm", (3,), [0.0, 0.0, 0.0], source)
     if np.abs(incisor).max() > MAX_ABS_MM:
-        fail("incisor_mm", f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}")
-    axes = numbers("skull_axes", (3, 3), np.eye(3).tolist())
-    # Entries of an orthonormal matrix are within [-1, 1]; checked first, so the
-    # product below cannot overflow.
-    if np.abs(axes).max() > 1 + 1e-6 or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
-        fail("skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)")
-    if np.linalg.det(axes) < 0:
-        fail("skull_axes", "is left-handed (det -1); the skull frame must be right-handed")
+        raise _markerset_error(
+            source,
+            "incisor_mm",
+            f"is beyond the plausible +-{MAX_ABS_MM:g} mm: {doc['incisor_mm']!r}",
+        )
+    axes = _skull_axes(doc, source)
     return MarkerSet(
         skull,
         mandible,
@@ -563,13 +533,82 @@ def read_markerset(path: str | Path | None = None) -> MarkerSet:
     )
 
 
+def _markerset_error(source: str, key: str, message: str) -> BadDataError:
+    """Build the error for a bad marker-set key."""
+    return BadDataError(f"marker set {source}: {key} {message}")
+
+
+def _markerset_document(path: Path, source: str) -> dict:
+    """Read a marker-set TOML; refuse an unknown key."""
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise BadDataError(f"marker set {source}: not a text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
+    unknown = [k for k in doc if k not in MARKERSET_KEYS]
+    if unknown:
+        raise _markerset_error(
+            source,
+            repr(unknown[0]),
+            f"is not a marker-set key (known: {', '.join(MARKERSET_KEYS)})",
+        )
+    return doc
+
+
+def _marker_names(doc: dict, key: str, source: str, *, required: bool) -> list[str]:
+    """Read a cluster's list of marker names: non-empty strings, each once."""
+    if key not in doc and required:
+        raise _markerset_error(source, key, "is missing (a list of marker names)")
+    v = doc.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(s, str) and s.strip() for s in v):
+        raise _markerset_error(source, key, f"must be a list of marker names, got {_short(v)}")
+    twice = [n for k, n in enumerate(v) if n in v[:k]]
+    if twice:
+        raise _markerset_error(source, key, f"lists marker {twice[0]!r} more than once")
+    return v
+
+
+def _marker_numbers(doc: dict, key: str, shape: tuple, default, source: str) -> np.ndarray:
+    """Read a key holding finite numbers of ``shape`` (``default`` when absent)."""
+    v = doc.get(key, default)
+    if v is None:
+        raise _markerset_error(source, key, "is missing")
+    if not _is_array(v, shape):
+        raise _markerset_error(
+            source, key, f"must be {' x '.join(map(str, shape))} numbers, got {_short(v)}"
+        )
+    arr = np.asarray(v, dtype=float)
+    if not np.isfinite(arr).all():
+        raise _markerset_error(source, key, f"must be finite numbers, got {_short(v)}")
+    return arr
+
+
+def _skull_axes(doc: dict, source: str) -> np.ndarray:
+    """Read ``skull_axes`` (3, 3): orthonormal, right-handed rows (identity by default)."""
+    axes = _marker_numbers(doc, "skull_axes", (3, 3), np.eye(3).tolist(), source)
+    # Entries of an orthonormal matrix are within [-1, 1]; checked first, so the
+    # product below cannot overflow.
+    if np.abs(axes).max() > 1 + 1e-6 or not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+        raise _markerset_error(
+            source, "skull_axes", "must be 3 orthonormal rows (x, y, z of the skull in the lab)"
+        )
+    if np.linalg.det(axes) < 0:
+        raise _markerset_error(
+            source, "skull_axes", "is left-handed (det -1); the skull frame must be right-handed"
+        )
+    return axes
+
+
 def _short(value, width: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _is_array(value, shape) -> bool:
-    """A TOML value is a nested list of numbers (not booleans) of exactly ``shape``."""
+    """Tell whether a TOML value is a nested list of numbers (not booleans) of ``shape``."""
     if not shape:
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     return (
@@ -587,15 +626,28 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
 
     A cubic is fitted by least squares to the seen samples on both sides of the
     gap (as many as the gap is long, at least 10 a side), so the fill follows
-    the motion without threading the measurement noise. Returns the filled
-    array and a (T, M) mask of filled samples; runs at the ends of the
+    the motion without threading the measurement noise. Runs at the ends of the
     recording and longer runs stay NaN. Loops over gaps, not frames.
+
+    Parameters
+    ----------
+    xyz : (T, M, 3) float, metres
+        NaN where a marker was not seen.
+    time_s : (T,) float, seconds
+    max_gap_frames : int
+        The longest run filled, in frames.
+
+    Returns
+    -------
+    filled_xyz : (T, M, 3) float, metres
+    filled : (T, M) bool
+        The samples that were filled.
     """
     out = xyz.copy()
     filled = np.zeros(xyz.shape[:2], dtype=bool)
     for m in range(xyz.shape[1]):
         seen = np.isfinite(xyz[:, m]).all(1)
-        for a, b in _runs(~seen):
+        for a, b in runs(~seen):
             if b - a > max_gap_frames or a == 0 or b == len(seen):
                 continue
             n = max(10, b - a)
@@ -610,14 +662,30 @@ def fill_short_gaps(xyz: np.ndarray, time_s: np.ndarray, max_gap_frames: int):
     return out, filled
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, end) of each run of True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
-
-
 def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
-    """Design of the zero-lag low-pass with Winter's correction for the double pass."""
+    """Design the zero-lag low-pass, with Winter's correction for the double pass.
+
+    Parameters
+    ----------
+    cutoff_hz : float, Hz
+        The -3 dB point wanted of the double (forward-backward) pass.
+    rate_hz : float, Hz
+        The frame rate.
+    order : int
+        Butterworth order of one pass.
+
+    Returns
+    -------
+    dict
+        ``design_hz`` (the corrected design frequency, Hz) and the settings the
+        provenance records.
+
+    Raises
+    ------
+    UsageError
+        A cutoff outside (0, Nyquist), below ``MIN_CUTOFF_RATIO`` of the rate,
+        or whose correction reaches Nyquist.
+    """
     nyquist = rate_hz / 2
     if not 0 < cutoff_hz < nyquist:
         raise UsageError(
@@ -679,14 +747,14 @@ def lowpass(
     for j in range(flat.shape[1]):
         patterns.setdefault(finite[:, j].tobytes(), []).append(j)
     for cols in patterns.values():
-        for a, b in _runs(finite[:, cols[0]]):
+        for a, b in runs(finite[:, cols[0]]):
             if b - a > padlen:
                 out[a:b, cols] = sosfiltfilt(sos, flat[a:b, cols], axis=0)
     return out.reshape(values.shape), design
 
 
 def filter_padlen(sos: np.ndarray) -> int:
-    """sosfiltfilt's default edge padding (samples): a run must be longer than this."""
+    """Return ``sosfiltfilt``'s default edge padding (samples): a run must be longer."""
     return int(3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())))
 
 
@@ -760,7 +828,7 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 
 
 
 def check_ingest_options(*, max_gap_s: float, order: int, cutoff_hz: float, filter: bool) -> None:
-    """The ingest options' ranges, checked before any file is read."""
+    """Check the ingest options' ranges before any file is read."""
     if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
         raise UsageError(f"--max-gap-s must be a finite number >= 0 s, got {max_gap_s}")
     if order < 1 or order > 10:
@@ -823,7 +891,21 @@ def rest_mean(values: np.ndarray) -> np.ndarray:
 
 @dataclass
 class IngestResult:
-    """poses and their table; ``markers``: the track after gap filling and low-pass."""
+    """What ingest produces: the poses, their table, and how they were made.
+
+    Attributes
+    ----------
+    poses : PoseTable
+        The IP poses (T, 6) in m/rad.
+    table : DataFrame
+        The pose table of CONTRACT.md (mm, deg, valid, fit diagnostics).
+    settings : dict
+        What the provenance records: filter design, gap filling, marker set.
+    summary : dict
+        Counts for the report: frames, valid frames, filled samples, fit residuals.
+    markers : MarkerTrack, optional
+        The track after gap filling and low-pass (xyz (T, M, 3) metres).
+    """
 
     poses: PoseTable
     table: pd.DataFrame
@@ -842,10 +924,24 @@ def track_to_poses(
     fps: float | None = None,
     filter: bool = True,
 ) -> IngestResult:
-    """Marker track file -> IP pose table (CONTRACT.md), with fit diagnostics.
+    """Turn a marker-track file into the IP pose table (CONTRACT.md), with fit diagnostics.
 
-    Reads the track and the marker set (None: the sample tracks' set), then
-    ``markers_to_poses``.
+    Reads the track and the marker set, then ``markers_to_poses``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The track: .csv (CONTRACT.md), .trc or .c3d; mm or m.
+    markers : str or Path, optional
+        The marker-set TOML; None gives the bundled sample tracks' set.
+    cutoff_hz, order, max_gap_s, filter
+        As in ``markers_to_poses`` (Hz; per-pass order; seconds; on/off).
+    fps : float, Hz, optional
+        Overrides the file's frame rate.
+
+    Returns
+    -------
+    IngestResult
     """
     check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     check_fps(fps)
@@ -889,7 +985,7 @@ def markers_to_poses(
         track.names, mset.skull + mset.mandible, source=source, markerset=mset.source
     )
     # A gap cannot be longer than the recording: the cap keeps a huge --max-gap-s finite.
-    max_gap = int(round(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
+    max_gap = round(float(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
     xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
     design = None
     if filter:
@@ -980,7 +1076,7 @@ def markers_to_poses(
 
 
 def skull_frame_markers(track: MarkerTrack, mset: MarkerSet):
-    """A marker track expressed in the skull frame {S}, and each marker's rest position.
+    """Express a marker track in the skull frame {S}; also each marker's rest position.
 
     The skull cluster's rigid fit to its rest-window shape (as in
     ``track_to_poses``) takes out head motion; the IP and the skull axes of the

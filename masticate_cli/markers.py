@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
-from .ingest import MarkerTrack, _runs
-from .tables import atomic_write
+from .outputs import atomic_write
+from .track import MarkerTrack, runs
 
 TEMPLATE_REST_S = 0.4  # length of the rest window the template proposes, s
 
@@ -29,7 +29,7 @@ def marker_table(track: MarkerTrack) -> pd.DataFrame:
     rate): the unit of ``ingest --max-gap-s``, so gaps up to that are filled.
     """
     seen = np.isfinite(track.xyz).all(-1)  # (T, M)
-    longest = [max((b - a for a, b in _runs(~seen[:, m])), default=0) for m in range(seen.shape[1])]
+    longest = [max((b - a for a, b in runs(~seen[:, m])), default=0) for m in range(seen.shape[1])]
     return pd.DataFrame(
         {
             "marker": track.names,
@@ -51,7 +51,7 @@ def recording_summary(track: MarkerTrack) -> dict:
         "units": meta.get("units", "?"),
         "rate_hz": float(track.rate_hz),
         "rate_source": track.rate_source,
-        "frames": int(len(track.time_s)),
+        "frames": len(track.time_s),
         "start_s": float(track.time_s[0]),
         "duration_s": len(track.time_s) / float(track.rate_hz),
         "markers": len(track.names),
@@ -60,7 +60,7 @@ def recording_summary(track: MarkerTrack) -> dict:
 
 
 def template_toml(track: MarkerTrack) -> str:
-    """A marker-set TOML with every label under ``mandible``, commented, to be sorted."""
+    """Write a marker-set TOML with every label under ``mandible``, commented, to be sorted."""
     start = float(track.time_s[0])
     rest = [start, min(start + TEMPLATE_REST_S, float(track.time_s[-1]))]
     labels = "".join(f"    {json.dumps(n)},\n" for n in track.names)

@@ -16,6 +16,7 @@ one is refused.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import time
 import warnings
@@ -32,8 +33,8 @@ from . import __version__
 from .columns import MM_PER_M
 from .errors import BadDataError, ModelMismatchError, UsageError
 from .geometry import Geometry
+from .outputs import atomic_write
 from .resources import default_model_path
-from .tables import atomic_write
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"
@@ -64,6 +65,7 @@ class MLP:
 
     @property
     def hidden(self) -> tuple[int, ...]:
+        """Return the width of each hidden layer, input side first."""
         return tuple(w.shape[1] for w in self.W[:-1])
 
     def forward(self, z: np.ndarray) -> np.ndarray:
@@ -74,11 +76,12 @@ class MLP:
         return a @ self.W[-1] + self.b[-1]
 
     def predict(self, lengths: np.ndarray) -> np.ndarray:
-        """Initial guesses: lengths (T, 6) metres -> poses (T, 6) m/rad. NaN rows stay NaN."""
+        """Predict first guesses: lengths (T, 6) metres -> poses (T, 6) m/rad; NaN rows stay NaN."""
         z = (np.atleast_2d(lengths) - self.x_mean) / self.x_scale
         return self.forward(z) * self.y_scale + self.y_mean
 
     def describe(self) -> dict:
+        """Return what a report shows of the model: format, layers, training, geometry, path."""
         keys = ("format", "hidden", "algorithm", "geometry", "held_out", "training", "path")
         return {k: self.meta.get(k) for k in keys}
 
@@ -88,7 +91,7 @@ class MLP:
 
 def _shapes(hidden) -> list[tuple[int, int]]:
     sizes = [6, *hidden, 6]
-    return list(zip(sizes[:-1], sizes[1:], strict=True))
+    return list(itertools.pairwise(sizes))
 
 
 def _unpack(theta: np.ndarray, hidden):
@@ -187,7 +190,7 @@ def fit_lm(z, y, hidden, *, seed=0, max_nfev=400, progress: Callable | None = No
 
 
 def _forward_theta(theta, z, hidden) -> np.ndarray:
-    """The network's standardised outputs (N, 6) for packed weights ``theta``."""
+    """Evaluate the network's standardised outputs (N, 6) for packed weights ``theta``."""
     W, b = _unpack(theta, hidden)
     a = z
     for Wl, bl in zip(W[:-1], b[:-1], strict=True):
@@ -308,7 +311,19 @@ def fit_lbfgs(z, y, hidden, *, seed=0, max_iter=3000):
 
 
 def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
-    """Median / 95th percentile / max of the position error (mm) and angle error (deg)."""
+    """Summarise pose errors: median, 95th percentile and max, by position and angle.
+
+    Parameters
+    ----------
+    pred, truth : (N, 6) float, m/rad
+
+    Returns
+    -------
+    dict
+        ``position_mm`` (Euclidean distance of the IPs, mm) and ``angle_deg``
+        (largest of the three angle differences, degrees), each with
+        ``median``, ``p95`` and ``max``.
+    """
     pos = np.linalg.norm(pred[:, :3] - truth[:, :3], axis=1) * MM_PER_M
     ang = np.rad2deg(np.abs(pred[:, 3:] - truth[:, 3:]).max(1))
     stats = {}
@@ -322,7 +337,7 @@ def pose_errors(pred: np.ndarray, truth: np.ndarray) -> dict:
 
 
 def training_settings(*, paper: bool = False, **given) -> dict:
-    """The settings of a training run: the defaults (or the paper's), then what was given.
+    """Merge the settings of a training run: the defaults (or the paper's), then those given.
 
     ``given`` holds samples, hidden, algorithm, max_nfev; None means not given.
     With ``paper`` those four are the paper's, and giving any of them is a
@@ -387,7 +402,7 @@ def train(
         )
     t0 = time.perf_counter()
     poses, lengths, dropped = training_samples(geometry, samples, seed=seed)
-    n_test = max(int(round(HELD_OUT_FRACTION * samples)), 1)
+    n_test = max(round(float(HELD_OUT_FRACTION * samples)), 1)
     train_x, test_x = lengths[:-n_test], lengths[-n_test:]
     train_y, test_y = poses[:-n_test], poses[-n_test:]
     x_mean, x_scale = train_x.mean(0), train_x.std(0)
@@ -456,6 +471,20 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 
 def save_model(net: MLP, path: str | Path) -> Path:
+    """Write a network as a plain .npz (arrays and JSON metadata, no pickle), atomically.
+
+    Parameters
+    ----------
+    net : MLP
+        The trained network.
+    path : str or Path
+        Must end in ``.npz`` (UsageError otherwise).
+
+    Returns
+    -------
+    Path
+        ``path``; its metadata records the SHA-256 of the weights, checked on load.
+    """
     path = Path(path)
     if path.suffix.lower() != ".npz":
         raise UsageError(f"-o {path}: a model file must end in .npz")
@@ -467,7 +496,26 @@ def save_model(net: MLP, path: str | Path) -> Path:
 
 
 def load_model(path: str | Path | None = None, *, geometry: Geometry | None = None) -> MLP:
-    """Read a model file, check its integrity and (if given) its geometry."""
+    """Read a model file, check its integrity and (if given) its geometry.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A ``.npz`` written by ``save_model``; None gives the bundled default.
+    geometry : Geometry, optional
+        When given, the model must have been trained on it (same fingerprint).
+
+    Returns
+    -------
+    MLP
+
+    Raises
+    ------
+    BadDataError
+        A missing, unreadable, pickled or tampered file (weights' SHA-256).
+    ModelMismatchError
+        A model trained on another geometry.
+    """
     path = Path(path) if path is not None else default_model_path()
     if not path.is_file():
         raise BadDataError(f"model {path}: no such file (train one with 'mastic train -o MODEL')")

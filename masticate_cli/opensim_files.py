@@ -38,6 +38,9 @@ import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import BadDataError
+from .outputs import write_text
+from .provenance import json_default
+from .track import UNIFORM_RTOL, PoseTable
 
 # The model's coordinates in the order of our pose X (columns.POSE_COLUMNS).
 COORDINATES = ("x", "y", "z", "gamma", "beta", "alpha")
@@ -53,16 +56,14 @@ def _rows(data: np.ndarray, *, na: str) -> str:
 
 
 def metadata_json(meta: dict | None) -> str:
-    """The provenance as one line of JSON without "=" (escaped), for header lines."""
-    from .tables import _json_default
-
-    text = json.dumps(meta or {}, default=_json_default, separators=(",", ":"))
+    """Format the provenance as one line of JSON without "=" (escaped), for header lines."""
+    text = json.dumps(meta or {}, default=json_default, separators=(",", ":"))
     # OpenSim splits a header line at its last '=': keep '=' out of the value (still JSON).
     return text.replace("=", "\\u003d")
 
 
 def storage_text(name: str, labels, data: np.ndarray, *, in_degrees: bool, meta) -> str:
-    """The text of an OpenSim Storage file (version 1) with tab-separated columns.
+    """Format an OpenSim Storage file (version 1) with tab-separated columns.
 
     Parameters
     ----------
@@ -120,17 +121,43 @@ def sto_from_lengths(df: pd.DataFrame) -> tuple[list[str], np.ndarray]:
 
 
 def write_mot(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
-    """Write a pose table as an OpenSim motion (m, deg, ``inDegrees=yes``), atomically."""
-    from .tables import write_text
+    """Write a pose table as an OpenSim motion (m, deg, ``inDegrees=yes``), atomically.
 
+    Parameters
+    ----------
+    df : DataFrame
+        The pose table of CONTRACT.md (``time_s``, x/y/z_mm, gamma/beta/alpha_deg);
+        rows marked invalid or unconverged are left out.
+    path : str or Path
+        The ``.mot`` to write.
+    meta : dict or None
+        The provenance, written on a ``mastic={json}`` header line.
+
+    Returns
+    -------
+    Path
+    """
     labels, data = mot_from_poses(df)
     return write_text(storage_text("mastic_pose", labels, data, in_degrees=True, meta=meta), path)
 
 
 def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
-    """Write a lengths table as an OpenSim storage (m, m/s, m/s^2), atomically."""
-    from .tables import write_text
+    """Write a lengths table as an OpenSim storage (m, m/s, m/s^2), atomically.
 
+    Parameters
+    ----------
+    df : DataFrame
+        The lengths table of CONTRACT.md (``time_s``, ``<muscle>_mm`` and,
+        when present, ``_mm_s`` and ``_mm_s2``); incomplete rows are left out.
+    path : str or Path
+        The ``.sto`` to write.
+    meta : dict or None
+        The provenance, written on a ``mastic={json}`` header line.
+
+    Returns
+    -------
+    Path
+    """
     labels, data = sto_from_lengths(df)
     text = storage_text("mastic_lengths", labels, data, in_degrees=False, meta=meta)
     return write_text(text, path)
@@ -140,7 +167,7 @@ def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
 
 
 def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
-    """An OpenSim Storage file (.mot/.sto): header keys, column labels, (T, C) data.
+    """Read an OpenSim Storage file (.mot/.sto): header keys, column labels, (T, C) data.
 
     The header is every line before ``endheader``; ``key=value`` lines become
     keys (lower-cased), others (the name line, notes) are kept under ''.
@@ -158,16 +185,34 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
         end = next(k for k, ln in enumerate(lines) if ln.strip().lower() == "endheader")
     except StopIteration:
         raise BadDataError(f"{source}: not an OpenSim storage file (no 'endheader' line)") from None
+    header = _storage_header(lines[:end])
+    rows = [ln for ln in lines[end + 1 :] if ln.strip()]
+    if not rows:
+        raise BadDataError(f"{source}: no column labels after 'endheader'")
+    labels, data = _storage_table(rows, source)
+    declared = header.get("nrows")
+    if declared is not None and declared.strip() != str(len(data)):
+        raise BadDataError(
+            f"{source}: the header says nRows={declared.strip()} but the file has "
+            f"{len(data)} data rows (truncated file?)"
+        )
+    return header, labels, data
+
+
+def _storage_header(lines: list[str]) -> dict:
+    """Split header lines into ``key=value`` keys (lower-cased) and the rest under ''."""
     header: dict = {"": []}
-    for ln in lines[:end]:
+    for ln in lines:
         key, eq, value = ln.partition("=")
         if eq and key.strip():
             header[key.strip().lower()] = value.strip()
         else:
             header[""].append(ln)
-    rows = [ln for ln in lines[end + 1 :] if ln.strip()]
-    if not rows:
-        raise BadDataError(f"{source}: no column labels after 'endheader'")
+    return header
+
+
+def _storage_table(rows: list[str], source: str) -> tuple[list[str], np.ndarray]:
+    """Parse the column labels and the (T, C) numbers of the lines after ``endheader``."""
     split = (lambda s: s.rstrip("\n").split("\t")) if "\t" in rows[0] else str.split
     labels = [c.strip() for c in split(rows[0])]
     data = []
@@ -183,13 +228,7 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
             raise BadDataError(f"{source}: data row {k} has a cell that is not a number") from None
     if not data:
         raise BadDataError(f"{source}: the table has no rows")
-    declared = header.get("nrows")
-    if declared is not None and declared.strip() != str(len(data)):
-        raise BadDataError(
-            f"{source}: the header says nRows={declared.strip()} but the file has "
-            f"{len(data)} data rows (truncated file?)"
-        )
-    return header, labels, np.asarray(data, dtype=float)
+    return labels, np.asarray(data, dtype=float)
 
 
 def _metadata(header: dict, source: str) -> dict:
@@ -230,8 +269,6 @@ def _regrid(time_s: np.ndarray, values: np.ndarray):
     Returns (time_s, values, valid): valid is None when no frame was missing.
     Times that are not a uniform grid with whole frames missing are kept as they are.
     """
-    from .tables import UNIFORM_RTOL
-
     if time_s.size < 3:
         return time_s, values, None
     step = float(np.min(np.diff(time_s)))
@@ -249,15 +286,13 @@ def _regrid(time_s: np.ndarray, values: np.ndarray):
 
 
 def read_mot(path: str | Path):
-    """An OpenSim motion of the jaw model -> PoseTable (SI).
+    """Read an OpenSim motion of the jaw model as a PoseTable (SI).
 
     Needs the six coordinates (``x y z gamma beta alpha``, or their
     ``/jointset/jaw/<c>/value`` paths) and an ``inDegrees`` header line.
     Rows that are NaN in all six coordinates, and frames missing from a uniform
     time grid, are invalid frames; NaN in some coordinates of a row is bad data.
     """
-    from .tables import PoseTable
-
     source = str(path)
     header, labels, data = read_storage(path)
     missing = [c for c in COORDINATES if _column(labels, c) is None]
@@ -317,7 +352,20 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
 
 
 def marker_frame(time_s: np.ndarray, names, xyz_m: np.ndarray) -> pd.DataFrame:
-    """Markers (T, M, 3) metres -> the marker-track table of CONTRACT.md (mm)."""
+    """Build the marker-track table of CONTRACT.md from arrays.
+
+    Parameters
+    ----------
+    time_s : (T,) float, seconds
+    names : sequence of M str
+        Marker labels.
+    xyz_m : (T, M, 3) float, metres
+
+    Returns
+    -------
+    DataFrame
+        ``time_s`` then ``<name>_x/_y/_z`` in mm.
+    """
     df = pd.DataFrame({TIME: time_s})
     for k, name in enumerate(names):
         for a, axis in enumerate("xyz"):
@@ -326,7 +374,7 @@ def marker_frame(time_s: np.ndarray, names, xyz_m: np.ndarray) -> pd.DataFrame:
 
 
 def trc_text(df: pd.DataFrame, *, file_name: str, meta: dict | None) -> str:
-    """A marker-track table (time_s, <marker>_x/_y/_z in mm) as TRC text (mm)."""
+    """Format a marker-track table (time_s, <marker>_x/_y/_z in mm) as TRC text (mm)."""
     cols = [c for c in df.columns if c != TIME and c[-2:] in ("_x", "_y", "_z")]
     names = list(dict.fromkeys(c[:-2] for c in cols))
     time_s = df[TIME].to_numpy(float)
@@ -354,8 +402,6 @@ def trc_text(df: pd.DataFrame, *, file_name: str, meta: dict | None) -> str:
 
 def write_trc(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     """Write a marker-track table as TRC (mm), atomically."""
-    from .tables import write_text
-
     if TIME not in df.columns or not any(c.endswith("_x") for c in df.columns):
         raise BadDataError("a .trc holds markers; the table has no <marker>_x/_y/_z columns")
     return write_text(trc_text(df, file_name=Path(path).name, meta=meta), path)

@@ -50,7 +50,7 @@ class SplineMotion:
         self.start_s, self.end_s = float(time_s[0]), float(time_s[-1])
 
     def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
-        """The nu-th time derivative at t (N,) s -> (N, M), m/s^nu."""
+        """Evaluate the nu-th time derivative at t (N,) s: (N, M), m/s^nu."""
         return self.spline(t, nu)
 
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
@@ -89,7 +89,7 @@ class HarmonicMotion:
         self.start_s, self.end_s = 0.0, cycles / fit.f0_hz
 
     def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
-        """The nu-th time derivative at t (N,) s -> (N, M), m/s^nu.
+        """Evaluate the nu-th time derivative at t (N,) s: (N, M), m/s^nu.
 
         d^nu/dt^nu cos(w t + phi) = w^nu cos(w t + phi + nu pi / 2).
         """
@@ -126,7 +126,7 @@ class HarmonicMotion:
 
 
 def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicFit:
-    """The HarmonicFit of a harmonics table (CONTRACT.md; mm, deg), in the muscles' order."""
+    """Read the HarmonicFit of a harmonics table (CONTRACT.md; mm, deg), in the muscles' order."""
     for col in ("muscle", "f0_hz", "mean_mm", "a1_mm", "phase1_deg"):
         if col not in df.columns:
             raise BadDataError(f"{source}: harmonics table has no column {col!r}")
@@ -171,7 +171,10 @@ def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicF
 class Setpoints:
     """Sampled actuator commands (SI).
 
-    time_s : (N,) float, seconds -- controller time, k times the motion's time
+    Attributes
+    ----------
+    time_s : (N,) float, seconds
+        Controller time, k times the motion's time.
     length : (N, M) float, metres
     speed : (N, M) float, m/s
     accel : (N, M) float, m/s^2
@@ -183,7 +186,7 @@ class Setpoints:
     accel: np.ndarray
 
     def to_frame(self, muscles) -> pd.DataFrame:
-        """The setpoints table: time_s, <muscle>_mm, <muscle>_mm_s, <muscle>_mm_s2."""
+        """Return the setpoints table: time_s, <muscle>_mm, <muscle>_mm_s, <muscle>_mm_s2."""
         data = {TIME: self.time_s}
         for names, values in (
             (length_columns(muscles), self.length),
@@ -206,6 +209,20 @@ def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
 
     Controller time tau runs from k * start to k * end in steps of 1 / rate_hz;
     the commands are L(tau / k), L'(tau / k) / k and L''(tau / k) / k^2.
+
+    Parameters
+    ----------
+    motion : SplineMotion or HarmonicMotion
+        A C2 motion: ``motion(t, nu)`` is the nu-th derivative (N, M) in m/s^nu.
+    rate_hz : float, Hz
+        The controller rate.
+    time_scale : float
+        k >= 1; 1 plays the motion at its own speed.
+
+    Returns
+    -------
+    Setpoints
+        ``time_s`` (N,) s, then ``length`` (N, M) m, ``speed`` m/s, ``accel`` m/s^2.
     """
     k = float(time_scale)
     tau = np.arange(setpoint_count(motion, rate_hz, time_scale=k)) / rate_hz
@@ -217,10 +234,16 @@ def sample(motion, rate_hz: float, *, time_scale: float = 1.0) -> Setpoints:
 class TimeScale:
     """The smallest uniform slow-down that respects the rate limits.
 
-    k : float >= 1
-    muscle : int or None -- index of the muscle whose limit binds (None: no rate limit)
-    limit : str -- 'speed' or 'accel' ('' when no rate limit)
-    ratio : float -- that muscle's v / v_lim or sqrt(a / a_lim) (k = max(1, ratio))
+    Attributes
+    ----------
+    k : float
+        The factor (>= 1) by which the motion is slowed.
+    muscle : int or None
+        Index of the muscle whose limit binds (None: no rate limit).
+    limit : str
+        ``"speed"`` or ``"accel"`` (``""`` when no rate limit).
+    ratio : float
+        That muscle's v / v_lim or sqrt(a / a_lim), so k = max(1, ratio).
     """
 
     k: float
@@ -232,12 +255,20 @@ class TimeScale:
 def time_scale(
     peak_speed: np.ndarray, peak_accel: np.ndarray, limits: ActuatorLimits | None
 ) -> TimeScale:
-    """k = max(1, v / v_lim, sqrt(a / a_lim)) over all muscles and limits.
+    """Return the time-scale factor k = max(1, v / v_lim, sqrt(a / a_lim)) over all limits.
 
     Parameters
     ----------
-    peak_speed : (M,) m/s;  peak_accel : (M,) m/s^2 -- at the original speed
-    limits : the actuator limits (NaN: no limit), or None
+    peak_speed : (M,) float, m/s
+        Peak lengthening speed of each muscle at the original speed.
+    peak_accel : (M,) float, m/s^2
+        Peak length acceleration of each muscle at the original speed.
+    limits : ActuatorLimits or None
+        The actuator limits (NaN: no limit); None: no limits at all.
+
+    Returns
+    -------
+    TimeScale
     """
     if limits is None or not limits.has_rate_limit:
         return TimeScale(1.0, None, "", float("nan"))
@@ -254,7 +285,7 @@ def _no_limits(M: int) -> ActuatorLimits:
 
 
 def first_violations(sp: Setpoints, limits: ActuatorLimits | None) -> dict[str, np.ndarray]:
-    """limit name -> (M,) time (s) of the first sample over that limit, NaN when none."""
+    """Map each limit name to (M,) times (s) of the first sample over it, NaN when none."""
     M = sp.length.shape[1]
     limits = _no_limits(M) if limits is None else limits
     lo, hi = limits.length[:, 0], limits.length[:, 1]
@@ -273,7 +304,7 @@ def first_violations(sp: Setpoints, limits: ActuatorLimits | None) -> dict[str, 
 
 
 def feasibility(sp: Setpoints, limits: ActuatorLimits | None, muscles, *, k: float) -> pd.DataFrame:
-    """The feasibility report of the setpoints as written: one row per muscle (mm units).
+    """Return the feasibility report of the setpoints as written: one row per muscle (mm units).
 
     Margins are percent headroom: for speed and acceleration (lim - peak) / lim;
     for the stroke (min - length_min) / stroke and (length_max - max) / stroke.

@@ -193,7 +193,7 @@ def test_marker_frame_is_the_contract_marker_track():
 
 
 def write_storage(path, header, labels, rows):
-    lines = header + ["endheader", "\t".join(labels)]
+    lines = [*header, "endheader", "\t".join(labels)]
     lines += ["\t".join(str(v) for v in r) for r in rows]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -263,7 +263,7 @@ def test_each_command_accepts_only_its_own_formats(run, tmp_path, args):
 
 def test_write_table_refuses_a_pose_table_as_sto(tmp_path):
     df, _ = pose_frame(3)
-    with pytest.raises(BadDataError, match="a .sto holds muscle lengths"):
+    with pytest.raises(BadDataError, match=r"a \.sto holds muscle lengths"):
         write_table(df, tmp_path / "x.sto", {})
     assert not list(tmp_path.iterdir())
 
