@@ -383,10 +383,9 @@ def _trc_time(frame, time_s, time_text, header, fps, source):
         return time, sampling_rate(time, source=source), "--fps"
     if not seen.any():
         if data_rate is None:
-            raise BadDataError(
-                f"{source}: no Time values and DataRate {header.get('DataRate')!r} is not a "
-                "positive number; give --fps"
-            )
+            given = header.get("DataRate")
+            what = "no DataRate" if given is None else f"DataRate {given!r} is not positive"
+            raise BadDataError(f"{source}: no Time values and {what}; give --fps")
         time = _frame_time(frame, data_rate)
         sampling_rate(time, source=source)  # Frame# with holes: not uniform
         return time, data_rate, "DataRate"

@@ -125,7 +125,7 @@ BAD_TRC = {  # what the file holds, what the error says
     ),
     "no DataRate and no times": (
         [*NO_RATE, *(blank_time(r) for r in ROWS)],
-        "no Time values and DataRate",
+        "no Time values and no DataRate; give --fps",
     ),
     "one frame": (
         [*HEADER[:2], HEADER[2].replace(f"\t{FRAMES}\t", "\t1\t"), *HEADER[3:], ROWS[0]],

@@ -162,7 +162,7 @@ BAD_TRC = {
     "no time and DataRate abc": (
         [HEADER[0], HEADER[1], "abc\t100\t3\t2\tmm", *HEADER[3:]]
         + [f"{k + 1}\t\t1\t2\t3\t4\t5\t6" for k in range(3)],
-        "DataRate 'abc' is not a positive number",
+        "DataRate 'abc' is not positive",
     ),
     "DataRate disagrees with the time column": (
         [*HEADER[:2], "60\t100\t3\t2\tmm", *HEADER[3:], *ROWS],
