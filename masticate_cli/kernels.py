@@ -65,7 +65,7 @@ CHUNK = 256
 # (milliseconds on a loaded machine).
 PARALLEL_MIN_FRAMES = 4096
 # Scratch sizes: vectors (rows of 6) and 6x6 matrices per frame.
-N_VECS, N_MATS = 14, 4
+N_VECS, N_MATS = 12, 4
 
 _HIGH, _DAMPED = 0, 1
 
@@ -634,209 +634,18 @@ def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _history(hist, t, start, x, invalid):
-    # Rows start.. of frame t: the final iterate, or NaN after invalid input.
-    for k in range(start, hist.shape[0]):
-        for i in range(6):
-            hist[k, t, i] = np.nan if invalid else x[i]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _begin(L, x, hist, t, record):
-    # The first history row; max |L_i|, or -1 (and NaN history) for invalid input.
-    if record:
-        _history(hist, t, 0, x, False)
-    Lmax = _length_scale(L, x)
-    if Lmax < 0.0 and record:
-        _history(hist, t, 1, x, True)
-    return Lmax
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _advance(x, xp, step, hist, k, t, record):
-    # x <- x + step, keeping the previous iterate in xp; history row k.
+def _copy(src, dst):
+    # A written-out copy of a 6-vector: a slice assignment costs more than the six moves.
     for i in range(6):
-        xp[i] = x[i]
-        x[i] += step[i]
-    if record:
-        hist[k, t] = x
+        dst[i] = src[i]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _length_scale(L, x):
-    # max |L_i|, or -1 when a length or the guess is not finite (invalid input).
-    Lmax = 0.0
-    for i in range(6):
-        if not (math.isfinite(L[i]) and math.isfinite(x[i])):
-            return -1.0
-        Lmax = max(Lmax, abs(L[i]))
-    return Lmax
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _runaway(x, res, limit):
-    # A residual that is no longer finite, or a position beyond any reachable one.
-    if not math.isfinite(res):
-        return True
-    return abs(x[0]) > limit or abs(x[1]) > limit or abs(x[2]) > limit
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _factor(J, LU, piv, col):
-    """Factor J into LU; return (factored, cond), cond -1 when the pivots say it is small.
-
-    The exact condition number (six solves) only where the pivots say it may be
-    large; the last Jacobian's is computed once at the end, for the output.
-    """
-    for i in range(6):
-        for j in range(6):
-            LU[i, j] = J[i, j]
-    if not lu_factor(LU, piv):
-        return False, np.inf
-    return True, cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _substeps(x, step, LU, piv, y, ylo, Fy, L, skull, mandible, order, precise):
-    # Eq. 13-14 (k = 3) and in general k - 2 more frozen-Jacobian substeps after the
-    # Newton step. The step is the sum of the substeps, not the rounded difference
-    # y - x, so the stop rule sees the step the method computes even below one ulp of x.
-    for _sub in range(order - 2):
-        for i in range(6):
-            y[i], ylo[i] = _two_sum(x[i], step[i])
-        _residual(y, ylo, L, skull, mandible, Fy, precise)
-        lu_solve(LU, piv, Fy)
-        for i in range(6):
-            step[i] -= Fy[i]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _damped(x, F, J, step, L, skull, mandible, res_floor, mu, stall, vecs, mats, piv):
-    """Replace the Newton step by a Levenberg-Marquardt one; return (ok, mu, stall).
-
-    A local minimum of ||F|| above round-off is no solution: LM creeps, and
-    ``stall`` counts the iterations in a row that lowered ||F|| too little.
-    """
-    ok, mu, phi = _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv)
-    if ok:
-        phi0 = _norm2(F)
-        creeping = phi >= 0.0 and phi0 > res_floor and phi > (1.0 - STALL_DECREASE) * phi0
-        stall = stall + 1 if creeping else 0
-    return ok, mu, stall
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _stagnated(snorm, x, res, res_before, res_floor, prev_step, stop, confirm):
-    """At round-off and no longer shrinking (the step; for the residual rule, the residual).
-
-    ``confirm``: the first such verdict is only a cue to switch to the
-    double-double residual, and the next steps decide.
-    """
-    if snorm > ROUNDOFF_ULPS * EPS * max(1.0, _maxabs(x)):
-        return False
-    if stop == STOP_RESIDUAL:
-        stalled = res <= res_floor and res >= 0.5 * res_before
-    else:
-        stalled = snorm >= 0.5 * prev_step
-    return stalled and not confirm
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _final_cond(J, LU, piv, col, lu_ok):
-    # The 1-norm condition number of the last Jacobian, factored again if the LU moved on.
-    if not lu_ok:
-        for i in range(6):
-            for j in range(6):
-                LU[i, j] = J[i, j]
-        lu_ok = lu_factor(LU, piv)
-    return cond1(J, LU, piv, col) if lu_ok else np.inf
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _nonfinite(x):
-    for i in range(6):
-        if not math.isfinite(x[i]):
-            return True
-    return False
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _linearise(x, xp, L, skull, mandible, vecs, mats, piv, s, precise, mode, cond):
-    """F and J at x, the fallback's undo, the early stops, and the factors of J.
-
-    s : the frame's constants [tol, stop, fallback, res_floor, runaway, prev_res].
-    Returns (code, max |F|, mode, J factored, cond): code RUNNING to go on.
-    """
-    F, col, zero = vecs[1], vecs[5], vecs[10]
-    J, LU = mats[0], mats[1]
-    tol, stop, res_floor, runaway, prev_res = s[0], int(s[1]), s[3], s[4], s[5]
-    residual_jacobian_frame(x, L, skull, mandible, F, J)
-    if precise:
-        residual_frame_dd(x, zero, L, skull, mandible, F)
-    res = _maxabs(F)
-    if s[2] != 0.0 and mode == _HIGH and not (res <= prev_res) and res > res_floor:
-        # A step that raised the residual (the higher orders have a smaller basin
-        # than Newton) is undone; the frame goes on with Levenberg-Marquardt.
-        mode = _DAMPED
-        x[:] = xp
-        residual_jacobian_frame(x, L, skull, mandible, F, J)
-        _residual(x, zero, L, skull, mandible, F, precise)
-        res = _maxabs(F)
-    if _runaway(x, res, runaway):
-        return DIVERGED, res, mode, False, cond
-    if stop == STOP_RESIDUAL and res < tol:
-        return CONVERGED, res, mode, False, cond
-    lu_ok, cond = _factor(J, LU, piv, col)
-    return (SINGULAR if cond > COND_MAX else RUNNING), res, mode, lu_ok, cond
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _step(x, L, skull, mandible, vecs, mats, piv, order, stop, radius, res_floor, precise,
-          mode, mu, stall):  # fmt: skip
-    """Compute the step into vecs[2]: Newton (Eq. 5), then the order's substeps or LM.
-
-    Returns (found a step, mu, stall, Newton step norm or inf, factors of J kept).
-    """
-    F, step, y, Fy, ylo = vecs[1], vecs[2], vecs[3], vecs[4], vecs[11]
-    J, LU = mats[0], mats[1]
-    for i in range(6):
-        step[i] = -F[i]
-    lu_solve(LU, piv, step)
-    if mode == _HIGH:
-        _substeps(x, step, LU, piv, y, ylo, Fy, L, skull, mandible, order, precise)
-        return True, mu, stall, np.inf, True
-    newton_norm = _step_norm(step, stop, radius)
-    ok, mu, stall = _damped(
-        x, F, J, step, L, skull, mandible, res_floor, mu, stall, vecs, mats, piv
-    )
-    return ok, mu, stall, newton_norm, False  # the LM solve reuses piv
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _verdict(x, snorm, s, mode, newton_norm, stall, res, res_before, prev_step, precise):
-    """After a step of norm snorm: the status (RUNNING to go on), precise, prev_step.
-
-    s : the frame's constants [tol, stop, allow precise, res_floor].
-    """
-    tol, stop, res_floor = s[0], int(s[1]), s[3]
-    # A damped step below tol is not convergence while the Newton step is not: LM
-    # creeping at a non-zero residual (the stall rule ends it).
-    if stop != STOP_RESIDUAL and snorm < tol and (mode == _HIGH or newton_norm < tol):
-        return CONVERGED, precise, prev_step
-    if stall >= STALL_ITERS:
-        return NO_SOLUTION, precise, prev_step
-    confirm = s[2] != 0.0 and not precise
-    if _stagnated(snorm, x, res, res_before, res_floor, prev_step, stop, confirm):
-        return STAGNATED, precise, prev_step
-    prev_step = snorm
-    if confirm and (snorm < PRECISE_FROM or res < PRECISE_FROM * 1e-3):
-        precise = True
-        prev_step = np.inf  # the first precise step is not compared with a noisy one
-    return (DIVERGED if _nonfinite(x) else RUNNING), precise, prev_step
-
-
+# One function on purpose (hence noqa C901): numba's inlined helpers add a reference
+# count for every array they take, on every iteration. Split into linearise / step /
+# verdict helpers, the batch cost 2.6 us per frame against 1.7 us as one function
+# (same results, bit for bit), and 3.3 us as called (not inlined) helpers.
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def _solve_frame(
+def _solve_frame(  # noqa: C901
     L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv, hist, t
 ):
     """Solve F(X) = 0 for one frame, starting from x (updated in place).
@@ -846,53 +655,165 @@ def _solve_frame(
     the iterates when it has more than one row.
     """
     record = hist.shape[0] > 1
-    Lmax = _begin(L, x, hist, t, record)
-    if Lmax < 0.0:
+    if record:
+        for i in range(6):
+            hist[0, t, i] = x[i]
+    finite = True
+    Lmax = 0.0
+    for i in range(6):
+        if not (math.isfinite(L[i]) and math.isfinite(x[i])):
+            finite = False
+        else:
+            Lmax = max(Lmax, abs(L[i]))
+    if not finite:
+        if record:
+            for k in range(1, hist.shape[0]):
+                for i in range(6):
+                    hist[k, t, i] = np.nan
         return INVALID_INPUT, 0, False, np.nan, False
-    xp, step = vecs[0], vecs[2]
-    vecs[10, :] = 0.0  # the double-double residual's zero low part
-    xp[:] = x
-    res_floor = ROUNDOFF_ULPS * EPS * Lmax
+    xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
+    col, zero, ylo = vecs[5], vecs[10], vecs[11]
+    J, LU = mats[0], mats[1]
+    for i in range(6):
+        zero[i] = 0.0
     runaway = 10.0 * (_maxabs2(skull) + _maxabs2(mandible) + Lmax)
-    # The frame's constants, in scratch rows (no allocation per frame): for the
-    # linearisation [tol, stop, fallback, res_floor, runaway, previous residual], for
-    # the verdict [tol, stop, allow the double-double residual, res_floor].
-    before, after = vecs[12], vecs[13]
-    before[0], before[1], before[2], before[3], before[4], before[5] = (
-        tol, stop, 1.0 if fallback else 0.0, res_floor, runaway, np.inf,
-    )  # fmt: skip
-    after[0], after[1], after[2], after[3] = tol, stop, 1.0 if tol < PRECISE_TOL else 0.0, res_floor
-    precise, lu_ok, mode, code = False, False, _HIGH, RUNNING
-    iterations, stall, mu = 0, 0, MU_START
-    cond, prev_step, res_before = np.nan, np.inf, np.inf
-    while iterations < max_iter:
-        code, res, mode, lu_ok, cond = _linearise(
-            x, xp, L, skull, mandible, vecs, mats, piv, before, precise, mode, cond
-        )
+    res_floor = ROUNDOFF_ULPS * EPS * Lmax
+    allow_precise = tol < PRECISE_TOL
+    precise = False
+    code = RUNNING
+    iterations = 0
+    mode = _HIGH
+    mu = MU_START
+    cond = np.nan
+    prev_res = np.inf
+    prev_step = np.inf
+    stall = 0
+    lu_ok = False
+    newton_norm = np.inf
+    for i in range(6):
+        xp[i] = x[i]
+    for _ in range(max_iter):
         if code != RUNNING:
             break
-        ok, mu, stall, newton_norm, lu_ok = _step(
-            x, L, skull, mandible, vecs, mats, piv, order, stop, radius, res_floor, precise,
-            mode, mu, stall,
-        )  # fmt: skip
-        if not ok:
+        residual_jacobian_frame(x, L, skull, mandible, F, J)
+        lu_ok = False  # LU no longer holds the factors of J
+        if precise:
+            residual_frame_dd(x, zero, L, skull, mandible, F)
+        res = _maxabs(F)
+        if fallback and mode == _HIGH and not (res <= prev_res) and res > res_floor:
+            # A step that raised the residual (the higher orders have a smaller basin
+            # than Newton) is undone; the frame goes on with Levenberg-Marquardt.
+            mode = _DAMPED
+            for i in range(6):
+                x[i] = xp[i]
+            residual_jacobian_frame(x, L, skull, mandible, F, J)
+            _residual(x, zero, L, skull, mandible, F, precise)
+            res = _maxabs(F)
+        big = False
+        for i in range(3):
+            if abs(x[i]) > runaway:
+                big = True
+        if not math.isfinite(res) or big:
+            code = DIVERGED
+            break
+        if stop == STOP_RESIDUAL and res < tol:
+            code = CONVERGED
+            break
+        for i in range(6):
+            for j in range(6):
+                LU[i, j] = J[i, j]
+        lu_ok = lu_factor(LU, piv)
+        if lu_ok:
+            # The exact condition number (six solves) only where the pivots say it may
+            # be large; the last Jacobian's is computed once at the end, for the output.
+            cond = cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
+        else:
+            cond = np.inf
+        if cond > COND_MAX:
+            code = SINGULAR
+            break
+        # Eq. 5 (k = 2), Eq. 13-14 (k = 3), and k-1 frozen-Jacobian substeps in general.
+        for i in range(6):
+            step[i] = -F[i]
+        lu_solve(LU, piv, step)
+        if mode == _HIGH and order > 2:
+            # The step is the sum of the substeps, not the rounded difference y - x, so
+            # the stop rule sees the step the method computes even below one ulp of x.
+            for _sub in range(order - 2):
+                for i in range(6):
+                    y[i], ylo[i] = _two_sum(x[i], step[i])
+                _residual(y, ylo, L, skull, mandible, Fy, precise)
+                lu_solve(LU, piv, Fy)
+                for i in range(6):
+                    step[i] -= Fy[i]
+        elif mode == _DAMPED:
+            newton_norm = _step_norm(step, stop, radius)
+            lu_ok = False  # the LM solve reuses piv
+            ok, mu, phi = _lm_step(
+                x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv
+            )
+            if not ok:
+                code = NO_SOLUTION
+                break
+            # A local minimum of ||F|| above round-off is no solution: LM creeps.
+            phi0 = _norm2(F)
+            if phi >= 0.0 and phi0 > res_floor and phi > (1.0 - STALL_DECREASE) * phi0:
+                stall += 1
+            else:
+                stall = 0
+        res_before = prev_res
+        for i in range(6):
+            xp[i] = x[i]
+            x[i] += step[i]
+        prev_res = res
+        iterations += 1
+        if record:
+            for i in range(6):
+                hist[iterations, t, i] = x[i]
+        snorm = _step_norm(step, stop, radius)
+        # A damped step below tol is not convergence while the Newton step is not: LM
+        # creeping at a non-zero residual (the stall rule below ends it).
+        if stop != STOP_RESIDUAL and snorm < tol and (mode == _HIGH or newton_norm < tol):
+            code = CONVERGED
+            break
+        if stall >= STALL_ITERS:
             code = NO_SOLUTION
             break
-        res_before, before[5] = before[5], res
-        iterations += 1
-        _advance(x, xp, step, hist, iterations, t, record)
-        snorm = _step_norm(step, stop, radius)
-        code, precise, prev_step = _verdict(
-            x, snorm, after, mode, newton_norm, stall, res, res_before, prev_step, precise
-        )
+        roundoff = ROUNDOFF_ULPS * EPS * max(1.0, _maxabs(x))
+        # Stagnation: at round-off, and no longer shrinking (the step, or for the
+        # residual rule the residual too).
+        if snorm <= roundoff:
+            if stop == STOP_RESIDUAL:
+                stalled = res <= res_floor and res >= 0.5 * res_before
+            else:
+                stalled = snorm >= 0.5 * prev_step
+            if stalled and allow_precise and not precise:
+                stalled = False  # first confirm with the double-double residual
+            if stalled:
+                code = STAGNATED
+                break
+        prev_step = snorm
+        if allow_precise and not precise and (snorm < PRECISE_FROM or res < PRECISE_FROM * 1e-3):
+            precise = True
+            prev_step = np.inf  # the first precise step is not compared with a noisy one
+        for i in range(6):
+            if not math.isfinite(x[i]):
+                code = DIVERGED
         if code != RUNNING:
             break
     if code == RUNNING:
         code = MAX_ITERATIONS
     if cond < 0.0:
-        cond = _final_cond(mats[0], mats[1], piv, vecs[5], lu_ok)
+        if not lu_ok:
+            for i in range(6):
+                for j in range(6):
+                    LU[i, j] = J[i, j]
+            lu_ok = lu_factor(LU, piv)
+        cond = cond1(J, LU, piv, col) if lu_ok else np.inf
     if record:
-        _history(hist, t, iterations + 1, x, False)
+        for k in range(iterations + 1, hist.shape[0]):
+            for i in range(6):
+                hist[k, t, i] = x[i]
     return code, iterations, mode == _DAMPED, cond, precise
 
 
@@ -1010,11 +931,12 @@ def step_frame(
         settings[6],
     )
     if _warm(state, L, use_net, jump):
-        x[:] = state[1:7]
+        for i in range(6):
+            x[i] = state[1 + i]
     elif use_net:
         net_chunk(L.reshape((1, 6)), 0, 1, weights, sizes, scalers, nbuf, nk, x.reshape((1, 6)))
     else:
-        x[:] = first_guess
+        _copy(first_guess, x)
     k, n, fb, cn, precise = _solve_frame(
         L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
         hist, 0,
@@ -1023,8 +945,9 @@ def step_frame(
     out[6], out[8], out[9], out[10] = n, k, fb, cn
     if k == CONVERGED:
         state[0] = 1.0
-        state[1:7] = x
-        state[7:13] = L
+        for i in range(6):
+            state[1 + i] = x[i]
+            state[7 + i] = L[i]
     elif k != INVALID_INPUT and use_net:
         state[0] = 0.0  # a failure: the next frame starts from the network again
 
