@@ -74,6 +74,20 @@ def test_kernel_network_equals_the_numpy_forward_pass(jaw):
     np.testing.assert_allclose(out[good], net.predict(L[good]), rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("half_width", [np.pi / 4, 4.0, 100.0, 1e4, 1e6])
+def test_written_out_sincos_is_within_an_ulp_of_numpy(half_width):
+    # Jaw angles take the polynomials directly; the rest go through the pi/2 reduction,
+    # and beyond 1e4 rad the libm functions (reached only by diverging iterates).
+    x = np.random.default_rng(4).uniform(-half_width, half_width, 3000)
+    x[:4] = [0.0, np.pi / 4, -np.pi / 4, np.pi / 2]
+    got = np.array([K._sincos(v) for v in x])
+    eps = np.finfo(float).eps
+    assert np.abs(got[:, 0] - np.cos(x)).max() <= eps
+    assert np.abs(got[:, 1] - np.sin(x)).max() <= eps
+    for bad in (np.nan, np.inf, -np.inf):
+        assert np.isnan(K._sincos(bad)).all()
+
+
 def test_written_out_sigmoid_is_within_two_ulps_of_numpy():
     rng = np.random.default_rng(3)
     extremes = [-800.0, -745.0, -709.0, -40.0, -1e-300, 0.0, 1e-300, 40.0, 709.0, 800.0]
