@@ -22,7 +22,8 @@ _LAZY = {
     "train_network": "api",
     "fit_harmonics": "api",
 }
-__all__ = ["__version__", *_LAZY]
+_SUBMODULES = ("stages",)  # the command stages as Python functions, on first use
+__all__ = ["__version__", *_LAZY, *_SUBMODULES]
 
 
 def __getattr__(name: str):
@@ -30,6 +31,10 @@ def __getattr__(name: str):
         from importlib import import_module
 
         return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    if name in _SUBMODULES:
+        from importlib import import_module
+
+        return import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

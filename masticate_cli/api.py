@@ -45,9 +45,8 @@ from .ingest import markers_to_poses as _markers_to_poses
 from .network import MLP, training_settings
 from .network import load_model as _load_model
 from .network import train as _train
+from .options import GUESSES, FKOptions
 from .tables import PoseTable
-
-GUESSES = ("nn", "rest", "previous")
 
 
 def load_geometry(path: str | Path | None = None) -> Geometry:
@@ -161,10 +160,10 @@ def forward_kinematics(
     geometry: Geometry | str | Path | None = None,
     *,
     guess: str | np.ndarray = "nn",
-    order: int = 3,
-    tol: float = 1e-10,
-    stop: str = "step",
-    max_iter: int = 50,
+    order: int = FKOptions.order,
+    tol: float = FKOptions.tol,
+    stop: str = FKOptions.stop,
+    max_iter: int = FKOptions.max_iter,
     model: MLP | str | Path | None = None,
 ) -> FKResult:
     """Poses from muscle lengths: the hybrid method (network guess, Newton-type of order k).

@@ -1,6 +1,6 @@
 """Batches of recordings: ``mastic run`` on several inputs, and the cohort table.
 
-Each recording goes through ``pipeline.run`` into its own result folder under
+Each recording goes through ``stages.run.run`` into its own result folder under
 the output folder, in parallel processes; one row per recording (input order)
 goes into ``cohort.parquet`` and ``cohort.csv``. A recording that fails leaves
 no folder behind (an earlier result of the same name is kept) and gets its
@@ -150,7 +150,7 @@ def result_names(paths: Sequence[Path]) -> list[str]:
 
 
 def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles) -> dict:
-    """The cohort row of a recording that completed, from ``pipeline.run``'s summary."""
+    """The cohort row of a recording that completed, from ``stages.run.run``'s summary."""
     ik = summary["ik"]
     frames = int(ik["frames"])
     rate_hz = (summary.get("ingest") or {}).get("rate_hz") or ik.get("rate_hz")
@@ -186,7 +186,7 @@ def failed_row(name: str, input_path: Path, reason: str) -> dict:
 
 
 def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) -> dict:
-    """``pipeline.run`` into ``output_dir/name``, all or nothing; the outcome as plain data.
+    """``stages.run.run`` into ``output_dir/name``, all or nothing; the outcome as plain data.
 
     The folder is written under its final name (the provenance records the real
     paths); an earlier folder of that name is moved aside first and put back if
@@ -194,7 +194,7 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
     recording: the error becomes ``reason`` and ``exit_code`` (1 bad data, 2 bad usage).
     """
     from .geometry import load_geometry
-    from .pipeline import run
+    from .stages.run import run
 
     out = output_dir / name
     previous = None
@@ -233,22 +233,12 @@ def _one_line(exc: BaseException) -> str:
 
 def check_batch_options(jobs: int | None, **options) -> int:
     """The batch's option ranges, checked before any input is read; the number of jobs."""
-    from .pipeline import check_fk_options
+    from .options import RunOptions
 
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, got {jobs}")
-    check_fk_options(
-        order=options.get("order", 3),
-        tol=options.get("tol", 1e-10),
-        stop="step",
-        guess="nn",
-        max_iter=50,
-    )
-    if options.get("rate_hz") is not None:
-        from .pipeline import check_rate_hz
-
-        check_rate_hz(options["rate_hz"])
+        raise UsageError(f"jobs must be at least 1, got {jobs}", param="jobs")
+    RunOptions(**options).validate()
     # The config and model every recording shares: one line now, not one per recording.
     from .geometry import load_geometry
     from .network import load_model
@@ -290,7 +280,7 @@ def run_batch(
     progress: Callable[[int, int, dict], None] | None = None,
     **options,
 ) -> BatchReport:
-    """Run ``pipeline.run`` on each recording, ``jobs`` at a time, and write the cohort.
+    """Run ``stages.run.run`` on each recording, ``jobs`` at a time, and write the cohort.
 
     Parameters
     ----------
@@ -298,7 +288,7 @@ def run_batch(
     output_dir : the folder for one result folder per recording and the cohort table
     jobs : parallel processes (default ``os.cpu_count()``); 1 runs in this process
     progress : called as ``progress(done, total, outcome)`` after each recording
-    **options : forwarded to ``pipeline.run`` for every recording (markers, config,
+    **options : forwarded to ``stages.run.run`` for every recording (markers, config,
         model, order, tol, figures, ...)
     """
     from .geometry import load_geometry

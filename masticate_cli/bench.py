@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -29,6 +30,7 @@ from .columns import MM_PER_M
 from .fk import FKResult, solve_fk, solve_fk_sequential
 from .geometry import Geometry
 from .kinematics import leg_lengths, residual_and_jacobian
+from .options import FKOptions
 
 TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 
@@ -137,7 +139,7 @@ def run_method(
     tol,
     *,
     repeats=3,
-    max_iter=50,
+    max_iter=FKOptions.max_iter,
     stop="step",
 ):
     """One method at one stop level on one track: summary row and per-frame table.
@@ -223,6 +225,7 @@ def run_bench(
     methods=METHODS,
     repeats=3,
     stop="step",
+    max_iter=FKOptions.max_iter,
     progress: Callable[[str, int, int], None] | None = None,
     paper_net=None,
 ):
@@ -260,6 +263,7 @@ def run_bench(
                     nets[method.network],
                     tol,
                     repeats=repeats,
+                    max_iter=max_iter,
                     stop=stop,
                 )
                 rows.append({"track": name, **row})
@@ -391,3 +395,95 @@ def methods_table(summary: pd.DataFrame, track: str) -> pd.DataFrame:
         "frames_per_s",
     ]
     return summary[summary.track == track][cols].rename(columns={"tol": "stop"})
+
+
+def track_names(paths) -> list[str]:
+    """A distinct bench name per track file: its stem, then parent/stem, then stem-2, -3...
+
+    ``chewing_truth.csv`` is named ``chewing``; two files ``a/t.csv`` and
+    ``b/t.csv`` are ``a/t`` and ``b/t``; the same file given twice is ``t`` and ``t-2``.
+
+    Parameters
+    ----------
+    paths : sequence of path
+        The track files, in order.
+
+    Returns
+    -------
+    list of str
+        One name per path, all distinct.
+    """
+    paths = [Path(p) for p in paths]
+    stems = [p.stem.removesuffix("_truth") for p in paths]
+    names = [
+        f"{p.parent.name}/{stem}" if stems.count(stem) > 1 and p.parent.name else stem
+        for p, stem in zip(paths, stems, strict=True)
+    ]
+    seen: dict[str, int] = {}
+    unique = []
+    for name in names:
+        seen[name] = seen.get(name, 0) + 1
+        unique.append(name if seen[name] == 1 else f"{name}-{seen[name]}")
+    return unique
+
+
+def markdown(summary: pd.DataFrame, settings: dict, machine: dict, net, paper_net=None) -> str:
+    """The bench report (``bench.md``): machine, settings, then per track Tables 1, 2 and all.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        ``run_bench``'s summary.
+    settings : dict
+        The bench settings: ``quick``, ``repeats``, ``stop``, ``stop_rule``, ``tracks``
+        (name -> frames), ``track_files`` (name -> source) and ``paper_network`` (its
+        description, or why it was left out).
+    machine : dict
+        ``machine_info()``.
+    net, paper_net : MLP
+        The networks of the hybrids and of TOH-paper (None: left out).
+
+    Returns
+    -------
+    str
+        Markdown, readable on a terminal too.
+    """
+    parts = []
+    for name, source in settings["track_files"].items():
+        t2 = table2(summary, name)
+        parts += [
+            f"## Track `{name}` ({source}, {settings['tracks'][name]} frames)",
+            "",
+            "### Table 1 (ours beside the paper's; paper: MATLAB R2010b, its machine)",
+            "",
+            format_table(table1(summary, name)),
+            "",
+            "### Table 2: improvement over NR, as the paper writes it and as a reduction",
+            "",
+            format_table(t2, {c: ".0f" for c in t2.columns if "%" in c}),
+            "",
+            "### All methods",
+            "",
+            format_table(methods_table(summary, name)),
+            "",
+        ]
+    quick, repeats, stop = settings["quick"], settings["repeats"], settings["stop"]
+    header = [
+        "# mastic bench",
+        "",
+        f"Machine: {machine.get('cpu', machine['processor'])}, {machine['cpus']} cores, "
+        f"{machine['platform']}; numpy {machine['numpy']}, scipy {machine['scipy']}.",
+        f"Settings: {'quick (every 10th frame, 1 repeat)' if quick else f'best of {repeats}'}"
+        f"; stop rule {stop!r} ({settings['stop_rule']}); times for the whole trajectory.",
+        f"Networks: TOH and the other hybrids use {net.meta['path']} "
+        f"({'-'.join(map(str, net.hidden))}, {net.meta.get('algorithm')}); "
+        + (
+            f"TOH-paper uses the paper's {paper_net.meta['path']} "
+            f"({'-'.join(map(str, paper_net.hidden))}, {paper_net.meta.get('algorithm')})."
+            if paper_net is not None
+            else f"TOH-paper left out: {settings['paper_network']}."
+        ),
+        "x_scipy: per-frame speed-up over scipy-root on the same track and level.",
+        "",
+    ]
+    return "\n".join(header + parts)

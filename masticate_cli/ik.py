@@ -12,7 +12,8 @@ from .differentiate import derivatives, savgol_settings
 from .errors import BadDataError
 from .geometry import Geometry
 from .kinematics import leg_lengths, length_rates
-from .tables import PoseTable, sampling_rate
+from .resources import default_pose_path
+from .tables import LengthsTable, PoseTable, read_pose_table, sampling_rate
 
 CHUNK_FRAMES = 1 << 14
 
@@ -88,3 +89,22 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
             inner = slice(lo - c0, hi - c0)
             speed[lo:hi], accel[lo:hi] = length_rates(X[lo:hi], X_dot[inner], X_ddot[inner], a, b)
     return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings, geometry.muscles)
+
+
+def sample_lengths(geometry: Geometry) -> LengthsTable:
+    """IK lengths of the bundled chewing pose table: the input of fk, harmonics and robot
+    when none is given.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The platform whose muscle lengths to compute.
+
+    Returns
+    -------
+    LengthsTable
+        Lengths (T, 6) in metres, the pose table's times and valid flags.
+    """
+    poses = read_pose_table(default_pose_path())
+    result = inverse_kinematics(poses, geometry, rates=False)
+    return LengthsTable(poses.time_s, result.lengths, poses.valid, {})

@@ -34,6 +34,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
+from .options import IngestOptions, check_fps
 from .resources import default_markerset_path
 from .rotation import matrix_to_euler
 from .tables import (
@@ -46,13 +47,12 @@ from .tables import (
     time_column,
 )
 
-DEFAULT_CUTOFF_HZ = 7.0
-DEFAULT_FILTER_ORDER = 4  # per pass; the zero-lag double pass is of order 8
-DEFAULT_MAX_GAP_S = 0.1
+DEFAULT_CUTOFF_HZ = IngestOptions.cutoff_hz
+DEFAULT_FILTER_ORDER = IngestOptions.filter_order  # per pass; zero-lag: twice this
+DEFAULT_MAX_GAP_S = IngestOptions.max_gap_s
 # Butterworth designs below this fraction of the frame rate are numerically singular
 # (measured: order 4 fails near 1e-10, order 1 near 1e-20); 1e-6 keeps a margin.
 MIN_CUTOFF_RATIO = 1e-6
-FPS_RANGE = (1e-3, 1e6)
 MIN_CLUSTER = 3
 # Degenerate clusters (checked at the rest pose, and per frame on the markers seen):
 # two markers closer than DISTINCT_MM are one marker (a marker ball is >= 4 mm wide);
@@ -112,19 +112,6 @@ def looks_like_marker_track(path: Path) -> bool:
     except BadDataError:
         return False
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
-
-
-def check_fps(fps: float | None) -> None:
-    """``--fps`` is a positive, finite rate (Hz) or absent; checked before any file is read.
-
-    Rates outside FPS_RANGE (1 mHz to 1 MHz) are no motion-capture rate: refused too.
-    """
-    if fps is not None and not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
-        raise UsageError(f"--fps must be positive, got {fps}")
-    if fps is not None and not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
-        raise UsageError(
-            f"--fps must be in {FPS_RANGE[0]:g}..{FPS_RANGE[1]:g} Hz (a frame rate), got {fps:g}"
-        )
 
 
 def _fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:

@@ -19,6 +19,7 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -26,8 +27,20 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .columns import POSE_COLUMNS, TIME, VALID, pose_from_si, pose_to_si, unit_of
+from .columns import (
+    MM_PER_M,
+    POSE_COLUMNS,
+    TIME,
+    VALID,
+    length_columns,
+    pose_from_si,
+    pose_to_si,
+    unit_of,
+)
 from .errors import BadDataError, UsageError
+
+if TYPE_CHECKING:
+    from .geometry import Geometry
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -282,6 +295,75 @@ def read_pose_table(path: str | Path) -> PoseTable:
     check_finite(pose_mm, POSE_COLUMNS, valid, source=source)
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
+
+
+@dataclass
+class LengthsTable:
+    """A muscle-length trajectory in SI, in a geometry's muscle order.
+
+    Attributes
+    ----------
+    time_s : (T,) float, seconds
+    lengths : (T, 6) float, metres; NaN is a dropout (FK gives it ``invalid_input``)
+    valid : (T,) bool, or None when the file had no ``valid`` column
+    meta : dict
+        The source file's ``mastic`` metadata, if any.
+    """
+
+    time_s: np.ndarray
+    lengths: np.ndarray
+    valid: np.ndarray | None
+    meta: dict
+
+
+def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
+    """Read a lengths table (CONTRACT.md) in the geometry's muscle order.
+
+    Parameters
+    ----------
+    path : path
+        ``<muscle>_mm`` columns (Parquet/CSV), or an OpenSim .sto's ``<muscle>`` columns
+        in metres.
+    geometry : Geometry
+        Names the muscles, hence the columns.
+
+    Returns
+    -------
+    LengthsTable
+        Lengths (T, 6) in metres; NaN lengths are allowed (dropouts), negative or
+        huge ones are bad data.
+    """
+    if Path(path).suffix.lower() == ".sto":
+        from .opensim_files import read_sto_lengths
+
+        time_s, lengths, meta = read_sto_lengths(path, geometry.muscles)
+        return LengthsTable(time_s, lengths, None, meta)
+    source = str(path)
+    cols = length_columns(geometry.muscles)
+    df = read_table(path, columns=[TIME, *cols, VALID])
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise BadDataError(
+            f"{source}: missing length column(s) {', '.join(missing)} for geometry "
+            f"{geometry.name!r} (expected {', '.join(cols)})"
+        )
+    time_s = time_column(df, source=source, increasing=True)
+    lengths = np.empty((len(df), len(cols)))
+    for k, c in enumerate(cols):
+        # NaN is a dropout (a status, CONTRACT.md); inf or 1e300 is bad data.
+        lengths[:, k] = numeric_column(df, c, source=source, limit=MAX_ABS_MM)
+        negative = np.flatnonzero(lengths[:, k] < 0)
+        if negative.size:
+            row = int(negative[0])
+            value = float(lengths[row, k])
+            raise BadDataError(
+                f"{source}: column {c!r} row {row} is a negative length: {value:g} mm"
+            )
+    valid = valid_column(df, source=source)
+    del df
+    lengths /= MM_PER_M
+    meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
+    return LengthsTable(time_s, lengths, valid, meta)
 
 
 def _pose_limit(column: str) -> float:

@@ -12,7 +12,7 @@ import pytest
 
 from masticate_cli.batch import COHORT_FILES, cohort_columns, discover_inputs, result_names
 from masticate_cli.errors import BadDataError, UsageError
-from masticate_cli.pipeline import synth
+from masticate_cli.stages.synth import run as synth
 
 from .conftest import one_line_error
 

@@ -4,11 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2
+from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2, track_names
 from masticate_cli.fk import solve_fk
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.network import load_model
-from masticate_cli.pipeline import track_names
 from masticate_cli.resources import data_path, default_model_path, paper_model_path
 from masticate_cli.tables import read_metadata, read_pose_table
 

@@ -106,7 +106,7 @@ def test_template_quotes_labels_toml_needs_escaped(tmp_path):
     rec.names[0] = 'odd "name" \\ é'
     path = tmp_path / "odd.csv"
     rec.csv().to_csv(path, index=False)
-    from masticate_cli.pipeline import markers
+    from masticate_cli.stages.markers import run as markers
 
     markers(path, template=tmp_path / "t.toml")
     assert tomllib.loads((tmp_path / "t.toml").read_text())["mandible"][0] == 'odd "name" \\ é'

@@ -11,8 +11,11 @@ from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
 from masticate_cli.ingest import read_track, track_to_poses
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.opensim_files import COORDINATES, marker_frame, read_mot
-from masticate_cli.pipeline import fk, ik, ingest, osim, read_lengths_table
-from masticate_cli.tables import read_pose_table, write_table
+from masticate_cli.stages.fk import run as fk
+from masticate_cli.stages.ik import run as ik
+from masticate_cli.stages.ingest import run as ingest
+from masticate_cli.stages.osim import run as osim
+from masticate_cli.tables import read_lengths_table, read_pose_table, write_table
 
 from .conftest import DATA, one_line_error, random_poses
 

@@ -11,8 +11,8 @@ import pytest
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.opensim_files import COORDINATES
 from masticate_cli.osim import coordinate_ranges, opening_poses
-from masticate_cli.pipeline import osim
 from masticate_cli.rotation import euler_to_matrix
+from masticate_cli.stages.osim import run as osim
 from masticate_cli.workspace import (
     CONDYLAR_KEYS,
     condylar_pose,

@@ -68,7 +68,7 @@ def test_ik_summary_in_a_missing_folder_leaves_no_lengths_table(run, tmp_path):
 
 
 def test_run_on_a_recording_too_short_for_harmonics_still_writes_the_kinematics(run, tmp_path):
-    from masticate_cli.pipeline import synth
+    from masticate_cli.stages.synth import run as synth
 
     synth("opening", tmp_path / "s", seed=1, duration_s=2.0)  # f0 ~0.3 Hz: under 2 periods
     out = tmp_path / "out"

@@ -11,9 +11,9 @@ import pytest
 
 from masticate_cli.errors import GeometryError, UsageError
 from masticate_cli.geometry import parse_geometry
-from masticate_cli.pipeline import robot
 from masticate_cli.resources import data_path, default_config_text
 from masticate_cli.robot import SplineMotion
+from masticate_cli.stages.robot import run as robot
 from masticate_cli.tables import read_metadata
 
 from .conftest import REPO, one_line_error

@@ -1,0 +1,210 @@
+"""``mastic fk``: lengths table -> FK table, hybrid network + Newton-type of order k."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..columns import MM_PER_M
+from ..errors import ModelMismatchError
+from ..fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
+from ..geometry import Geometry, load_geometry
+from ..ik import sample_lengths
+from ..network import load_model
+from ..options import FKOptions, resolve
+from ..resources import default_pose_path
+from ..tables import (
+    POSE_FORMATS,
+    LengthsTable,
+    arrow_table,
+    check_outputs,
+    provenance,
+    read_lengths_table,
+    write_parquet,
+    write_table,
+)
+from .report import Report
+
+
+def worst_residual_mm(residual_m: np.ndarray) -> float:
+    """Return the largest residual of the solved frames, mm (non-finite: inf; none: NaN).
+
+    Parameters
+    ----------
+    residual_m : (N,) float, metres
+        The residuals of the frames that were solved.
+
+    Returns
+    -------
+    float, mm
+    """
+    if residual_m.size == 0:
+        return float("nan")
+    if not np.isfinite(residual_m).all():
+        return float("inf")
+    return float(residual_m.max() * MM_PER_M)
+
+
+def geometry_warnings(source, table: LengthsTable, geometry: Geometry) -> list[str]:
+    """Warn when the lengths were computed for another geometry than the one solving.
+
+    Parameters
+    ----------
+    source : path
+        The lengths table, for the message.
+    table : LengthsTable
+        Its metadata holds the geometry fingerprint of the IK that wrote it.
+    geometry : Geometry
+        The geometry FK solves with.
+
+    Returns
+    -------
+    list of str
+        Empty, or one line: a different fingerprint, or an unreadable one.
+    """
+    src_geometry = table.meta.get("geometry")
+    src_fp = src_geometry.get("fingerprint") if isinstance(src_geometry, dict) else None
+    if src_geometry is not None and not isinstance(src_fp, str):
+        return [f"{source}: its metadata has no readable geometry fingerprint; not checked"]
+    if src_fp and src_fp != geometry.fingerprint:
+        return [
+            f"{source}: lengths were computed for geometry {src_fp}, solving with "
+            f"{geometry.fingerprint} ({geometry.path})"
+        ]
+    return []
+
+
+def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
+    """Solve every frame with the options' guess; return (FKResult, network used or None)."""
+    kw = dict(
+        order=opts.order,
+        tol=opts.tol,
+        stop=opts.stop,
+        max_iter=opts.max_iter,
+        fallback=opts.fallback,
+    )
+    g = geometry
+    if opts.guess == "nn":
+        net = load_model(opts.model, geometry=g)
+        return solve_fk(lengths, g.skull, g.mandible, model=net, **kw), net
+    if opts.guess == "rest":
+        return solve_fk(lengths, g.skull, g.mandible, g.rest_pose, **kw), None
+    # The kernel of FKSolver.step: the network restarts it where it has one for this
+    # geometry; without one, the rest pose starts it.
+    net = None
+    try:
+        net = load_model(opts.model, geometry=g)
+    except ModelMismatchError:
+        if opts.model is not None:
+            raise
+    result = solve_fk_sequential(
+        lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m, **kw
+    )
+    return result, net
+
+
+def run(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    options: FKOptions | None = None,
+    *,
+    command: str = "mastic fk",
+    **changes,
+) -> Report:
+    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics.
+
+    Parameters
+    ----------
+    input_path : path or None
+        Lengths table (Parquet/CSV, ``<muscle>_mm``; OpenSim .sto, metres); None: IK
+        lengths of the bundled chewing pose table.
+    output_path : path
+        FK table: .parquet, .csv or OpenSim .mot (poses only).
+    options : FKOptions, optional
+        The settings; ``changes`` override them (``threads``: threads of the
+        compiled FK kernel, None: all cores).
+    command : str
+        The command recorded in the provenance.
+
+    Returns
+    -------
+    Report
+        ``summary``: frames, converged, statuses, iterations, worst residual (mm),
+        time (s), threads, solver settings; ``warnings``: geometry mismatch, NaN
+        lengths, frames that did not converge.
+    """
+    opts = resolve(FKOptions, options, changes)
+    check_outputs(
+        {"-o": output_path},
+        inputs=[input_path, opts.model, opts.config],
+        formats={"-o": POSE_FORMATS},
+    )
+    geometry = load_geometry(opts.config)
+    if input_path is None:
+        input_path = default_pose_path()
+        table = sample_lengths(geometry)
+    else:
+        table = read_lengths_table(input_path, geometry)
+    warnings = geometry_warnings(input_path, table, geometry)
+    lengths = table.lengths
+    if table.valid is not None:
+        lengths[~table.valid] = np.nan
+    nan_rows = ~np.isfinite(lengths).all(1)
+    marked = ~table.valid if table.valid is not None else np.zeros(len(lengths), bool)
+    if (nan_rows & ~marked).any():
+        warnings.append(
+            f"{input_path}: {int((nan_rows & ~marked).sum())} frame(s) with NaN lengths "
+            "(status invalid_input)"
+        )
+
+    threads_used = set_threads(opts.threads)
+    t0 = time.perf_counter()
+    result, net = _solve(lengths, geometry, opts)
+    elapsed = time.perf_counter() - t0
+    model_info = net.describe() if net is not None else None
+    del lengths
+    table.lengths = None  # long tables: free the input before the output is built
+
+    codes = result.status_codes()
+    counts = np.bincount(codes, minlength=len(STATUSES))
+    statuses = {STATUSES[k]: int(n) for k, n in enumerate(counts) if n}
+    solved = codes != STATUSES.index("invalid_input")
+    converged = codes == STATUSES.index("converged")
+    not_conv = int((~converged & solved).sum())
+    if not_conv:
+        warnings.append(
+            f"{not_conv} frame(s) did not converge: "
+            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
+        )
+    summary = {
+        "input": str(input_path),
+        "frames": len(codes),
+        "converged": int(converged.sum()),
+        "statuses": statuses,
+        "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
+        "iterations_max": int(result.iterations.max(initial=0)),
+        "residual_max_mm": worst_residual_mm(result.residual[solved]),
+        "fallback_frames": int(result.fallback.sum()),
+        "time_s": elapsed,
+        "threads": threads_used,
+        "settings": result.settings | {"guess": opts.guess},
+    }
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, **asdict(opts)},
+        geometry=geometry,
+        solver=result.settings | {"guess": opts.guess, "threads": threads_used},
+        model=model_info,
+    )
+    # Straight from the result arrays to Arrow (no DataFrame copy): long tables fit.
+    columns = result.columns(table.time_s, table.valid, codes=codes, in_place=True)
+    del result
+    if Path(output_path).suffix.lower() == ".parquet":
+        write_parquet(arrow_table(columns), output_path, meta)
+    else:
+        write_table(pd.DataFrame(columns, copy=False), output_path, meta)
+    return Report([Path(output_path)], summary, warnings)

@@ -1,0 +1,112 @@
+"""``mastic harmonics``: lengths table -> Fourier series of each muscle length."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..columns import MM_PER_M, TIME, length_columns
+from ..errors import BadDataError, UsageError
+from ..geometry import load_geometry
+from ..harmonics import fit_harmonics, harmonics_rows
+from ..ik import sample_lengths
+from ..options import HarmonicsOptions, resolve
+from ..resources import default_pose_path
+from ..tables import TABLE_FORMATS, check_outputs, provenance, read_lengths_table, write_table
+from .report import Report
+
+# Longest synthesised series: ten million rows (some 500 MB of table).
+MAX_SERIES_ROWS = 10_000_000
+
+
+def run(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    options: HarmonicsOptions | None = None,
+    *,
+    command: str = "mastic harmonics",
+    **changes,
+) -> Report:
+    """Lengths table -> harmonics table (CONTRACT.md); optionally the synthesised series.
+
+    Parameters
+    ----------
+    input_path : path or None
+        Lengths table; None: IK lengths of the bundled chewing pose table.
+    output_path : path
+        Harmonics table (.parquet or .csv): mm, deg, Hz.
+    options : HarmonicsOptions, optional
+        The settings; ``changes`` override them. With ``resample_hz`` the fitted
+        series (``cycles`` cycles) goes to ``resampled_path`` (default
+        ``<output>_series.parquet``).
+    command : str
+        The command recorded in the provenance.
+
+    Returns
+    -------
+    Report
+        ``summary``: ``f0_hz``, ``estimated``, ``rows`` (the table) and ``fit``
+        (the ``HarmonicFit``, SI); ``table``: the harmonics table.
+    """
+    opts = resolve(HarmonicsOptions, options, changes)
+    resampled_path = opts.resampled_path
+    if opts.resample_hz is not None and resampled_path is None:
+        resampled_path = Path(output_path).with_name(Path(output_path).stem + "_series.parquet")
+    check_outputs(
+        {"-o": output_path, "--series": resampled_path if opts.resample_hz is not None else None},
+        inputs=[input_path, opts.config],
+        formats={"-o": TABLE_FORMATS, "--series": TABLE_FORMATS},
+    )
+    geometry = load_geometry(opts.config)
+    if input_path is None:
+        input_path = default_pose_path()
+        table = sample_lengths(geometry)
+    else:
+        table = read_lengths_table(input_path, geometry)
+    lengths = table.lengths.copy()
+    if table.valid is not None:
+        lengths[~table.valid] = np.nan
+    # Frames outside [start_s, end_s] (e.g. a rest window before chewing) are left out.
+    lengths[table.time_s < (opts.start_s if opts.start_s is not None else -np.inf)] = np.nan
+    lengths[table.time_s > (opts.end_s if opts.end_s is not None else np.inf)] = np.nan
+    try:
+        fit = fit_harmonics(table.time_s, lengths, harmonics=opts.harmonics_k, f0_hz=opts.f0_hz)
+    except BadDataError as exc:
+        raise BadDataError(f"{input_path}: {exc}") from None
+    df = pd.DataFrame(harmonics_rows(fit, geometry.muscles))
+    settings = {
+        "harmonics": opts.harmonics_k,
+        "f0_hz": fit.f0_hz,
+        "f0_estimated": fit.f0_estimated,
+        "series": "mean + sum_k a_k cos(2 pi k f0 t + phase_k)",
+    }
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, **asdict(opts)},
+        geometry=geometry,
+        harmonics=settings,
+    )
+    if opts.resample_hz is not None:
+        rows = float(np.ceil(opts.cycles / fit.f0_hz * opts.resample_hz))
+        if rows > MAX_SERIES_ROWS:
+            raise UsageError(
+                f"cycles {opts.cycles} at resample_hz {opts.resample_hz:g} "
+                f"(f0 {fit.f0_hz:.4g} Hz) gives {rows:.3g} rows, more than {MAX_SERIES_ROWS:,}",
+                param=("cycles", "resample_hz"),
+            )
+    outputs = [write_table(df, output_path, meta)]
+    if opts.resample_hz is not None:
+        t = np.arange(int(rows)) / opts.resample_hz
+        series = pd.DataFrame({TIME: t})
+        for name, col in zip(length_columns(geometry.muscles), fit.evaluate(t).T, strict=True):
+            series[name] = col * MM_PER_M
+        extra = {"resample_hz": opts.resample_hz, "cycles": opts.cycles}
+        outputs.append(write_table(series, resampled_path, meta | extra))
+    return Report(
+        outputs,
+        {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df, "fit": fit},
+        table=df,
+    )

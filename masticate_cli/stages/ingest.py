@@ -1,0 +1,78 @@
+"""``mastic ingest``: marker track -> 7 Hz low-pass -> rigid fits -> pose table."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from ..ingest import read_markerset, skull_frame_markers, track_to_poses
+from ..options import IngestOptions, resolve
+from ..resources import sample_track
+from ..tables import MARKER_FORMATS, POSE_FORMATS, check_outputs, provenance, write_table
+from .report import Report
+
+
+def run(
+    input_path: str | Path | None,
+    output_path: str | Path,
+    options: IngestOptions | None = None,
+    *,
+    command: str = "mastic ingest",
+    **changes,
+) -> Report:
+    """Marker track -> pose table, with the filter and fit settings in its metadata.
+
+    Parameters
+    ----------
+    input_path : path or None
+        Marker track (CSV, TRC or C3D); None: the bundled chewing track.
+    output_path : path
+        Pose table: .parquet, .csv or OpenSim .mot (mm, deg).
+    options : IngestOptions, optional
+        The settings; ``changes`` (keyword arguments named as its fields) override them.
+        ``markers_out`` (.trc or .csv, mm) also writes the gap-filled, filtered
+        markers, in the lab frame or (``markers_frame="skull"``) in {S}, the frame
+        of the ``mastic osim`` model, where OpenSim's IK can fit them.
+    command : str
+        The command recorded in the provenance.
+
+    Returns
+    -------
+    Report
+        ``summary``: frames, rate, invalid frames, fit rms (mm) and the filter settings.
+    """
+    opts = resolve(IngestOptions, options, changes)
+    input_path = Path(input_path) if input_path is not None else sample_track("chewing")
+    check_outputs(
+        {"-o": output_path, "--markers-out": opts.markers_out},
+        inputs=[input_path, opts.markers],
+        formats={"-o": POSE_FORMATS, "--markers-out": MARKER_FORMATS},
+    )
+    result = track_to_poses(
+        input_path,
+        markers=opts.markers,
+        cutoff_hz=opts.cutoff_hz,
+        order=opts.filter_order,
+        max_gap_s=opts.max_gap_s,
+        fps=opts.fps,
+        filter=opts.filter,
+    )
+    meta = provenance(
+        command,
+        {"input": input_path, "output": output_path, **asdict(opts)},
+        ingest=result.settings,
+    )
+    outputs = [write_table(result.table, output_path, meta)]
+    if opts.markers_out is not None:
+        from ..opensim_files import marker_frame
+
+        track = result.markers
+        if opts.markers_frame == "skull":
+            track, _ = skull_frame_markers(track, read_markerset(opts.markers))
+        frame = marker_frame(track.time_s, track.names, track.xyz)
+        content = {"content": "filtered markers", "markers_frame": opts.markers_frame}
+        outputs.append(write_table(frame, opts.markers_out, meta | content))
+    return Report(
+        outputs,
+        {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
+    )

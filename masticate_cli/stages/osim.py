@@ -1,0 +1,59 @@
+"""``mastic osim``: geometry config -> OpenSim model (.osim) of the platform."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from ..geometry import load_geometry
+from ..ingest import read_markerset, skull_frame_markers, track_to_poses
+from ..opensim_files import COORDINATES
+from ..options import OsimOptions, resolve
+from ..osim import coordinate_ranges, model_markers, write_osim
+from ..tables import check_outputs, provenance
+from .report import Report
+
+
+def run(output_path: str | Path, options: OsimOptions | None = None, **changes) -> Report:
+    """Geometry config -> OpenSim model (.osim) of the platform (``osim.model_tree``).
+
+    Parameters
+    ----------
+    output_path : path
+        The model file (.osim).
+    options : OsimOptions, optional
+        The settings; ``changes`` override them. With ``track`` (a marker track,
+        ingested with the default filter) and its marker set, the model also gets
+        the markers at their rest positions in {S}, for OpenSim's IK on
+        ``ingest --markers-frame skull --markers-out`` files.
+
+    Returns
+    -------
+    Report
+        ``summary``: geometry name and fingerprint, coordinate ranges (m, rad),
+        actuators and markers.
+    """
+    opts = resolve(OsimOptions, options, changes)
+    check_outputs(
+        {"-o": output_path},
+        inputs=[opts.config, opts.track, opts.markers],
+        formats={"-o": (".osim",)},
+    )
+    geometry = load_geometry(opts.config)
+    placed = None
+    if opts.track is not None:
+        mset = read_markerset(opts.markers)
+        filtered = track_to_poses(opts.track, markers=opts.markers).markers
+        _, rest = skull_frame_markers(filtered, mset)
+        placed = model_markers(rest, filtered.names, mset.skull, mset.mandible)
+    meta = provenance("mastic osim", {"output": output_path, **asdict(opts)}, geometry=geometry)
+    path = write_osim(geometry, output_path, meta, markers=placed)
+    ranges = coordinate_ranges(geometry)
+    summary = {
+        "geometry": geometry.name,
+        "fingerprint": geometry.fingerprint,
+        "coordinates": dict(zip(COORDINATES, ranges.tolist(), strict=True)),
+        "actuators": list(geometry.muscles),
+        "markers": {k: v[0] for k, v in (placed or {}).items()},
+    }
+    return Report([path], summary)

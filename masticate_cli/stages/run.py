@@ -1,0 +1,175 @@
+"""``mastic run``: the whole pipeline on one recording, all or nothing."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .. import plot
+from ..columns import MM_PER_M, POSE_COLUMNS, pose_from_si
+from ..errors import BadDataError
+from ..geometry import load_geometry
+from ..ingest import looks_like_marker_track, read_markerset
+from ..network import load_model
+from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
+from ..resources import sample_track
+from ..tables import check_output_folder, read_lengths_table, read_pose_table, read_table
+from . import fk, harmonics, ik, ingest, robot
+from .report import Report
+
+COMMAND = "mastic run"
+
+
+def run(
+    input_path: str | Path | None,
+    output_dir: str | Path,
+    options: RunOptions | None = None,
+    **changes,
+) -> Report:
+    """Run the whole pipeline on one recording: ingest, IK, FK, harmonics and summaries.
+
+    With ``rate_hz`` and [actuators] limits in the config it ends with ``robot``:
+    setpoints.parquet at that rate (slowed to the speed and acceleration limits
+    when the config sets any) and robot_report.csv. A recording that fails leaves
+    none of this run's files behind.
+
+    Parameters
+    ----------
+    input_path : path or None
+        Marker track (CSV/TRC/C3D) or pose table; None: the bundled chewing track.
+    output_dir : path
+        Folder for every table and figure.
+    options : RunOptions, optional
+        The settings; ``changes`` override them.
+
+    Returns
+    -------
+    Report
+        ``summary``: each stage's summary, by stage name; ``outputs``: every file.
+    """
+    opts = resolve(RunOptions, options, changes)
+    input_path = Path(input_path) if input_path is not None else sample_track("chewing")
+    out = Path(output_dir)
+    check_output_folder(out)
+    if not input_path.is_file():
+        raise BadDataError(f"{input_path}: no such file")
+    # What the stages will load, loaded before anything is written.
+    actuators = None
+    if opts.rate_hz is not None:
+        actuators = robot.check_run_rate(input_path, opts.rate_hz, opts.config)
+    load_model(opts.model, geometry=load_geometry(opts.config))
+    if looks_like_marker_track(input_path):
+        read_markerset(opts.markers)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    reports: dict[str, Report] = {}
+    try:
+        return _run_stages(input_path, out, reports, opts, actuators)
+    except BaseException:
+        # All or nothing: a recording that fails leaves none of this run's tables behind
+        # (what was in the folder before stays).
+        for report in reports.values():
+            for path in report.outputs:
+                Path(path).unlink(missing_ok=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, actuators) -> Report:
+    """Run the stages of ``run`` in order into the folder ``out``; ``reports`` fills as they end."""
+    if looks_like_marker_track(input_path):
+        pose_path = out / "pose.parquet"
+        reports["ingest"] = ingest.run(
+            input_path, pose_path, IngestOptions(markers=opts.markers), command=COMMAND
+        )
+    else:
+        pose_path = input_path
+    lengths_path = out / "lengths.parquet"
+    reports["ik"] = ik.run(
+        pose_path,
+        lengths_path,
+        IKOptions(config=opts.config, summary_path=out / "muscle_summary.csv"),
+        command=COMMAND,
+    )
+    reports["fk"] = fk.run(lengths_path, out / "fk.parquet", opts.fk_options(), command=COMMAND)
+    skipped = []
+    try:
+        reports["harmonics"] = harmonics.run(
+            lengths_path,
+            out / "harmonics.parquet",
+            HarmonicsOptions(config=opts.config),
+            command=COMMAND,
+        )
+    except BadDataError as exc:  # not periodic, or too short: the kinematics still stand
+        skipped.append(f"harmonics skipped: {exc}")
+    if actuators is not None:
+        reports["robot"] = robot.run(
+            lengths_path,
+            out / "setpoints.parquet",
+            RobotOptions(
+                rate_hz=opts.rate_hz,
+                fit=actuators.has_rate_limit,
+                report_path=out / "robot_report.csv",
+                config=opts.config,
+            ),
+            command=COMMAND,
+        )
+    outputs = [p for r in reports.values() for p in r.outputs]
+    warnings = [w for r in reports.values() for w in r.warnings] + skipped
+    if opts.rate_hz is not None and actuators is None:
+        warnings.append(
+            "--rate-hz: the config sets no [actuators] limits, so no setpoints were "
+            "written (mastic robot writes them without limits)"
+        )
+    if opts.figures:
+        try:
+            outputs += run_figures(
+                out,
+                pose_path,
+                fit=reports["harmonics"].summary["fit"] if "harmonics" in reports else None,
+                config=opts.config,
+            )
+        except BadDataError as exc:  # matplotlib missing: tables are still complete
+            warnings.append(str(exc))
+    return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
+
+
+def run_figures(out: Path, pose_path: Path, *, fit, config=None) -> list[Path]:
+    """Draw the figures of ``run`` from the tables it wrote and its harmonic fit.
+
+    Parameters
+    ----------
+    out : Path
+        The run's folder (lengths.parquet, fk.parquet; the figures go there).
+    pose_path : Path
+        The pose table (ingested, or the input).
+    fit : HarmonicFit or None
+        The harmonic fit to overlay on the lengths.
+    config : path or None
+        Geometry config (TOML, mm).
+
+    Returns
+    -------
+    list of Path
+        trajectory.png, lengths.png, fk.png.
+    """
+    geometry = load_geometry(config)
+    poses = read_pose_table(pose_path)
+    lengths = read_lengths_table(out / "lengths.parquet", geometry)
+    fkdf = read_table(out / "fk.parquet")
+    L = lengths.lengths.copy()
+    if lengths.valid is not None:
+        L[~lengths.valid] = np.nan
+    return [
+        plot.trajectory(poses.time_s, pose_from_si(poses.pose), out / "trajectory.png"),
+        plot.lengths(lengths.time_s, L * MM_PER_M, geometry.muscles, out / "lengths.png", fit=fit),
+        plot.fk_vs_truth(
+            poses.time_s,
+            fkdf[list(POSE_COLUMNS)].to_numpy(),
+            pose_from_si(poses.pose),
+            out / "fk.png",
+        ),
+    ]

@@ -1,0 +1,52 @@
+"""``mastic synth``: a synthetic marker track with known truth, and its marker set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import BadDataError, UsageError
+from ..geometry import load_geometry
+from ..options import SynthOptions, resolve
+from ..synth import KINDS, markerset_toml, synth_track
+from ..tables import write_text
+from .report import Report
+
+
+def run(
+    kind: str,
+    output_dir: str | Path,
+    options: SynthOptions | None = None,
+    **changes,
+) -> Report:
+    """Write a synthetic marker track, its truth pose table and its marker set.
+
+    Parameters
+    ----------
+    kind : str
+        One of ``synth.KINDS`` ("chewing", "opening").
+    output_dir : path
+        Folder for ``<kind>.csv``, ``<kind>_truth.csv`` and ``<kind>_markers.toml``.
+    options : SynthOptions, optional
+        The settings; ``changes`` override them.
+
+    Returns
+    -------
+    Report
+        ``summary``: frames, kind, seed.
+    """
+    if kind not in KINDS:
+        raise UsageError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}", param="kind")
+    opts = resolve(SynthOptions, options, changes)
+    out = Path(output_dir)
+    if out.exists() and not out.is_dir():
+        raise BadDataError(f"{out}: exists and is not a folder")
+    geometry = load_geometry(opts.config)
+    markers, truth, markerset = synth_track(
+        kind, geometry, seed=opts.seed, duration_s=opts.duration_s, head=opts.head
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{kind}.csv", out / f"{kind}_truth.csv", out / f"{kind}_markers.toml"]
+    write_text(markers.to_csv(index=False, float_format="%.4f"), paths[0])
+    write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
+    write_text(markerset_toml(markerset), paths[2])
+    return Report(paths, {"frames": len(markers), "kind": kind, "seed": opts.seed})
