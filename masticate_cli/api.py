@@ -37,7 +37,6 @@ from .ingest import (
     DEFAULT_MAX_GAP_S,
     MarkerSet,
     MarkerTrack,
-    check_fps,
     read_markerset,
     read_track,
 )
@@ -45,7 +44,7 @@ from .ingest import markers_to_poses as _markers_to_poses
 from .network import MLP, training_settings
 from .network import load_model as _load_model
 from .network import train as _train
-from .options import GUESSES, FKOptions
+from .options import GUESSES, FKOptions, check_fps
 from .tables import PoseTable
 
 
@@ -159,7 +158,7 @@ def forward_kinematics(
     lengths: IKResult | np.ndarray,
     geometry: Geometry | str | Path | None = None,
     *,
-    guess: str | np.ndarray = "nn",
+    guess: str | np.ndarray = FKOptions.guess,
     order: int = FKOptions.order,
     tol: float = FKOptions.tol,
     stop: str = FKOptions.stop,

@@ -140,7 +140,7 @@ def run_method(
     *,
     repeats=3,
     max_iter=FKOptions.max_iter,
-    stop="step",
+    stop=FKOptions.stop,
 ):
     """One method at one stop level on one track: summary row and per-frame table.
 
@@ -224,7 +224,7 @@ def run_bench(
     tolerances=TOLERANCES,
     methods=METHODS,
     repeats=3,
-    stop="step",
+    stop=FKOptions.stop,
     max_iter=FKOptions.max_iter,
     progress: Callable[[str, int, int], None] | None = None,
     paper_net=None,

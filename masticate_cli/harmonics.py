@@ -16,8 +16,9 @@ from scipy.optimize import minimize_scalar
 
 from .columns import MM_PER_M
 from .errors import BadDataError, UsageError
+from .options import HarmonicsOptions
 
-DEFAULT_HARMONICS = 4
+DEFAULT_HARMONICS = HarmonicsOptions.harmonics_k
 F0_BAND_HZ = (0.3, 5.0)
 # Fisher's g test: a periodogram peak counts as periodic below this false-alarm probability.
 PERIODIC_ALPHA = 1e-3

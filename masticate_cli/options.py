@@ -291,7 +291,7 @@ class BenchOptions:
     tracks: tuple[PathLike, ...] | None = None
     quick: bool = False
     repeats: int = 20
-    stop: str = "step"
+    stop: str = FKOptions.stop
     max_iter: int = FKOptions.max_iter
     model: PathLike | None = None
     config: PathLike | None = None
