@@ -19,7 +19,6 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -38,9 +37,6 @@ from .columns import (
     unit_of,
 )
 from .errors import BadDataError, UsageError
-
-if TYPE_CHECKING:
-    from .geometry import Geometry
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -316,7 +312,7 @@ class LengthsTable:
     meta: dict
 
 
-def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
+def read_lengths_table(path: str | Path, geometry) -> LengthsTable:
     """Read a lengths table (CONTRACT.md) in the geometry's muscle order.
 
     Parameters
@@ -325,7 +321,8 @@ def read_lengths_table(path: str | Path, geometry: Geometry) -> LengthsTable:
         ``<muscle>_mm`` columns (Parquet/CSV), or an OpenSim .sto's ``<muscle>`` columns
         in metres.
     geometry : Geometry
-        Names the muscles, hence the columns.
+        Names the muscles, hence the columns (typed in the docstring only: ``geometry``
+        imports this module).
 
     Returns
     -------
