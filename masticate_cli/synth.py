@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, pose_from_si
-from .errors import GeometryError
+from .errors import GeometryError, UsageError
 from .geometry import Geometry
 from .rotation import euler_to_matrix
 from .workspace import condylar_pose
@@ -134,7 +134,7 @@ def synth_track(
     markerset : dict -- the marker set (TOML fields) that goes with the recording
     """
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        raise UsageError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}", param="kind")
     rng = np.random.default_rng(seed)
     if duration_s is None:
         duration_s = DURATION_S[kind]

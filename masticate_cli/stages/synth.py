@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import BadDataError, UsageError
+from ..errors import BadDataError
 from ..geometry import load_geometry
 from ..options import SynthOptions, resolve
-from ..synth import KINDS, markerset_toml, synth_track
+from ..synth import markerset_toml, synth_track
 from ..tables import write_text
 from .report import Report
 
@@ -23,7 +23,7 @@ def run(
     Parameters
     ----------
     kind : str
-        One of ``synth.KINDS`` ("chewing", "opening").
+        One of ``synth.KINDS`` ("chewing", "opening"); ``synth_track`` checks it.
     output_dir : path
         Folder for ``<kind>.csv``, ``<kind>_truth.csv`` and ``<kind>_markers.toml``.
     options : SynthOptions, optional
@@ -34,8 +34,6 @@ def run(
     Report
         ``summary``: frames, kind, seed.
     """
-    if kind not in KINDS:
-        raise UsageError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}", param="kind")
     opts = resolve(SynthOptions, options, changes)
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
