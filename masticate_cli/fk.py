@@ -334,20 +334,20 @@ def wrap_angles(X: np.ndarray) -> np.ndarray:
 
 
 def convergence_errors(
-    *, orders=(2, 3, 5), config=None, frame: int = 500, guess: str = "rest", max_iter: int = 12
+    *, frame: int, guess: str, orders=(2, 3, 5), config=None, max_iter: int = 12
 ) -> dict[int, np.ndarray]:
     """Error after each iteration, for several orders, on one frame of the sample track.
 
     Parameters
     ----------
-    orders : sequence of int
-        Convergence orders to compare (2..8).
-    config : path or None
-        Geometry config (TOML, mm); None: the default jaw.
     frame : int
         Frame of the bundled chewing pose table, 0..T-1.
     guess : str
         Start of every order: "rest" (the rest pose) or "nn" (the bundled network).
+    orders : sequence of int
+        Convergence orders to compare (2..8).
+    config : path or None
+        Geometry config (TOML, mm); None: the default jaw.
     max_iter : int
         Iterations recorded (no stop rule: tol 0).
 

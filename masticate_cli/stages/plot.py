@@ -46,9 +46,7 @@ def trajectory(pose_path: str | Path, output: str | Path) -> Report:
     return Report([plot.trajectory(poses.time_s, pose_from_si(poses.pose), output)], {})
 
 
-def lengths(
-    lengths_path: str | Path, output: str | Path, *, fit: bool = True, config=None
-) -> Report:
+def lengths(lengths_path: str | Path, output: str | Path, *, fit: bool, config=None) -> Report:
     """Draw the six muscle lengths against time, grouped by muscle pair, with the harmonic fit.
 
     Parameters
