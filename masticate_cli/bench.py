@@ -398,7 +398,7 @@ def methods_table(summary: pd.DataFrame, track: str) -> pd.DataFrame:
 
 
 def track_names(paths) -> list[str]:
-    """A distinct bench name per track file: its stem, then parent/stem, then stem-2, -3...
+    """Name each track file distinctly: its stem, then parent/stem, then stem-2, -3...
 
     ``chewing_truth.csv`` is named ``chewing``; two files ``a/t.csv`` and
     ``b/t.csv`` are ``a/t`` and ``b/t``; the same file given twice is ``t`` and ``t-2``.
@@ -428,7 +428,7 @@ def track_names(paths) -> list[str]:
 
 
 def markdown(summary: pd.DataFrame, settings: dict, machine: dict, net, paper_net=None) -> str:
-    """The bench report (``bench.md``): machine, settings, then per track Tables 1, 2 and all.
+    """Write the bench report (``bench.md``): machine, settings, per track Tables 1, 2, all.
 
     Parameters
     ----------

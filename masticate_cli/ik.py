@@ -92,8 +92,9 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
 
 
 def sample_lengths(geometry: Geometry) -> LengthsTable:
-    """IK lengths of the bundled chewing pose table: the input of fk, harmonics and robot
-    when none is given.
+    """Compute the IK lengths of the bundled chewing pose table.
+
+    The input of fk, harmonics and robot when none is given.
 
     Parameters
     ----------
