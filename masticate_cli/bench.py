@@ -428,7 +428,7 @@ def track_names(paths) -> list[str]:
 
 
 def markdown(summary: pd.DataFrame, settings: dict, machine: dict, net, paper_net=None) -> str:
-    """Write the bench report (``bench.md``): machine, settings, per track Tables 1, 2, all.
+    """Render the bench report (``bench.md``): machine, settings, per track Tables 1, 2, all.
 
     Parameters
     ----------
