@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import BadDataError, MasticError, UsageError
+from .errors import BadDataError, MasticError, UsageError, flag_of
 
 # What `mastic run` reads: marker tracks (.csv, .trc, .c3d) and pose tables (.csv, .parquet).
 INPUT_SUFFIXES = (".csv", ".trc", ".c3d", ".parquet")
@@ -222,7 +222,9 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
 
 
 def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, MasticError):
+    if isinstance(exc, UsageError):  # the reason speaks the command line's language
+        text = exc.for_flags({p: flag_of(p) for p in exc.params})
+    elif isinstance(exc, MasticError):
         text = str(exc)
     elif isinstance(exc, OSError):
         text = f"{exc.filename or ''}: {exc.strerror or exc}"

@@ -67,3 +67,23 @@ class UsageError(MasticError):
                 word = re.compile(rf"(?<![\w./\\-]){re.escape(name)}(?![\w/\\-]|\.\w)")
                 text = word.sub(lambda _m, flag=flags[name]: flag, text, count=1)
         return text
+
+
+def flag_of(name: str) -> str:
+    """Spell a parameter the command-line way: ``allow_downsample`` -> ``--allow-downsample``.
+
+    For a parameter the running command has no flag of its own for (one of a
+    stage it calls, e.g. ``run`` calling ``robot``): the flag of the command
+    that has it.
+
+    Parameters
+    ----------
+    name : str
+        The Python parameter name.
+
+    Returns
+    -------
+    str
+        ``--`` and the name with dashes for underscores.
+    """
+    return "--" + name.replace("_", "-")

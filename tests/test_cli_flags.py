@@ -51,3 +51,30 @@ def test_flags_of_a_command_are_its_long_options_and_argument_metavars():
 def test_the_terminal_line_names_the_flag(run, tmp_path, args, line):
     assert one_line_error(run(*args, "-o", tmp_path / "out.csv"), 2) == line
     assert not (tmp_path / "out.csv").exists()
+
+
+def test_a_stage_parameter_the_command_lacks_is_spelt_as_its_own_flag(run, tmp_path):
+    from .conftest import REPO
+
+    trc = tmp_path / "m.trc"  # a TRC's rate is known only once read, by the robot stage
+    assert run("ingest", "--markers-out", trc, "-o", tmp_path / "p.parquet").exit_code == 0
+    cfg = REPO / "configs" / "robot_linear_actuators.toml"
+    out = tmp_path / "out"
+    args = ("run", trc, "--rate-hz", "100", "-c", cfg, "--no-figures", "-o", out)
+    line = one_line_error(run(*args), 2)
+    assert line == (
+        "mastic: error: --rate-hz 100 is below the input's rate 250 Hz; "
+        "give --allow-downsample to sample more coarsely than the recording"
+    )
+    assert not out.exists()
+
+
+def test_a_batch_reason_names_flags_too():
+    from masticate_cli.batch import _one_line
+    from masticate_cli.errors import flag_of
+
+    assert flag_of("allow_downsample") == "--allow-downsample"
+    exc = UsageError(
+        "rate_hz 5 is low; give allow_downsample", param=("rate_hz", "allow_downsample")
+    )
+    assert _one_line(exc) == "--rate-hz 5 is low; give --allow-downsample"

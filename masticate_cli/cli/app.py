@@ -21,7 +21,7 @@ except ImportError:  # pragma: no cover - older typer on top of click
     from click import exceptions as click_exc
 
 from .. import __version__
-from ..errors import MasticError, UsageError
+from ..errors import MasticError, UsageError, flag_of
 
 
 class Signalled(BaseException):
@@ -76,7 +76,11 @@ def flags_of(command) -> dict[str, str]:
 
 
 class MasticCommand(TyperCommand):
-    """A command whose usage errors name its flags instead of the Python parameters."""
+    """A command whose usage errors name its flags instead of the Python parameters.
+
+    A parameter the command has no flag for (one of a stage it runs) is spelt
+    ``errors.flag_of(name)``, the flag of the command that has it.
+    """
 
     def invoke(self, ctx):
         """Run the command; a ``UsageError`` naming parameters is re-raised with their flags."""
@@ -85,7 +89,9 @@ class MasticCommand(TyperCommand):
         except UsageError as exc:
             if not exc.params:
                 raise
-            raise UsageError(exc.for_flags(flags_of(self))) from exc
+            flags = flags_of(self)
+            named = {p: flags.get(p) or flag_of(p) for p in exc.params}
+            raise UsageError(exc.for_flags(named)) from exc
 
 
 class OneLineErrors(TyperGroup):
