@@ -11,7 +11,7 @@ from ..columns import TIME, length_columns
 from ..errors import BadDataError, UsageError
 from ..geometry import ActuatorLimits, Geometry, load_geometry
 from ..ik import sample_lengths
-from ..options import RobotOptions, check_rate_hz, resolve
+from ..options import RobotOptions, resolve
 from ..resources import default_pose_path
 from ..robot import (
     HarmonicMotion,
@@ -111,7 +111,7 @@ def check_run_rate(input_path: Path, rate_hz: float, config) -> ActuatorLimits |
     input_path : Path
         The recording.
     rate_hz : float, Hz
-        The controller rate asked for.
+        The controller rate asked for (``RunOptions.validate`` checked its range).
     config : path or None
         Geometry config (TOML, mm).
 
@@ -120,7 +120,6 @@ def check_run_rate(input_path: Path, rate_hz: float, config) -> ActuatorLimits |
     ActuatorLimits or None
         The config's [actuators]; None: no setpoints are written.
     """
-    check_rate_hz(rate_hz)
     actuators = load_geometry(config).actuators
     if input_path.suffix.lower() in TABLE_FORMATS and TIME in table_columns(input_path):
         t = numeric_column(read_table(input_path), TIME, source=str(input_path))
