@@ -1,16 +1,20 @@
-"""Shared fixtures: the default geometry, random workspace poses, a CLI runner."""
+"""Shared fixtures for every test layer: the default geometry, a CLI runner.
 
-from pathlib import Path
+The plain helpers (paths, random poses, the one-line error shape) live in
+``tests/helpers.py``, importable from ``tests/core``, ``tests/stages`` and
+``tests/cli``; they are re-exported here for modules that import them from
+``conftest``.
+"""
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from masticate_cli.cli import app
 from masticate_cli.geometry import load_geometry
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = Path(__file__).resolve().parent / "data"
+from .helpers import DATA, REPO, one_line_error, random_poses
+
+__all__ = ["DATA", "REPO", "one_line_error", "random_poses"]
 
 
 @pytest.fixture(scope="session")
@@ -23,18 +27,6 @@ def hexapod():
     return load_geometry(REPO / "configs" / "hexapod_generic.toml")
 
 
-def random_poses(n, seed=0, *, pos_mm=10.0, ang_deg=15.0, centre=None):
-    """Random poses (n, 6), SI, in a box around ``centre`` (default: the closed pose)."""
-    rng = np.random.default_rng(seed)
-    X = np.column_stack(
-        [
-            rng.uniform(-pos_mm, pos_mm, (n, 3)) / 1000,
-            np.deg2rad(rng.uniform(-ang_deg, ang_deg, (n, 3))),
-        ]
-    )
-    return X if centre is None else X + centre
-
-
 @pytest.fixture
 def run():
     """Invoke the mastic CLI; returns the click Result (exit_code, stdout, stderr)."""
@@ -44,12 +36,3 @@ def run():
         return runner.invoke(app, [str(a) for a in args])
 
     return invoke
-
-
-def one_line_error(result, code):
-    """The CONTRACT failure shape: exit code, one stderr line, no traceback."""
-    assert result.exit_code == code, (result.exit_code, result.stdout, result.stderr)
-    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.stderr
-    return lines[0]

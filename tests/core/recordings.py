@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 
 SKULL = {"FH1": (10.0, 55.0, 95.0), "FH2": (25.0, 0.0, 105.0), "FH3": (10.0, -55.0, 95.0)}
 MANDIBLE = {
