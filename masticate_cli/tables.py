@@ -25,15 +25,17 @@ import pyarrow.parquet as pq
 from .columns import (
     MAX_ABS_DEG,
     MAX_ABS_S,
+    MM_PER_M,
     POSE_COLUMNS,
     TIME,
     VALID,
+    length_columns,
     pose_to_si,
     unit_of,
 )
 from .columns import MAX_ABS_MM as MAX_ABS_MM
 from .errors import BadDataError
-from .opensim_files import read_mot, write_mot, write_sto, write_trc
+from .opensim_files import read_mot, read_sto_lengths, write_mot, write_sto, write_trc
 
 # Re-exported: these lived here first, and every stage imports its output helpers,
 # provenance and value types from this one module.
@@ -50,7 +52,7 @@ from .outputs import write_text as write_text
 from .provenance import json_default
 from .provenance import provenance as provenance
 from .track import UNIFORM_RTOL as UNIFORM_RTOL
-from .track import PoseTable
+from .track import LengthsTable, PoseTable
 from .track import sampling_rate as sampling_rate
 
 
@@ -297,6 +299,55 @@ def read_pose_table(path: str | Path) -> PoseTable:
     check_finite(pose_mm, POSE_COLUMNS, valid, source=source)
     meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
+
+
+def read_lengths_table(path: str | Path, geometry) -> LengthsTable:
+    """Read a lengths table (CONTRACT.md) in the geometry's muscle order.
+
+    Parameters
+    ----------
+    path : path
+        ``<muscle>_mm`` columns (Parquet/CSV), or an OpenSim .sto's ``<muscle>`` columns
+        in metres.
+    geometry : Geometry
+        Names the muscles, hence the columns (typed in the docstring only: ``geometry``
+        imports this module).
+
+    Returns
+    -------
+    LengthsTable
+        Lengths (T, 6) in metres; NaN lengths are allowed (dropouts), negative or
+        huge ones are bad data.
+    """
+    if Path(path).suffix.lower() == ".sto":
+        time_s, lengths, meta = read_sto_lengths(path, geometry.muscles)
+        return LengthsTable(time_s, lengths, None, meta)
+    source = str(path)
+    cols = length_columns(geometry.muscles)
+    df = read_table(path, columns=[TIME, *cols, VALID])
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise BadDataError(
+            f"{source}: missing length column(s) {', '.join(missing)} for geometry "
+            f"{geometry.name!r} (expected {', '.join(cols)})"
+        )
+    time_s = time_column(df, source=source, increasing=True)
+    lengths = np.empty((len(df), len(cols)))
+    for k, c in enumerate(cols):
+        # NaN is a dropout (a status, CONTRACT.md); inf or 1e300 is bad data.
+        lengths[:, k] = numeric_column(df, c, source=source, limit=MAX_ABS_MM)
+        negative = np.flatnonzero(lengths[:, k] < 0)
+        if negative.size:
+            row = int(negative[0])
+            value = float(lengths[row, k])
+            raise BadDataError(
+                f"{source}: column {c!r} row {row} is a negative length: {value:g} mm"
+            )
+    valid = valid_column(df, source=source)
+    del df
+    lengths /= MM_PER_M
+    meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
+    return LengthsTable(time_s, lengths, valid, meta)
 
 
 def _pose_limit(column: str) -> float:

@@ -91,6 +91,25 @@ class PoseTable:
         return pd.DataFrame(cols)
 
 
+@dataclass
+class LengthsTable:
+    """A muscle-length trajectory in SI, in a geometry's muscle order.
+
+    Attributes
+    ----------
+    time_s : (T,) float, seconds
+    lengths : (T, 6) float, metres; NaN is a dropout (FK gives it ``invalid_input``)
+    valid : (T,) bool, or None when the file had no ``valid`` column
+    meta : dict
+        The source file's ``mastic`` metadata, if any.
+    """
+
+    time_s: np.ndarray
+    lengths: np.ndarray
+    valid: np.ndarray | None
+    meta: dict
+
+
 def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
     """Return the rate of a finite, strictly increasing, uniformly spaced time column.
 

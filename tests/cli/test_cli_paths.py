@@ -23,8 +23,7 @@ from masticate_cli.kinematics import leg_lengths
 from masticate_cli.resources import default_config_text, default_pose_path
 from masticate_cli.tables import read_metadata
 
-from .conftest import one_line_error
-from .test_core_paths import (
+from ..core.test_core_paths import (
     BAD_SETS,
     BAD_TRC,
     HEADER,
@@ -34,6 +33,7 @@ from .test_core_paths import (
     true_pose_mm_deg,
     write_trc,
 )
+from .conftest import one_line_error
 
 TRUTH = default_pose_path()  # the true pose table of the bundled chewing track
 
