@@ -30,9 +30,6 @@ from .geometry import Geometry
 from .kinematics import leg_lengths, residual_and_jacobian
 from .options import FKOptions
 
-# Re-exported: the bench stage reads the machine description from here.
-from .provenance import machine_info as machine_info
-
 TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 
 

@@ -366,7 +366,8 @@ def convergence_errors(
     from .geometry import load_geometry
     from .ik import inverse_kinematics
     from .resources import default_pose_path
-    from .tables import PoseTable, read_pose_table
+    from .tables import read_pose_table
+    from .track import PoseTable
 
     geometry = load_geometry(config)
     poses = read_pose_table(default_pose_path())

@@ -7,8 +7,7 @@ the target folder and renamed, so no half-written file is ever left.
 
 Layers: the value types and time grid come from ``track``, the output checks
 and atomic writes from ``outputs``, the metadata from ``provenance``, and the
-OpenSim formats from ``opensim_files``; none of them imports this module. The
-names the stages use from them are re-exported here.
+OpenSim formats from ``opensim_files``; none of them imports this module.
 """
 
 from __future__ import annotations
@@ -24,6 +23,7 @@ import pyarrow.parquet as pq
 
 from .columns import (
     MAX_ABS_DEG,
+    MAX_ABS_MM,
     MAX_ABS_S,
     MM_PER_M,
     POSE_COLUMNS,
@@ -33,27 +33,14 @@ from .columns import (
     pose_to_si,
     unit_of,
 )
-from .columns import MAX_ABS_MM as MAX_ABS_MM
 from .errors import BadDataError
 from .opensim_files import read_mot, read_sto_lengths, write_mot, write_sto, write_trc
-
-# Re-exported: these lived here first, and every stage imports its output helpers,
-# provenance and value types from this one module.
-from .outputs import LENGTHS_FORMATS as LENGTHS_FORMATS
-from .outputs import MARKER_FORMATS as MARKER_FORMATS
-from .outputs import POSE_FORMATS as POSE_FORMATS
-from .outputs import TABLE_FORMATS as TABLE_FORMATS
-from .outputs import atomic_write as atomic_write
-from .outputs import check_output_folder as check_output_folder
-from .outputs import check_outputs as check_outputs
-from .outputs import check_writable as check_writable
-from .outputs import output_format as output_format
-from .outputs import write_text as write_text
+from .outputs import (
+    atomic_write,
+    output_format,
+)
 from .provenance import json_default
-from .provenance import provenance as provenance
-from .track import UNIFORM_RTOL as UNIFORM_RTOL
 from .track import LengthsTable, PoseTable
-from .track import sampling_rate as sampling_rate
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:

@@ -16,16 +16,10 @@ from ..geometry import Geometry, load_geometry
 from ..ik import inverse_kinematics
 from ..network import load_model
 from ..options import BenchOptions, resolve
+from ..outputs import check_output_folder, check_outputs, write_text
+from ..provenance import machine_info, provenance
 from ..resources import paper_model_path, sample_track
-from ..tables import (
-    check_output_folder,
-    check_outputs,
-    provenance,
-    read_lengths_table,
-    table_columns,
-    write_parquet,
-    write_text,
-)
+from ..tables import read_lengths_table, table_columns, write_parquet
 from .ik import load_poses
 from .report import Report
 
@@ -134,7 +128,7 @@ def run(
         progress=progress,
         paper_net=paper_net,
     )
-    machine = bench.machine_info()
+    machine = machine_info()
     settings = {
         "quick": opts.quick,
         "repeats": repeats,

@@ -16,17 +16,11 @@ from ..geometry import Geometry, load_geometry
 from ..ik import sample_lengths
 from ..network import load_model
 from ..options import FKOptions, resolve
+from ..outputs import POSE_FORMATS, check_outputs
+from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import (
-    POSE_FORMATS,
-    LengthsTable,
-    arrow_table,
-    check_outputs,
-    provenance,
-    read_lengths_table,
-    write_parquet,
-    write_table,
-)
+from ..tables import arrow_table, read_lengths_table, write_parquet, write_table
+from ..track import LengthsTable
 from .report import Report
 
 

@@ -14,8 +14,10 @@ from ..geometry import load_geometry
 from ..harmonics import fit_harmonics, harmonics_rows
 from ..ik import sample_lengths
 from ..options import HarmonicsOptions, resolve
+from ..outputs import TABLE_FORMATS, check_outputs
+from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import TABLE_FORMATS, check_outputs, provenance, read_lengths_table, write_table
+from ..tables import read_lengths_table, write_table
 from .report import Report
 
 # Longest synthesised series: ten million rows (some 500 MB of table).

@@ -12,16 +12,11 @@ from ..harmonics import muscle_summary
 from ..ik import inverse_kinematics
 from ..ingest import looks_like_marker_track, track_to_poses
 from ..options import IKOptions, resolve
+from ..outputs import LENGTHS_FORMATS, TABLE_FORMATS, check_outputs
+from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import (
-    LENGTHS_FORMATS,
-    TABLE_FORMATS,
-    PoseTable,
-    check_outputs,
-    provenance,
-    read_pose_table,
-    write_table,
-)
+from ..tables import read_pose_table, write_table
+from ..track import PoseTable
 from .report import Report
 
 

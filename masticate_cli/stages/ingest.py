@@ -7,8 +7,10 @@ from pathlib import Path
 
 from ..ingest import read_markerset, skull_frame_markers, track_to_poses
 from ..options import IngestOptions, resolve
+from ..outputs import MARKER_FORMATS, POSE_FORMATS, check_outputs
+from ..provenance import provenance
 from ..resources import sample_track
-from ..tables import MARKER_FORMATS, POSE_FORMATS, check_outputs, provenance, write_table
+from ..tables import write_table
 from .report import Report
 
 

@@ -8,8 +8,8 @@ from ..errors import UsageError
 from ..ingest import read_track
 from ..markers import marker_table, recording_summary, write_template
 from ..options import MarkersOptions, resolve
+from ..outputs import check_outputs
 from ..resources import sample_track
-from ..tables import check_outputs
 from .report import Report
 
 

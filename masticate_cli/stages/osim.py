@@ -10,7 +10,8 @@ from ..ingest import read_markerset, skull_frame_markers, track_to_poses
 from ..opensim_files import COORDINATES
 from ..options import OsimOptions, resolve
 from ..osim import coordinate_ranges, model_markers, write_osim
-from ..tables import check_outputs, provenance
+from ..outputs import check_outputs
+from ..provenance import provenance
 from .report import Report
 
 

@@ -18,7 +18,8 @@ from ..geometry import load_geometry
 from ..harmonics import fit_harmonics
 from ..kinematics import leg_vectors
 from ..osim import opening_poses
-from ..tables import check_outputs, numeric_column, read_lengths_table, read_pose_table, read_table
+from ..outputs import check_outputs
+from ..tables import numeric_column, read_lengths_table, read_pose_table, read_table
 from .report import Report
 
 

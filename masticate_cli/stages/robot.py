@@ -12,6 +12,8 @@ from ..errors import BadDataError, UsageError
 from ..geometry import ActuatorLimits, Geometry, load_geometry
 from ..ik import sample_lengths
 from ..options import RobotOptions, resolve
+from ..outputs import TABLE_FORMATS, check_outputs
+from ..provenance import provenance
 from ..resources import default_pose_path
 from ..robot import (
     HarmonicMotion,
@@ -24,11 +26,8 @@ from ..robot import (
     time_scale,
 )
 from ..tables import (
-    TABLE_FORMATS,
     check_finite,
-    check_outputs,
     numeric_column,
-    provenance,
     read_lengths_table,
     read_table,
     table_columns,

@@ -14,8 +14,9 @@ from ..geometry import load_geometry
 from ..ingest import looks_like_marker_track, read_markerset
 from ..network import load_model
 from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
+from ..outputs import check_output_folder
 from ..resources import sample_track
-from ..tables import check_output_folder, read_lengths_table, read_pose_table, read_table
+from ..tables import read_lengths_table, read_pose_table, read_table
 from . import fk, harmonics, ik, ingest, robot
 from .report import Report
 

@@ -7,8 +7,8 @@ from pathlib import Path
 from ..errors import BadDataError
 from ..geometry import load_geometry
 from ..options import SynthOptions, resolve
+from ..outputs import write_text
 from ..synth import markerset_toml, synth_track
-from ..tables import write_text
 from .report import Report
 
 

@@ -9,7 +9,8 @@ from pathlib import Path
 from ..geometry import load_geometry
 from ..network import save_model, train, training_settings
 from ..options import TrainOptions, resolve
-from ..tables import check_outputs, provenance
+from ..outputs import check_outputs
+from ..provenance import provenance
 from .report import Report
 
 

@@ -13,7 +13,7 @@ import typer
 
 from masticate_cli import __version__
 from masticate_cli.cli import Signalled, app, signals_as_exceptions
-from masticate_cli.tables import atomic_write
+from masticate_cli.outputs import atomic_write
 
 from .conftest import one_line_error
 

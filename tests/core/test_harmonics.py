@@ -5,7 +5,8 @@ import pytest
 from masticate_cli.errors import BadDataError, UsageError
 from masticate_cli.harmonics import fit_harmonics, muscle_summary
 from masticate_cli.ik import inverse_kinematics
-from masticate_cli.tables import PoseTable, read_metadata
+from masticate_cli.tables import read_metadata
+from masticate_cli.track import PoseTable
 
 from .conftest import one_line_error
 

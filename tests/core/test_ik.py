@@ -11,7 +11,7 @@ from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si, po
 from masticate_cli.errors import BadDataError
 from masticate_cli.kinematics import leg_lengths, length_rates
 from masticate_cli.stages.ik import run as ik
-from masticate_cli.tables import PoseTable
+from masticate_cli.track import PoseTable
 
 from .conftest import DATA, one_line_error
 from .test_kinematics import analytic_trajectory
