@@ -99,10 +99,10 @@ def _sincos_reduced(r):
 def _sincos(x):
     """Return (cos x, sin x), within 2 ulps of libm.
 
-    Written out because the residual and the Jacobian spend most of their time in
-    libm's sin and cos (three pairs per evaluation, 13-19 ns a pair): measured, the
-    batch costs 1.85 us per frame with libm, 1.67 us with this. Jaw angles are
-    within pi/4 (k = 0); larger ones are reduced by multiples k of pi/2 (Cody-Waite).
+    Written out because the residual and the Jacobian spent most of their time in
+    libm's sin and cos (three pairs per evaluation, 13-19 ns a pair; about 0.2 us
+    of a batch frame, README Speed). Jaw angles are within pi/4 (k = 0); larger
+    ones are reduced by multiples k of pi/2 (Cody-Waite).
     """
     # One return and no early exits: numba inlines this into the iteration, where
     # branches returning tuples cost more than the reduction they would skip.
