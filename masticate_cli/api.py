@@ -176,7 +176,7 @@ def forward_kinematics(
         array of poses, m/rad
     order : int, 2..8 -- 2 Newton (Eq. 5), 3 Darvishi-Barati (Eq. 13-14)
     tol : float -- stop tolerance in the unit of ``stop`` (Eq. 16 for "step": m and rad)
-    stop : "step", "scaled" or "residual" (fk.STOP_RULES)
+    stop : "step", "scaled" or "residual" (options.STOP_RULES)
     max_iter : int -- iteration cap per frame
     model : MLP, a model path, or None (the bundled network) -- for "nn" and "previous"
 

@@ -24,7 +24,7 @@ class ModelMismatchError(BadDataError):
     """A network model that does not belong to the geometry in use (exit 1)."""
 
 
-class UsageError(MasticError):
+class UsageError(MasticError, ValueError):
     """An option value out of range or a bad combination of options (exit 2).
 
     Parameters

@@ -40,6 +40,8 @@ import pandas as pd
 
 from . import kernels
 from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
+from .errors import UsageError
+from .options import STOP_RULES, FKOptions, check_solver_settings, check_threads
 
 STATUSES = (
     "converged",  # the stop rule was met
@@ -55,12 +57,6 @@ assert all(  # the kernels' status codes are indices into STATUSES
     CODE[name] == getattr(kernels, name.upper()) for name in STATUSES
 )
 
-STOP_RULES = {
-    "step": "Eq. 16: infinity norm of the step in X, metres and radians mixed (the paper's)",
-    "scaled": "infinity norm of the step with angles times the platform radius: metres",
-    "residual": "largest leg-length error |F(X)|, metres",
-}
-ORDERS = range(2, 9)
 COND_MAX = kernels.COND_MAX
 ROUNDOFF_ULPS = kernels.ROUNDOFF_ULPS
 
@@ -144,27 +140,16 @@ def available_threads() -> int:
 def set_threads(threads: int | None) -> int:
     """Set the kernels' thread count (None: all cores); returns the count in use.
 
-    Raises ValueError for fewer than one thread.
+    Raises UsageError (a ValueError) for anything but a whole number >= 1.
     """
     import numba
 
-    n = available_threads() if threads is None else threads
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"threads must be a whole number of at least 1, got {threads!r}")
-    numba.set_num_threads(min(int(n), available_threads()))
+    if threads is not None and not isinstance(threads, int | np.integer):
+        raise UsageError(f"threads must be a whole number, got {threads!r}", param="threads")
+    check_threads(threads)
+    n = available_threads() if threads is None else int(threads)
+    numba.set_num_threads(min(n, available_threads()))
     return numba.get_num_threads()
-
-
-def check_settings(order: int, tol: float, stop: str, max_iter: int) -> None:
-    """ValueError naming the setting when one is out of range."""
-    if order not in ORDERS:
-        raise ValueError(f"order must be in 2..8, got {order}")
-    if stop not in STOP_RULES:
-        raise ValueError(f"stop must be one of {sorted(STOP_RULES)}, got {stop!r}")
-    if not (tol >= 0 and np.isfinite(tol)):
-        raise ValueError(f"tol must be a finite number >= 0, got {tol}")
-    if not 1 <= max_iter <= 10**6:
-        raise ValueError(f"max_iter must be in 1..1000000, got {max_iter}")
 
 
 def kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m=np.inf) -> np.ndarray:
@@ -222,10 +207,10 @@ def solve_fk(
     mandible: np.ndarray,
     guess: np.ndarray | None = None,
     *,
-    order: int = 3,
-    tol: float = 1e-10,
-    stop: str = "step",
-    max_iter: int = 50,
+    order: int = FKOptions.order,
+    tol: float = FKOptions.tol,
+    stop: str = FKOptions.stop,
+    max_iter: int = FKOptions.max_iter,
     fallback: bool = True,
     radius: float | None = None,
     record: bool = False,
@@ -251,7 +236,7 @@ def solve_fk(
     model : network.MLP or None -- the initial-guess network, run inside the kernel
     threads : int or None -- threads for the batch (None: leave as set; see set_threads)
     """
-    check_settings(order, tol, stop, max_iter)
+    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
     L = _lengths_array(lengths)
     T = L.shape[0]
     skull, mandible = _geometry_arrays(skull, mandible)
@@ -292,10 +277,10 @@ def solve_fk_sequential(
     mandible: np.ndarray,
     first_guess: np.ndarray | None = None,
     *,
-    order: int = 3,
-    tol: float = 1e-10,
-    stop: str = "step",
-    max_iter: int = 50,
+    order: int = FKOptions.order,
+    tol: float = FKOptions.tol,
+    stop: str = FKOptions.stop,
+    max_iter: int = FKOptions.max_iter,
     fallback: bool = True,
     radius: float | None = None,
     model=None,
@@ -310,7 +295,7 @@ def solve_fk_sequential(
     frame after a failure, and frames whose lengths moved more than ``jump_m``
     (metres, on any leg) since the last converged one.
     """
-    check_settings(order, tol, stop, max_iter)
+    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
     L = _lengths_array(lengths)
     skull, mandible = _geometry_arrays(skull, mandible)
     if radius is None:

@@ -19,6 +19,12 @@ from .errors import UsageError
 PathLike = str | Path
 
 GUESSES = ("nn", "rest", "previous")  # FK initial guesses
+ORDERS = range(2, 9)  # FK convergence orders
+STOP_RULES = {  # FK stop rules: what the tolerance bounds
+    "step": "Eq. 16: infinity norm of the step in X, metres and radians mixed (the paper's)",
+    "scaled": "infinity norm of the step with angles times the platform radius: metres",
+    "residual": "largest leg-length error |F(X)|, metres",
+}
 MARKER_FRAMES = ("lab", "skull")  # ingest markers_frame
 MAX_ITER = 10_000  # FK iteration cap's upper end (the kernels count in int64)
 MAX_REPEATS = 1000  # bench timings
@@ -74,26 +80,43 @@ def check_threads(threads: int | None) -> None:
 
 
 def check_stop(stop: str) -> None:
-    """Refuse a stop rule that is not one of ``fk.STOP_RULES``."""
-    from .fk import STOP_RULES
-
+    """Refuse a stop rule that is not one of ``STOP_RULES``."""
     if stop not in STOP_RULES:
         raise UsageError(f"stop must be one of {', '.join(STOP_RULES)}, got {stop!r}", param="stop")
 
 
-def check_fk_settings(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
-    """Check the FK solver settings' ranges (order 2..8, tol > 0, stop, guess, iteration cap)."""
-    from .fk import ORDERS
+def check_solver_settings(
+    *, order: int, tol: float, stop: str, max_iter: int, zero_tol: bool = False
+) -> None:
+    """Check the FK iteration's settings: order 2..8, tol > 0, stop rule, iteration cap.
 
+    Parameters
+    ----------
+    order, tol, stop, max_iter
+        As ``FKOptions``.
+    zero_tol : bool
+        Accept tol = 0 (every iteration up to ``max_iter``, for convergence plots).
+
+    Raises
+    ------
+    UsageError
+        Naming the parameter out of range.
+    """
     if order not in ORDERS:
         raise UsageError(f"order must be in 2..8, got {order}", param="order")
-    if not (_is_number(tol) and tol > 0 and math.isfinite(tol)):
+    positive = _is_number(tol) and math.isfinite(tol) and (tol > 0 or (zero_tol and tol == 0))
+    if not positive:
         raise UsageError(f"tol must be a positive number, got {tol}", param="tol")
     check_stop(stop)
-    if guess not in GUESSES:
-        raise UsageError(f"guess must be one of {', '.join(GUESSES)}, got {guess!r}", param="guess")
     if not 1 <= max_iter <= MAX_ITER:
         raise UsageError(f"max_iter must be in 1..{MAX_ITER}, got {max_iter}", param="max_iter")
+
+
+def check_fk_settings(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
+    """Check the FK settings' ranges: the iteration's (``check_solver_settings``) and the guess."""
+    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
+    if guess not in GUESSES:
+        raise UsageError(f"guess must be one of {', '.join(GUESSES)}, got {guess!r}", param="guess")
 
 
 @dataclass(frozen=True)
@@ -196,7 +219,7 @@ class FKOptions:
     tol : float
         Stop tolerance in the unit of ``stop`` (metres; "step" mixes metres and radians).
     stop : str
-        Stop rule, a key of ``fk.STOP_RULES``.
+        Stop rule, a key of ``STOP_RULES``.
     guess : str
         Initial guess: "nn", "rest" or "previous" (warm start).
     max_iter : int
@@ -279,7 +302,7 @@ class BenchOptions:
     repeats : int
         Timing: best of this many runs, 1..``MAX_REPEATS``.
     stop : str
-        Stop rule of our solvers, a key of ``fk.STOP_RULES``.
+        Stop rule of our solvers, a key of ``STOP_RULES``.
     max_iter : int
         Iteration cap per frame of every method.
     model : path or None

@@ -21,18 +21,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
+from .errors import UsageError
 from .fk import (
     STATUSES,
     FKResult,
-    check_settings,
     kernel_settings,
     set_threads,
     solve_fk,
     solve_fk_sequential,
 )
 from .geometry import Geometry, load_geometry
-
-GUESSES = ("nn", "rest", "previous")
+from .options import GUESSES, FKOptions, check_solver_settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +64,7 @@ class FKSolver:
     model : network.MLP or None -- default: the bundled network for ``geometry``
     order : int in 2..8 -- 2 Newton (Eq. 5), 3 Darvishi-Barati (Eq. 13-14)
     tol : float -- stop tolerance in the unit of ``stop``
-    stop : "step" | "scaled" | "residual" (fk.STOP_RULES)
+    stop : "step" | "scaled" | "residual" (options.STOP_RULES)
     max_iter : int -- iteration cap per frame
     threads : int or None -- threads for ``solve`` (None: all cores)
     fallback : bool -- Levenberg-Marquardt for frames whose residual grows
@@ -83,14 +82,14 @@ class FKSolver:
         geometry: Geometry | None = None,
         model=None,
         *,
-        order: int = 3,
-        tol: float = 1e-10,
-        stop: str = "step",
-        max_iter: int = 50,
+        order: int = FKOptions.order,
+        tol: float = FKOptions.tol,
+        stop: str = FKOptions.stop,
+        max_iter: int = FKOptions.max_iter,
         threads: int | None = None,
         fallback: bool = True,
     ):
-        check_settings(order, tol, stop, max_iter)
+        check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
         self.geometry = geometry if geometry is not None else load_geometry()
         if model is None:
             from .network import load_model
@@ -139,7 +138,10 @@ class FKSolver:
         g = self.geometry
         if isinstance(guess, str):
             if guess not in GUESSES:
-                raise ValueError(f"guess must be one of {', '.join(GUESSES)} or an array")
+                raise UsageError(
+                    f"guess must be one of {', '.join(GUESSES)} or an array, got {guess!r}",
+                    param="guess",
+                )
             if guess == "previous":
                 return solve_fk_sequential(
                     lengths,

@@ -11,11 +11,10 @@ import numpy as np
 from .. import bench
 from ..columns import POSE_COLUMNS
 from ..errors import BadDataError, ModelMismatchError
-from ..fk import STOP_RULES
 from ..geometry import Geometry, load_geometry
 from ..ik import inverse_kinematics
 from ..network import load_model
-from ..options import BenchOptions, resolve
+from ..options import STOP_RULES, BenchOptions, resolve
 from ..outputs import check_output_folder, check_outputs, write_text
 from ..provenance import machine_info, provenance
 from ..resources import paper_model_path, sample_track

@@ -443,3 +443,23 @@ def test_fk_writes_csv_and_mot_by_extension_with_the_true_poses(run, tmp_path, s
     assert ok.sum() >= 0.99 * len(truth.time_s)  # .mot keeps the converged frames only
     idx = np.searchsorted(truth.time_s, got.time_s[ok])
     np.testing.assert_allclose(got.pose[ok], truth.pose[idx], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("setting", "param"),
+    [({"order": 9}, "order"), ({"tol": -1.0}, "tol"), ({"stop": "steps"}, "stop"),
+     ({"max_iter": 0}, "max_iter"), ({"threads": 0}, "threads")],
+)  # fmt: skip
+def test_core_fk_refuses_a_setting_by_its_python_name(jaw, setting, param):
+    # One check for the CLI, the stages and the core: a UsageError (also a ValueError)
+    # that names the Python parameter, which the CLI writes as the flag.
+    from masticate_cli.errors import UsageError
+    from masticate_cli.solver import FKSolver
+
+    L = leg_lengths(jaw.rest_pose[None], jaw.skull, jaw.mandible)
+    with pytest.raises(UsageError, match=rf"^{param} must") as err:
+        solve_fk(L, jaw.skull, jaw.mandible, jaw.rest_pose, **setting)
+    assert err.value.params == (param,) and isinstance(err.value, ValueError)
+    if param != "threads":
+        with pytest.raises(UsageError, match=rf"^{param} must"):
+            FKSolver(jaw, **setting)
