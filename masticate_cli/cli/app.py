@@ -136,8 +136,13 @@ def _fail_on_signal(signum: int):
     _fail("mastic: interrupted", 128 + signal.SIGINT)
 
 
+def _debug() -> bool:
+    # MASTIC_DEBUG=1 (or yes, true): the traceback too; unset, empty, 0, no, false: not.
+    return os.environ.get("MASTIC_DEBUG", "").strip().lower() not in ("", "0", "no", "false")
+
+
 def _fail(message: str, code: int):
-    if os.environ.get("MASTIC_DEBUG") and sys.exc_info()[0] is not None:
+    if _debug() and sys.exc_info()[0] is not None:
         import traceback
 
         traceback.print_exc()

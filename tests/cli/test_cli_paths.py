@@ -247,6 +247,15 @@ def test_an_unexpected_exception_is_one_line_exit_1_no_traceback(
     assert result.stdout == "" and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("value", ["0", "", "no", "false"])
+def test_mastic_debug_off_values_show_no_traceback(
+    run, tmp_path, monkeypatch, broken_geometry, value
+):
+    monkeypatch.setenv("MASTIC_DEBUG", value)
+    result = run("ik", "-o", tmp_path / "lengths.parquet")
+    assert result.exit_code == 1 and result.stderr == INTERNAL + "\n"
+
+
 def test_mastic_debug_shows_the_traceback_then_the_same_line(
     run, tmp_path, monkeypatch, broken_geometry
 ):
