@@ -172,7 +172,7 @@ def fit_harmonics(
     f0_hz : float or None -- the fundamental; estimated from the data when None
     """
     if harmonics < 1:
-        raise UsageError(f"--harmonics must be at least 1, got {harmonics}")
+        raise UsageError(f"harmonics must be at least 1, got {harmonics}", param="harmonics")
     ok = np.isfinite(lengths).all(1)
     t, Y = np.asarray(t, float)[ok], np.asarray(lengths, float)[ok]
     if len(t) < 2 * harmonics + 2:
@@ -180,11 +180,12 @@ def fit_harmonics(
     estimated = f0_hz is None
     nyquist = 0.5 / float(np.median(np.diff(t)))
     if not estimated and not (f0_hz > 0 and np.isfinite(f0_hz)):
-        raise UsageError(f"--f0-hz must be a positive number, got {f0_hz}")
+        raise UsageError(f"f0_hz must be a positive number, got {f0_hz}", param="f0_hz")
     if not estimated and harmonics * f0_hz >= nyquist:
         raise UsageError(
-            f"--f0-hz {f0_hz:g} with {harmonics} harmonics reaches {harmonics * f0_hz:g} Hz, "
-            f"at or above the Nyquist frequency {nyquist:g} Hz of the data"
+            f"f0_hz {f0_hz:g} with {harmonics} harmonics reaches {harmonics * f0_hz:g} Hz, "
+            f"at or above the Nyquist frequency {nyquist:g} Hz of the data",
+            param="f0_hz",
         )
     if estimated:
         f0_hz = estimate_f0(t, Y, harmonics)

@@ -675,18 +675,23 @@ def butter_design(cutoff_hz: float, rate_hz: float, order: int) -> dict:
     nyquist = rate_hz / 2
     if not 0 < cutoff_hz < nyquist:
         raise UsageError(
-            f"--cutoff-hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}"
+            f"cutoff_hz must be in (0, {nyquist:g}) at {rate_hz:g} fps, got {cutoff_hz}",
+            param="cutoff_hz",
         )
     if cutoff_hz < MIN_CUTOFF_RATIO * rate_hz:  # below this the design is singular
         raise UsageError(
-            f"--cutoff-hz {cutoff_hz:g} is too low at {rate_hz:g} fps "
-            f"(at least {MIN_CUTOFF_RATIO:g} x the frame rate)"
+            f"cutoff_hz {cutoff_hz:g} is too low at {rate_hz:g} fps "
+            f"(at least {MIN_CUTOFF_RATIO:g} x the frame rate)",
+            param="cutoff_hz",
         )
     correction = (np.sqrt(2.0) - 1.0) ** (1.0 / (2 * order))
     warped = np.tan(np.pi * cutoff_hz / rate_hz) / correction
     design_hz = float(np.arctan(warped) * rate_hz / np.pi)
     if design_hz >= nyquist:
-        raise UsageError(f"--cutoff-hz {cutoff_hz} is too close to Nyquist for a corrected design")
+        raise UsageError(
+            f"cutoff_hz {cutoff_hz} is too close to Nyquist for a corrected design",
+            param="cutoff_hz",
+        )
     return {
         "type": "butterworth low-pass, zero-lag (sosfiltfilt)",
         "order_per_pass": order,
@@ -816,11 +821,13 @@ def rigid_fit(reference: np.ndarray, points: np.ndarray, *, min_spread: float = 
 def check_ingest_options(*, max_gap_s: float, order: int, cutoff_hz: float, filter: bool) -> None:
     """Check the ingest options' ranges before any file is read."""
     if not (np.isfinite(max_gap_s) and max_gap_s >= 0):
-        raise UsageError(f"--max-gap-s must be a finite number >= 0 s, got {max_gap_s}")
+        raise UsageError(
+            f"max_gap_s must be a finite number >= 0 s, got {max_gap_s}", param="max_gap_s"
+        )
     if order < 1 or order > 10:
-        raise UsageError(f"--filter-order must be in 1..10, got {order}")
+        raise UsageError(f"filter_order must be in 1..10, got {order}", param="filter_order")
     if filter and not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise UsageError(f"--cutoff-hz must be a positive number, got {cutoff_hz}")
+        raise UsageError(f"cutoff_hz must be a positive number, got {cutoff_hz}", param="cutoff_hz")
 
 
 def check_marker_values(track: MarkerTrack) -> None:

@@ -348,11 +348,12 @@ def training_settings(*, paper: bool = False, **given) -> dict:
     if unknown:
         raise TypeError(f"unknown training settings: {sorted(unknown)}")
     if paper:
-        clash = [f"--{k.replace('_', '-')}" for k in PAPER_SETTINGS if k in given]
+        clash = [k for k in PAPER_SETTINGS if k in given]
         if clash:
             raise UsageError(
-                f"--paper fixes {', '.join(clash)} (the paper's network: 15,20 hidden, "
-                "500 samples, lm); give either --paper or those options"
+                f"paper fixes {', '.join(clash)} (the paper's network: 15,20 hidden, "
+                "500 samples, lm): give one or the other",
+                param=("paper", *clash),
             )
         return dict(PAPER_SETTINGS)
     return {**DEFAULT_SETTINGS, **given}
@@ -381,24 +382,29 @@ def train(
     progress : called as progress(done, total, train_mse) during LM training
     """
     if algorithm not in ALGORITHMS:
-        raise UsageError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+        raise UsageError(
+            f"algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}",
+            param="algorithm",
+        )
     if not 20 <= samples <= MAX_SAMPLES:
-        raise UsageError(f"--samples must be in 20..{MAX_SAMPLES}, got {samples}")
+        raise UsageError(f"samples must be in 20..{MAX_SAMPLES}, got {samples}", param="samples")
     if not 0 <= seed < 2**63:
-        raise UsageError(f"--seed must be a non-negative integer, got {seed}")
+        raise UsageError(f"seed must be a non-negative integer, got {seed}", param="seed")
     if not 1 <= max_nfev <= MAX_NFEV:
-        raise UsageError(f"--max-nfev must be in 1..{MAX_NFEV}, got {max_nfev}")
+        raise UsageError(f"max_nfev must be in 1..{MAX_NFEV}, got {max_nfev}", param="max_nfev")
     hidden = tuple(int(h) for h in hidden)
     if not hidden or len(hidden) > MAX_LAYERS or any(not 1 <= h <= MAX_WIDTH for h in hidden):
         raise UsageError(
-            f"--hidden must be 1 to {MAX_LAYERS} layer sizes in 1..{MAX_WIDTH}, got {hidden}"
+            f"hidden must be 1 to {MAX_LAYERS} layer sizes in 1..{MAX_WIDTH}, got {hidden}",
+            param="hidden",
         )
     n_params = sum(n_in * n_out + n_out for n_in, n_out in _shapes(hidden))
     jac_gb = samples * 6 * n_params * 8 / 1e9  # MINPACK's lm holds the whole Jacobian
     if algorithm == "lm" and jac_gb > MAX_LM_JACOBIAN_GB:
         raise UsageError(
-            f"--algorithm lm with {samples} samples and hidden {hidden} needs a "
-            f"{jac_gb:.3g} GB Jacobian (at most {MAX_LM_JACOBIAN_GB:g}); use lm-normal"
+            f"algorithm lm with {samples} samples and hidden {hidden} needs a "
+            f"{jac_gb:.3g} GB Jacobian (at most {MAX_LM_JACOBIAN_GB:g}); use lm-normal",
+            param="algorithm",
         )
     t0 = time.perf_counter()
     poses, lengths, dropped = training_samples(geometry, samples, seed=seed)

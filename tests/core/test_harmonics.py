@@ -75,7 +75,7 @@ def test_harmonics_at_or_above_nyquist_are_a_usage_error():
     with pytest.raises(UsageError, match="Nyquist"):
         fit_harmonics(t, y, harmonics=4, f0_hz=40.0)  # 4 x 40 Hz >= 125 Hz
     for bad in (0.0, -1.0, np.inf, np.nan):
-        with pytest.raises(UsageError, match="--f0-hz"):
+        with pytest.raises(UsageError, match=r"^f0_hz must be a positive number"):
             fit_harmonics(t, y, f0_hz=bad)
 
 

@@ -175,8 +175,9 @@ def test_paper_settings_are_the_papers_and_refuse_other_network_options():
     assert training_settings() == DEFAULT_SETTINGS
     assert training_settings(samples=99, hidden=None)["samples"] == 99
     for option in ("samples", "hidden", "algorithm", "max_nfev"):
-        with pytest.raises(UsageError, match="--paper fixes --" + option.replace("_", "-")):
+        with pytest.raises(UsageError, match=f"^paper fixes {option} ") as err:
             training_settings(paper=True, **{option: PAPER_SETTINGS[option]})
+        assert err.value.params == ("paper", option)
 
 
 @pytest.mark.parametrize(
