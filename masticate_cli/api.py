@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import BadDataError, UsageError
 from .fk import FKResult, solve_fk, solve_fk_sequential
 from .geometry import Geometry
 from .geometry import load_geometry as _load_geometry
@@ -36,7 +36,6 @@ from .ingest import (
     DEFAULT_FILTER_ORDER,
     DEFAULT_MAX_GAP_S,
     MarkerSet,
-    MarkerTrack,
     read_markerset,
     read_track,
 )
@@ -44,8 +43,8 @@ from .ingest import markers_to_poses as _markers_to_poses
 from .network import MLP, training_settings
 from .network import load_model as _load_model
 from .network import train as _train
-from .options import GUESSES, FKOptions, check_fps
-from .track import PoseTable
+from .options import GUESSES, FKOptions, check_fps, check_solver_settings
+from .track import MarkerTrack, PoseTable, sampling_rate
 
 
 def load_geometry(path: str | Path | None = None) -> Geometry:
@@ -107,11 +106,36 @@ def markers_to_poses(
     alpha of CONTRACT.md), ``valid`` (T,) bool; ``meta["ingest"]`` holds the
     filter and fit settings. ``to_frame()`` gives the pose table in mm/deg.
     """
+    _check_track(track)
     mset = markerset if isinstance(markerset, MarkerSet) else read_markerset(markerset)
     result = _markers_to_poses(
         track, mset, cutoff_hz=cutoff_hz, order=filter_order, max_gap_s=max_gap_s, filter=filter
     )
     return result.poses
+
+
+def _check_track(track) -> None:
+    # A MarkerTrack built from arrays: shapes that agree, and a rate its times have.
+    if not isinstance(track, MarkerTrack):
+        raise UsageError(
+            f"track must be a MarkerTrack (read_markers, or built from arrays), "
+            f"got {type(track).__name__}",
+            param="track",
+        )
+    xyz, time_s = np.asarray(track.xyz), np.asarray(track.time_s, dtype=float)
+    expected = (len(time_s), len(track.names), 3)
+    if xyz.shape != expected:
+        raise UsageError(
+            f"track.xyz must be (T, M, 3) = {expected} for {len(time_s)} times and "
+            f"{len(track.names)} names, got shape {xyz.shape}",
+            param="track",
+        )
+    rate = sampling_rate(time_s, source=str(track.source))
+    if not (np.isfinite(track.rate_hz) and abs(rate - track.rate_hz) <= 1e-6 * rate):
+        raise BadDataError(
+            f"{track.source}: rate_hz {track.rate_hz:g} disagrees with the times "
+            f"({rate:g} Hz from their spacing)"
+        )
 
 
 def _as_poses(poses, rate_hz: float | None) -> PoseTable:
@@ -185,12 +209,15 @@ def forward_kinematics(
     FKResult -- ``pose`` (T, 6) m/rad, ``status`` (T,) str, ``iterations`` (T,) int,
     ``residual`` (T,) m; ``to_frame()`` gives the FK table of CONTRACT.md.
     """
+    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
+    if isinstance(guess, str) and guess not in GUESSES:
+        raise UsageError(
+            f"guess must be one of {', '.join(GUESSES)} or an array, got {guess!r}", param="guess"
+        )
     g = _geometry(geometry)
     time_s = lengths.time_s if isinstance(lengths, IKResult) else None
-    L = lengths.lengths if isinstance(lengths, IKResult) else np.asarray(lengths, dtype=float)
+    L = lengths.lengths if isinstance(lengths, IKResult) else lengths
     kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter)
-    if isinstance(guess, str) and guess not in GUESSES:
-        raise UsageError(f"guess must be one of {', '.join(GUESSES)} or an array, got {guess!r}")
     if isinstance(guess, str) and guess in ("nn", "previous"):
         net = model if isinstance(model, MLP) else _load_model(model, geometry=g)
         if guess == "nn":

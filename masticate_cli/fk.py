@@ -175,7 +175,22 @@ def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
 
 
 def _lengths_array(lengths) -> np.ndarray:
-    return np.ascontiguousarray(np.atleast_2d(np.asarray(lengths, dtype=np.float64)))
+    # (T, 6) float64 in C order, or a UsageError: the kernels read six values a row
+    # and do not check bounds, so a (T, 5) or (T, 7) array must never reach them.
+    try:
+        L = np.asarray(lengths, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UsageError(
+            f"lengths must be (T, 6) numbers in metres, got {type(lengths).__name__}",
+            param="lengths",
+        ) from None
+    L = L.reshape(1, -1) if L.ndim == 1 else L
+    if L.ndim != 2 or L.shape[1] != 6:
+        raise UsageError(
+            f"lengths must be (T, 6) metres (or one frame (6,)), got shape {np.shape(lengths)}",
+            param="lengths",
+        )
+    return np.ascontiguousarray(L)
 
 
 def _geometry_arrays(skull, mandible):
@@ -236,6 +251,8 @@ def solve_fk(
     model : network.MLP or None -- the initial-guess network, run inside the kernel
     threads : int or None -- threads for the batch (None: leave as set; see set_threads)
     """
+    # tol = 0 runs every iteration up to max_iter (convergence measurements); the API,
+    # FKSolver, the stages and the CLI refuse it.
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
     L = _lengths_array(lengths)
     T = L.shape[0]
@@ -295,7 +312,7 @@ def solve_fk_sequential(
     frame after a failure, and frames whose lengths moved more than ``jump_m``
     (metres, on any leg) since the last converged one.
     """
-    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
+    check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
     L = _lengths_array(lengths)
     skull, mandible = _geometry_arrays(skull, mandible)
     if radius is None:

@@ -10,7 +10,9 @@ the CLI turns that into the flag (``--tol``, ``--max-iter``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+import numbers
+import sys
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TypeVar
 
@@ -32,7 +34,18 @@ FPS_RANGE = (1e-3, 1e6)  # Hz: outside it no motion-capture rate
 
 
 def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    # Python and numpy reals (np.float32 too); a bool is no number here.
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, *_np_bool_types()))
+
+
+def _is_whole(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, *_np_bool_types()))
+
+
+def _np_bool_types() -> tuple:
+    # numpy's bool type when numpy is loaded (this module does not import it).
+    numpy = sys.modules.get("numpy")
+    return (numpy.bool_,) if numpy is not None else ()
 
 
 def check_fps(fps: float | None) -> None:
@@ -81,7 +94,7 @@ def check_threads(threads: int | None) -> None:
 
 def check_stop(stop: str) -> None:
     """Refuse a stop rule that is not one of ``STOP_RULES``."""
-    if stop not in STOP_RULES:
+    if not isinstance(stop, str) or stop not in STOP_RULES:
         raise UsageError(f"stop must be one of {', '.join(STOP_RULES)}, got {stop!r}", param="stop")
 
 
@@ -102,14 +115,16 @@ def check_solver_settings(
     UsageError
         Naming the parameter out of range.
     """
-    if order not in ORDERS:
-        raise UsageError(f"order must be in 2..8, got {order}", param="order")
+    if not (_is_whole(order) and order in ORDERS):
+        raise UsageError(f"order must be a whole number in 2..8, got {order!r}", param="order")
     positive = _is_number(tol) and math.isfinite(tol) and (tol > 0 or (zero_tol and tol == 0))
     if not positive:
-        raise UsageError(f"tol must be a positive number, got {tol}", param="tol")
+        raise UsageError(f"tol must be a positive number, got {tol!r}", param="tol")
     check_stop(stop)
-    if not 1 <= max_iter <= MAX_ITER:
-        raise UsageError(f"max_iter must be in 1..{MAX_ITER}, got {max_iter}", param="max_iter")
+    if not (_is_whole(max_iter) and 1 <= max_iter <= MAX_ITER):
+        raise UsageError(
+            f"max_iter must be a whole number in 1..{MAX_ITER}, got {max_iter!r}", param="max_iter"
+        )
 
 
 def check_fk_settings(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
@@ -361,6 +376,14 @@ class HarmonicsOptions:
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
+        if not (_is_whole(self.harmonics_k) and self.harmonics_k >= 1):
+            raise UsageError(
+                f"harmonics_k must be a whole number >= 1, got {self.harmonics_k!r}",
+                param="harmonics_k",
+            )
+        f0 = self.f0_hz
+        if f0 is not None and not (_is_number(f0) and f0 > 0 and math.isfinite(f0)):
+            raise UsageError(f"f0_hz must be a positive number, got {f0!r}", param="f0_hz")
         r = self.resample_hz
         if r is not None and not (_is_number(r) and r > 0 and math.isfinite(r)):
             raise UsageError(f"resample_hz must be a positive number, got {r}", param="resample_hz")
@@ -544,6 +567,17 @@ def resolve(cls: type[Options], options: Options | None, changes: dict) -> Optio
     cls
         The options, checked by their ``validate()``.
     """
+    if options is not None and not isinstance(options, cls):
+        raise UsageError(
+            f"options must be a {cls.__name__}, got {type(options).__name__}", param="options"
+        )
+    unknown = sorted(set(changes) - {f.name for f in fields(cls)})
+    if unknown:
+        raise UsageError(
+            f"unknown option(s) {', '.join(unknown)}; {cls.__name__} has "
+            f"{', '.join(f.name for f in fields(cls))}",
+            param=tuple(unknown),
+        )
     opts = cls(**changes) if options is None else replace(options, **changes)
     opts.validate()
     return opts

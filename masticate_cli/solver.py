@@ -89,7 +89,7 @@ class FKSolver:
         threads: int | None = None,
         fallback: bool = True,
     ):
-        check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter, zero_tol=True)
+        check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
         self.geometry = geometry if geometry is not None else load_geometry()
         if model is None:
             from .network import load_model
@@ -166,7 +166,15 @@ class FKSolver:
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
-        self._L[:] = lengths
+        if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
+            raise UsageError(
+                f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
+                param="lengths",
+            )
+        try:
+            self._L[:] = lengths
+        except (TypeError, ValueError):
+            raise UsageError("lengths must be six numbers in metres", param="lengths") from None
         kernels.step_frame(
             self._L,
             self._rest,

@@ -41,7 +41,8 @@ def test_flags_of_a_command_are_its_long_options_and_argument_metavars():
 @pytest.mark.parametrize(
     ("args", "line"),
     [
-        (("fk", "--max-iter", "0"), "mastic: error: --max-iter must be in 1..10000, got 0"),
+        (("fk", "--max-iter", "0"),
+         "mastic: error: --max-iter must be a whole number in 1..10000, got 0"),
         (("harmonics", "--start-s", "3", "--end-s", "1"),
          "mastic: error: --start-s 3 must be before --end-s 1"),
         (("synth", "bogus"), "mastic: error: KIND must be one of chewing, opening, got 'bogus'"),

@@ -127,3 +127,59 @@ def test_the_notebook_example_runs_on_the_api_alone():
     assert "950 of 950 valid frames converged" in proc.stdout
     err = float(proc.stdout.split("max position error ")[1].split()[0])
     assert err < 1e-9
+
+
+def test_bad_arrays_are_refused_by_name_never_read_past_a_row():
+    # The kernels read six lengths a row without bounds checks: a (T, 5) or (6, 1)
+    # array, a scalar for a step, a non-integer cap must be refused, not solved.
+    from masticate_cli.errors import UsageError
+
+    g = mc.load_geometry()
+    X = np.tile(g.rest_pose, (4, 1))
+    L = mc.inverse_kinematics(X).lengths
+    for bad in (L[:, :5].copy(), L[0].reshape(6, 1), np.c_[np.arange(4.0), L], L[None]):
+        with pytest.raises(UsageError, match=r"^lengths must be \(T, 6\) metres") as err:
+            mc.forward_kinematics(bad, guess="rest")
+        assert err.value.params == ("lengths",)
+    for setting in ({"max_iter": 2.5}, {"max_iter": True}, {"order": 2.0}, {"tol": 0}):
+        with pytest.raises(UsageError, match=rf"^{next(iter(setting))} must"):
+            mc.forward_kinematics(L, **setting)
+    # numpy scalars are numbers: the same result as Python ones.
+    a = mc.forward_kinematics(L, order=np.int64(2), tol=np.float32(1e-10))
+    b = mc.forward_kinematics(L, order=2, tol=float(np.float32(1e-10)))
+    np.testing.assert_array_equal(a.pose, b.pose)
+    solver = mc.FKSolver(g)
+    for bad in (0.05, L[0][:5], np.r_[L[0], 1.0], L[:2], "abc"):
+        with pytest.raises(UsageError, match=r"^lengths must be"):
+            solver.step(bad)
+    assert solver.step(list(L[0])).status == "converged"
+
+
+def test_a_track_built_from_arrays_must_agree_with_itself():
+    from masticate_cli.errors import BadDataError, UsageError
+    from masticate_cli.resources import sample_track
+    from masticate_cli.track import MarkerTrack
+
+    tr = mc.read_markers(sample_track())
+    cases = {
+        "rate_hz 500 disagrees with the times": (tr.time_s, tr.rate_hz * 2, BadDataError),
+        "not strictly increasing": (tr.time_s[::-1].copy(), tr.rate_hz, BadDataError),
+        r"track.xyz must be \(T, M, 3\)": (tr.time_s[:-5], tr.rate_hz, UsageError),
+    }
+    for words, (time_s, rate_hz, error) in cases.items():
+        with pytest.raises(error, match=words):
+            mc.markers_to_poses(MarkerTrack(time_s, tr.names, tr.xyz, rate_hz, "<arrays>"), None)
+    with pytest.raises(UsageError, match=r"^track must be a MarkerTrack"):
+        mc.markers_to_poses(tr.xyz, None)
+
+
+def test_a_stage_names_an_unknown_option_and_checks_ranges_before_files(tmp_path):
+    from masticate_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"^unknown option.s. maxiter; FKOptions has order"):
+        mc.stages.fk.run(None, tmp_path / "fk.parquet", maxiter=5)
+    with pytest.raises(UsageError, match=r"^options must be a FKOptions, got dict"):
+        mc.stages.fk.run(None, tmp_path / "fk.parquet", options={"order": 2})
+    with pytest.raises(UsageError, match=r"^harmonics_k must be a whole number"):
+        mc.stages.harmonics.run(tmp_path / "missing.parquet", tmp_path / "h.parquet", harmonics_k=0)
+    assert list(tmp_path.iterdir()) == []

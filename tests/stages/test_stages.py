@@ -129,9 +129,10 @@ def test_fk_stage_refuses_bad_options_by_their_python_name_before_writing(
     assert not out.exists()
 
 
-def test_unknown_stage_option_is_a_type_error(tmp_path, lengths_file):
-    with pytest.raises(TypeError):
+def test_unknown_stage_option_is_a_usage_error_naming_it(tmp_path, lengths_file):
+    with pytest.raises(UsageError, match=r"^unknown option\(s\) tolerance; FKOptions has") as err:
         stages.fk.run(lengths_file[0], tmp_path / "fk.parquet", tolerance=1e-9)
+    assert err.value.params == ("tolerance",) and not (tmp_path / "fk.parquet").exists()
 
 
 def test_ingest_stage_recovers_the_noiseless_truth_of_a_synthetic_recording(tmp_path, jaw):
