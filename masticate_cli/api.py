@@ -166,7 +166,8 @@ def inverse_kinematics(
     geometry : Geometry, a config path, or None (the default jaw)
     rates : bool -- also the lengthening speed and acceleration (needs uniform
         sampling: a PoseTable's times, or ``rate_hz`` for an array)
-    rate_hz : float, Hz -- the sampling rate of an array of poses
+    rate_hz : float, Hz -- the sampling rate of an array of poses (without it the
+        times are the frame numbers, as if at 1 Hz)
 
     Returns
     -------
