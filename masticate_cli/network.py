@@ -359,27 +359,24 @@ def training_settings(*, paper: bool = False, **given) -> dict:
     return {**DEFAULT_SETTINGS, **given}
 
 
-def train(
-    geometry: Geometry,
-    *,
-    samples: int = DEFAULT_SETTINGS["samples"],
-    seed: int = 0,
-    algorithm: str = DEFAULT_SETTINGS["algorithm"],
-    hidden=DEFAULT_SETTINGS["hidden"],
-    max_nfev: int = DEFAULT_SETTINGS["max_nfev"],
-    progress: Callable | None = None,
-) -> MLP:
-    """Sample the workspace, train the network, measure it on a held-out set.
+def check_training(*, samples: int, seed: int, algorithm: str, hidden, max_nfev: int) -> tuple:
+    """Check the training settings' ranges, before any file is read.
 
     Parameters
     ----------
-    geometry : the platform; poses are drawn in its workspace, lengths by IK
-    samples : workspace samples, 20 % of them held out
-    seed : sampling and initial weights (non-negative)
-    algorithm : "lm" (MINPACK), "lm-normal" (trainlm-style, normal equations), "lbfgs"
-    hidden : hidden layer sizes
-    max_nfev : lm: cap on MINPACK's evaluations; lm-normal: cap on iterations
-    progress : called as progress(done, total, train_mse) during LM training
+    samples, seed, algorithm, hidden, max_nfev
+        As ``train``.
+
+    Returns
+    -------
+    tuple of int
+        The hidden layer sizes.
+
+    Raises
+    ------
+    UsageError
+        Naming the setting out of range, or an ``lm`` fit whose Jacobian would not fit
+        in ``MAX_LM_JACOBIAN_GB``.
     """
     if algorithm not in ALGORITHMS:
         raise UsageError(
@@ -406,6 +403,34 @@ def train(
             f"{jac_gb:.3g} GB Jacobian (at most {MAX_LM_JACOBIAN_GB:g}); use lm-normal",
             param="algorithm",
         )
+    return hidden
+
+
+def train(
+    geometry: Geometry,
+    *,
+    samples: int = DEFAULT_SETTINGS["samples"],
+    seed: int = 0,
+    algorithm: str = DEFAULT_SETTINGS["algorithm"],
+    hidden=DEFAULT_SETTINGS["hidden"],
+    max_nfev: int = DEFAULT_SETTINGS["max_nfev"],
+    progress: Callable | None = None,
+) -> MLP:
+    """Sample the workspace, train the network, measure it on a held-out set.
+
+    Parameters
+    ----------
+    geometry : the platform; poses are drawn in its workspace, lengths by IK
+    samples : workspace samples, 20 % of them held out
+    seed : sampling and initial weights (non-negative)
+    algorithm : "lm" (MINPACK), "lm-normal" (trainlm-style, normal equations), "lbfgs"
+    hidden : hidden layer sizes
+    max_nfev : lm: cap on MINPACK's evaluations; lm-normal: cap on iterations
+    progress : called as progress(done, total, train_mse) during LM training
+    """
+    hidden = check_training(
+        samples=samples, seed=seed, algorithm=algorithm, hidden=hidden, max_nfev=max_nfev
+    )
     t0 = time.perf_counter()
     poses, lengths, dropped = training_samples(geometry, samples, seed=seed)
     n_test = max(round(float(HELD_OUT_FRACTION * samples)), 1)

@@ -7,7 +7,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from ..geometry import load_geometry
-from ..network import save_model, train, training_settings
+from ..network import check_training, save_model, train, training_settings
 from ..options import TrainOptions, resolve
 from ..outputs import check_outputs
 from ..provenance import provenance
@@ -49,6 +49,7 @@ def run(
         hidden=opts.hidden,
         max_nfev=opts.max_nfev,
     )
+    check_training(seed=opts.seed, **settings)  # the ranges, before any file
     # Before minutes of training, not after: a model is a plain .npz, never a config or device.
     check_outputs({"-o": output_path}, inputs=[opts.config], formats={"-o": (".npz",)})
     geometry = load_geometry(opts.config)

@@ -256,3 +256,10 @@ def test_stages_are_modules_with_one_run_function():
         assert module.__name__ == f"masticate_cli.stages.{name}"
         if name != "plot":  # plot: one function per figure
             assert callable(module.run)
+
+
+def test_train_stage_checks_its_ranges_before_reading_the_config(tmp_path):
+    # Several inputs wrong: the option is named first, and nothing is written.
+    with pytest.raises(UsageError, match=r"^samples must be in 20\.\.") as err:
+        stages.train.run(tmp_path / "m.npz", samples=3, config=tmp_path / "missing.toml")
+    assert err.value.params == ("samples",) and list(tmp_path.iterdir()) == []
