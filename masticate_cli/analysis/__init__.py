@@ -1,0 +1,1 @@
+"""Jaw-motion analysis: what jaw researchers record motion for (ROM, cycles, helical axes, noise)."""
