@@ -94,8 +94,56 @@ class MasticCommand(TyperCommand):
             raise UsageError(exc.for_flags(named)) from exc
 
 
+# ``mastic --help`` lists the commands by panel (each command's ``rich_help_panel``),
+# in pipeline order: the panels in this order, and within a panel the commands named
+# here first, in this order, then any other in the order they were registered.
+PANELS = ("Pipeline", "Analysis", "Setup", "Robot and OpenSim", "Figures", "Development")
+COMMAND_ORDER = (
+    *("ingest", "ik", "fk", "run"),
+    *("rom", "cycles", "helical", "precision", "harmonics"),
+    *("markers", "calibrate", "train"),
+    *("robot", "osim", "plot", "bench", "synth"),
+)
+
+
+def _panel(cmd) -> str:
+    return getattr(cmd, "rich_help_panel", None) or "Commands"
+
+
 class OneLineErrors(TyperGroup):
-    """Turn usage errors and domain errors into one stderr line and an exit code."""
+    """Turn usage errors and domain errors into one stderr line and an exit code.
+
+    The help lists the commands by panel, in pipeline order (``PANELS``,
+    ``COMMAND_ORDER``), in the plain layout and in Typer's rich one alike.
+    """
+
+    def list_commands(self, ctx) -> list[str]:
+        """Command names by panel, then by pipeline order, then by registration."""
+        names = list(super().list_commands(ctx))
+
+        def key(name: str) -> tuple[int, int, int]:
+            panel = _panel(self.commands[name])
+            rank = PANELS.index(panel) if panel in PANELS else len(PANELS)
+            step = COMMAND_ORDER.index(name) if name in COMMAND_ORDER else len(COMMAND_ORDER)
+            return rank, step, names.index(name)
+
+        return sorted(names, key=key)
+
+    def format_commands(self, ctx, formatter) -> None:
+        """Write one help section per panel (the plain layout; Typer's rich one has its own)."""
+        shown = [(n, self.get_command(ctx, n)) for n in self.list_commands(ctx)]
+        shown = [(n, c) for n, c in shown if c is not None and not c.hidden]
+        if not shown:
+            return
+        width = max(len(n) for n, _ in shown)
+        limit = formatter.width - 6 - width
+        panels: dict[str, list[tuple[str, str]]] = {}
+        for name, cmd in shown:  # names padded: the columns align across the sections
+            row = (name.ljust(width), cmd.get_short_help_str(limit))
+            panels.setdefault(_panel(cmd), []).append(row)
+        for panel, rows in panels.items():
+            with formatter.section(panel):
+                formatter.write_dl(rows)
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         """Run the group; every failure ends as one stderr line and its exit code."""
@@ -161,9 +209,12 @@ app = typer.Typer(
 )
 
 
-def command(group: typer.Typer, name: str):
-    """``group.command(name)`` with the flag-naming error handling of ``MasticCommand``."""
-    return group.command(name, cls=MasticCommand)
+def command(group: typer.Typer, name: str, **kwargs):
+    """``group.command(name, **kwargs)`` with the flag-naming error handling of ``MasticCommand``.
+
+    ``rich_help_panel=`` (one of ``PANELS``) places a command of ``mastic`` in its help.
+    """
+    return group.command(name, cls=MasticCommand, **kwargs)
 
 
 def _version(value: bool):

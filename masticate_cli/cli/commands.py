@@ -30,7 +30,7 @@ IK, FK, TRAIN, INGEST = IKOptions, FKOptions, TrainOptions, IngestOptions
 SYNTH, BENCH, HARMONICS, ROBOT = SynthOptions, BenchOptions, HarmonicsOptions, RobotOptions
 
 
-@command(app, "ik")
+@command(app, "ik", rich_help_panel="Pipeline")
 def ik_cmd(
     input: Annotated[
         Path | None,
@@ -78,7 +78,7 @@ def ik_cmd(
     typer.echo(render.muscle_summary(s["muscles"]))
 
 
-@command(app, "fk")
+@command(app, "fk", rich_help_panel="Pipeline")
 def fk_cmd(
     input: Annotated[
         Path | None,
@@ -172,7 +172,7 @@ def _layers(hidden: str | None) -> tuple[int, ...] | None:
         ) from None
 
 
-@command(app, "train")
+@command(app, "train", rich_help_panel="Setup")
 def train_cmd(
     output: Annotated[Path, typer.Option("--output", "-o", help="Model file (.npz).")] = Path(
         "model.npz"
@@ -252,7 +252,7 @@ def train_cmd(
         )
 
 
-@command(app, "ingest")
+@command(app, "ingest", rich_help_panel="Pipeline")
 def ingest_cmd(
     input: Annotated[
         Path | None,
@@ -347,7 +347,7 @@ def ingest_cmd(
         typer.echo(f"  filtered markers ({markers_frame} frame) -> {markers_out}")
 
 
-@command(app, "markers")
+@command(app, "markers", rich_help_panel="Setup")
 def markers_cmd(
     input: Annotated[
         Path | None,
@@ -390,7 +390,7 @@ def markers_cmd(
         )
 
 
-@command(app, "synth")
+@command(app, "synth", rich_help_panel="Development")
 def synth_cmd(
     kind: Annotated[str, typer.Argument(help="chewing or opening.")] = "chewing",
     output_dir: Annotated[
@@ -421,7 +421,7 @@ def synth_cmd(
     )
 
 
-@command(app, "bench")
+@command(app, "bench", rich_help_panel="Development")
 def bench_cmd(
     output_dir: Annotated[
         Path | None,
@@ -475,7 +475,7 @@ def bench_cmd(
         typer.echo("mastic bench: wrote " + ", ".join(str(p) for p in report.outputs))
 
 
-@command(app, "harmonics")
+@command(app, "harmonics", rich_help_panel="Analysis")
 def harmonics_cmd(
     input: Annotated[
         Path | None,
@@ -540,7 +540,7 @@ def harmonics_cmd(
         typer.echo(line)
 
 
-@command(app, "robot")
+@command(app, "robot", rich_help_panel="Robot and OpenSim")
 def robot_cmd(
     input: Annotated[
         Path | None,
@@ -603,7 +603,7 @@ def robot_cmd(
     warn("mastic robot", result.warnings)
 
 
-@command(app, "osim")
+@command(app, "osim", rich_help_panel="Robot and OpenSim")
 def osim_cmd(
     output: Annotated[
         Path, typer.Option("--output", "-o", help="OpenSim model file (.osim).")

@@ -14,7 +14,7 @@ plot_app = typer.Typer(
     help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
     no_args_is_help=True,
 )
-app.add_typer(plot_app, name="plot")
+app.add_typer(plot_app, name="plot", rich_help_panel="Figures")
 CONVERGENCE_GUESSES = ("rest", "nn")
 
 

@@ -15,7 +15,7 @@ from .types import Config, Model, warn
 RUN = RunOptions
 
 
-@command(app, "run")
+@command(app, "run", rich_help_panel="Pipeline")
 def run_cmd(
     inputs: Annotated[
         list[Path] | None,

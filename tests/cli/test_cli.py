@@ -89,7 +89,7 @@ def test_console_script_runs_without_stdin():
 def test_bare_command_shows_the_help(run):
     result = run()
     assert result.exit_code == 0
-    assert "Commands" in result.stdout and "ingest" in result.stdout
+    assert "Pipeline:" in result.stdout and "ingest" in result.stdout  # the grouped help
 
 
 def _start_and_wait_for_handlers(args, cwd):
