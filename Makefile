@@ -43,7 +43,7 @@ check: test
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 
-# Regenerate the bundled default network: `mastic train` with its defaults (README, train).
+# Regenerate the bundled default network: `mastic train` with its defaults (docs/methods.md).
 model: $(VENV)/.installed
 	$(BIN)/mastic train -o masticate_cli/models/jaw_default.npz --seed 0
 
@@ -51,7 +51,7 @@ model: $(VENV)/.installed
 model-paper: $(VENV)/.installed
 	$(BIN)/mastic train --paper -o masticate_cli/models/jaw_paper.npz --seed 0
 
-# The paper's Tables 1 and 2, full run (the README's table comes from this).
+# The paper's Tables 1 and 2, full run (the table of docs/validation.md comes from this).
 bench-full: $(VENV)/.installed
 	$(BIN)/mastic bench -o bench_out
 

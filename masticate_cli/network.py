@@ -41,7 +41,7 @@ FORMAT = "mastic-mlp-1"
 ALGORITHMS = ("lm", "lm-normal", "lbfgs")
 HELD_OUT_FRACTION = 0.2
 # What `mastic train` does with no option, and what made the bundled default model:
-# chosen by the mean TOH iterations it buys on the bundled tracks (README, "train").
+# chosen by the mean TOH iterations it buys on the bundled tracks (docs/validation.md).
 DEFAULT_SETTINGS = {"samples": 4000, "hidden": (30, 30), "algorithm": "lm-normal", "max_nfev": 150}
 # The paper's network (Section 2.2.2.1): 15 and 20 sigmoid neurons, 500 samples,
 # Levenberg-Marquardt; `mastic train --paper`, and the bundled paper model.
