@@ -212,3 +212,17 @@ def test_readme_fits_one_screen_to_start():
     assert lines < 250, lines
     for page in DOCS:  # users never see the team's contract: the docs stand on their own
         assert "CONTRACT" not in page.read_text(encoding="utf-8"), page
+
+
+def test_readme_command_table_lists_every_command():
+    import typer
+
+    from masticate_cli.cli import app
+
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    table = [ln for ln in readme.splitlines() if ln.startswith("| `mastic ")]
+    for name in typer.main.get_command(app).commands:
+        assert any(
+            ln.startswith(f"| `mastic {name} ") or ln.startswith(f"| `mastic {name}`")
+            for ln in table
+        ), name
