@@ -27,7 +27,7 @@ PENDING_PAGES = {
 }
 RUNNABLE = "<!-- runnable -->"  # the line just above a ```sh block that a test runs
 MAX_MODULE_LINES = 600
-LONG_BY_DESIGN = {"kernels.py"}  # one compiled iteration; its docstring says why
+LONG_BY_DESIGN = {"kernels.py"}  # the compiled FK iteration: one numba module (issue 24)
 
 
 def _blank(match: re.Match) -> str:
