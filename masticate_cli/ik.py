@@ -95,7 +95,7 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
     lengths = np.empty_like(X)
     speed = accel = None
     if rates:
-        rate_hz = sampling_rate(poses.time_s, source=poses.source)
+        rate_hz = sampling_rate(poses.time_s, source=poses.source, hint="use --no-rates")
         speed, accel = np.empty_like(X), np.empty_like(X)
         settings["rate_hz"] = rate_hz
         settings["differentiator"] = savgol_settings(rate_hz)

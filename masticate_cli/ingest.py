@@ -25,7 +25,7 @@ import io
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +57,8 @@ MIN_SPREAD_MM = 2.0
 MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
+# Every command that reads a recording has --fps: the hint for times without one rate.
+FPS_HINT = "give --fps to lay the frames on a uniform grid"
 
 
 @dataclass
@@ -144,7 +146,7 @@ def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
     if TIME in df.columns:
         time_s = time_column(df, source=source)
         if fps is None:
-            rate = sampling_rate(time_s, source=source)
+            rate = sampling_rate(time_s, source=source, hint=FPS_HINT)
         else:  # --fps overrides the time column; only its start is kept
             time_s, rate = fps_grid(time_s[0], len(df), fps, source), fps
     elif FRAME in df.columns:
@@ -175,36 +177,44 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
     space-separated, where no cell can be empty, so a row with another cell
     count than the header is refused rather than read with shifted columns.
 
-    The rate is the header's DataRate when the Time column agrees with it to
-    within its printed rounding (3 decimals at 60 Hz gives steps of 0.016 and
-    0.017 s); times then follow the DataRate grid from the first time as
-    written (negative or late starts are kept). Without times, frames follow
-    DataRate from t = 0. ``fps`` overrides both.
+    The rate is the header's DataRate when every written time lies within a
+    quarter period of the grid t0 + k / DataRate (exporters round: OpenSim
+    writes 60 Hz as 0.017000, steps of 0.016 and 0.017 s); times are then the
+    exact grid from the first time as written (negative or late starts are
+    kept), and ``meta["time_deviation_s"]`` is the largest deviation. A time
+    that skips whole periods marks frames the file does not hold: they are
+    NaN (``meta["missing_frames"]``), for the gap rules. Without times, frames
+    follow DataRate from t = 0. ``fps`` overrides both.
     """
     source = str(path)
     lines = _trc_lines(path, source)
     header, units, names = _trc_header(lines, source)
     line_no, cells = _trc_rows(lines, 2 + 3 * len(names), source)
-    frames_declared = _header_int(header, "NumFrames", source)
-    if frames_declared is not None and len(cells) < frames_declared:
-        raise BadDataError(
-            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
-        )
     if len(cells) < 2:
         raise BadDataError(f"{source}: need at least 2 frames, the TRC has {len(cells)}")
     data = _trc_numbers(cells, line_no, source)
-    time_s, rate, rate_source = _trc_time(
-        data[:, 0], data[:, 1], [row[1] for row in cells], header, fps, source
-    )
-    xyz = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
+    grid = _trc_time(data[:, 0], data[:, 1], header, fps, source)
+    frames_declared = _header_int(header, "NumFrames", source)
+    # NumFrames may count the rows or the frames of the grid (with those not exported).
+    if frames_declared is not None and len(grid.time_s) < frames_declared:
+        raise BadDataError(
+            f"{source}: {len(cells)} data rows but NumFrames is {frames_declared} (truncated file?)"
+        )
+    stored = data[:, 2:].reshape(len(data), len(names), 3) * TRC_UNITS[units.lower()]
+    if grid.rows is None:
+        xyz = stored
+    else:  # frames the times skip: not seen (NaN), for the gap rules
+        xyz = np.full((len(grid.time_s), len(names), 3), np.nan)
+        xyz[grid.rows] = stored
     meta = {
         "format": "TRC",
         "units": units,
         "separator": "tab" if "\t" in lines[line_no[0] - 1] else "space",
         "data_rate": header.get("DataRate"),
         "first_frame": float(data[0, 0]) if np.isfinite(data[0, 0]) else None,
+        **grid.meta,
     }
-    return MarkerTrack(time_s, names, xyz, rate, source, rate_source, meta)
+    return MarkerTrack(grid.time_s, names, xyz, grid.rate_hz, source, grid.rate_source, meta)
 
 
 def _trc_lines(path: Path, source: str) -> list[str]:
@@ -344,14 +354,6 @@ def _positive(text: str | None) -> float | None:
     return value if math.isfinite(value) and value > 0 else None
 
 
-def _print_resolution(texts: list[str]) -> float:
-    """Return the unit of the last printed decimal of some numbers (0 for exponent notation)."""
-    texts = [t.strip() for t in texts]
-    if any("e" in t or "E" in t for t in texts):
-        return 0.0
-    return 10.0 ** -max(len(t.partition(".")[2]) for t in texts)
-
-
 def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
     """Time the frames from t = 0: by Frame# when it counts up, else by row."""
     if np.isfinite(frame).all() and np.all(np.diff(frame) > 0):
@@ -359,15 +361,43 @@ def _frame_time(frame: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.arange(len(frame)) / rate_hz
 
 
-def _trc_time(frame, time_s, time_text, header, fps, source):
-    """Return (time_s, rate_hz, rate_source) of a TRC: see ``read_trc``."""
+# A written time within this fraction of a period of the DataRate grid is that grid's
+# frame: exporters round times (60 Hz written as 0.017000), never by a quarter period.
+GRID_TOLERANCE = 0.25
+# Frames a TRC's times may skip, as a multiple of the rows it stores: beyond it the
+# times are not a recording with dropouts but a wrong DataRate (or a wrong Time column).
+MAX_GRID_EXPANSION = 4
+
+
+@dataclass
+class TrcTime:
+    """The time axis a TRC's rows lie on (``read_trc``).
+
+    Attributes
+    ----------
+    time_s : (F,) float, seconds -- every frame of the grid, F >= the rows stored
+    rate_hz : float, Hz
+    rate_source : str -- "DataRate", "time column" or "--fps"
+    rows : (R,) int or None -- the grid frame of each stored row (None: row k is frame k)
+    meta : dict -- what the provenance records (largest deviation, missing frames)
+    """
+
+    time_s: np.ndarray
+    rate_hz: float
+    rate_source: str
+    rows: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+
+def _trc_time(frame, time_s, header, fps, source) -> TrcTime:
+    """Return the time axis of a TRC: see ``read_trc``."""
     data_rate = _positive(header.get("DataRate"))
     seen = np.isfinite(time_s)
     if fps is not None:
         if seen.any():
-            return fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps"
+            return TrcTime(fps_grid(time_s[0], len(time_s), fps, source), fps, "--fps")
         time = _frame_time(frame, fps)
-        return time, sampling_rate(time, source=source), "--fps"
+        return TrcTime(time, sampling_rate(time, source=source), "--fps")
     if not seen.any():
         if data_rate is None:
             given = header.get("DataRate")
@@ -375,22 +405,41 @@ def _trc_time(frame, time_s, time_text, header, fps, source):
             raise BadDataError(f"{source}: no Time values and {what}; give --fps")
         time = _frame_time(frame, data_rate)
         sampling_rate(time, source=source)  # Frame# with holes: not uniform
-        return time, data_rate, "DataRate"
+        return TrcTime(time, data_rate, "DataRate")
     if not seen.all():
         raise BadDataError(f"{source}: the Time column has empty cells (row {np.argmin(seen)})")
-    if data_rate is not None:
-        # Each written time is the true one rounded to its printed decimals, so
-        # the offsets from the DataRate grid spread over at most one unit.
-        offset = time_s - np.arange(len(time_s)) / data_rate
-        tolerance = _print_resolution(time_text) + 1e-9 * max(1.0, float(np.abs(time_s).max()))
-        if np.ptp(offset) <= tolerance:
-            return time_s[0] + np.arange(len(time_s)) / data_rate, data_rate, "DataRate"
-        rate = sampling_rate(time_s, source=source)  # not uniform at all: that error
+    if data_rate is None:
+        return TrcTime(time_s, sampling_rate(time_s, source=source, hint=FPS_HINT), "time column")
+    return _data_rate_grid(time_s, data_rate, header["DataRate"], source)
+
+
+def _data_rate_grid(time_s: np.ndarray, rate_hz: float, written: str, source: str) -> TrcTime:
+    """Put written times on the DataRate grid t0 + k / rate, or refuse them.
+
+    Every time must lie within ``GRID_TOLERANCE`` of a period of a grid frame, on
+    frames that count up; a step of several periods is frames the exporter did
+    not write (missing, NaN), which the gap rules then fill or flag.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        k = np.rint((time_s - time_s[0]) * rate_hz)
+        deviation = np.abs(time_s - (time_s[0] + k / rate_hz))
+    steps = np.diff(k)
+    if not (np.all(deviation <= GRID_TOLERANCE / rate_hz) and np.all(steps >= 1)):
+        dt = np.diff(time_s)
+        found = f"{1 / np.median(dt):.6g} Hz" if np.median(dt) > 0 else "not increasing"
         raise BadDataError(
-            f"{source}: DataRate {header['DataRate']} Hz disagrees with the Time column "
-            f"({rate:.6g} Hz); give --fps to choose"
+            f"{source}: DataRate {written} Hz disagrees with the Time column ({found}); "
+            "give --fps to choose the rate"
         )
-    return time_s, sampling_rate(time_s, source=source), "time column"
+    frames = int(k[-1]) + 1
+    if frames > MAX_GRID_EXPANSION * len(time_s):
+        raise BadDataError(
+            f"{source}: its times skip {frames - len(time_s)} of {frames} frames of the "
+            f"DataRate {written} Hz grid; is DataRate right? give --fps to choose the rate"
+        )
+    meta = {"time_deviation_s": float(deviation.max()), "missing_frames": frames - len(time_s)}
+    rows = k.astype(int) if frames > len(time_s) else None
+    return TrcTime(time_s[0] + np.arange(frames) / rate_hz, rate_hz, "DataRate", rows, meta)
 
 
 def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:

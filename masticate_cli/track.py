@@ -110,7 +110,7 @@ class LengthsTable:
     meta: dict
 
 
-def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
+def sampling_rate(time_s: np.ndarray, *, source: str, hint: str = "") -> float:
     """Return the rate of a finite, strictly increasing, uniformly spaced time column.
 
     Parameters
@@ -118,6 +118,9 @@ def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
     time_s : (T,) float, seconds
     source : str
         The file, for messages.
+    hint : str
+        What the caller's user can do about uneven times (a flag of the running
+        command: ``"give --fps"``), appended to that message.
 
     Returns
     -------
@@ -142,7 +145,7 @@ def sampling_rate(time_s: np.ndarray, *, source: str) -> float:
     if np.max(np.abs(dt - step)) > UNIFORM_RTOL * step:
         raise BadDataError(
             f"{source}: time_s is not uniformly spaced (intervals {dt.min():.6g} to "
-            f"{dt.max():.6g} s); resample first, or for IK use --no-rates"
+            f"{dt.max():.6g} s){'; ' + hint if hint else ''}"
         )
     return 1.0 / step
 

@@ -1,1 +1,4 @@
-"""Jaw-motion analysis: what jaw researchers record motion for (ROM, cycles, helical axes, noise)."""
+"""Jaw-motion analysis: ROM, cycles, helical axes, noise.
+
+What jaw researchers record motion for.
+"""

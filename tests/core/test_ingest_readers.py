@@ -342,3 +342,61 @@ def test_trc_names_in_a_legacy_code_page_are_read(tmp_path):
     path = tmp_path / "latin1.trc"
     path.write_bytes(("\r\n".join(lines) + "\r\n").encode("latin-1"))
     assert read_trc(path).names == ["Müller", "B"]
+
+
+# ------------------------------------------------------------ TRC times as exporters write them
+
+
+def _grid_trc(tmp_path, times, rate="60.00", name="grid.trc"):
+    """A 2-marker TRC with the given Time cells (text), marker A at x = frame number."""
+    rows = [f"{k + 1}\t{t}\t{k}\t2\t3\t4\t5\t6" for k, t in enumerate(times)]
+    head = [HEADER[0], HEADER[1], f"{rate}\t{rate}\t{len(rows)}\t2\tmm", *HEADER[3:]]
+    return _trc([*head, *rows], tmp_path, name)
+
+
+def test_times_rounded_to_3_decimals_but_printed_with_6_lie_on_the_data_rate_grid(tmp_path):
+    # OpenSim's example files: 60 Hz written as 0.017000, 0.033000, ... (steps 0.016/0.017 s).
+    written = np.round(np.arange(90) / 60.0, 3)
+    track = read_trc(_grid_trc(tmp_path, [f"{t:.6f}" for t in written]))
+    assert track.rate_hz == 60.0 and track.rate_source == "DataRate"
+    np.testing.assert_array_equal(track.time_s, np.arange(90) / 60.0)
+    expected = np.abs(written - np.arange(90) / 60.0).max()  # 1/3 ms at 60 Hz
+    assert track.meta["time_deviation_s"] == pytest.approx(expected, abs=1e-12)
+    assert track.meta["missing_frames"] == 0
+
+
+def test_times_that_skip_whole_periods_are_missing_frames(tmp_path):
+    kept = np.r_[0:10, 13:20]  # frames 10, 11, 12 were not exported
+    track = read_trc(_grid_trc(tmp_path, [f"{k / 100:.2f}" for k in kept], rate="100"))
+    np.testing.assert_array_equal(track.time_s, np.arange(20) / 100)
+    assert track.meta["missing_frames"] == 3
+    assert np.isnan(track.xyz[10:13]).all()
+    np.testing.assert_allclose(track.xyz[kept, 0, 0] * 1000, np.arange(len(kept)), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("times", "words"),
+    [
+        ([f"{k / 60 + (0.3 / 60 if k == 5 else 0):.6f}" for k in range(20)], "give --fps"),
+        ([f"{k / 60:.6f}" for k in (*range(5), 4, *range(6, 20))], "give --fps"),
+        ([f"{k * 10 / 60:.6f}" for k in range(20)], "is DataRate right?"),
+    ],
+    ids=["a time off the grid by 0.3 period", "a frame twice", "nine in ten frames missing"],
+)
+def test_times_off_the_data_rate_grid_are_refused_naming_the_header_rate(tmp_path, times, words):
+    with pytest.raises(BadDataError, match=r"DataRate 60\.00 Hz") as err:
+        read_trc(_grid_trc(tmp_path, times))
+    assert words in str(err.value) and "resample" not in str(err.value)
+
+
+def test_missing_frames_of_a_trc_are_filled_or_flagged_by_the_gap_rules(tmp_path):
+    text, rec = VARIANTS["opensim_60hz.trc"]()
+    lines = text.splitlines()
+    dropped = [*lines[:6], *lines[6:46], *lines[48:]]  # frames 40 and 41 not exported
+    path = tmp_path / "dropped.trc"
+    path.write_text("\n".join(dropped) + "\n")
+    ms = _markerset(tmp_path, rec.markerset())
+    result = track_to_poses(path, markers=ms)
+    assert len(result.table) == len(rec.time_s)
+    assert result.table["gap_filled"].iloc[40:42].all()  # 2 frames: within max_gap_s
+    assert result.settings["track"]["missing_frames"] == 2
