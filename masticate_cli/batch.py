@@ -380,4 +380,7 @@ def cohort_frame(rows: list[dict], muscles) -> pd.DataFrame:
     for c in numeric:
         if c not in ("frames", "output_dir"):
             df[c] = df[c].astype(float)
+    # A rate from a time column is 1 / median interval: 249.99999999999977 for 250 Hz.
+    # Twelve significant digits give the rate as people read it and keep any real one.
+    df["rate_hz"] = [float(f"{r:.12g}") for r in df["rate_hz"]]
     return df

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from .errors import BadDataError, UsageError
@@ -176,6 +176,60 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
         os.chmod(tmp, 0o666 & ~mask)
         check_writable(path, option=option)  # again: the target may have changed meanwhile
         os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@contextmanager
+def atomic_write_pair(paths, *, option: str = "-o"):
+    """Yield temporary paths beside each of ``paths``; rename them all on success.
+
+    For files that belong together (a CSV and its CSVW sidecar): each is written
+    whole to its temporary name first, so a failure while writing leaves none of
+    them; the renames then run in order, and if a later one fails the earlier
+    targets are removed again, so one is never left without the other.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The targets, each checked with ``check_writable``.
+    option : str
+        The option that named the first, for messages.
+
+    Yields
+    ------
+    list of Path
+        The temporary files, in the order of ``paths``.
+    """
+    targets = [Path(p) for p in paths]
+    done: list[Path] = []
+    with ExitStack() as stack:
+        tmps = [stack.enter_context(_temporary(p, option=option)) for p in targets]
+        yield tmps
+        try:
+            for tmp, target in zip(tmps, targets, strict=True):
+                check_writable(target, option=option)
+                os.replace(tmp, target)
+                done.append(target)
+        except BaseException:
+            for target in done:
+                target.unlink(missing_ok=True)
+            raise
+
+
+@contextmanager
+def _temporary(path: Path, *, option: str):
+    """Yield a temporary file beside ``path`` with a plain open()'s permissions; remove it after."""
+    check_writable(path, option=option)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        yield tmp
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -1,9 +1,11 @@
-"""Reading and writing the tables of CONTRACT.md: Parquet out, Parquet or CSV in.
+"""Reading and writing the tables of docs/formats.md: Parquet or CSV, out and in.
 
 Every Parquet file written carries schema metadata under the key ``mastic``
 (JSON: tool version, command and options, geometry, settings) and the unit of
-each column in its field metadata. Files are written to a temporary name in
-the target folder and renamed, so no half-written file is ever left.
+each column in its field metadata; a CSV is plain, with the same metadata in its
+CSVW sidecar (``formats.csvw``, whose ``write_csv`` this module re-exports).
+Files are written to a temporary name in the target folder and renamed, so no
+half-written file is ever left.
 
 Layers: the value types and time grid come from ``track``, the output checks
 and atomic writes from ``outputs``, the metadata from ``provenance``, and the
@@ -34,6 +36,7 @@ from .columns import (
     unit_of,
 )
 from .errors import BadDataError
+from .formats.csvw import read_csv_provenance, write_csv
 from .opensim_files import read_mot, read_sto_lengths, write_mot, write_sto, write_trc
 from .outputs import (
     atomic_write,
@@ -117,6 +120,7 @@ def table_columns(path: str | Path) -> list[str]:
         raise BadDataError(f"{path}: cannot read table ({exc})") from None
 
 
+# Before the CSVW sidecars, a CSV carried its provenance on a first line like this.
 CSV_META_PREFIX = "# mastic: "
 
 
@@ -149,9 +153,16 @@ def _comment_lines(path: Path) -> int:
 
 
 def read_metadata(path: str | Path) -> dict:
-    """Return the ``mastic`` metadata of a Parquet or CSV file we wrote ({} if none)."""
+    """Return the ``mastic`` metadata of a Parquet or CSV file we wrote ({} if none).
+
+    A CSV's is in its CSVW sidecar (``formats.csvw.read_csv_provenance``); a CSV
+    from before the sidecars carries it on a leading ``# mastic:`` line.
+    """
     path = Path(path)
     if path.suffix.lower() == ".csv":
+        meta = read_csv_provenance(path)
+        if meta is not None:
+            return meta
         with open(path, encoding="utf-8", errors="replace") as fh:
             first = fh.readline()
         raw = first[len(CSV_META_PREFIX) :] if first.startswith(CSV_META_PREFIX) else ""
@@ -284,7 +295,7 @@ def read_pose_table(path: str | Path) -> PoseTable:
     )
     valid = valid_column(df, source=source)
     check_finite(pose_mm, POSE_COLUMNS, valid, source=source)
-    meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
+    meta = read_metadata(path)
     return PoseTable(time_s, pose_to_si(pose_mm), valid, source, meta)
 
 
@@ -333,7 +344,7 @@ def read_lengths_table(path: str | Path, geometry) -> LengthsTable:
     valid = valid_column(df, source=source)
     del df
     lengths /= MM_PER_M
-    meta = read_metadata(path) if Path(path).suffix.lower() == ".parquet" else {}
+    meta = read_metadata(path)
     return LengthsTable(time_s, lengths, valid, meta)
 
 
@@ -408,20 +419,6 @@ def write_parquet(df: pd.DataFrame | pa.Table, path: str | Path, meta: dict) -> 
             )
             writer.write_table(part.cast(schema))
     return path
-
-
-def write_csv(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
-    """Write ``df`` as CSV with the contract columns, atomically.
-
-    The provenance goes on one leading comment line (``# mastic: {json}``); our
-    readers skip it, and pandas does with ``pd.read_csv(path, comment="#")``.
-    Floats are written at full precision, so values round-trip exactly.
-    """
-    with atomic_write(path) as tmp, open(tmp, "w", newline="") as fh:
-        if meta is not None:
-            fh.write(CSV_META_PREFIX + json.dumps(meta, default=json_default) + "\n")
-        df.to_csv(fh, index=False, chunksize=ROW_GROUP_ROWS)
-    return Path(path)
 
 
 def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:

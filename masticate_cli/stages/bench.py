@@ -11,6 +11,7 @@ import numpy as np
 from .. import bench
 from ..columns import POSE_COLUMNS
 from ..errors import BadDataError, ModelMismatchError
+from ..formats.csvw import write_csv
 from ..geometry import Geometry, load_geometry
 from ..ik import inverse_kinematics
 from ..network import load_model
@@ -157,7 +158,7 @@ def run(
         )
         outputs = [
             write_parquet(summary, out / "bench.parquet", meta),
-            write_text(summary.to_csv(index=False), out / "bench.csv"),
+            write_csv(summary, out / "bench.csv", meta),
             write_parquet(frames, out / "bench_frames.parquet", meta),
             write_text(report_md + "\n", out / "bench.md"),
         ]

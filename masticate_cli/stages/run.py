@@ -10,6 +10,7 @@ import numpy as np
 from .. import plot
 from ..columns import MM_PER_M, POSE_COLUMNS, pose_from_si
 from ..errors import BadDataError
+from ..formats.csvw import sidecar_path
 from ..geometry import load_geometry
 from ..ingest import looks_like_marker_track, read_markerset
 from ..network import load_model
@@ -74,6 +75,7 @@ def run(
         for report in reports.values():
             for path in report.outputs:
                 Path(path).unlink(missing_ok=True)
+                sidecar_path(path).unlink(missing_ok=True)  # a CSV's CSVW sidecar
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise

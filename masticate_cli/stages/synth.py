@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 from ..errors import BadDataError
+from ..formats.csvw import write_csv
 from ..geometry import load_geometry
 from ..options import SynthOptions, resolve
 from ..outputs import write_text
+from ..provenance import provenance
 from ..synth import markerset_toml, synth_track
 from .report import Report
 
@@ -44,7 +47,10 @@ def run(
     )
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{kind}.csv", out / f"{kind}_truth.csv", out / f"{kind}_markers.toml"]
-    write_text(markers.to_csv(index=False, float_format="%.4f"), paths[0])
-    write_text(truth.to_csv(index=False, float_format="%.6f"), paths[1])
+    meta = provenance(
+        "mastic synth", {"kind": kind, "output_dir": out, **asdict(opts)}, geometry=geometry
+    )
+    write_csv(markers, paths[0], meta, float_format="%.4f")
+    write_csv(truth, paths[1], meta, float_format="%.6f")
     write_text(markerset_toml(markerset), paths[2])
     return Report(paths, {"frames": len(markers), "kind": kind, "seed": opts.seed})

@@ -33,7 +33,7 @@ from ..core.test_core_paths import (
     true_pose_mm_deg,
     write_trc,
 )
-from .conftest import one_line_error
+from .conftest import REPO, one_line_error
 
 TRUTH = default_pose_path()  # the true pose table of the bundled chewing track
 
@@ -141,6 +141,31 @@ def test_lengths_of_another_geometry_warn_once_on_stderr(run, jaw, tmp_path, mov
     assert ok.mean() > 0.99
     assert lengths_error_mm(fk[ok], L[ok], jaw).max() < 1e-9
     assert lengths_error_mm(fk[ok], L[ok], moved).max() > 0.01
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv", ".sto"])
+def test_every_lengths_format_carries_its_geometry_to_the_fk_warning(
+    run, jaw, tmp_path, moved_config, suffix
+):
+    # A CSV's fingerprint is in its CSVW sidecar; Parquet's in its schema, .sto's in its header.
+    moved = load_geometry(moved_config)
+    lengths = tmp_path / f"lengths{suffix}"
+    small = REPO / "tests" / "data" / "pose_small.csv"
+    assert run("ik", small, "-o", lengths, "-c", moved_config, "--no-rates").exit_code == 0
+    result = run("fk", lengths, "-o", tmp_path / "fk.parquet", "--guess", "rest")
+    assert result.exit_code == 0, result.stderr
+    line = one_line_error_free(result)
+    assert line.startswith("mastic fk: warning: ") and str(lengths) in line
+    assert line.index(moved.fingerprint) < line.index(jaw.fingerprint)
+    same = run("fk", lengths, "-o", tmp_path / "fk2.parquet", "--guess", "rest", "-c", moved_config)
+    assert same.exit_code == 0 and same.stderr == ""
+
+
+def one_line_error_free(result):
+    """The one stderr line of a command that succeeded with a warning."""
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, result.stderr
+    return lines[0]
 
 
 def test_the_same_geometry_on_both_sides_gives_no_warning(run, tmp_path, truth, moved_config):

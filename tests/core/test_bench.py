@@ -51,6 +51,17 @@ def test_quick_bench_has_every_method_at_every_level(quick):
     assert pd.read_csv(out / "bench.csv").shape == df.shape
 
 
+def test_bench_csv_reads_plainly_with_its_csvw_sidecar(quick):
+    # The bench's row of tests/cli/test_csv_outputs.py, on the bench run here anyway.
+    from masticate_cli.formats.csvw import read_csv_provenance
+
+    from ..helpers import check_plain_csv, check_sidecar
+
+    out, _ = quick
+    check_sidecar(out / "bench.csv", check_plain_csv(out / "bench.csv"))
+    assert read_csv_provenance(out / "bench.csv")["command"] == "mastic bench"
+
+
 def test_iteration_means_recompute_from_the_per_frame_results(quick):
     out, _ = quick
     summary = pd.read_parquet(out / "bench.parquet")

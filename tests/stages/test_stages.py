@@ -6,8 +6,6 @@ ingest by the noiseless truth of a synthetic recording, harmonics by a series
 of known coefficients, run by IK of its own FK poses.
 """
 
-import json
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -154,8 +152,7 @@ def test_ingest_stage_recovers_the_noiseless_truth_of_a_synthetic_recording(tmp_
     assert s["frames"] == len(true) and s["invalid_frames"] == 0
     assert not s["filter"]  # --no-filter: no filter settings
     assert s["mandible_rms_mm_max"] < 1e-6  # noiseless rigid clusters fit exactly
-    with open(out) as fh:
-        meta = json.loads(fh.readline().removeprefix("# mastic: "))
+    meta = read_metadata(out)  # from the CSV's CSVW sidecar
     assert meta["options"]["filter"] is False
     assert meta["options"]["cutoff_hz"] == IngestOptions.cutoff_hz  # the default, recorded
 

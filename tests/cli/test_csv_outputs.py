@@ -1,0 +1,80 @@
+"""Every CSV every command writes is plain, with its CSVW sidecar beside it.
+
+One row of ``CSV_WRITERS`` per command (and option) that writes CSV: the
+arguments, then the CSV files it must leave. Each file is read with
+``pandas.read_csv``, ``numpy.genfromtxt(names=True, delimiter=",")`` and the
+``csv`` module, all with no options, and its sidecar is checked against the
+W3C CSVW rules the project follows (docs/formats.md). A new command that writes
+CSV adds one row here.
+"""
+
+import pytest
+from typer.testing import CliRunner
+
+from masticate_cli.cli import app
+from masticate_cli.formats.csvw import read_csv_provenance
+from masticate_cli.stages.synth import run as synth
+
+from ..helpers import check_plain_csv, check_sidecar
+from .conftest import DATA, REPO
+
+ROBOT_CFG = REPO / "configs" / "robot_linear_actuators.toml"
+POSE = DATA / "pose_small.csv"
+
+# id -> (arguments, with {in} the shared inputs folder and {out} this test's folder;
+#        the CSV files the command writes, relative to {out})
+CSV_WRITERS = {
+    "ingest": (
+        ["ingest", "{in}/rec/chew.csv", "-o", "{out}/pose.csv", "--markers-out", "{out}/m.csv"],
+        ["pose.csv", "m.csv"],
+    ),
+    "ik": (
+        ["ik", POSE, "-o", "{out}/lengths.csv", "--summary", "{out}/summary.csv", "--no-rates"],
+        ["lengths.csv", "summary.csv"],
+    ),
+    "fk": (["fk", "{in}/lengths.parquet", "-o", "{out}/fk.csv", "--guess", "rest"], ["fk.csv"]),
+    "harmonics": (["harmonics", "-o", "{out}/harmonics.csv"], ["harmonics.csv"]),
+    "robot": (
+        [
+            *("robot", "{in}/lengths.parquet", "-o", "{out}/setpoints.csv", "--rate-hz", "500"),
+            *("-c", ROBOT_CFG, "--fit", "--report", "{out}/report.csv"),
+        ],
+        ["setpoints.csv", "report.csv"],
+    ),
+    "run cohort": (
+        ["run", "{in}/rec", "-o", "{out}/batch", "--no-figures", "--jobs", "1"],
+        ["batch/cohort.csv", "batch/chew/muscle_summary.csv"],
+    ),
+    "synth": (["synth", "opening", "-o", "{out}/synth"], ["synth/opening.csv"]),
+}
+# bench.csv: tests/core/test_bench.py checks it the same way, on the bench its module runs
+# anyway (a second bench here would cost half a minute).
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    """A short recording (with a pose table beside it) and a small lengths table."""
+    root = tmp_path_factory.mktemp("csv_inputs")
+    synth("chewing", root / "s", seed=5, duration_s=2.0)
+    (root / "rec").mkdir()
+    (root / "s" / "chewing.csv").rename(root / "rec" / "chew.csv")
+    args = ["ik", POSE, "-o", root / "lengths.parquet", "-c", ROBOT_CFG]
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exit_code == 0, result.stderr
+    return root
+
+
+def _expand(arg, inputs, out):
+    return str(arg).replace("{in}", str(inputs)).replace("{out}", str(out))
+
+
+@pytest.mark.parametrize("case", list(CSV_WRITERS))
+def test_every_csv_a_command_writes_reads_plainly_and_has_its_sidecar(run, inputs, tmp_path, case):
+    args, files = CSV_WRITERS[case]
+    result = run(*(_expand(a, inputs, tmp_path) for a in args))
+    assert result.exit_code == 0, result.stderr
+    for name in files:
+        path = tmp_path / name
+        df = check_plain_csv(path)
+        check_sidecar(path, df)
+        assert read_csv_provenance(path)["command"].startswith(f"mastic {args[0]}")
