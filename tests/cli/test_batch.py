@@ -86,7 +86,8 @@ def test_batch_rows_match_each_recordings_own_tables(run, recordings, tmp_path, 
     assert "CH1" in bad["reason"] and "\n" not in bad["reason"]
     assert pd.isna(bad["frames"]) and np.isnan(bad["f0_hz"]) and bad["output_dir"] == ""
     assert not (out / "broken").exists()
-    assert sorted(p.name for p in out.iterdir()) == sorted(["open", "chew", *COHORT_FILES])
+    sidecar = "cohort.csv-metadata.json"  # the cohort CSV's CSVW sidecar
+    assert sorted(p.name for p in out.iterdir()) == sorted(["open", "chew", *COHORT_FILES, sidecar])
 
     for name in ("open", "chew"):
         row = cohort.set_index("recording").loc[name]
