@@ -212,15 +212,19 @@ class IKOptions:
         Marker set (TOML) when the input is a marker track.
     summary_path : path or None
         Also write the muscle summary table here.
+    fps : float or None, Hz
+        Frame rate overriding a marker track's own (ignored for a pose table).
     """
 
     config: PathLike | None = None
     rates: bool = True
     markers: PathLike | None = None
     summary_path: PathLike | None = None
+    fps: float | None = None
 
     def validate(self) -> None:
-        """Nothing to range-check: the paths are checked by the stage."""
+        """Refuse a frame rate out of range (the paths are checked by the stage)."""
+        check_fps(self.fps)
 
 
 @dataclass(frozen=True)
@@ -324,6 +328,8 @@ class BenchOptions:
         Network model (.npz); None: the bundled one.
     config : path or None
         Geometry config (TOML, mm); None: the default jaw.
+    fps : float or None, Hz
+        Frame rate overriding a marker track's own (ignored for a pose table).
     """
 
     tracks: tuple[PathLike, ...] | None = None
@@ -333,9 +339,11 @@ class BenchOptions:
     max_iter: int = FKOptions.max_iter
     model: PathLike | None = None
     config: PathLike | None = None
+    fps: float | None = None
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
+        check_fps(self.fps)
         if not 1 <= self.repeats <= MAX_REPEATS:
             raise UsageError(
                 f"repeats must be in 1..{MAX_REPEATS}, got {self.repeats}", param="repeats"
@@ -482,14 +490,18 @@ class OsimOptions:
         Marker track whose rest window places the model's markers.
     markers : path or None
         Marker set (TOML) of ``track``.
+    fps : float or None, Hz
+        Frame rate overriding the track's own.
     """
 
     config: PathLike | None = None
     track: PathLike | None = None
     markers: PathLike | None = None
+    fps: float | None = None
 
     def validate(self) -> None:
-        """Refuse a marker set without the track that places it."""
+        """Refuse a marker set without the track that places it, or a bad frame rate."""
+        check_fps(self.fps)
         if self.markers is not None and self.track is None:
             raise UsageError(
                 "markers needs track (the recording that places the markers)",
@@ -519,6 +531,8 @@ class RunOptions:
         Also draw the figures (needs matplotlib).
     rate_hz : float or None, Hz
         End with actuator setpoints at this controller rate.
+    fps : float or None, Hz
+        Frame rate overriding a marker track's own (ignored for a pose table).
     """
 
     markers: PathLike | None = None
@@ -529,6 +543,7 @@ class RunOptions:
     threads: int | None = None
     figures: bool = True
     rate_hz: float | None = None
+    fps: float | None = None
 
     def fk_options(self) -> FKOptions:
         """Return the options of the run's FK stage (network guess, the default stop rule)."""
@@ -543,6 +558,7 @@ class RunOptions:
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
         self.fk_options().validate()
+        check_fps(self.fps)
         if self.rate_hz is not None:
             check_rate_hz(self.rate_hz)
 

@@ -7,6 +7,7 @@ is one line on stderr, never a traceback (``MASTIC_DEBUG=1`` adds the trace).
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sys
 from contextlib import contextmanager
@@ -75,6 +76,50 @@ def flags_of(command) -> dict[str, str]:
     return flags
 
 
+def options_of(command) -> set[str]:
+    """Every flag spelling a command takes: ``--fps``, ``--no-rates``, ``-o``, ..."""
+    return {o for p in getattr(command, "params", ()) for o in (*p.opts, *p.secondary_opts)}
+
+
+# A flag a message suggests, and the "mastic <command> " that may already name its command.
+_SUGGESTED = re.compile(r"(mastic [a-z]+ )?(?<![\w-])(--[a-z][a-z0-9-]*)")
+
+
+def name_flags(message: str, command, root) -> str:
+    """Make every flag a message suggests one the reader can give.
+
+    A library message names the flag of the stage that raised it (``--no-filter``
+    of ingest); run from a command without that flag (``mastic run``), the flag
+    is written with the command that has it (``mastic ingest --no-filter``).
+
+    Parameters
+    ----------
+    message : str
+        The error or warning.
+    command : click.Command
+        The running command.
+    root : click.Group
+        The application, whose commands are searched for the flag.
+
+    Returns
+    -------
+    str
+        The message, each flag the running command lacks prefixed by its command.
+    """
+    own = options_of(command)
+
+    def owner(match: re.Match) -> str:
+        qualified, flag = match.group(1), match.group(2)
+        if qualified or flag in own:
+            return match.group(0)
+        for name, other in getattr(root, "commands", {}).items():
+            if flag in options_of(other):
+                return f"mastic {name} {flag}"
+        return flag
+
+    return _SUGGESTED.sub(owner, message)
+
+
 class MasticCommand(TyperCommand):
     """A command whose usage errors name its flags instead of the Python parameters.
 
@@ -83,15 +128,25 @@ class MasticCommand(TyperCommand):
     """
 
     def invoke(self, ctx):
-        """Run the command; a ``UsageError`` naming parameters is re-raised with their flags."""
+        """Run the command; its errors name flags it has (or the command that has them).
+
+        A ``UsageError`` naming parameters is re-raised with their flags; then
+        every flag a message suggests goes through ``name_flags``.
+        """
         try:
-            return super().invoke(ctx)
-        except UsageError as exc:
-            if not exc.params:
-                raise
-            flags = flags_of(self)
-            named = {p: flags.get(p) or flag_of(p) for p in exc.params}
-            raise UsageError(exc.for_flags(named)) from exc
+            try:
+                return super().invoke(ctx)
+            except UsageError as exc:
+                if not exc.params:
+                    raise
+                flags = flags_of(self)
+                named = {p: flags.get(p) or flag_of(p) for p in exc.params}
+                raise UsageError(exc.for_flags(named)) from exc
+        except MasticError as exc:
+            text = name_flags(str(exc), self, ctx.find_root().command)
+            if text != str(exc):
+                exc.args = (text,)
+            raise
 
 
 class OneLineErrors(TyperGroup):
@@ -156,6 +211,7 @@ app = typer.Typer(
     help="Jaw-motion kinematics: markers -> incisor pose -> muscle lengths -> pose again.",
     add_completion=False,
     no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},  # -h as well: every command
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )

@@ -24,7 +24,7 @@ from ..options import (
 )
 from . import render
 from .app import app, command
-from .types import Config, Model, warn
+from .types import Config, Fps, Model, warn
 
 IK, FK, TRAIN, INGEST = IKOptions, FKOptions, TrainOptions, IngestOptions
 SYNTH, BENCH, HARMONICS, ROBOT = SynthOptions, BenchOptions, HarmonicsOptions, RobotOptions
@@ -64,11 +64,14 @@ def ik_cmd(
             "--summary", help="Also write the muscle summary table here (.csv or .parquet)."
         ),
     ] = None,
+    fps: Fps = None,
 ):
     """Inverse kinematics: pose -> six muscle lengths (mm), speeds and accelerations."""
     from ..stages import ik
 
-    opts = IKOptions(config=config, rates=rates, markers=markers, summary_path=summary_path)
+    opts = IKOptions(
+        config=config, rates=rates, markers=markers, summary_path=summary_path, fps=fps
+    )
     report = ik.run(input, output, opts)
     s = report.summary
     typer.echo(
@@ -451,6 +454,7 @@ def bench_cmd(
     ] = BENCH.stop,
     model: Model = None,
     config: Config = None,
+    fps: Fps = None,
 ):
     """The paper's Table 1 and 2, and our own comparison, measured on this machine."""  # noqa: D401 (the --help text)
     from ..progress import progress_bar
@@ -463,6 +467,7 @@ def bench_cmd(
         stop=stop,
         model=model,
         config=config,
+        fps=fps,
     )
     with progress_bar("mastic bench", None) as update:
 
@@ -619,11 +624,12 @@ def osim_cmd(
     markers: Annotated[
         Path | None, typer.Option("--markers", help="Marker set (TOML) of --track.")
     ] = None,
+    fps: Fps = None,
 ):
     """The platform as an OpenSim model: joint 'jaw' (x y z gamma beta alpha), six PathActuators."""  # noqa: D401 (the --help text)
     from ..stages import osim
 
-    report = osim.run(output, OsimOptions(config=config, track=track, markers=markers))
+    report = osim.run(output, OsimOptions(config=config, track=track, markers=markers, fps=fps))
     s = report.summary
     typer.echo(f"mastic osim: model of {s['geometry']!r} (geometry {s['fingerprint']}) -> {output}")
     for line in render.coordinate_ranges(s["coordinates"]):

@@ -9,8 +9,8 @@ import typer
 
 from ..options import RunOptions
 from . import render
-from .app import app, command
-from .types import Config, Model, warn
+from .app import app, command, name_flags
+from .types import Config, Fps, Model, get_current_context, warn
 
 RUN = RunOptions
 
@@ -64,12 +64,13 @@ def run_cmd(
             show_default=False,
         ),
     ] = None,
+    fps: Fps = None,
 ):
     """The whole pipeline: ingest, IK, FK (network + order 3), harmonics, summaries, figures."""  # noqa: D401 (the --help text)
     from ..batch import check_batch_options, discover_inputs
 
     options = dict(
-        markers=markers, config=config, model=model, order=order, tol=tol, rate_hz=rate_hz
+        markers=markers, config=config, model=model, order=order, tol=tol, rate_hz=rate_hz, fps=fps
     )
     jobs = check_batch_options(jobs, **options)
     found = discover_inputs(inputs or [])
@@ -105,6 +106,8 @@ def run_batch_cmd(found, output_dir: Path, *, jobs: int, **options) -> None:
             row = outcome["row"]
             if row["status"] != "ok":
                 reason = row["reason"].removeprefix(f"{row['input']}: ")
+                ctx = get_current_context()
+                reason = name_flags(reason, ctx.command, ctx.find_root().command)
                 update(message=f"mastic run: {row['input']}: failed: {reason}")
             update(advance=1)
 

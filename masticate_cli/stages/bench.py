@@ -28,7 +28,7 @@ QUICK_STRIDE = 10  # --quick: every 10th frame
 OUTPUT_FILES = ("bench.parquet", "bench.csv", "bench_frames.parquet", "bench.md")
 
 
-def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
+def bench_inputs(paths, geometry: Geometry, *, quick: bool, fps: float | None = None) -> dict:
     """Name -> (lengths (T, 6) m, truth poses (T, 6) m/rad) for the bench.
 
     Parameters
@@ -41,6 +41,8 @@ def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
         The platform.
     quick : bool
         Keep every ``QUICK_STRIDE``-th frame.
+    fps : float or None, Hz
+        Frame rate overriding a marker track's own.
 
     Returns
     -------
@@ -61,7 +63,7 @@ def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
                 lengths = np.where(table.valid[:, None], lengths, np.nan)
             truth = np.full_like(lengths, np.nan)
         else:
-            poses = load_poses(p)
+            poses = load_poses(p, fps=fps)
             truth = np.where(poses.mask[:, None], poses.pose, np.nan)
             lengths = inverse_kinematics(poses, geometry, rates=False).lengths
         keep = np.isfinite(lengths).all(1)
@@ -116,7 +118,7 @@ def run(
     geometry = load_geometry(opts.config)
     net = load_model(opts.model, geometry=geometry)
     paper_net, paper_note = paper_network(geometry)
-    inputs = bench_inputs(tracks, geometry, quick=opts.quick)
+    inputs = bench_inputs(tracks, geometry, quick=opts.quick, fps=opts.fps)
     repeats = 1 if opts.quick else opts.repeats
     summary, frames = bench.run_bench(
         inputs,

@@ -76,7 +76,7 @@ def run(
         formats={"-o": LENGTHS_FORMATS, "--summary": TABLE_FORMATS},
     )
     geometry = load_geometry(opts.config)
-    poses = load_poses(input_path, markers=opts.markers)
+    poses = load_poses(input_path, markers=opts.markers, fps=opts.fps)
     result = inverse_kinematics(poses, geometry, rates=opts.rates)
     invalid_frames = int((~poses.mask).sum())
     meta = provenance(

@@ -44,7 +44,7 @@ def run(output_path: str | Path, options: OsimOptions | None = None, **changes) 
     placed = None
     if opts.track is not None:
         mset = read_markerset(opts.markers)
-        filtered = track_to_poses(opts.track, markers=opts.markers).markers
+        filtered = track_to_poses(opts.track, markers=opts.markers, fps=opts.fps).markers
         _, rest = skull_frame_markers(filtered, mset)
         placed = model_markers(rest, filtered.names, mset.skull, mset.mandible)
     meta = provenance("mastic osim", {"output": output_path, **asdict(opts)}, geometry=geometry)

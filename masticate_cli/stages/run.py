@@ -86,7 +86,10 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
     if looks_like_marker_track(input_path):
         pose_path = out / "pose.parquet"
         reports["ingest"] = ingest.run(
-            input_path, pose_path, IngestOptions(markers=opts.markers), command=COMMAND
+            input_path,
+            pose_path,
+            IngestOptions(markers=opts.markers, fps=opts.fps),
+            command=COMMAND,
         )
     else:
         pose_path = input_path

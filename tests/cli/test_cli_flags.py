@@ -1,5 +1,8 @@
 """Usage errors name the Python parameter; the command line shows the flag instead."""
 
+import re
+
+import pandas as pd
 import pytest
 import typer
 
@@ -54,7 +57,7 @@ def test_the_terminal_line_names_the_flag(run, tmp_path, args, line):
     assert not (tmp_path / "out.csv").exists()
 
 
-def test_a_stage_parameter_the_command_lacks_is_spelt_as_its_own_flag(run, tmp_path):
+def test_a_stage_parameter_the_command_lacks_is_spelt_with_the_command_that_has_it(run, tmp_path):
     from .conftest import REPO
 
     trc = tmp_path / "m.trc"  # a TRC's rate is known only once read, by the robot stage
@@ -65,7 +68,7 @@ def test_a_stage_parameter_the_command_lacks_is_spelt_as_its_own_flag(run, tmp_p
     line = one_line_error(run(*args), 2)
     assert line == (
         "mastic: error: --rate-hz 100 is below the input's rate 250 Hz; "
-        "give --allow-downsample to sample more coarsely than the recording"
+        "give mastic robot --allow-downsample to sample more coarsely than the recording"
     )
     assert not out.exists()
 
@@ -79,3 +82,88 @@ def test_a_batch_reason_names_flags_too():
         "rate_hz 5 is low; give allow_downsample", param=("rate_hz", "allow_downsample")
     )
     assert _one_line(exc) == "--rate-hz 5 is low; give --allow-downsample"
+
+
+# ------------------------------------------------------------ every hint names a flag one can give
+
+SUGGESTED = re.compile(r"(?:mastic ([a-z]+) )?(?<![\w-])(--[a-z][a-z0-9-]*)")
+
+
+def _options(command) -> set[str]:
+    return {o for p in command.params for o in (*p.opts, *p.secondary_opts)}
+
+
+def suggested_flags(text: str) -> list[tuple[str | None, str]]:
+    """(command or None, flag) for every flag a message suggests."""
+    return [(m.group(1), m.group(2)) for m in SUGGESTED.finditer(text)]
+
+
+@pytest.fixture(scope="module")
+def bad_inputs(tmp_path_factory):
+    """Recordings each command refuses with a hint: uneven times, no rate, too short."""
+    from masticate_cli.resources import data_path
+
+    d = tmp_path_factory.mktemp("hints")
+    (d / "uneven.csv").write_text("time_s,A_x,A_y,A_z\n0,1,2,3\n0.01,1,2,3\n0.03,1,2,3\n")
+    (d / "frames.csv").write_text("frame,A_x,A_y,A_z\n0,1,2,3\n1,1,2,3\n2,1,2,3\n")
+    track = pd.read_csv(data_path("sample_tracks/chewing.csv"))
+    track.iloc[:8].to_csv(d / "short.csv", index=False)  # too short to low-pass
+    track.iloc[:40].to_csv(d / "brief.csv", index=False)  # too short to be periodic
+    return d
+
+
+# Each row: a command that reads a recording, given one its message must hint about.
+HINTED = [
+    ("ingest", "{d}/uneven.csv", "-o", "{t}/p.parquet"),
+    ("ingest", "{d}/frames.csv", "-o", "{t}/p.parquet"),
+    ("ingest", "{d}/short.csv", "-o", "{t}/p.parquet"),
+    ("markers", "{d}/uneven.csv"),
+    ("ik", "{d}/uneven.csv", "-o", "{t}/l.parquet"),
+    ("ik", "{d}/short.csv", "-o", "{t}/l.parquet"),
+    ("osim", "--track", "{d}/uneven.csv", "-o", "{t}/m.osim"),
+    ("osim", "--track", "{d}/short.csv", "-o", "{t}/m.osim"),
+    ("run", "{d}/uneven.csv", "-o", "{t}/r", "--no-figures"),
+    ("run", "{d}/short.csv", "-o", "{t}/r", "--no-figures"),
+    ("run", "{d}/brief.csv", "-o", "{t}/r", "--no-figures"),  # a warning: harmonics skipped
+    ("bench", "--quick", "--track", "{d}/uneven.csv"),
+]
+
+
+@pytest.mark.parametrize("args", HINTED, ids=lambda a: " ".join(a[:2]))
+def test_every_flag_a_message_suggests_is_one_of_the_command_that_is_named(
+    run, bad_inputs, tmp_path, args
+):
+    args = [a.format(d=bad_inputs, t=tmp_path) for a in args]
+    result = run(*args)
+    hints = suggested_flags(result.stderr)
+    assert hints, result.stderr  # each row's input makes its command suggest a flag
+    commands = typer.main.get_command(app).commands
+    for named, flag in hints:
+        owner = commands[named or args[0]]
+        assert flag in _options(owner), f"{flag} is not a flag of {owner.name}: {result.stderr}"
+
+
+def test_every_flag_the_library_suggests_belongs_to_some_command():
+    # Messages are written in the library, which knows no command: name_flags finds the
+    # command that has the flag, so each must be some command's.
+    from .conftest import REPO
+
+    everything = set().union(*map(_options, typer.main.get_command(app).commands.values()))
+    for path in (REPO / "masticate_cli").rglob("*.py"):
+        if "cli" in path.parts:
+            continue
+        for literal in re.findall(r'f?"[^"\n]*"', path.read_text(encoding="utf-8")):
+            for _, flag in suggested_flags(literal):
+                assert flag in everything, f"{path.name}: {flag} ({literal})"
+
+
+@pytest.mark.parametrize("command", ["ingest", "ik", "markers", "osim", "run", "bench"])
+def test_every_command_that_reads_a_recording_has_fps(command):
+    assert "--fps" in _options(typer.main.get_command(app).commands[command])
+
+
+@pytest.mark.parametrize("args", [("-h",), ("ik", "-h"), ("plot", "fk", "-h")])
+def test_h_is_help(run, args):
+    result = run(*args)
+    assert result.exit_code == 0 and "Usage: mastic" in result.stdout
+    assert result.stdout == run(*args[:-1], "--help").stdout
