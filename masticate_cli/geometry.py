@@ -19,6 +19,7 @@ import numpy as np
 
 from .columns import MAX_ABS_MM, MM_PER_M, pose_to_si
 from .errors import GeometryError, UsageError
+from .formats.text import read_text
 from .resources import default_config_text
 from .rotation import euler_to_matrix
 
@@ -128,7 +129,7 @@ def load_geometry(path: str | Path | None = None) -> Geometry:
         return parse_geometry(default_config_text(), origin="<default jaw_default.toml>")
     path = Path(path)
     try:
-        text = path.read_text()
+        text, _ = read_text(path)  # a Latin-1 comment ("# author: Müller") is read too
     except OSError as exc:
         raise GeometryError(f"config {path}: cannot read ({exc.strerror})") from None
     return parse_geometry(text, origin=str(path))

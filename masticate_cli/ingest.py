@@ -35,6 +35,7 @@ from scipy.signal import butter, sosfiltfilt
 from .c3d import read_c3d
 from .columns import FRAME, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
 from .errors import BadDataError, UsageError
+from .formats.text import read_text
 from .options import IngestOptions, check_fps
 from .resources import default_markerset_path
 from .rotation import matrix_to_euler
@@ -220,13 +221,9 @@ def read_trc(path: Path, *, fps: float | None = None) -> MarkerTrack:
 def _trc_lines(path: Path, source: str) -> list[str]:
     """Read a TRC's lines: UTF-8 (with or without BOM), else Latin-1."""
     try:
-        raw = path.read_bytes()
+        text, _ = read_text(path)  # Windows exports: names in a legacy code page
     except OSError as exc:
         raise BadDataError(f"{source}: cannot read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:  # Windows exports: names in a legacy code page
-        text = raw.decode("latin-1")
     return text.splitlines()
 
 
@@ -576,11 +573,9 @@ def _markerset_error(source: str, key: str, message: str) -> BadDataError:
 def _markerset_document(path: Path, source: str) -> dict:
     """Read a marker-set TOML; refuse an unknown key."""
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(read_text(path)[0])  # UTF-8, else Latin-1 ("# Müller")
     except OSError as exc:
         raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise BadDataError(f"marker set {source}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
     unknown = [k for k in doc if k not in MARKERSET_KEYS]

@@ -38,6 +38,7 @@ import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import BadDataError
+from .formats.text import read_text
 from .outputs import write_text
 from .provenance import json_default
 from .track import UNIFORM_RTOL, PoseTable
@@ -178,8 +179,8 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
     if not path.is_file():
         raise BadDataError(f"{source}: no such file")
     try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
+        lines = read_text(path)[0].splitlines()
+    except OSError as exc:
         raise BadDataError(f"{source}: cannot read ({exc})") from None
     try:
         end = next(k for k, ln in enumerate(lines) if ln.strip().lower() == "endheader")

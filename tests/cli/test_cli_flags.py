@@ -167,3 +167,15 @@ def test_h_is_help(run, args):
     result = run(*args)
     assert result.exit_code == 0 and "Usage: mastic" in result.stdout
     assert result.stdout == run(*args[:-1], "--help").stdout
+
+
+def test_latin_1_config_and_marker_set_run_through_the_cli(run, tmp_path):
+    from masticate_cli.resources import default_config_text, default_markerset_path
+
+    cfg, ms = tmp_path / "cfg.toml", tmp_path / "set.toml"
+    cfg.write_bytes(("# author: Müller\n" + default_config_text()).encode("latin-1"))
+    ms.write_bytes(("# Müller\n" + default_markerset_path().read_text()).encode("latin-1"))
+    result = run("ingest", "--markers", ms, "-o", tmp_path / "p.parquet", "--no-filter")
+    assert result.exit_code == 0, result.stderr
+    result = run("ik", tmp_path / "p.parquet", "-c", cfg, "-o", tmp_path / "l.parquet")
+    assert result.exit_code == 0, result.stderr

@@ -104,3 +104,13 @@ def test_generic_platform_config_loads(hexapod):
 def test_example_configs_all_load():
     for path in sorted((REPO / "configs").glob("*.toml")):
         assert load_geometry(path).skull.shape == (6, 3)
+
+
+@pytest.mark.parametrize("encoding", ["latin-1", "utf-8", "utf-8-sig"])
+def test_a_config_with_a_legacy_code_page_comment_is_read(jaw, tmp_path, encoding):
+    path = tmp_path / "mueller.toml"
+    path.write_bytes(("# author: Müller\n" + default_config_text()).encode(encoding))
+    got = load_geometry(path)
+    assert got.fingerprint == jaw.fingerprint  # comments do not change the platform
+    np.testing.assert_array_equal(got.skull, jaw.skull)
+    np.testing.assert_array_equal(got.mandible, jaw.mandible)

@@ -400,3 +400,14 @@ def test_missing_frames_of_a_trc_are_filled_or_flagged_by_the_gap_rules(tmp_path
     assert len(result.table) == len(rec.time_s)
     assert result.table["gap_filled"].iloc[40:42].all()  # 2 frames: within max_gap_s
     assert result.settings["track"]["missing_frames"] == 2
+
+
+def test_a_marker_set_with_a_latin_1_comment_is_read(tmp_path):
+    mset = {"skull": [], "mandible": ["A", "B", "C"], "rest_s": [0.0, 0.1]}
+    plain = _markerset(tmp_path, mset)
+    latin = tmp_path / "mueller.toml"
+    latin.write_bytes(("# author: Müller\n" + plain.read_text()).encode("latin-1"))
+    from masticate_cli.ingest import read_markerset
+
+    a, b = read_markerset(plain), read_markerset(latin)
+    assert (a.skull, a.mandible, a.rest_s) == (b.skull, b.mandible, b.rest_s)
