@@ -8,7 +8,7 @@ is SI (m, s, rad); files speak mm, s and degrees (see ``columns``).
 
 __version__ = "0.1.0"
 
-# The notebook API (CONTRACT.md), loaded on first use: importing the package
+# The notebook API (docs/formats.md), loaded on first use: importing the package
 # imports neither numba nor the compiled kernels, nor pandas.
 _LAZY = {
     "FKSolver": "solver",

@@ -10,7 +10,7 @@ the bundled network). A typical session::
     poses = mc.markers_to_poses(mc.read_markers("track.c3d"), "markers.toml")
     ik = mc.inverse_kinematics(poses, g, rates=True)
     fk = mc.forward_kinematics(ik, g)
-    fk.to_frame()                      # the FK table of CONTRACT.md (mm, deg)
+    fk.to_frame()                      # the FK table of docs/formats.md (mm, deg)
 
 Errors are the package's domain exceptions (``errors.BadDataError`` for data,
 ``errors.UsageError`` for values out of range), each with a message naming the
@@ -63,7 +63,7 @@ def _geometry(geometry: Geometry | str | Path | None) -> Geometry:
 
 
 def read_markers(path: str | Path, fps: float | None = None) -> MarkerTrack:
-    """Read a marker recording: CSV (CONTRACT.md), TRC or C3D.
+    """Read a marker recording: CSV (docs/formats.md), TRC or C3D.
 
     Parameters
     ----------
@@ -103,7 +103,7 @@ def markers_to_poses(
     Returns
     -------
     PoseTable -- ``time_s`` (T,) s, ``pose`` (T, 6) m/rad (x, y, z, gamma, beta,
-    alpha of CONTRACT.md), ``valid`` (T,) bool; ``meta["ingest"]`` holds the
+    alpha of docs/formats.md), ``valid`` (T,) bool; ``meta["ingest"]`` holds the
     filter and fit settings. ``to_frame()`` gives the pose table in mm/deg.
     """
     _check_track(track)
@@ -172,7 +172,7 @@ def inverse_kinematics(
     Returns
     -------
     IKResult -- ``lengths`` (T, 6) metres (NaN on invalid frames), ``speed`` m/s and
-    ``accel`` m/s^2 (or None); ``to_frame()`` gives the lengths table of CONTRACT.md.
+    ``accel`` m/s^2 (or None); ``to_frame()`` gives the lengths table of docs/formats.md.
     """
     if rates and not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("rates=True on an array of poses needs rate_hz (the sampling rate)")
@@ -208,7 +208,7 @@ def forward_kinematics(
     Returns
     -------
     FKResult -- ``pose`` (T, 6) m/rad, ``status`` (T,) str, ``iterations`` (T,) int,
-    ``residual`` (T,) m; ``to_frame()`` gives the FK table of CONTRACT.md.
+    ``residual`` (T,) m; ``to_frame()`` gives the FK table of docs/formats.md.
     """
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
     if isinstance(guess, str) and guess not in GUESSES:

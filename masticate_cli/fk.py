@@ -95,7 +95,7 @@ class FKResult:
         return pd.Categorical(self.status, categories=STATUSES).codes.astype(np.int8)
 
     def columns(self, time_s=None, valid=None, *, codes=None, in_place=False) -> dict:
-        """Return the FK table's columns (CONTRACT.md, mm/deg) as arrays; ``status`` Categorical.
+        """Return the FK table's columns (docs/formats.md) as arrays; ``status`` Categorical.
 
         Parameters
         ----------
@@ -126,7 +126,7 @@ class FKResult:
         return cols
 
     def to_frame(self, time_s=None, valid=None) -> pd.DataFrame:
-        """Return the FK table of CONTRACT.md: pose (mm, deg), iterations, status, valid."""
+        """Return the FK table of docs/formats.md: pose (mm, deg), iterations, status, valid."""
         return pd.DataFrame(self.columns(time_s, valid), copy=False)
 
 

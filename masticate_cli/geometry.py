@@ -1,7 +1,7 @@
 """The platform geometry: six legs between skull {S} and mandible {M}.
 
 A config (TOML, mm) names six muscles in actuator order with their skull
-attachment a_i (in {S}) and mandible attachment b_i (in {M}); see CONTRACT.md.
+attachment a_i (in {S}) and mandible attachment b_i (in {M}); see docs/formats.md.
 Any 6-6 platform written this way works; nothing here knows it is a jaw.
 """
 
@@ -176,7 +176,7 @@ def _solver_block(doc: dict, origin: str) -> float:
     return float(value)
 
 
-# The top-level keys a config may have (CONTRACT.md and the tables this file reads).
+# The top-level keys a config may have (docs/formats.md and the tables this file reads).
 CONFIG_KEYS = frozenset(
     {
         "name",
@@ -198,7 +198,7 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     Parameters
     ----------
     text : str
-        The config (CONTRACT.md): six ``[[muscle]]`` tables with ``skull`` and
+        The config (docs/formats.md): six ``[[muscle]]`` tables with ``skull`` and
         ``mandible`` points in mm, optional ``[rest]``, ``[condyles]``,
         ``[workspace]``, ``[actuators]`` and ``[solver]`` tables.
     origin : str

@@ -214,7 +214,7 @@ def fit_harmonics(
 
 
 def harmonics_rows(fit: HarmonicFit, muscles) -> list[dict]:
-    """Return the harmonics table of CONTRACT.md, one row per muscle (mm, deg)."""
+    """Return the harmonics table of docs/formats.md, one row per muscle (mm, deg)."""
     rows = []
     for m, name in enumerate(muscles):
         row = {

@@ -1,4 +1,4 @@
-"""The IK stage: a pose trajectory in, the lengths table of CONTRACT.md out."""
+"""The IK stage: a pose trajectory in, the lengths table of docs/formats.md out."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class IKResult:
     muscles: tuple[str, ...] | None = None
 
     def to_frame(self, muscles=None) -> pd.DataFrame:
-        """Return the lengths table of CONTRACT.md (mm, mm/s, mm/s^2); names from the geometry."""
+        """Return the lengths table (docs/formats.md; mm, mm/s, mm/s^2), names from the geometry."""
         muscles = self.muscles if muscles is None else muscles
         cols = {TIME: self.time_s}
         parts = [(length_columns(muscles), self.lengths)]

@@ -1,6 +1,6 @@
 """Markers in, incisor-point pose out: the first stage of the pipeline.
 
-1. Read a marker track: the CSV of CONTRACT.md, a TRC as OpenSim, Vicon or
+1. Read a marker track: the CSV of docs/formats.md, a TRC as OpenSim, Vicon or
    Qualisys write it, or a C3D (``c3d.py``); mm or m. ``--fps`` overrides the
    file's rate. Marker-set names are matched to the labels in full
    (``Subject:Marker``) or by the part after the colon when that is unique.
@@ -109,7 +109,7 @@ def _numeric(df: pd.DataFrame, columns, source: str, limit: float | None = None)
 
 
 def read_csv_track(path: Path, *, fps: float | None = None) -> MarkerTrack:
-    """Read a marker-track table (CONTRACT.md: ``time_s``, ``<marker>_x/_y/_z`` in mm).
+    """Read a marker-track table (docs/formats.md: ``time_s``, ``<marker>_x/_y/_z`` in mm).
 
     Parameters
     ----------
@@ -520,7 +520,7 @@ def resolve_markers(
 
 
 def read_markerset(path: str | Path | None = None) -> MarkerSet:
-    """Read a marker set (TOML, CONTRACT.md); None gives the bundled sample tracks' set.
+    """Read a marker set (TOML, docs/formats.md); None gives the bundled sample tracks' set.
 
     Every key is checked (type, shape, finiteness); an unknown key is refused,
     since a typo (``skul =``) would otherwise silently mean head-fixed data.
@@ -935,7 +935,7 @@ class IngestResult:
     poses : PoseTable
         The IP poses (T, 6) in m/rad.
     table : DataFrame
-        The pose table of CONTRACT.md (mm, deg, valid, fit diagnostics).
+        The pose table of docs/formats.md (mm, deg, valid, fit diagnostics).
     settings : dict
         What the provenance records: filter design, gap filling, marker set.
     summary : dict
@@ -961,14 +961,14 @@ def track_to_poses(
     fps: float | None = None,
     filter: bool = True,
 ) -> IngestResult:
-    """Turn a marker-track file into the IP pose table (CONTRACT.md), with fit diagnostics.
+    """Turn a marker-track file into the IP pose table (docs/formats.md), with fit diagnostics.
 
     Reads the track and the marker set, then ``markers_to_poses``.
 
     Parameters
     ----------
     path : str or Path
-        The track: .csv (CONTRACT.md), .trc or .c3d; mm or m.
+        The track: .csv (docs/formats.md), .trc or .c3d; mm or m.
     markers : str or Path, optional
         The marker-set TOML; None gives the bundled sample tracks' set.
     cutoff_hz, order, max_gap_s, filter
@@ -1012,7 +1012,7 @@ def markers_to_poses(
     Returns
     -------
     IngestResult -- ``poses`` (PoseTable, SI), ``table`` (the pose table of
-    CONTRACT.md, mm/deg), settings, summary and the filtered ``markers``.
+    docs/formats.md, mm/deg), settings, summary and the filtered ``markers``.
     """
     check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     mset = markerset

@@ -3,7 +3,7 @@
 Per marker, the share of frames in which it was seen and its longest gap;
 for the recording, its format, rate, frames, duration and units. The
 template lists every label under ``mandible`` for the user to sort into
-skull and mandible (CONTRACT.md, marker set).
+skull and mandible (docs/formats.md, marker set).
 """
 
 from __future__ import annotations

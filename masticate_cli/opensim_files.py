@@ -1,6 +1,6 @@
 """OpenSim's own file formats: ``.mot`` (poses), ``.sto`` (lengths), ``.trc`` (markers).
 
-These files follow OpenSim's conventions, not our mm columns (CONTRACT.md):
+These files follow OpenSim's conventions, not our mm columns (docs/formats.md):
 
 - ``.mot``: a Storage file (``version=1``, ``inDegrees=yes``) with the columns
   ``time x y z gamma beta alpha``, named after the coordinates of the model
@@ -127,7 +127,7 @@ def write_mot(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     Parameters
     ----------
     df : DataFrame
-        The pose table of CONTRACT.md (``time_s``, x/y/z_mm, gamma/beta/alpha_deg);
+        The pose table of docs/formats.md (``time_s``, x/y/z_mm, gamma/beta/alpha_deg);
         rows marked invalid or unconverged are left out.
     path : str or Path
         The ``.mot`` to write.
@@ -148,7 +148,7 @@ def write_sto(df: pd.DataFrame, path: str | Path, meta: dict | None) -> Path:
     Parameters
     ----------
     df : DataFrame
-        The lengths table of CONTRACT.md (``time_s``, ``<muscle>_mm`` and,
+        The lengths table of docs/formats.md (``time_s``, ``<muscle>_mm`` and,
         when present, ``_mm_s`` and ``_mm_s2``); incomplete rows are left out.
     path : str or Path
         The ``.sto`` to write.
@@ -353,7 +353,7 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
 
 
 def marker_frame(time_s: np.ndarray, names, xyz_m: np.ndarray) -> pd.DataFrame:
-    """Build the marker-track table of CONTRACT.md from arrays.
+    """Build the marker-track table of docs/formats.md from arrays.
 
     Parameters
     ----------

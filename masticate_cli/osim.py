@@ -5,7 +5,7 @@
   about z (``gamma``), then the once-turned y (``beta``), then the twice-turned
   x (``alpha``) -- successive body-fixed rotations, so R = Rz(gamma) Ry(beta)
   Rx(alpha), the paper's Eq. 2 -- and translates the {M} origin (the IP) by
-  ``x``, ``y``, ``z`` along the ground axes: P of CONTRACT.md. Each axis has an
+  ``x``, ``y``, ``z`` along the ground axes: P of docs/formats.md. Each axis has an
   identity LinearFunction of its coordinate.
 - One PathActuator per muscle, named after it: a GeometryPath from the skull
   point a_i (on ground) to the mandible point b_i (on ``mandible``), metres.

@@ -28,7 +28,7 @@ def platform_name() -> str:
 
 
 def provenance(command: str, options: dict, *, geometry=None, **settings) -> dict:
-    """Build the ``mastic`` metadata of an output (CONTRACT.md).
+    """Build the ``mastic`` metadata of an output (docs/formats.md).
 
     Parameters
     ----------

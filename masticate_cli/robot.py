@@ -126,7 +126,7 @@ class HarmonicMotion:
 
 
 def harmonics_from_table(df: pd.DataFrame, muscles, *, source: str) -> HarmonicFit:
-    """Read the HarmonicFit of a harmonics table (CONTRACT.md; mm, deg), in the muscles' order."""
+    """Read the HarmonicFit of a harmonics table (docs/formats.md; mm, deg) in muscle order."""
     for col in ("muscle", "f0_hz", "mean_mm", "a1_mm", "phase1_deg"):
         if col not in df.columns:
             raise BadDataError(f"{source}: harmonics table has no column {col!r}")

@@ -130,7 +130,7 @@ def synth_track(
 
     Returns
     -------
-    markers : DataFrame -- time_s then <marker>_x/_y/_z in mm, lab frame (CONTRACT.md)
+    markers : DataFrame -- time_s then <marker>_x/_y/_z in mm, lab frame (docs/formats.md)
     truth : DataFrame -- the pose table (time_s and pose columns, mm/deg)
     markerset : dict -- the marker set (TOML fields) that goes with the recording
     """

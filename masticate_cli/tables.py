@@ -281,7 +281,7 @@ def valid_column(df: pd.DataFrame, *, source: str) -> np.ndarray | None:
 
 
 def read_pose_table(path: str | Path) -> PoseTable:
-    """Read a pose table (CONTRACT.md) or an OpenSim .mot into SI.
+    """Read a pose table (docs/formats.md) or an OpenSim .mot into SI.
 
     NaN in a row not marked invalid is refused (BadDataError).
     """
@@ -300,7 +300,7 @@ def read_pose_table(path: str | Path) -> PoseTable:
 
 
 def read_lengths_table(path: str | Path, geometry) -> LengthsTable:
-    """Read a lengths table (CONTRACT.md) in the geometry's muscle order.
+    """Read a lengths table (docs/formats.md) in the geometry's muscle order.
 
     Parameters
     ----------
@@ -332,7 +332,7 @@ def read_lengths_table(path: str | Path, geometry) -> LengthsTable:
     time_s = time_column(df, source=source, increasing=True)
     lengths = np.empty((len(df), len(cols)))
     for k, c in enumerate(cols):
-        # NaN is a dropout (a status, CONTRACT.md); inf or 1e300 is bad data.
+        # NaN is a dropout (a status, docs/formats.md); inf or 1e300 is bad data.
         lengths[:, k] = numeric_column(df, c, source=source, limit=MAX_ABS_MM)
         negative = np.flatnonzero(lengths[:, k] < 0)
         if negative.size:
@@ -353,7 +353,7 @@ def _pose_limit(column: str) -> float:
 
 
 def check_finite(values: np.ndarray, columns, valid, *, source: str) -> None:
-    """Refuse NaN/inf in rows that are not marked invalid (CONTRACT.md: missing values).
+    """Refuse NaN/inf in rows that are not marked invalid (docs/formats.md: missing values).
 
     Parameters
     ----------

@@ -83,7 +83,7 @@ class PoseTable:
         return np.ones(len(self.time_s), bool) if self.valid is None else self.valid
 
     def to_frame(self) -> pd.DataFrame:
-        """Return the pose table of CONTRACT.md: time_s, x/y/z_mm, gamma/beta/alpha_deg, valid."""
+        """Return the pose table (docs/formats.md): time_s, x/y/z_mm, the angles in deg, valid."""
         pose = pose_from_si(self.pose)
         cols = {TIME: self.time_s}
         cols.update((c, pose[:, k]) for k, c in enumerate(POSE_COLUMNS))

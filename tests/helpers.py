@@ -25,7 +25,7 @@ def random_poses(n, seed=0, *, pos_mm=10.0, ang_deg=15.0, centre=None):
 
 
 def one_line_error(result, code):
-    """The CONTRACT failure shape: exit code, one stderr line, no traceback."""
+    """The failure shape of docs/formats.md: exit code, one stderr line, no traceback."""
     assert result.exit_code == code, (result.exit_code, result.stdout, result.stderr)
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, result.stderr

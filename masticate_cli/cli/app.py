@@ -1,6 +1,6 @@
 """The ``mastic`` application: its root, its error handler and its signal handling.
 
-Exit codes (CONTRACT.md): 0 success, 1 bad data, 2 bad usage. Every failure
+Exit codes (docs/formats.md): 0 success, 1 bad data, 2 bad usage. Every failure
 is one line on stderr, never a traceback (``MASTIC_DEBUG=1`` adds the trace).
 """
 

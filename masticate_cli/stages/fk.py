@@ -109,7 +109,7 @@ def run(
     command: str = "mastic fk",
     **changes,
 ) -> Report:
-    """Lengths table -> FK table (CONTRACT.md) with per-frame diagnostics.
+    """Lengths table -> FK table (docs/formats.md) with per-frame diagnostics.
 
     Parameters
     ----------

@@ -32,7 +32,7 @@ def run(
     command: str = "mastic harmonics",
     **changes,
 ) -> Report:
-    """Lengths table -> harmonics table (CONTRACT.md); optionally the synthesised series.
+    """Lengths table -> harmonics table (docs/formats.md); optionally the synthesised series.
 
     Parameters
     ----------

@@ -49,7 +49,7 @@ def run(
     command: str = "mastic ik",
     **changes,
 ) -> Report:
-    """Pose table (or marker track) -> lengths table (CONTRACT.md).
+    """Pose table (or marker track) -> lengths table (docs/formats.md).
 
     Parameters
     ----------

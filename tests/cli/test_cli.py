@@ -1,4 +1,4 @@
-"""The command layer: version, help, usage errors (CONTRACT.md exit codes)."""
+"""The command layer: version, help, usage errors (docs/formats.md exit codes)."""
 
 import os
 import re

@@ -251,7 +251,7 @@ INTERNAL = "mastic: internal error: RuntimeError: fingerprint exploded (please r
 def broken_geometry(monkeypatch):
     """A bug in the code (not the input): reading a geometry's fingerprint raises.
 
-    Every output's metadata records the fingerprint (CONTRACT.md), so every
+    Every output's metadata records the fingerprint (docs/formats.md), so every
     command reaches it.
     """
 

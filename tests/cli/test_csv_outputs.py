@@ -4,9 +4,12 @@ One row of ``CSV_WRITERS`` per command (and option) that writes CSV: the
 arguments, then the CSV files it must leave. Each file is read with
 ``pandas.read_csv``, ``numpy.genfromtxt(names=True, delimiter=",")`` and the
 ``csv`` module, all with no options, and its sidecar is checked against the
-W3C CSVW rules the project follows (docs/formats.md). A new command that writes
-CSV adds one row here.
+W3C CSVW rules the project follows, and each column must be named in
+docs/formats.md. A new command that writes CSV adds one row here (and its
+columns to docs/formats.md).
 """
+
+import re
 
 import pytest
 from typer.testing import CliRunner
@@ -68,13 +71,50 @@ def _expand(arg, inputs, out):
     return str(arg).replace("{in}", str(inputs)).replace("{out}", str(out))
 
 
+FORMATS_DOC = REPO / "docs" / "formats.md"
+
+
+def documented_name(column: str, muscles, markers) -> str:
+    """The column as docs/formats.md spells it: ``<muscle>_mm``, ``a{k}_mm``, ``<marker>_x``."""
+    for m in muscles:
+        if column.startswith(m + "_"):
+            return "<muscle>" + column[len(m) :]
+    column = re.sub(r"^a\d+_mm$", "a{k}_mm", column)
+    column = re.sub(r"^phase\d+_deg$", "phase{k}_deg", column)
+    for name in markers:
+        if column in (f"{name}_x", f"{name}_y", f"{name}_z"):
+            return "<marker>" + column[len(name) :]
+    return column
+
+
 @pytest.mark.parametrize("case", list(CSV_WRITERS))
-def test_every_csv_a_command_writes_reads_plainly_and_has_its_sidecar(run, inputs, tmp_path, case):
+def test_every_csv_a_command_writes_reads_plainly_with_its_sidecar_and_is_documented(
+    run, inputs, tmp_path, jaw, case
+):
     args, files = CSV_WRITERS[case]
     result = run(*(_expand(a, inputs, tmp_path) for a in args))
     assert result.exit_code == 0, result.stderr
+    doc = FORMATS_DOC.read_text(encoding="utf-8")
     for name in files:
         path = tmp_path / name
         df = check_plain_csv(path)
         check_sidecar(path, df)
         assert read_csv_provenance(path)["command"].startswith(f"mastic {args[0]}")
+        markers = {c[:-2] for c in df.columns if c[-2:] in ("_x", "_y", "_z")}
+        for column in df.columns:
+            generic = documented_name(column, jaw.muscles, markers)
+            assert f"`{generic}`" in doc, f"{name}: column {column} is not in docs/formats.md"
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces as hyphens."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def test_every_anchor_link_of_the_formats_page_names_one_of_its_headings():
+    doc = FORMATS_DOC.read_text(encoding="utf-8")
+    headings = {_anchor(h) for h in re.findall(r"^#+ (.+)$", doc, flags=re.M)}
+    links = re.findall(r"\]\(#([^)]+)\)", doc)
+    assert links
+    assert sorted(set(links) - headings) == []

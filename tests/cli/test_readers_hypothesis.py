@@ -3,7 +3,7 @@
 Malformed-but-plausible inputs: missing, extra, renamed and duplicate columns,
 ragged rows, strings, NaN/inf/huge numbers in cells; TOML values of the wrong
 type or shape. Whatever the input, the command either succeeds (exit 0, its
-output written) or fails as CONTRACT.md says: exit 1 or 2, exactly one line on
+output written) or fails as docs/formats.md says: exit 1 or 2, exactly one line on
 stderr, no "internal error", no traceback, no output file left behind; and no
 numpy RuntimeWarning in either case.
 """
@@ -34,7 +34,7 @@ SETTINGS = settings(
 
 
 def invoke(args, out: Path):
-    """Run mastic; assert the CONTRACT failure shape, or success with the output written."""
+    """Run mastic; assert the failure shape (docs/formats.md) or success with the output written."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = RUNNER.invoke(app, [str(a) for a in args])

@@ -50,7 +50,7 @@ class Recording:
         }
 
     def csv(self, xyz_mm: np.ndarray | None = None) -> pd.DataFrame:
-        """The CSV of CONTRACT.md for the same data (``xyz_mm`` as a reader should see it)."""
+        """The CSV of docs/formats.md for the same data (``xyz_mm`` as a reader should see it)."""
         xyz = self.xyz_mm if xyz_mm is None else xyz_mm
         cols = {"time_s": self.time_s}
         for m, name in enumerate(self.names):

@@ -1,4 +1,4 @@
-"""The IK stage: pose tables in, lengths tables out (CONTRACT.md)."""
+"""The IK stage: pose tables in, lengths tables out (docs/formats.md)."""
 
 import json
 
