@@ -132,6 +132,8 @@ def load_geometry(path: str | Path | None = None) -> Geometry:
         text, _ = read_text(path)  # a Latin-1 comment ("# author: Müller") is read too
     except OSError as exc:
         raise GeometryError(f"config {path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise GeometryError(f"config {path}: not a text file (it holds a NUL byte)") from None
     return parse_geometry(text, origin=str(path))
 
 

@@ -224,6 +224,8 @@ def _trc_lines(path: Path, source: str) -> list[str]:
         text, _ = read_text(path)  # Windows exports: names in a legacy code page
     except OSError as exc:
         raise BadDataError(f"{source}: cannot read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise BadDataError(f"{source}: not a TRC file (not text: it holds a NUL byte)") from None
     return text.splitlines()
 
 
@@ -576,6 +578,8 @@ def _markerset_document(path: Path, source: str) -> dict:
         doc = tomllib.loads(read_text(path)[0])  # UTF-8, else Latin-1 ("# Müller")
     except OSError as exc:
         raise BadDataError(f"marker set {source}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise BadDataError(f"marker set {source}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise BadDataError(f"marker set {source}: not valid TOML ({exc})") from None
     unknown = [k for k in doc if k not in MARKERSET_KEYS]

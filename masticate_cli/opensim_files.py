@@ -180,7 +180,7 @@ def read_storage(path: str | Path) -> tuple[dict, list[str], np.ndarray]:
         raise BadDataError(f"{source}: no such file")
     try:
         lines = read_text(path)[0].splitlines()
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError) as exc:
         raise BadDataError(f"{source}: cannot read ({exc})") from None
     try:
         end = next(k for k, ln in enumerate(lines) if ln.strip().lower() == "endheader")

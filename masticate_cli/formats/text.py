@@ -3,7 +3,8 @@
 Configs, marker sets and exports from Windows tools often carry a legacy
 code-page byte (a comment "# author: Müller" saved as Latin-1). Every byte
 sequence is valid Latin-1, so such a file is read, not refused with a decoding
-error; the caller learns which encoding was used.
+error; the caller learns which encoding was used. A NUL byte, which no text
+file holds (UTF-16, a binary file saved under a .toml name), is refused.
 """
 
 from __future__ import annotations
@@ -24,7 +25,15 @@ def decode_text(raw: bytes) -> tuple[str, str]:
     text : str
     encoding : str
         ``"utf-8"`` or ``"latin-1"``.
+
+    Raises
+    ------
+    UnicodeDecodeError
+        Bytes holding a NUL: not text in any 8-bit encoding.
     """
+    nul = raw.find(b"\x00")
+    if nul >= 0:
+        raise UnicodeDecodeError("latin-1", raw, nul, nul + 1, "a NUL byte: not a text file")
     try:
         return raw.decode("utf-8-sig"), "utf-8"
     except UnicodeDecodeError:
@@ -33,6 +42,8 @@ def decode_text(raw: bytes) -> tuple[str, str]:
 
 def read_text(path: str | Path) -> tuple[str, str]:
     """Read a text file with ``decode_text``; OSError as ``Path.read_bytes`` raises it.
+
+    Raises UnicodeDecodeError for a file that is not text (``decode_text``).
 
     Parameters
     ----------

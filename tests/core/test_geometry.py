@@ -114,3 +114,10 @@ def test_a_config_with_a_legacy_code_page_comment_is_read(jaw, tmp_path, encodin
     assert got.fingerprint == jaw.fingerprint  # comments do not change the platform
     np.testing.assert_array_equal(got.skull, jaw.skull)
     np.testing.assert_array_equal(got.mandible, jaw.mandible)
+
+
+def test_a_config_that_is_not_text_is_refused_in_one_line(run, tmp_path):
+    path = tmp_path / "utf16.toml"
+    path.write_bytes(default_config_text().encode("utf-16"))  # NUL bytes: not 8-bit text
+    line = one_line_error(run("ik", "-c", path, "-o", tmp_path / "l.parquet"), 1)
+    assert line == f"mastic: error: config {path}: not a text file (it holds a NUL byte)"
