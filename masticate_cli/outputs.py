@@ -22,6 +22,35 @@ TABLE_FORMATS = (".parquet", ".csv")
 POSE_FORMATS = (*TABLE_FORMATS, ".mot")
 LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
 MARKER_FORMATS = (".trc", ".csv")
+# A CSV's CSVW sidecar (formats.csvw): CSVW's own convention, <name>.csv-metadata.json.
+SIDECAR_SUFFIX = "-metadata.json"
+# The longest file name most file systems take (bytes).
+NAME_MAX = 255
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """Return the CSVW metadata file of a CSV: ``lengths.csv`` -> ``lengths.csv-metadata.json``."""
+    path = Path(path)
+    return path.with_name(path.name + SIDECAR_SUFFIX)
+
+
+def check_sidecar(path: str | Path, *, option: str = "-o") -> None:
+    """Refuse a CSV output whose sidecar could not be written beside it (exit 2).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.csv`` output.
+    option : str
+        The option that named it, for the message.
+    """
+    side = sidecar_path(path)
+    if len(os.fsencode(side.name)) > NAME_MAX:
+        raise UsageError(
+            f"{option} {path}: the name is too long for its sidecar {side.name[:40]}... "
+            f"(more than {NAME_MAX} bytes); use a shorter name"
+        )
+    check_writable(side, option=option)
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
@@ -133,6 +162,8 @@ def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> N
         check_writable(path, option=option)
         if formats and option in formats:
             output_format(path, formats[option], option=option)
+        if Path(path).suffix.lower() == ".csv":
+            check_sidecar(path, option=option)
         resolved = Path(path).resolve()
         if resolved in ins:
             raise UsageError(

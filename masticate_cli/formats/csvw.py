@@ -23,11 +23,10 @@ import pandas as pd
 
 from ..columns import unit_of
 from ..errors import BadDataError
-from ..outputs import atomic_write_pair
+from ..outputs import SIDECAR_SUFFIX, atomic_write_pair, sidecar_path
 from ..provenance import json_default
 
 CSVW_CONTEXT = "http://www.w3.org/ns/csvw"
-SIDECAR_SUFFIX = "-metadata.json"  # CSVW's own convention: <name>.csv-metadata.json
 PROVENANCE_KEY = "mastic:provenance"
 UNIT_KEY = "schema:unitText"
 # A dimensionless number (a count, a ratio): UCUM's unity, so every number has a unit.
@@ -37,12 +36,6 @@ CSV_CHUNK_ROWS = 1 << 16
 # What a free-text cell may not hold, so that genfromtxt (which knows no quoting)
 # splits every row into the same cells; the Parquet table keeps the exact text.
 TEXT_REPLACEMENTS = {",": ";", "\r": " ", "\n": " ", '"': "'"}
-
-
-def sidecar_path(path: str | Path) -> Path:
-    """Return the CSVW metadata file of a CSV: ``lengths.csv`` -> ``lengths.csv-metadata.json``."""
-    path = Path(path)
-    return path.with_name(path.name + SIDECAR_SUFFIX)
 
 
 def _datatype(values: pd.Series) -> str | dict:
@@ -214,6 +207,7 @@ def csv_units(path: str | Path) -> dict[str, str]:
 __all__ = [
     "CSVW_CONTEXT",
     "PROVENANCE_KEY",
+    "SIDECAR_SUFFIX",
     "UNIT_KEY",
     "csv_units",
     "csvw_metadata",

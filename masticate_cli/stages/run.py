@@ -75,7 +75,8 @@ def run(
         for report in reports.values():
             for path in report.outputs:
                 Path(path).unlink(missing_ok=True)
-                sidecar_path(path).unlink(missing_ok=True)  # a CSV's CSVW sidecar
+                if Path(path).suffix.lower() == ".csv":  # and its CSVW sidecar
+                    sidecar_path(path).unlink(missing_ok=True)
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise

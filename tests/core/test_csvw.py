@@ -18,7 +18,7 @@ from masticate_cli.formats.csvw import (
 )
 from masticate_cli.tables import read_metadata, read_table
 
-from ..helpers import check_plain_csv, check_sidecar
+from ..helpers import check_plain_csv, check_sidecar, one_line_error
 
 META = {
     "tool": "mastic",
@@ -115,3 +115,14 @@ def test_no_sidecar_is_no_provenance_and_a_foreign_sidecar_is_refused(tmp_path):
     sidecar_path(path).write_text("{not json")
     with pytest.raises(BadDataError, match="not a readable CSVW metadata file"):
         read_csv_provenance(path)
+
+
+def test_a_csv_whose_sidecar_cannot_be_written_is_refused_before_any_work(run, tmp_path):
+    long_name = tmp_path / ("a" * 244 + ".csv")  # fits; its sidecar's name does not
+    line = one_line_error(run("ik", "-o", long_name), 2)
+    assert "too long for its sidecar" in line
+    blocked = tmp_path / "l.csv"
+    sidecar_path(blocked).mkdir()  # a folder in the sidecar's place
+    line = one_line_error(run("ik", "-o", blocked), 1)
+    assert "l.csv-metadata.json: is a folder" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.csv-metadata.json"]
