@@ -348,6 +348,7 @@ def ingest_cmd(
     )
     if markers_out is not None:
         typer.echo(f"  filtered markers ({markers_frame} frame) -> {markers_out}")
+    warn("mastic ingest", report.warnings)
 
 
 @command(app, "markers")

@@ -77,4 +77,16 @@ def run(
     return Report(
         outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
+        warnings=track_warnings(result.settings["track"], input_path),
     )
+
+
+def track_warnings(meta: dict, source) -> list[str]:
+    """Say what the reader had to assume: frames a TRC's times skip (missing, treated as gaps)."""
+    missing = meta.get("missing_frames") or 0
+    if not missing:
+        return []
+    return [
+        f"{source}: its times skip {missing} frame(s) of the DataRate grid; they are "
+        "missing frames, filled as gaps up to --max-gap-s, else invalid"
+    ]

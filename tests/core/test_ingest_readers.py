@@ -402,6 +402,17 @@ def test_missing_frames_of_a_trc_are_filled_or_flagged_by_the_gap_rules(tmp_path
     assert result.settings["track"]["missing_frames"] == 2
 
 
+def test_ingest_warns_of_the_frames_a_trc_skips(run, tmp_path):
+    text, rec = VARIANTS["opensim_60hz.trc"]()
+    lines = text.splitlines()
+    path = tmp_path / "dropped.trc"
+    path.write_text("\n".join([*lines[:46], *lines[48:]]) + "\n")
+    ms = _markerset(tmp_path, rec.markerset())
+    result = run("ingest", path, "--markers", ms, "-o", tmp_path / "p.parquet")
+    assert result.exit_code == 0, result.stderr
+    assert result.stderr.count("warning:") == 1 and "skip 2 frame(s)" in result.stderr
+
+
 def test_a_marker_set_with_a_latin_1_comment_is_read(tmp_path):
     mset = {"skull": [], "mandible": ["A", "B", "C"], "rest_s": [0.0, 0.1]}
     plain = _markerset(tmp_path, mset)
