@@ -98,7 +98,7 @@ def looks_like_marker_track(path: Path) -> bool:
     if path.suffix.lower() != ".csv" or not path.is_file():
         return False
     try:
-        header = table_columns(path)  # skips our '# mastic:' provenance line
+        header = table_columns(path)  # skips leading '#' lines (older CSVs' provenance)
     except BadDataError:
         return False
     return not set(POSE_COLUMNS) & set(header) and any(_COORD.match(c) for c in header)
