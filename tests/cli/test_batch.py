@@ -257,3 +257,17 @@ def test_progress_bar_only_on_a_terminal(recordings, tmp_path):
     assert proc.returncode == 0
     assert "recordings" in shown and "2/2" in shown
     assert "2/2" not in proc.stdout.decode()
+
+
+def test_the_cohort_csv_writes_a_rate_as_people_read_it(tmp_path, jaw):
+    from masticate_cli.batch import cohort_frame
+    from masticate_cli.tables import write_table
+
+    rate = 1 / np.median(np.diff(np.arange(500) / 250))  # what a 250 Hz time column gives
+    assert rate != 250.0  # 249.99999999999977
+    row = {"recording": "a", "input": "a.csv", "status": "ok", "reason": "", "frames": 500}
+    row |= {"rate_hz": rate, "output_dir": "a"}
+    write_table(cohort_frame([row], jaw.muscles), tmp_path / "cohort.csv", {})
+    cells = (tmp_path / "cohort.csv").read_text().splitlines()
+    header, values = cells[0].split(","), cells[1].split(",")
+    assert values[header.index("rate_hz")] == "250.0"
