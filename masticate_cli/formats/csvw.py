@@ -15,6 +15,7 @@ the one reader of that provenance. See docs/formats.md.
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 from urllib.parse import quote
@@ -168,7 +169,9 @@ def read_csv_provenance(path: str | Path) -> dict | None:
     Raises
     ------
     BadDataError
-        A sidecar that is not JSON, or that describes another file (its ``url``).
+        A sidecar that is not JSON, or that describes other columns than the
+        CSV's header (the sidecar of another table). Its ``url`` may name another
+        file: a pair renamed together still belongs together.
     """
     path = Path(path)
     side = sidecar_path(path)
@@ -181,17 +184,31 @@ def read_csv_provenance(path: str | Path) -> dict | None:
         raise BadDataError(f"{side}: not a readable CSVW metadata file ({reason})") from None
     if not isinstance(doc, dict):
         raise BadDataError(f"{side}: not a CSVW metadata file (not a JSON object)")
-    url = doc.get("url")
-    if isinstance(url, str) and Path(url).name != path.name:
-        raise BadDataError(
-            f"{side}: describes {url!r}, not {path.name!r}; rename both files together"
-        )
+    _check_columns(doc, path, side)
     meta = doc.get(PROVENANCE_KEY)
     if meta is None:
         return None
     if not isinstance(meta, dict):
         raise BadDataError(f"{side}: its {PROVENANCE_KEY!r} is not a JSON object")
     return meta
+
+
+def _check_columns(doc: dict, path: Path, side: Path) -> None:
+    """Refuse a sidecar whose column titles are not the CSV's header, in order."""
+    columns = (doc.get("tableSchema") or {}).get("columns")
+    if not isinstance(columns, list):
+        return  # a hand-written sidecar without a schema: nothing to compare
+    titles = [c.get("titles") if isinstance(c, dict) else None for c in columns]
+    try:
+        with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+            header = next(csv.reader(fh), [])
+    except OSError as exc:
+        raise BadDataError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if titles != header:
+        raise BadDataError(
+            f"{side}: describes other columns than {path.name} has (the sidecar of "
+            f"{doc.get('url', 'another table')!r}?); remove it or write the table again"
+        )
 
 
 def csv_units(path: str | Path) -> dict[str, str]:

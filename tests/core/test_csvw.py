@@ -9,7 +9,6 @@ import pytest
 from masticate_cli import outputs
 from masticate_cli.errors import BadDataError
 from masticate_cli.formats.csvw import (
-    PROVENANCE_KEY,
     csv_units,
     csvw_name,
     read_csv_provenance,
@@ -71,6 +70,14 @@ def test_numbers_round_trip_exactly_and_text_keeps_one_cell(tmp_path):
     assert list(back["reason"]) == ["a; b", "said 'no' then"]  # the Parquet keeps the exact text
 
 
+def test_a_pair_renamed_together_keeps_its_provenance(tmp_path):
+    path = write_csv(_table(), tmp_path / "t.csv", META)
+    moved = tmp_path / "renamed.csv"
+    path.rename(moved)
+    sidecar_path(path).rename(sidecar_path(moved))  # its url still says t.csv
+    assert read_csv_provenance(moved) == META
+
+
 def test_column_names_are_csvw_names_percent_encoded():
     assert csvw_name("Jaw:CH1_x") == "Jaw%3ACH1_x"
     assert csvw_name("_a.b-c") == "%5Fa%2Eb%2Dc"
@@ -109,8 +116,9 @@ def test_no_sidecar_is_no_provenance_and_a_foreign_sidecar_is_refused(tmp_path):
     path = tmp_path / "t.csv"
     _table().to_csv(path, index=False)
     assert read_csv_provenance(path) is None and read_metadata(path) == {}
-    sidecar_path(path).write_text(json.dumps({"url": "other.csv", PROVENANCE_KEY: META}))
-    with pytest.raises(BadDataError, match=r"describes 'other\.csv', not 't\.csv'"):
+    other = write_csv(_table().drop(columns="reason"), tmp_path / "other.csv", META)
+    sidecar_path(other).rename(sidecar_path(path))  # the sidecar of another table
+    with pytest.raises(BadDataError, match=r"describes other columns than t\.csv"):
         read_csv_provenance(path)
     sidecar_path(path).write_text("{not json")
     with pytest.raises(BadDataError, match="not a readable CSVW metadata file"):
