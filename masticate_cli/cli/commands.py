@@ -385,6 +385,11 @@ def markers_cmd(
         typer.echo(f"  first frame in the file: {reader['first_frame']:g}")
     if "analog" in reader:
         typer.echo(f"  {reader['analog']}")
+    if reader.get("time_deviation_s") is not None:  # a TRC's times against its DataRate
+        typer.echo(
+            f"  times within {reader['time_deviation_s'] * 1e3:.3g} ms of the DataRate grid; "
+            f"{reader['missing_frames']} frame(s) missing"
+        )
     for line in render.marker_table(report.table):
         typer.echo(line)
     if report.outputs:

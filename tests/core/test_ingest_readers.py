@@ -411,6 +411,10 @@ def test_ingest_warns_of_the_frames_a_trc_skips(run, tmp_path):
     result = run("ingest", path, "--markers", ms, "-o", tmp_path / "p.parquet")
     assert result.exit_code == 0, result.stderr
     assert result.stderr.count("warning:") == 1 and "skip 2 frame(s)" in result.stderr
+    shown = run("markers", path)
+    assert shown.exit_code == 0 and "2 frame(s) missing" in shown.stdout
+    expected = np.abs(np.round(np.arange(120) / 60, 3) - np.arange(120) / 60).max() * 1e3
+    assert f"times within {expected:.3g} ms of the DataRate grid" in shown.stdout
 
 
 def test_a_marker_set_with_a_latin_1_comment_is_read(tmp_path):
