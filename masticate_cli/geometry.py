@@ -1,7 +1,7 @@
 """The platform geometry: six legs between skull {S} and mandible {M}.
 
 A config (TOML, mm) names six muscles in actuator order with their skull
-attachment a_i (in {S}) and mandible attachment b_i (in {M}); see CONTRACT.md.
+attachment a_i (in {S}) and mandible attachment b_i (in {M}); see docs/formats.md.
 Any 6-6 platform written this way works; nothing here knows it is a jaw.
 """
 
@@ -19,6 +19,7 @@ import numpy as np
 
 from .columns import MAX_ABS_MM, MM_PER_M, pose_to_si
 from .errors import GeometryError, UsageError
+from .formats.text import read_text
 from .resources import default_config_text
 from .rotation import euler_to_matrix
 
@@ -128,9 +129,11 @@ def load_geometry(path: str | Path | None = None) -> Geometry:
         return parse_geometry(default_config_text(), origin="<default jaw_default.toml>")
     path = Path(path)
     try:
-        text = path.read_text()
+        text, _ = read_text(path)  # a Latin-1 comment ("# author: Müller") is read too
     except OSError as exc:
         raise GeometryError(f"config {path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise GeometryError(f"config {path}: not a text file (it holds a NUL byte)") from None
     return parse_geometry(text, origin=str(path))
 
 
@@ -175,7 +178,7 @@ def _solver_block(doc: dict, origin: str) -> float:
     return float(value)
 
 
-# The top-level keys a config may have (CONTRACT.md and the tables this file reads).
+# The top-level keys a config may have (docs/formats.md and the tables this file reads).
 CONFIG_KEYS = frozenset(
     {
         "name",
@@ -197,7 +200,7 @@ def parse_geometry(text: str, *, origin: str = "<string>") -> Geometry:
     Parameters
     ----------
     text : str
-        The config (CONTRACT.md): six ``[[muscle]]`` tables with ``skull`` and
+        The config (docs/formats.md): six ``[[muscle]]`` tables with ``skull`` and
         ``mandible`` points in mm, optional ``[rest]``, ``[condyles]``,
         ``[workspace]``, ``[actuators]`` and ``[solver]`` tables.
     origin : str

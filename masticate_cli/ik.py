@@ -1,4 +1,4 @@
-"""The IK stage: a pose trajectory in, the lengths table of CONTRACT.md out."""
+"""The IK stage: a pose trajectory in, the lengths table of docs/formats.md out."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class IKResult:
     muscles: tuple[str, ...] | None = None
 
     def to_frame(self, muscles=None) -> pd.DataFrame:
-        """Return the lengths table of CONTRACT.md (mm, mm/s, mm/s^2); names from the geometry."""
+        """Return the lengths table (docs/formats.md; mm, mm/s, mm/s^2), names from the geometry."""
         muscles = self.muscles if muscles is None else muscles
         cols = {TIME: self.time_s}
         parts = [(length_columns(muscles), self.lengths)]
@@ -95,7 +95,7 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
     lengths = np.empty_like(X)
     speed = accel = None
     if rates:
-        rate_hz = sampling_rate(poses.time_s, source=poses.source)
+        rate_hz = sampling_rate(poses.time_s, source=poses.source, hint="use --no-rates")
         speed, accel = np.empty_like(X), np.empty_like(X)
         settings["rate_hz"] = rate_hz
         settings["differentiator"] = savgol_settings(rate_hz)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from .errors import BadDataError, UsageError
@@ -22,6 +22,35 @@ TABLE_FORMATS = (".parquet", ".csv")
 POSE_FORMATS = (*TABLE_FORMATS, ".mot")
 LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
 MARKER_FORMATS = (".trc", ".csv")
+# A CSV's CSVW sidecar (formats.csvw): CSVW's own convention, <name>.csv-metadata.json.
+SIDECAR_SUFFIX = "-metadata.json"
+# The longest file name most file systems take (bytes).
+NAME_MAX = 255
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """Return the CSVW metadata file of a CSV: ``lengths.csv`` -> ``lengths.csv-metadata.json``."""
+    path = Path(path)
+    return path.with_name(path.name + SIDECAR_SUFFIX)
+
+
+def check_sidecar(path: str | Path, *, option: str = "-o") -> None:
+    """Refuse a CSV output whose sidecar could not be written beside it (exit 2).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.csv`` output.
+    option : str
+        The option that named it, for the message.
+    """
+    side = sidecar_path(path)
+    if len(os.fsencode(side.name)) > NAME_MAX:
+        raise UsageError(
+            f"{option} {path}: the name is too long for its sidecar {side.name[:40]}... "
+            f"(more than {NAME_MAX} bytes); use a shorter name"
+        )
+    check_writable(side, option=option)
 
 
 def output_format(path: str | Path, accepted=TABLE_FORMATS, *, option: str = "-o") -> str:
@@ -133,6 +162,8 @@ def check_outputs(outputs: dict, *, inputs=(), formats: dict | None = None) -> N
         check_writable(path, option=option)
         if formats and option in formats:
             output_format(path, formats[option], option=option)
+        if Path(path).suffix.lower() == ".csv":
+            check_sidecar(path, option=option)
         resolved = Path(path).resolve()
         if resolved in ins:
             raise UsageError(
@@ -176,6 +207,60 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
         os.chmod(tmp, 0o666 & ~mask)
         check_writable(path, option=option)  # again: the target may have changed meanwhile
         os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@contextmanager
+def atomic_write_pair(paths, *, option: str = "-o"):
+    """Yield temporary paths beside each of ``paths``; rename them all on success.
+
+    For files that belong together (a CSV and its CSVW sidecar): each is written
+    whole to its temporary name first, so a failure while writing leaves none of
+    them; the renames then run in order, and if a later one fails the earlier
+    targets are removed again, so one is never left without the other.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The targets, each checked with ``check_writable``.
+    option : str
+        The option that named the first, for messages.
+
+    Yields
+    ------
+    list of Path
+        The temporary files, in the order of ``paths``.
+    """
+    targets = [Path(p) for p in paths]
+    done: list[Path] = []
+    with ExitStack() as stack:
+        tmps = [stack.enter_context(_temporary(p, option=option)) for p in targets]
+        yield tmps
+        try:
+            for tmp, target in zip(tmps, targets, strict=True):
+                check_writable(target, option=option)
+                os.replace(tmp, target)
+                done.append(target)
+        except BaseException:
+            for target in done:
+                target.unlink(missing_ok=True)
+            raise
+
+
+@contextmanager
+def _temporary(path: Path, *, option: str):
+    """Yield a temporary file beside ``path`` with a plain open()'s permissions; remove it after."""
+    check_writable(path, option=option)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        yield tmp
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -11,6 +11,7 @@ import numpy as np
 from .. import bench
 from ..columns import POSE_COLUMNS
 from ..errors import BadDataError, ModelMismatchError
+from ..formats.csvw import write_csv
 from ..geometry import Geometry, load_geometry
 from ..ik import inverse_kinematics
 from ..network import load_model
@@ -27,7 +28,7 @@ QUICK_STRIDE = 10  # --quick: every 10th frame
 OUTPUT_FILES = ("bench.parquet", "bench.csv", "bench_frames.parquet", "bench.md")
 
 
-def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
+def bench_inputs(paths, geometry: Geometry, *, quick: bool, fps: float | None = None) -> dict:
     """Name -> (lengths (T, 6) m, truth poses (T, 6) m/rad) for the bench.
 
     Parameters
@@ -40,6 +41,8 @@ def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
         The platform.
     quick : bool
         Keep every ``QUICK_STRIDE``-th frame.
+    fps : float or None, Hz
+        Frame rate overriding a marker track's own.
 
     Returns
     -------
@@ -60,7 +63,7 @@ def bench_inputs(paths, geometry: Geometry, *, quick: bool) -> dict:
                 lengths = np.where(table.valid[:, None], lengths, np.nan)
             truth = np.full_like(lengths, np.nan)
         else:
-            poses = load_poses(p)
+            poses = load_poses(p, fps=fps)
             truth = np.where(poses.mask[:, None], poses.pose, np.nan)
             lengths = inverse_kinematics(poses, geometry, rates=False).lengths
         keep = np.isfinite(lengths).all(1)
@@ -115,7 +118,7 @@ def run(
     geometry = load_geometry(opts.config)
     net = load_model(opts.model, geometry=geometry)
     paper_net, paper_note = paper_network(geometry)
-    inputs = bench_inputs(tracks, geometry, quick=opts.quick)
+    inputs = bench_inputs(tracks, geometry, quick=opts.quick, fps=opts.fps)
     repeats = 1 if opts.quick else opts.repeats
     summary, frames = bench.run_bench(
         inputs,
@@ -157,7 +160,7 @@ def run(
         )
         outputs = [
             write_parquet(summary, out / "bench.parquet", meta),
-            write_text(summary.to_csv(index=False), out / "bench.csv"),
+            write_csv(summary, out / "bench.csv", meta),
             write_parquet(frames, out / "bench_frames.parquet", meta),
             write_text(report_md + "\n", out / "bench.md"),
         ]

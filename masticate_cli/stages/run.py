@@ -10,6 +10,7 @@ import numpy as np
 from .. import plot
 from ..columns import MM_PER_M, POSE_COLUMNS, pose_from_si
 from ..errors import BadDataError
+from ..formats.csvw import sidecar_path
 from ..geometry import load_geometry
 from ..ingest import looks_like_marker_track, read_markerset
 from ..network import load_model
@@ -74,6 +75,8 @@ def run(
         for report in reports.values():
             for path in report.outputs:
                 Path(path).unlink(missing_ok=True)
+                if Path(path).suffix.lower() == ".csv":  # and its CSVW sidecar
+                    sidecar_path(path).unlink(missing_ok=True)
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
@@ -84,7 +87,10 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
     if looks_like_marker_track(input_path):
         pose_path = out / "pose.parquet"
         reports["ingest"] = ingest.run(
-            input_path, pose_path, IngestOptions(markers=opts.markers), command=COMMAND
+            input_path,
+            pose_path,
+            IngestOptions(markers=opts.markers, fps=opts.fps),
+            command=COMMAND,
         )
     else:
         pose_path = input_path
