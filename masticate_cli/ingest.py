@@ -4,8 +4,11 @@
    Qualisys write it, or a C3D (``c3d.py``); mm or m. ``--fps`` overrides the
    file's rate. Marker-set names are matched to the labels in full
    (``Subject:Marker``) or by the part after the colon when that is unique.
-2. Fill short gaps (up to ``max_gap_s``, cubic spline, flagged); longer gaps stay
-   missing and their frames invalid, never invented.
+2. Rebuild a hidden marker from its cluster's rest shape while 3 or more of the
+   cluster's markers are seen (a rigid fit of the seen ones), so every frame's fit
+   uses the same markers and a dropout does not step the pose. Then fill the
+   remaining short gaps (up to ``max_gap_s``, cubic spline, flagged); longer gaps
+   stay missing and their frames invalid, never invented.
 3. Zero-lag Butterworth low-pass (scipy ``butter(..., output="sos")`` +
    ``sosfiltfilt``) on each contiguous run of each coordinate. The design
    frequency is corrected (Winter) so the -3 dB point of the double pass is the
@@ -25,7 +28,7 @@ import io
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +57,13 @@ MIN_CLUSTER = 3
 # MIN_SPREAD_MM is (nearly) collinear, and its rotation about that line is undefined.
 DISTINCT_MM = 1.0
 MIN_SPREAD_MM = 2.0
+# Rigid-fit plausibility. Skin markers on a good cluster fit their rest shape to well
+# under 1 mm (soft-tissue motion, camera noise of 0.1-0.5 mm); above WARN_RMS_MM a
+# marker is slipping, swapped or mislabelled, and the frames are named. A fit whose
+# residual exceeds the cluster's own size (RMS distance of its markers from their
+# centroid at rest) explains nothing: those frames are invalid, and a recording where
+# most frames are so is refused (the markers are not one rigid body: an unsorted set).
+WARN_RMS_MM = 2.0
 MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")
 AXES = ("x", "y", "z")
 _COORD = re.compile(r"^(.+)_([xyzXYZ])$")
@@ -870,6 +880,107 @@ def check_cluster_shape(ref_mm: np.ndarray, names: list[str], *, source: str) ->
         )
 
 
+def cluster_reference(rest_points: np.ndarray, names: list[str], *, source: str) -> np.ndarray:
+    """Return a cluster's reference shape: its markers' mean over the rest window.
+
+    Parameters
+    ----------
+    rest_points : (T_rest, M, 3) float, metres -- the cluster in the rest frames, NaN unseen
+    names : list of str -- the M marker names, for messages
+    source : str -- the track, for messages
+
+    Returns
+    -------
+    (M, 3) float, metres -- refused (BadDataError) when a marker is unseen at rest or
+    the shape cannot define a rigid body (``check_cluster_shape``)
+    """
+    ref = rest_mean(rest_points)
+    if not np.isfinite(ref).all():
+        lost = [n for n, ok in zip(names, np.isfinite(ref).all(1), strict=True) if not ok]
+        raise BadDataError(f"{source}: marker {lost[0]!r} is not seen in the rest window")
+    check_cluster_shape(ref * MM_PER_M, names, source=source)
+    return ref
+
+
+def rebuild_hidden(points: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rebuild hidden markers of a cluster from its rest shape, where 3 or more are seen.
+
+    In each such frame the seen markers are fitted to the reference shape
+    (``rigid_fit``) and a hidden marker is put where that fit carries its
+    reference position. The fit then uses the same markers in every frame, so a
+    dropout changes the noise a little instead of stepping the pose.
+
+    Parameters
+    ----------
+    points : (T, M, 3) float, metres -- the cluster per frame, NaN where unseen
+    reference : (M, 3) float, metres -- its rest shape
+
+    Returns
+    -------
+    points : (T, M, 3) float, metres -- a copy with the rebuilt markers filled in
+    rebuilt : (T, M) bool -- the samples rebuilt
+    """
+    seen = np.isfinite(points).all(-1)
+    hidden = ~seen & (seen.sum(1) >= MIN_CLUSTER)[:, None]
+    out = points.copy()
+    rows = np.flatnonzero(hidden.any(1))
+    if rows.size == 0:
+        return out, hidden
+    R, t, _, _ = rigid_fit(reference, points[rows], min_spread=MIN_SPREAD_MM / MM_PER_M)
+    model = np.einsum("tij,mj->tmi", R, reference) + t[:, None]
+    out[rows] = np.where(hidden[rows][..., None], model, points[rows])
+    return out, hidden & np.isfinite(out).all(-1)
+
+
+def check_fit_rms(
+    body: str, rms: np.ndarray, reference: np.ndarray, time_s: np.ndarray, *, source: str
+) -> tuple[list[str], np.ndarray]:
+    """Judge a cluster's rigid-fit residuals: warn above WARN_RMS_MM, refuse the absurd.
+
+    Parameters
+    ----------
+    body : str -- "mandible" or "skull", for messages
+    rms : (T,) float, metres -- the fit residual per frame (NaN where no fit)
+    reference : (M, 3) float, metres -- the cluster's rest shape (its size is the RMS
+        distance of its markers from their centroid)
+    time_s : (T,) float, seconds
+
+    Returns
+    -------
+    warnings : list of str -- one line when frames exceed WARN_RMS_MM
+    absurd : (T,) bool -- frames whose residual exceeds the cluster's size (invalid)
+
+    Raises
+    ------
+    BadDataError
+        When most fitted frames are absurd: the markers are not one rigid body.
+    """
+    size_mm = float(np.sqrt(np.mean(np.sum((reference - reference.mean(0)) ** 2, -1)))) * MM_PER_M
+    rms_mm = np.where(np.isfinite(rms), rms, 0.0) * MM_PER_M
+    fitted = int(np.isfinite(rms).sum())
+    absurd = rms_mm > size_mm
+    if fitted and absurd.sum() > fitted / 2:
+        raise BadDataError(
+            f"{source}: the {body} markers do not move as one rigid body: fit residual "
+            f"{np.median(rms_mm[np.isfinite(rms)]):.3g} mm (median) exceeds the cluster's own size "
+            f"{size_mm:.3g} mm in {int(absurd.sum())} of {fitted} frames; check the marker set"
+        )
+    high = rms_mm > WARN_RMS_MM
+    if not high.any():
+        return [], absurd
+    k = np.flatnonzero(high)
+    line = (
+        f"{body} rigid fit residual above {WARN_RMS_MM:g} mm in {k.size} frame(s) "
+        f"(max {rms_mm.max():.3g} mm at t = {time_s[np.argmax(rms_mm)]:.3f} s, first "
+        f"t = {time_s[k[0]]:.3f} s): a marker slipping, swapped or mislabelled?"
+    )
+    if absurd.any():
+        line += (
+            f"; {int(absurd.sum())} frame(s) beyond the cluster's size {size_mm:.3g} mm are invalid"
+        )
+    return [line], absurd
+
+
 def rest_mean(values: np.ndarray) -> np.ndarray:
     """Mean over axis 0 of the seen (finite) samples; NaN where none was seen.
 
@@ -898,6 +1009,8 @@ class IngestResult:
         Counts for the report: frames, valid frames, filled samples, fit residuals.
     markers : MarkerTrack, optional
         The track after gap filling and low-pass (xyz (T, M, 3) metres).
+    warnings : list of str
+        One line each: rigid fits beyond the plausible residual, naming the cluster.
     """
 
     poses: PoseTable
@@ -905,6 +1018,7 @@ class IngestResult:
     settings: dict
     summary: dict
     markers: MarkerTrack | None = None
+    warnings: list[str] = field(default_factory=list)
 
 
 def track_to_poses(
@@ -977,9 +1091,22 @@ def markers_to_poses(
     index = resolve_markers(
         track.names, mset.skull + mset.mandible, source=source, markerset=mset.source
     )
+    rest = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
+    if rest.sum() < 1:
+        raise BadDataError(f"{source}: no frames in the rest window {list(mset.rest_s)} s")
+    columns = {
+        "mandible": [index[n] for n in mset.mandible],
+        "skull": [index[n] for n in mset.skull],
+    }
+    xyz, rebuilt = track.xyz.copy(), np.zeros(track.xyz.shape[:2], dtype=bool)
+    for body, names in (("mandible", mset.mandible), ("skull", mset.skull)):
+        if names:
+            cols = columns[body]
+            ref = cluster_reference(xyz[rest][:, cols], names, source=source)
+            xyz[:, cols], rebuilt[:, cols] = rebuild_hidden(xyz[:, cols], ref)
     # A gap cannot be longer than the recording: the cap keeps a huge --max-gap-s finite.
     max_gap = round(float(min(max_gap_s, len(track.time_s) / track.rate_hz) * track.rate_hz))
-    xyz, filled = fill_short_gaps(track.xyz, track.time_s, max_gap)
+    xyz, filled = fill_short_gaps(xyz, track.time_s, max_gap)
     design = None
     if filter:
         try:
@@ -987,25 +1114,19 @@ def markers_to_poses(
         except BadDataError as exc:
             raise BadDataError(f"{source}: {exc}") from None
 
-    rest = (track.time_s >= mset.rest_s[0]) & (track.time_s <= mset.rest_s[1])
-    if rest.sum() < 1:
-        raise BadDataError(f"{source}: no frames in the rest window {list(mset.rest_s)} s")
-
-    def cluster(names):
-        pts = xyz[:, [index[n] for n in names]]
-        ref = rest_mean(pts[rest])
-        if not np.isfinite(ref).all():
-            lost = [n for n, ok in zip(names, np.isfinite(ref).all(1), strict=True) if not ok]
-            raise BadDataError(f"{source}: marker {lost[0]!r} is not seen in the rest window")
-        check_cluster_shape(ref * MM_PER_M, names, source=source)
-        return ref, pts
-
-    spread_m = MIN_SPREAD_MM / MM_PER_M
-    ref_m, pts_m = cluster(mset.mandible)
-    R_m, t_m, rms_m, seen_m = rigid_fit(ref_m, pts_m, min_spread=spread_m)
+    fits, warnings = {}, []
+    absurd = np.zeros(len(track.time_s), dtype=bool)
+    for body, names in (("mandible", mset.mandible), ("skull", mset.skull)):
+        if names:
+            pts = xyz[:, columns[body]]
+            ref = cluster_reference(pts[rest], names, source=source)
+            fits[body] = rigid_fit(ref, pts, min_spread=MIN_SPREAD_MM / MM_PER_M)
+            lines, beyond = check_fit_rms(body, fits[body][2], ref, track.time_s, source=source)
+            warnings += lines
+            absurd |= beyond
+    R_m, t_m, rms_m, seen_m = fits["mandible"]
     if mset.skull:
-        ref_s, pts_s = cluster(mset.skull)
-        R_s, t_s, rms_s, seen_s = rigid_fit(ref_s, pts_s, min_spread=spread_m)
+        R_s, t_s, rms_s, seen_s = fits["skull"]
     else:  # head-fixed data: the lab is the skull frame
         R_s = np.broadcast_to(np.eye(3), R_m.shape)
         t_s = np.zeros_like(t_m)
@@ -1021,7 +1142,7 @@ def markers_to_poses(
     A = mset.axes
     P = P_lab @ A.T
     R = np.einsum("ij,tjk,lk->til", A, R_rel, A)
-    valid = np.isfinite(P).all(1) & np.isfinite(R).all((1, 2))
+    valid = np.isfinite(P).all(1) & np.isfinite(R).all((1, 2)) & ~absurd
     X = np.full((len(P), 6), np.nan)
     X[valid, :3] = P[valid]
     X[valid, 3:] = matrix_to_euler(R[valid])
@@ -1035,7 +1156,9 @@ def markers_to_poses(
     df["mandible_rms_mm"] = rms_m * MM_PER_M
     df["skull_markers_seen"] = seen_s
     df["mandible_markers_seen"] = seen_m
-    df["gap_filled"] = filled.any(1)
+    df["gap_filled"] = filled.any(1) | rebuilt.any(1)  # any marker sample not measured
+    df["skull_markers_rebuilt"] = rebuilt[:, columns["skull"]].sum(1)
+    df["mandible_markers_rebuilt"] = rebuilt[:, columns["mandible"]].sum(1)
     settings = {
         "rate_hz": track.rate_hz,
         "rate_source": track.rate_source,
@@ -1053,6 +1176,9 @@ def markers_to_poses(
             "skull_axes": mset.axes.tolist(),
         },
         "rigid_fit": "Soderkvist & Wedin least squares (SVD), rest-window mean shapes",
+        "gap_fill": "hidden markers rebuilt from the cluster's rest shape while 3 or more "
+        "are seen; then cubic fill of gaps up to max_gap_s",
+        "rms_warn_mm": WARN_RMS_MM,
     }
     summary = {
         "frames": len(df),
@@ -1060,12 +1186,13 @@ def markers_to_poses(
         "rate_source": track.rate_source,
         "invalid_frames": int((~valid).sum()),
         "filled_samples": int(filled.sum()),
+        "rebuilt_samples": int(rebuilt.sum()),
         "mandible_rms_mm_max": float(np.nanmax(df["mandible_rms_mm"], initial=0)),
         "skull_rms_mm_max": float(np.nanmax(df["skull_rms_mm"], initial=0)),
     }
     poses = PoseTable(track.time_s, X, valid, source, {"ingest": settings})
     filtered = MarkerTrack(track.time_s, track.names, xyz, track.rate_hz, source)
-    return IngestResult(poses, df, settings, summary, markers=filtered)
+    return IngestResult(poses, df, settings, summary, markers=filtered, warnings=warnings)
 
 
 def skull_frame_markers(track: MarkerTrack, mset: MarkerSet):

@@ -156,6 +156,10 @@ class IngestOptions:
         Also write the filtered markers here (.trc or .csv, mm).
     markers_frame : str
         Frame of ``markers_out``: "lab" or "skull" ({S}).
+    landmarks : path or None
+        LANDMARKS.toml (``mastic calibrate``): the IP from its ``incisor`` landmark.
+    landmarks_out : path or None
+        Also write every landmark's trajectory in {S} here (.parquet or .csv, mm).
     """
 
     markers: PathLike | None = None
@@ -166,9 +170,16 @@ class IngestOptions:
     filter: bool = True
     markers_out: PathLike | None = None
     markers_frame: str = "lab"
+    landmarks: PathLike | None = None
+    landmarks_out: PathLike | None = None
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
+        if self.landmarks_out is not None and self.landmarks is None:
+            raise UsageError(
+                "landmarks_out needs landmarks (a LANDMARKS.toml from mastic calibrate)",
+                param=("landmarks_out", "landmarks"),
+            )
         if self.markers_frame not in MARKER_FRAMES:
             raise UsageError(
                 f"markers_frame must be one of {', '.join(MARKER_FRAMES)}, "

@@ -166,10 +166,15 @@ def synth_track(
     return markers, truth, markerset
 
 
-def _lab_positions(t, X, skull_markers: dict, *, head: bool, rng) -> dict:
-    """Move the markers: name -> (T, 3) metres in the lab, through the jaw and head poses."""
+def _lab_positions(t, X, skull_markers: dict, *, head, rng) -> dict:
+    """Move the markers: name -> (T, 3) metres in the lab, through the jaw and head poses.
+
+    ``head``: True (slow head motion), False (head fixed) or a given (R_h, t_h).
+    """
     R_m = euler_to_matrix(X[:, 3:])
-    if head:
+    if isinstance(head, tuple):
+        R_h, t_h = head
+    elif head:
         R_h, t_h = head_motion(t, rng)
     else:
         R_h, t_h = np.broadcast_to(np.eye(3), (t.size, 3, 3)), np.zeros((t.size, 3))
@@ -220,3 +225,114 @@ def markerset_toml(markerset: dict) -> str:
     for key, value in markerset.items():
         lines.append(f"{key} = [{', '.join(fmt(v) for v in value)}]")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ pointer calibration
+
+# A digitising pointer: its markers in the pointer's own frame, tip at the origin,
+# shaft along +z, mm. About 30-40 mm apart, 100-140 mm from the tip, as commercial
+# pointers are.
+POINTER_MARKERS = {
+    "P1": (0.0, 0.0, 100.0),
+    "P2": (35.0, 0.0, 125.0),
+    "P3": (0.0, 30.0, 140.0),
+}
+DIVOT_LAB_MM = (300.0, -150.0, 900.0)  # the pivot divot on the lab table
+HOLD_S = (1.0, 2.2)  # the still part of each synthetic landmark hold, s
+
+
+def pivot_trial(
+    *,
+    seed: int = 0,
+    duration_s: float = 4.0,
+    fps: float = FPS,
+    noise_mm: float = 0.2,
+    swing_deg: tuple[float, float] = (25.0, 20.0),
+    twist_deg: float = 15.0,
+) -> tuple[pd.DataFrame, dict]:
+    """Simulate a pivot trial: the pointer's tip in a divot, swung about two axes.
+
+    Parameters
+    ----------
+    swing_deg : (float, float), degrees -- amplitudes of the swing about x and y
+    twist_deg : float, degrees -- amplitude of the turn about the lab's vertical
+        (with one swing amplitude 0 as well, the swing is planar)
+
+    Returns
+    -------
+    markers : DataFrame -- time_s then P*_x/_y/_z in mm, lab frame
+    truth : dict -- ``divot_mm`` (3,) in the lab; ``tip_distance_mm`` per marker
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(float(duration_s * fps))) / fps
+    ax, ay = np.deg2rad(swing_deg)
+    angles = np.column_stack(
+        [
+            np.deg2rad(twist_deg) * np.sin(0.7 * t),
+            ay * np.sin(2 * np.pi * 0.6 * t),
+            ax * np.sin(2 * np.pi * 0.45 * t),
+        ]
+    )
+    R = euler_to_matrix(angles)
+    divot = np.asarray(DIVOT_LAB_MM) / MM_PER_M
+    columns = {
+        name: divot + np.einsum("tij,j->ti", R, np.asarray(p) / MM_PER_M)
+        for name, p in POINTER_MARKERS.items()
+    }
+    markers = _measured(columns, t, rng, noise_mm=noise_mm, jitter_mm=0.0)
+    truth = {
+        "divot_mm": np.asarray(DIVOT_LAB_MM),
+        "tip_distance_mm": {n: float(np.linalg.norm(p)) for n, p in POINTER_MARKERS.items()},
+    }
+    return markers, truth
+
+
+def landmark_hold(
+    position_mm,
+    body: str,
+    *,
+    seed: int = 0,
+    duration_s: float = 3.2,
+    fps: float = FPS,
+    noise_mm: float = 0.2,
+    still: bool = True,
+) -> pd.DataFrame:
+    """Simulate a landmark hold: head and jaw markers, the pointer brought to a landmark.
+
+    The jaw is closed (the mandible at rest in {S}) and the head sits elsewhere in
+    the lab than in the chewing trial, and moves; the pointer comes in, rests its tip
+    on the landmark over ``HOLD_S`` (turning a little in the hand), and leaves.
+
+    Parameters
+    ----------
+    position_mm : (3,) float, mm -- the landmark in {S} at rest (also in {M})
+    body : str -- "mandible" or "skull" (at rest the same place; kept for the record)
+    still : bool -- False: the tip keeps sliding over the surface, never still
+
+    Returns
+    -------
+    DataFrame -- time_s, then FH*, CH* and P* _x/_y/_z in mm, lab frame
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(float(duration_s * fps))) / fps
+    X = np.zeros((t.size, 6))
+    # The head elsewhere than in the chewing trial: 10 deg turned, 30 mm along.
+    R_off = euler_to_matrix(np.deg2rad([10.0, -5.0, 4.0]))
+    R_h, t_h = head_motion(t + 1.0, rng)
+    R_h = np.einsum("ij,tjk->tik", R_off, R_h)
+    t_h = t_h + np.array([30.0, -20.0, 10.0]) / MM_PER_M
+    columns = _lab_positions(t, X, SKULL_MARKERS, head=(R_h, t_h), rng=rng)
+    come = _envelope(t, HOLD_S[0] - 0.5, ramp=0.5)
+    leave = _envelope(t, HOLD_S[1], ramp=0.5)
+    away = np.array([60.0, 0.0, 40.0]) / MM_PER_M
+    tip_s = np.asarray(position_mm) / MM_PER_M + np.outer(1 - come + leave, away)
+    if not still:
+        tip_s = tip_s + np.outer(np.sin(2 * np.pi * 0.4 * t), [8e-3, 6e-3, 0.0])
+    wobble = np.deg2rad(2.0) * np.column_stack([np.sin(3.0 * t), np.cos(2.3 * t), np.sin(1.7 * t)])
+    R_tilt = euler_to_matrix(wobble + np.deg2rad([0.0, 120.0, 20.0]))
+    ip_lab = np.asarray(INCISOR_LAB_MM) / MM_PER_M
+    tip_lab = np.einsum("tij,tj->ti", R_h, tip_s) + ip_lab + t_h
+    R_p = np.einsum("tij,tjk->tik", R_h, R_tilt)
+    for name, p in POINTER_MARKERS.items():
+        columns[name] = tip_lab + np.einsum("tij,j->ti", R_p, np.asarray(p) / MM_PER_M)
+    return _measured(columns, t, rng, noise_mm=noise_mm, jitter_mm=0.0)

@@ -23,7 +23,7 @@ from ..options import (
     TrainOptions,
 )
 from . import render
-from .app import app, command
+from .app import MasticCommand, app, command
 from .types import Config, Model, warn
 
 IK, FK, TRAIN, INGEST = IKOptions, FKOptions, TrainOptions, IngestOptions
@@ -311,6 +311,22 @@ def ingest_cmd(
             "taken out: the frame of the `mastic osim` model, for OpenSim's IK).",
         ),
     ] = INGEST.markers_frame,
+    landmarks: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks",
+            help="LANDMARKS.toml from `mastic calibrate`: the IP is its incisor landmark "
+            "(incisor_mm of the marker set is not used).",
+        ),
+    ] = None,
+    landmarks_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks-out",
+            help="Also write every landmark's path in {S}, mm (.parquet or .csv); needs "
+            "--landmarks.",
+        ),
+    ] = None,
 ):
     """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
     from ..stages import ingest
@@ -324,6 +340,8 @@ def ingest_cmd(
         filter=filter,
         markers_out=markers_out,
         markers_frame=markers_frame,
+        landmarks=landmarks,
+        landmarks_out=landmarks_out,
     )
     report = ingest.run(input, output, opts)
     s, f = report.summary, report.summary["filter"]
@@ -338,13 +356,19 @@ def ingest_cmd(
         )
     else:
         typer.echo("  no low-pass (--no-filter)")
-    typer.echo(f"  filled {s['filled_samples']} marker samples in short gaps")
+    typer.echo(
+        f"  rebuilt {s['rebuilt_samples']} hidden marker samples from their cluster; "
+        f"filled {s['filled_samples']} in short gaps"
+    )
     typer.echo(
         f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
         f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
     )
     if markers_out is not None:
         typer.echo(f"  filtered markers ({markers_frame} frame) -> {markers_out}")
+    if landmarks_out is not None:
+        typer.echo(f"  landmark paths in {{S}} -> {landmarks_out}")
+    warn("mastic ingest", report.warnings)
 
 
 @command(app, "markers")
@@ -631,3 +655,39 @@ def osim_cmd(
     typer.echo("  actuators: " + ", ".join(s["actuators"]))
     if s["markers"]:
         typer.echo("  markers: " + ", ".join(f"{k} ({v})" for k, v in s["markers"].items()))
+
+
+@app.command("calibrate", cls=MasticCommand, rich_help_panel="Setup")
+def calibrate_cmd(
+    protocol: Annotated[
+        Path,
+        typer.Argument(
+            help="Protocol (TOML): the marker set, the pointer's markers and pivot trial, "
+            "one hold per landmark (docs/recording.md)."
+        ),
+    ],
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="LANDMARKS.toml to write (mm, per landmark's cluster)."
+        ),
+    ] = Path("landmarks.toml"),
+):
+    """Pivot-calibrate the pointer, digitise the landmarks (incisor, condyles): LANDMARKS.toml."""
+    from ..stages import calibrate
+
+    report = calibrate.run(protocol, output)
+    s, p = report.summary, report.summary["pivot"]
+    typer.echo(f"mastic calibrate: {s['protocol']} -> {output}")
+    typer.echo(
+        f"  pivot {p['trial']}: {p['frames']} frames, tip rms {p['rms_mm']:.3f} mm, largest "
+        f"{p['max_residual_mm']:.3f} mm, condition {p['condition']:.3g}, swing "
+        f"{p['swing_deg'][0]:.1f} / {p['swing_deg'][1]:.1f} deg RMS"
+    )
+    for lm in s["landmarks"]:
+        a, b = lm["window_s"]
+        noise = ", ".join(f"{v:.3f}" for v in lm["noise_mm"])
+        typer.echo(
+            f"  {lm['name']} ({lm['body']}): still {a:.3f}-{b:.3f} s ({lm['frames']} frames), "
+            f"noise (MAD) {noise} mm"
+        )

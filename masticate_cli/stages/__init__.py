@@ -11,7 +11,8 @@ before touching any file, writes its tables atomically with provenance metadata
     report.summary["converged"]
 
 Modules: ``ingest``, ``markers``, ``ik``, ``train``, ``fk``, ``bench``, ``harmonics``,
-``synth``, ``robot``, ``osim``, ``plot`` (the figures) and ``run`` (the whole pipeline).
+``synth``, ``robot``, ``osim``, ``plot`` (the figures), ``run`` (the whole pipeline)
+and ``calibrate`` (the pointer and the landmarks).
 A module is imported on first use, so ``import masticate_cli.stages`` stays light.
 """
 
@@ -30,6 +31,7 @@ STAGES = (
     "osim",
     "plot",
     "run",
+    "calibrate",
 )
 __all__ = ["STAGES", "Report", *STAGES]
 

@@ -5,9 +5,16 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from ..ingest import read_markerset, skull_frame_markers, track_to_poses
+from ..ingest import (
+    check_ingest_options,
+    markers_to_poses,
+    read_markerset,
+    read_track,
+    skull_frame_markers,
+    track_to_poses,
+)
 from ..options import IngestOptions, resolve
-from ..outputs import MARKER_FORMATS, POSE_FORMATS, check_outputs
+from ..outputs import MARKER_FORMATS, POSE_FORMATS, TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import sample_track
 from ..tables import write_table
@@ -46,25 +53,31 @@ def run(
     opts = resolve(IngestOptions, options, changes)
     input_path = Path(input_path) if input_path is not None else sample_track("chewing")
     check_outputs(
-        {"-o": output_path, "--markers-out": opts.markers_out},
-        inputs=[input_path, opts.markers],
-        formats={"-o": POSE_FORMATS, "--markers-out": MARKER_FORMATS},
+        {
+            "-o": output_path,
+            "--markers-out": opts.markers_out,
+            "--landmarks-out": opts.landmarks_out,
+        },
+        inputs=[input_path, opts.markers, opts.landmarks],
+        formats={
+            "-o": POSE_FORMATS,
+            "--markers-out": MARKER_FORMATS,
+            "--landmarks-out": TABLE_FORMATS,
+        },
     )
-    result = track_to_poses(
-        input_path,
-        markers=opts.markers,
-        cutoff_hz=opts.cutoff_hz,
-        order=opts.filter_order,
-        max_gap_s=opts.max_gap_s,
-        fps=opts.fps,
-        filter=opts.filter,
-    )
+    result, at_rest = _poses(input_path, opts)
     meta = provenance(
         command,
         {"input": input_path, "output": output_path, **asdict(opts)},
         ingest=result.settings,
     )
     outputs = [write_table(result.table, output_path, meta)]
+    if opts.landmarks_out is not None:
+        from ..motion.landmarks import landmark_paths
+
+        content = {"content": "landmark trajectories in {S}"}
+        lm = landmark_paths(result.poses, at_rest)
+        outputs.append(write_table(lm, opts.landmarks_out, meta | content))
     if opts.markers_out is not None:
         from ..opensim_files import marker_frame
 
@@ -77,4 +90,31 @@ def run(
     return Report(
         outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
+        warnings=result.warnings,
     )
+
+
+def _poses(input_path: Path, opts: IngestOptions):
+    """Ingest the track; with ``landmarks``, the IP from the incisor landmark.
+
+    Returns the ``IngestResult`` and the landmarks at rest in {S} (name -> (body,
+    (3,) metres); empty without ``landmarks``).
+    """
+    knobs = dict(cutoff_hz=opts.cutoff_hz, order=opts.filter_order, max_gap_s=opts.max_gap_s)
+    if opts.landmarks is None:
+        result = track_to_poses(
+            input_path, markers=opts.markers, fps=opts.fps, filter=opts.filter, **knobs
+        )
+        return result, {}
+    from ..motion.landmarks import read_landmarks, with_landmarks
+
+    check_ingest_options(**knobs, filter=opts.filter)
+    lms = read_landmarks(opts.landmarks)
+    track = read_track(input_path, fps=opts.fps)
+    mset, at_rest = with_landmarks(lms, track, read_markerset(opts.markers))
+    result = markers_to_poses(track, mset, filter=opts.filter, **knobs)
+    result.settings["landmarks"] = {
+        "path": str(opts.landmarks),
+        "at_rest_mm": {n: (q * 1000.0).tolist() for n, (_b, q) in at_rest.items()},
+    }
+    return result, at_rest

@@ -83,7 +83,9 @@ def test_short_gap_is_filled_and_flagged(jaw, tmp_path):
     short = (t >= 1.3) & (t < 1.36)  # CH4 for 0.06 s
     assert result.table.gap_filled[short].all()
     assert result.table.valid[short].all()
-    assert result.summary["filled_samples"] == short.sum()
+    # Three of the four mandible markers stay in view: CH4 is rebuilt from the rest shape.
+    assert (result.table.mandible_markers_rebuilt[short] == 1).all()
+    assert result.summary["rebuilt_samples"] == short.sum() + (result.table.skull_markers_rebuilt).sum()
 
 
 def test_filter_passes_3_hz_stops_20_hz_without_lag():
