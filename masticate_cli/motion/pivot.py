@@ -138,7 +138,7 @@ def pivot_calibrate(points: np.ndarray, names: list[str], *, source: str) -> Piv
     swing = swing_angles(R)
     if swing[1] < MIN_SWING_DEG:
         raise BadDataError(
-            f"{source}: the pivot swing turns {swing[0]:.3g} deg and {swing[1]:.3g} deg RMS "
+            f"{source}: the pivot swing turns {swing[0]:.1f} deg and {swing[1]:.1f} deg RMS "
             f"about its two main axes; both must reach {MIN_SWING_DEG:g} deg (swing the "
             "pointer in two directions, not in one plane)"
         )

@@ -6,6 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
+from masticate_cli.errors import BadDataError
 from masticate_cli.ingest import butter_design, lowpass, rigid_fit, track_to_poses
 from masticate_cli.resources import data_path
 from masticate_cli.synth import markerset_toml, synth_track
@@ -85,7 +86,10 @@ def test_short_gap_is_filled_and_flagged(jaw, tmp_path):
     assert result.table.valid[short].all()
     # Three of the four mandible markers stay in view: CH4 is rebuilt from the rest shape.
     assert (result.table.mandible_markers_rebuilt[short] == 1).all()
-    assert result.summary["rebuilt_samples"] == short.sum() + (result.table.skull_markers_rebuilt).sum()
+    assert (
+        result.summary["rebuilt_samples"]
+        == short.sum() + (result.table.skull_markers_rebuilt).sum()
+    )
 
 
 def test_filter_passes_3_hz_stops_20_hz_without_lag():
@@ -281,3 +285,81 @@ def test_skull_frame_markers_take_out_head_motion(jaw):
     d_lab = np.linalg.norm(track.xyz[:, mandible[0]] - track.xyz[:, mandible[1]], axis=-1)
     d_s = np.linalg.norm(in_skull.xyz[:, mandible[0]] - in_skull.xyz[:, mandible[1]], axis=-1)
     np.testing.assert_allclose(d_s, d_lab, atol=1e-12, equal_nan=True)
+
+
+def _step(table, truth, edge_s):
+    """Largest frame-to-frame IP move beyond the truth's within 0.1 s of an instant, mm."""
+    got = table[list(POSE_COLUMNS[:3])].to_numpy()
+    true = truth[list(POSE_COLUMNS[:3])].to_numpy()
+    extra = np.linalg.norm(np.diff(got, axis=0), axis=1) - np.linalg.norm(
+        np.diff(true, axis=0), axis=1
+    )
+    near = np.abs(table.time_s.to_numpy()[1:] - edge_s) < 0.1
+    return float(np.nanmax(extra[near]))
+
+
+def test_a_marker_hidden_for_half_a_second_is_rebuilt_without_a_step(jaw, tmp_path):
+    markers, truth, mset = synth_track("chewing", jaw, seed=4, dropouts=False)
+    complete = track_to_poses(_write(tmp_path, markers, mset)[0], markers=tmp_path / "markers.toml")
+    gone = (markers.time_s >= 1.5) & (markers.time_s < 2.0)  # CH2 of four, 0.5 s
+    holed = markers.copy()
+    holed.loc[gone, ["CH2_x", "CH2_y", "CH2_z"]] = np.nan
+    path, ms = _write(tmp_path, holed, mset, name="holed.csv")
+    result = track_to_poses(path, markers=ms)  # the gap is 5 x --max-gap-s: no spline
+    assert result.table.valid.all()
+    assert (result.table.mandible_markers_rebuilt[gone] == 1).all()
+    assert (result.table.mandible_markers_rebuilt[~gone] == 0).all()
+    # Within the noise of the complete track's pose, and no step at either edge.
+    pos_c, _ = _errors(complete, truth)
+    diff = result.table[list(POSE_COLUMNS[:3])] - complete.table[list(POSE_COLUMNS[:3])]
+    assert np.linalg.norm(diff.to_numpy(), axis=1).max() < 3 * pos_c
+    for edge in (1.5, 2.0):
+        assert _step(result.table, truth, edge) < 0.05, edge
+
+
+def test_the_bundled_tracks_skull_dropout_no_longer_steps_the_pose():
+    from masticate_cli.resources import sample_track
+
+    path = sample_track("chewing")
+    truth = pd.read_csv(path.parent / "chewing_truth.csv")
+    result = track_to_poses(path)
+    # FH4 (one of four skull markers) is gone from 2.0 s to 2.3 s: before the
+    # rebuild, the pose stepped by 0.65 mm beyond the truth's own motion there.
+    assert (
+        result.table.skull_markers_rebuilt[(truth.time_s >= 2.0) & (truth.time_s < 2.3)] == 1
+    ).all()
+    assert _step(result.table, truth, 2.0) < 0.05
+    assert _step(result.table, truth, 2.3) < 0.05
+
+
+def test_a_cluster_with_fewer_than_3_seen_is_not_rebuilt(jaw, tmp_path):
+    markers, _truth, mset = synth_track("chewing", jaw, seed=1)
+    result = track_to_poses(_write(tmp_path, markers, mset)[0], markers=tmp_path / "markers.toml")
+    gap = (result.table.time_s >= 3.0) & (result.table.time_s < 3.2)  # two of four gone
+    assert (result.table.mandible_markers_rebuilt[gap] == 0).all()
+    assert not result.table.valid[gap].any()
+
+
+def test_a_slipping_marker_is_warned_naming_the_cluster(jaw, tmp_path):
+    markers, _truth, mset = synth_track("chewing", jaw, seed=5, dropouts=False)
+    slip = markers.time_s >= 2.5
+    markers.loc[slip, "CH1_z"] += 8.0  # the chin marker slides 8 mm down the skin
+    path, ms = _write(tmp_path, markers, mset)
+    result = track_to_poses(path, markers=ms)
+    assert len(result.warnings) == 1
+    line = result.warnings[0]
+    assert line.startswith("mandible rigid fit residual above 2 mm")
+    rms = result.table.mandible_rms_mm
+    assert rms[markers.time_s < 2.4].max() < 1.0  # the cluster fits to the noise before the slip
+    assert f"in {(rms > 2.0).sum()} frame(s)" in line and (rms[slip] > 2.0).mean() > 0.9
+    assert result.table.valid.all()  # far below the cluster's size: flagged, not dropped
+
+
+def test_markers_that_are_not_one_rigid_body_are_refused(jaw, tmp_path):
+    markers, _truth, mset = synth_track("chewing", jaw, seed=5, dropouts=False)
+    # The unsorted template: every label under mandible, head and jaw mixed.
+    mixed = {"skull": [], "mandible": mset["skull"] + mset["mandible"]}
+    markers.loc[markers.time_s > 0.5, ["FH1_x", "FH2_x"]] += 400.0  # and a head that moves far
+    path, ms = _write(tmp_path, markers, mset | mixed)
+    with pytest.raises(BadDataError, match=r"the mandible markers do not move as one rigid body"):
+        track_to_poses(path, markers=ms)

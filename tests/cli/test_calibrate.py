@@ -1,0 +1,94 @@
+"""``mastic calibrate`` and ``ingest --landmarks`` on the command line; bad protocols.
+
+Each bad input: one line on stderr, exit 1, nothing written.
+"""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from masticate_cli.tables import read_table
+
+from ..helpers import one_line_error
+from ..sessions import write_session
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory, jaw):
+    folder = tmp_path_factory.mktemp("cal")
+    write_session(folder, jaw, holds={"condyle_r": {"duration_s": 2.0}})
+    return folder
+
+
+def test_calibrate_then_ingest_with_landmarks(run, folder, tmp_path):
+    out = tmp_path / "LANDMARKS.toml"
+    result = run("calibrate", folder / "protocol.toml", "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert "pivot" in result.stdout and "condyle_l (mandible): still" in result.stdout
+    result = run(
+        "ingest", folder / "chewing.csv", "--markers", folder / "set.toml",
+        "--landmarks", out, "-o", tmp_path / "pose.csv", "--landmarks-out", tmp_path / "lm.csv",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    lm = read_table(tmp_path / "lm.csv")
+    assert {"condyle_l_x_mm", "condyle_r_z_mm", "valid"} <= set(lm.columns)
+    assert np.isfinite(lm.condyle_l_x_mm[lm.valid]).all()
+
+
+def _protocol(folder, tmp_path, old, new):
+    """A copy of the session's protocol beside its files, with one edit."""
+    text = (folder / "protocol.toml").read_text()
+    assert old in text
+    path = folder / f"edited_{abs(hash((old, new)))}.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "fragment"),
+    [
+        ('"P3"]', '"P9"]', "marker 'P9' of marker set"),
+        ('trial = "condyle_l.csv"', 'trial = "nowhere.csv"', "'nowhere.csv': no such file"),
+        ('body = "mandible"', 'body = "maxilla"', "body must be mandible or skull, got 'maxilla'"),
+        ('pivot = "pivot.csv"', 'pivot = "gone.csv"', "pivot 'gone.csv': no such file"),
+        ('markers = "set.toml"', 'markers = "set.toml"\nextra = 1', "'extra' is not a key"),
+    ],
+)
+def test_a_bad_protocol_is_one_line_exit_1_nothing_written(
+    run, folder, tmp_path, old, new, fragment
+):
+    out = tmp_path / "LANDMARKS.toml"
+    line = one_line_error(run("calibrate", _protocol(folder, tmp_path, old, new), "-o", out), 1)
+    assert fragment in line, line
+    assert not out.exists()
+
+
+def test_a_hold_where_the_tip_never_stays_still_is_refused(run, folder, tmp_path, jaw):
+    from masticate_cli.synth import landmark_hold
+
+    landmark_hold(jaw.condyles[0] * 1000, "mandible", still=False).to_csv(
+        folder / "sliding.csv", index=False
+    )
+    protocol = _protocol(folder, tmp_path, 'trial = "condyle_l.csv"', 'trial = "sliding.csv"')
+    out = tmp_path / "LANDMARKS.toml"
+    line = one_line_error(run("calibrate", protocol, "-o", out), 1)
+    assert "sliding.csv: the pointer tip never stays still" in line and "window_s" in line
+    assert not out.exists()
+
+
+def test_a_pointer_occluded_throughout_a_hold_is_refused(run, folder, tmp_path):
+    hold = pd.read_csv(folder / "incisor.csv")
+    hold[[c for c in hold.columns if c.startswith(("P1_", "P2_"))]] = np.nan
+    hold.to_csv(folder / "occluded.csv", index=False)
+    protocol = _protocol(folder, tmp_path, 'trial = "incisor.csv"', 'trial = "occluded.csv"')
+    out = tmp_path / "LANDMARKS.toml"
+    line = one_line_error(run("calibrate", protocol, "-o", out), 1)
+    assert "occluded.csv: the pointer (P1, P2, P3) is not seen" in line
+    assert not out.exists()
+
+
+def test_landmarks_out_without_landmarks_is_a_usage_error(run, tmp_path):
+    result = run("ingest", "-o", tmp_path / "p.parquet", "--landmarks-out", tmp_path / "lm.csv")
+    line = one_line_error(result, 2)
+    assert "--landmarks-out needs --landmarks" in line
+    assert list(tmp_path.iterdir()) == []
