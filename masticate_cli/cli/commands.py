@@ -381,8 +381,8 @@ def markers_cmd(
         Path | None,
         typer.Option(
             "--template",
-            help="Also write a marker-set skeleton (.toml) listing every label under "
-            "mandible, to sort into skull and mandible.",
+            help="Also write a commented marker set (.toml): every label under mandible "
+            "to sort into skull and mandible, a rest window where every marker is seen.",
         ),
     ] = None,
     fps: Annotated[
@@ -390,7 +390,7 @@ def markers_cmd(
         typer.Option("--fps", help="Frame rate, Hz: overrides the file's own rate."),
     ] = None,
 ):
-    """What a recording holds: format, rate, frames, units; per marker % seen, longest gap."""  # noqa: D401 (the --help text)
+    """What a recording holds: format, rate, units; per marker % seen, longest gap, position."""  # noqa: D401 (the --help text)
     from ..stages import markers
 
     report = markers.run(input, MarkersOptions(template=template, fps=fps))
@@ -407,10 +407,12 @@ def markers_cmd(
         typer.echo(f"  {reader['analog']}")
     for line in render.marker_table(report.table):
         typer.echo(line)
+    for line in render.complete_windows(s["complete_windows_s"], s["rest_window_s"]):
+        typer.echo(line)
     if report.outputs:
         typer.echo(
             f"  -> {report.outputs[0]}: {s['markers']} labels under mandible; sort them into "
-            "skull and mandible, check rest_s and incisor_mm"
+            "skull and mandible, check rest_s, incisor_mm and skull_axes"
         )
 
 

@@ -37,12 +37,27 @@ def fk_summary(s: dict, output, opts) -> list[str]:
 
 
 def marker_table(table) -> list[str]:
-    """Render per marker the % of frames seen and the longest gap (s)."""
+    """Render per marker the % of frames seen, the longest gap (s) and the rest position (mm)."""
     width = max(6, *(len(n) for n in table.marker))
-    lines = [f"  {'marker':<{width}}  seen %  longest gap s"]
+    lines = [f"  {'marker':<{width}}  seen %  longest gap s      x mm      y mm      z mm"]
     for row in table.itertuples():
-        lines.append(f"  {row.marker:<{width}}  {row.seen_pct:6.1f}  {row.longest_gap_s:13.3f}")
+        lines.append(
+            f"  {row.marker:<{width}}  {row.seen_pct:6.1f}  {row.longest_gap_s:13.3f}"
+            f"  {row.x_mm:8.1f}  {row.y_mm:8.1f}  {row.z_mm:8.1f}"
+        )
     return lines
+
+
+def complete_windows(windows, rest, *, shown: int = 8) -> list[str]:
+    """Render the windows (s) where every marker is seen, and the proposed rest window."""
+    if not windows:
+        return ["  no frame sees every marker (positions: nan)"]
+    spans = ", ".join(f"{a:.3f}-{b:.3f}" for a, b in windows[:shown])
+    more = f" and {len(windows) - shown} more" if len(windows) > shown else ""
+    return [
+        f"  every marker seen: {spans}{more} s",
+        f"  positions: mean over {rest[0]:.3f}-{rest[1]:.3f} s (lab frame)",
+    ]
 
 
 def harmonics_rows(rows) -> list[str]:

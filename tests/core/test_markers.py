@@ -50,8 +50,8 @@ def test_markers_command_prints_the_numbers(run, tmp_path):
     out = result.stdout
     assert "CSV, units mm, 100 Hz (time column), 200 frames, 2.000 s" in out
     rows = {ln.split()[0]: ln.split()[1:] for ln in out.splitlines()[3:]}
-    assert rows["FH2"] == ["94.5", "0.070"] and rows["CH3"] == ["85.0", "0.300"]
-    assert rows["CH4"] == ["95.0", "0.100"] and rows["FH1"] == ["100.0", "0.000"]
+    assert rows["FH2"][:2] == ["94.5", "0.070"] and rows["CH3"][:2] == ["85.0", "0.300"]
+    assert rows["CH4"][:2] == ["95.0", "0.100"] and rows["FH1"][:2] == ["100.0", "0.000"]
 
 
 def test_markers_command_on_a_c3d_shows_storage_first_frame_and_analogs(run, tmp_path):
@@ -144,3 +144,45 @@ def test_markers_with_no_argument_describes_the_bundled_track(run):
 
 def test_markers_fps_must_be_positive(run):
     assert "--fps must be positive" in one_line_error(run("markers", "--fps", "-1"), 2)
+
+
+def test_positions_are_the_mean_over_the_first_window_where_all_are_seen(tmp_path):
+    path, rec = _track_csv(tmp_path)
+    # FH2 is gone in frames 0-3: the first complete window starts at frame 4 and
+    # runs to frame 49 (FH2 gone again from 50), longer than 0.4 s at 100 Hz.
+    summary = recording_summary(read_track(path))
+    t = rec.time_s
+    assert summary["complete_windows_s"][0] == (t[4], t[49])
+    assert summary["complete_windows_s"][1] == (t[57], t[119])
+    assert summary["rest_window_s"] == (t[4], t[4] + 0.4)
+    table = marker_table(read_track(path)).set_index("marker")
+    rows = (t >= t[4]) & (t <= t[4] + 0.4)
+    for m, name in enumerate(rec.names):
+        expected = rec.xyz_mm[rows, m].mean(axis=0)
+        got = table.loc[name, ["x_mm", "y_mm", "z_mm"]].to_numpy(dtype=float)
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def test_template_explains_every_key_and_its_rest_window_sees_every_marker(run, tmp_path):
+    path, rec = _track_csv(tmp_path)
+    template = tmp_path / "set.toml"
+    result = run("markers", path, "--template", template)
+    assert result.exit_code == 0, result.stderr
+    assert "every marker seen: " in result.stdout
+    text = template.read_text()
+    doc = tomllib.loads(text)
+    for key in ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes"):
+        assert f"# {key}:" in text, key
+    assert doc["rest_s"][0] == rec.time_s[4]
+    # The Y-up example is a valid, right-handed set of skull axes.
+    example = next(ln for ln in text.splitlines() if ln.startswith("# skull_axes = "))
+    axes = np.array(tomllib.loads(example[2:])["skull_axes"])
+    assert np.allclose(axes @ axes.T, np.eye(3)) and np.isclose(np.linalg.det(axes), 1.0)
+    assert (axes[2] == [0, 1, 0]).all()  # z (superior) is the lab's Y
+    # Sorted, it runs: the rest window sees every marker (FH2 is missing at the start).
+    text = text.replace("skull = []", f"skull = {list(SKULL)!r}".replace("'", '"'))
+    for name in SKULL:
+        text = text.replace(f'    "{name}",\n', "")
+    template.write_text(text)
+    result = run("ingest", path, "--markers", template, "-o", tmp_path / "p.parquet", "--no-filter")
+    assert result.exit_code == 0, result.stderr
