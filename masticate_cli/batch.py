@@ -171,6 +171,9 @@ def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles
         row[f"{m}_r2"] = float(h.loc[m, "r2"]) if m in h.index else np.nan
     for m in muscles:
         row[f"{m}_range_mm"] = float(ranges.get(m, np.nan))
+    sets = summary.get("sets", {})
+    row["markerset"] = sets.get("markers", "")
+    row["landmarks"] = sets.get("landmarks", "")
     row["output_dir"] = str(out)
     return row
 
@@ -260,7 +263,13 @@ def check_batch_output(output_dir: Path, inputs: Sequence[Path], **options) -> l
     if out.is_dir():
         check_outputs(
             {"cohort table": cohort_paths[0], "cohort CSV": cohort_paths[1]},
-            inputs=[*inputs, options.get("markers"), options.get("config"), options.get("model")],
+            inputs=[
+                *inputs,
+                options.get("markers"),
+                options.get("landmarks"),
+                options.get("config"),
+                options.get("model"),
+            ],
         )
     return cohort_paths
 
@@ -366,6 +375,8 @@ def cohort_columns(muscles) -> list[str]:
         "f0_hz",
         *(f"{m}_r2" for m in muscles),
         *(f"{m}_range_mm" for m in muscles),
+        "markerset",  # the marker set used: the recording's sidecar, --markers, or "" (default)
+        "landmarks",  # LANDMARKS.toml used, or ""
         "output_dir",
     ]
 
@@ -373,10 +384,11 @@ def cohort_columns(muscles) -> list[str]:
 def cohort_frame(rows: list[dict], muscles) -> pd.DataFrame:
     """Rows -> the cohort table: fixed columns and types, NaN/empty for failed recordings."""
     df = pd.DataFrame(rows).reindex(columns=cohort_columns(muscles))
-    for c in ("recording", "input", "status", "reason", "output_dir"):
-        df[c] = df[c].fillna("").astype(str)
+    text = ("recording", "input", "status", "reason", "markerset", "landmarks")
+    for c in (*text, "output_dir"):
+        df[c] = df[c].astype(object).fillna("").astype(str)
     df["frames"] = df["frames"].astype("Int64")
-    numeric = [c for c in df.columns if c not in ("recording", "input", "status", "reason")]
+    numeric = [c for c in df.columns if c not in text]
     for c in numeric:
         if c not in ("frames", "output_dir"):
             df[c] = df[c].astype(float)

@@ -530,6 +530,11 @@ class RunOptions:
         Also draw the figures (needs matplotlib).
     rate_hz : float or None, Hz
         End with actuator setpoints at this controller rate.
+    landmarks : path or None
+        LANDMARKS.toml of a marker track (``mastic calibrate``).
+
+    A ``<stem>.markers.toml`` or ``<stem>.landmarks.toml`` beside a recording is
+    used for it instead of ``markers`` / ``landmarks``.
     """
 
     markers: PathLike | None = None
@@ -540,6 +545,7 @@ class RunOptions:
     threads: int | None = None
     figures: bool = True
     rate_hz: float | None = None
+    landmarks: PathLike | None = None
 
     def fk_options(self) -> FKOptions:
         """Return the options of the run's FK stage (network guess, the default stop rule)."""

@@ -35,7 +35,21 @@ def run_cmd(
             "a glob or a folder: one folder per recording and cohort.parquet/.csv.",
         ),
     ] = Path("mastic_out"),
-    markers: Annotated[Path | None, typer.Option("--markers", help="Marker set (TOML).")] = None,
+    markers: Annotated[
+        Path | None,
+        typer.Option(
+            "--markers",
+            help="Marker set (TOML), for recordings without their own <stem>.markers.toml.",
+        ),
+    ] = None,
+    landmarks: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks",
+            help="LANDMARKS.toml (mastic calibrate), for recordings without their own "
+            "<stem>.landmarks.toml; adds landmarks.parquet.",
+        ),
+    ] = None,
     config: Config = None,
     model: Model = None,
     order: Annotated[int, typer.Option(help="FK order (2..8).")] = RUN.order,
@@ -71,6 +85,8 @@ def run_cmd(
     options = dict(
         markers=markers, config=config, model=model, order=order, tol=tol, rate_hz=rate_hz
     )
+    if landmarks is not None:
+        options["landmarks"] = landmarks
     jobs = check_batch_options(jobs, **options)
     found = discover_inputs(inputs or [])
     if found.batch:

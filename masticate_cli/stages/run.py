@@ -21,6 +21,25 @@ from . import fk, harmonics, ik, ingest, robot
 from .report import Report
 
 COMMAND = "mastic run"
+SIDECARS = {"markers": ".markers.toml", "landmarks": ".landmarks.toml"}
+
+
+def recording_sets(input_path: Path, opts: RunOptions) -> dict:
+    """Return the marker set and landmarks a recording uses: its sidecars, else the options.
+
+    ``<stem>.markers.toml`` and ``<stem>.landmarks.toml`` beside the recording
+    (``trial3.c3d`` -> ``trial3.markers.toml``) hold that session's own lab
+    coordinates; without them the recording uses ``markers`` / ``landmarks``.
+
+    Returns
+    -------
+    dict -- ``markers`` and ``landmarks``: a path, or None (the default set; no landmarks)
+    """
+    chosen = {}
+    for key, suffix in SIDECARS.items():
+        sidecar = input_path.with_name(input_path.stem + suffix)
+        chosen[key] = sidecar if sidecar.is_file() else getattr(opts, key)
+    return chosen
 
 
 def run(
@@ -61,13 +80,19 @@ def run(
     if opts.rate_hz is not None:
         actuators = robot.check_run_rate(input_path, opts.rate_hz, opts.config)
     load_model(opts.model, geometry=load_geometry(opts.config))
+    sets = {"markers": None, "landmarks": None}
     if looks_like_marker_track(input_path):
-        read_markerset(opts.markers)
+        sets = recording_sets(input_path, opts)
+        read_markerset(sets["markers"])
+        if sets["landmarks"] is not None:
+            from ..motion.landmarks import read_landmarks
+
+            read_landmarks(sets["landmarks"])
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     reports: dict[str, Report] = {}
     try:
-        return _run_stages(input_path, out, reports, opts, actuators)
+        return _run_stages(input_path, out, reports, opts, actuators, sets)
     except BaseException:
         # All or nothing: a recording that fails leaves none of this run's tables behind
         # (what was in the folder before stays).
@@ -79,12 +104,22 @@ def run(
         raise
 
 
-def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, actuators) -> Report:
+def _run_stages(
+    input_path: Path, out: Path, reports: dict, opts: RunOptions, actuators, sets: dict
+) -> Report:
     """Run the stages of ``run`` in order into the folder ``out``; ``reports`` fills as they end."""
     if looks_like_marker_track(input_path):
         pose_path = out / "pose.parquet"
+        with_lm = sets["landmarks"] is not None
         reports["ingest"] = ingest.run(
-            input_path, pose_path, IngestOptions(markers=opts.markers), command=COMMAND
+            input_path,
+            pose_path,
+            IngestOptions(
+                markers=sets["markers"],
+                landmarks=sets["landmarks"],
+                landmarks_out=out / "landmarks.parquet" if with_lm else None,
+            ),
+            command=COMMAND,
         )
     else:
         pose_path = input_path
@@ -135,7 +170,9 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
             )
         except BadDataError as exc:  # matplotlib missing: tables are still complete
             warnings.append(str(exc))
-    return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
+    summary = {k: r.summary for k, r in reports.items()}
+    summary["sets"] = {k: "" if v is None else str(v) for k, v in sets.items()}
+    return Report(outputs, summary, warnings)
 
 
 def run_figures(out: Path, pose_path: Path, *, fit, config=None) -> list[Path]:
