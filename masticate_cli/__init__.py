@@ -21,6 +21,10 @@ _LAZY = {
     "load_model": "api",
     "train_network": "api",
     "fit_harmonics": "api",
+    "calibrate_pointer": "api",
+    "calibrate_landmarks": "api",
+    "read_landmarks": "api",
+    "landmark_paths": "api",
 }
 _SUBMODULES = ("stages",)  # the command stages as Python functions, on first use
 __all__ = ["__version__", *_LAZY, *_SUBMODULES]

@@ -87,6 +87,7 @@ def markers_to_poses(
     filter: bool = True,
     filter_order: int = DEFAULT_FILTER_ORDER,
     max_gap_s: float = DEFAULT_MAX_GAP_S,
+    landmarks=None,
 ) -> PoseTable:
     """Markers -> incisor-point poses: gap filling, zero-lag low-pass, rigid fits.
 
@@ -99,6 +100,8 @@ def markers_to_poses(
     filter : bool -- low-pass the markers (False: the raw data)
     filter_order : int -- Butterworth order per pass
     max_gap_s : float, s -- marker gaps up to this long are filled
+    landmarks : LandmarkSet, a LANDMARKS.toml path, or None -- with it, the IP is
+        the ``incisor`` landmark (``calibrate_landmarks``, ``read_landmarks``)
 
     Returns
     -------
@@ -108,6 +111,10 @@ def markers_to_poses(
     """
     _check_track(track)
     mset = markerset if isinstance(markerset, MarkerSet) else read_markerset(markerset)
+    if landmarks is not None:
+        from .motion.landmarks import with_landmarks
+
+        mset, _ = with_landmarks(_landmark_set(landmarks), track, mset)
     result = _markers_to_poses(
         track, mset, cutoff_hz=cutoff_hz, order=filter_order, max_gap_s=max_gap_s, filter=filter
     )
@@ -287,3 +294,84 @@ def fit_harmonics(
     rad, ``r2``, ``rms`` (M,); ``evaluate(t)`` gives the series (N, M) metres.
     """
     return _fit_harmonics(time_s, lengths, harmonics=harmonics, f0_hz=f0_hz)
+
+
+def calibrate_pointer(track: MarkerTrack, markers: list[str]):
+    """Pivot-calibrate a pointer: where its tip is, from a trial swung about a divot.
+
+    Parameters
+    ----------
+    track : MarkerTrack -- the pivot trial (``read_markers``), metres
+    markers : list of str -- the pointer's 3 or more markers
+
+    Returns
+    -------
+    PivotFit -- ``tip`` (3,) m in the pointer frame, ``divot`` (3,) m in the lab,
+    ``shape`` (M, 3) m, ``rms`` and ``max_residual`` m, ``condition``, ``swing_deg``
+    """
+    from .ingest import resolve_markers
+    from .motion.pivot import pivot_calibrate
+
+    _check_track(track)
+    index = resolve_markers(track.names, list(markers), source=track.source, markerset="markers")
+    points = np.asarray(track.xyz)[:, [index[n] for n in markers]]
+    return pivot_calibrate(points, list(markers), source=str(track.source))
+
+
+def calibrate_landmarks(protocol: str | Path):
+    """Run a calibration protocol (TOML): the pivot fit and every landmark hold.
+
+    Returns
+    -------
+    LandmarkSet -- per landmark ``position`` (3,) m in its cluster's frame and
+    ``noise`` (3,) m; ``pivot`` the PivotFit. Write it with ``motion.landmarks.write_landmarks``.
+    """
+    from .motion.landmarks import calibrate
+
+    return calibrate(protocol)
+
+
+def read_landmarks(path: str | Path):
+    """Read LANDMARKS.toml (``mastic calibrate``, or landmarks in lab coordinates at rest).
+
+    Returns
+    -------
+    LandmarkSet -- SI (metres)
+    """
+    from .motion.landmarks import read_landmarks as _read
+
+    return _read(path)
+
+
+def landmark_paths(
+    poses: PoseTable,
+    landmarks,
+    track: MarkerTrack,
+    markerset: MarkerSet | str | Path | None = None,
+) -> dict[str, np.ndarray]:
+    """Each landmark's trajectory in {S}, metres, from the poses of ``markers_to_poses``.
+
+    Parameters
+    ----------
+    poses : PoseTable -- from ``markers_to_poses(track, markerset, landmarks=landmarks)``
+    landmarks : LandmarkSet or a LANDMARKS.toml path
+    track : MarkerTrack -- the recording (its rest window places the landmarks)
+    markerset : MarkerSet, a path, or None (the sample tracks' set)
+
+    Returns
+    -------
+    dict of str to (T, 3) float, metres -- NaN where the pose is invalid
+    """
+    from .motion.landmarks import landmark_paths as _paths
+    from .motion.landmarks import with_landmarks
+
+    mset = markerset if isinstance(markerset, MarkerSet) else read_markerset(markerset)
+    _, at_rest = with_landmarks(_landmark_set(landmarks), track, mset)
+    df = _paths(poses, at_rest)
+    return {n: df[[f"{n}_{a}_mm" for a in "xyz"]].to_numpy() / 1000.0 for n in at_rest}
+
+
+def _landmark_set(landmarks):
+    from .motion.landmarks import LandmarkSet
+
+    return landmarks if isinstance(landmarks, LandmarkSet) else read_landmarks(landmarks)

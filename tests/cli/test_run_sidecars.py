@@ -24,7 +24,7 @@ def test_each_recording_uses_its_own_sidecar_set_and_the_cohort_names_it(run, ja
     moved = markers.copy()
     moved[[c for c in moved.columns if c.endswith("_x")]] += SHIFT_MM
     moved.to_csv(rec / "there.csv", index=False)
-    ip = np.asarray(mset["incisor_mm"]) + [SHIFT_MM, 0.0, 0.0]
+    ip = np.asarray(mset["incisor_mm"]) + np.array([SHIFT_MM, 0.0, 0.0])
     (rec / "there.markers.toml").write_text(markerset_toml(mset | {"incisor_mm": list(ip)}))
     # And that session's IP as a landmark in lab coordinates (no pointer).
     (rec / "there.landmarks.toml").write_text(

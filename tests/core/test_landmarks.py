@@ -144,3 +144,20 @@ def test_a_tip_that_never_stays_still_is_refused():
     local[:, 1] = 0.01 * t  # and a steady 10 mm/s drift
     with pytest.raises(BadDataError, match=r"never stays still for 0.3 s"):
         still_window(local, t, rate, source="hold.csv")
+
+
+def test_the_notebook_api_calibrates_and_gives_si_paths(session, jaw):
+    import masticate_cli as mc
+
+    folder = session["folder"]
+    fit = mc.calibrate_pointer(mc.read_markers(folder / "pivot.csv"), ["P1", "P2", "P3"])
+    assert np.linalg.norm(fit.divot - np.array([300.0, -150.0, 900.0]) / 1000) < 1e-3  # metres
+    lms = mc.read_landmarks(folder / "LANDMARKS.toml")
+    track = mc.read_markers(session["chewing"])
+    poses = mc.markers_to_poses(track, session["markers"], landmarks=lms)
+    paths = mc.landmark_paths(poses, lms, track, session["markers"])
+    np.testing.assert_allclose(paths["incisor"][poses.valid], poses.pose[poses.valid, :3])
+    X = pose_to_si(session["truth"][list(POSE_COLUMNS)].to_numpy())
+    true = X[:, :3] + euler_to_matrix(X[:, 3:]) @ jaw.condyles[0]
+    v = poses.valid
+    assert np.abs(paths["condyle_l"][v] - true[v]).max() < 1.5e-3  # metres
