@@ -972,7 +972,8 @@ def check_fit_rms(
     line = (
         f"{body} rigid fit residual above {WARN_RMS_MM:g} mm in {k.size} frame(s) "
         f"(max {rms_mm.max():.3g} mm at t = {time_s[np.argmax(rms_mm)]:.3f} s, first "
-        f"t = {time_s[k[0]]:.3f} s): a marker slipping or swapped, or head and jaw markers in one cluster?"
+        f"t = {time_s[k[0]]:.3f} s): a marker slipping or swapped, or head and jaw "
+        "markers in one cluster?"
     )
     if absurd.any():
         line += (

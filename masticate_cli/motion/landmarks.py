@@ -429,25 +429,42 @@ def read_landmarks(path: str | Path) -> LandmarkSet:
     what = f"landmarks {source}"
     doc = _toml(path, what)
     _known(doc, ("pointer", "clusters", "landmark"), what)
-    clusters = {}
-    for body, table in (doc.get("clusters") or {}).items():
-        if body not in BODIES:
-            raise BadDataError(f"{what}: cluster {body!r} must be mandible or skull")
-        names = table.get("markers", [])
-        shape = np.asarray(table.get("shape_mm", []), dtype=float).reshape(-1, 3) / MM_PER_M
-        if len(names) != len(shape) or (names and len(names) < MIN_CLUSTER):
-            raise BadDataError(
-                f"{what}: [clusters.{body}] needs {MIN_CLUSTER}+ markers, one shape_mm row each"
-            )
-        clusters[body] = (list(names), shape)
+    try:
+        clusters = _read_clusters(doc.get("clusters") or {}, what)
+    except (AttributeError, TypeError, ValueError):
+        raise BadDataError(
+            f"{what}: [clusters.<body>] needs markers = [names] and shape_mm = [[x, y, z], ...]"
+        ) from None
     items = doc.get("landmark") or []
     if not items:
         raise BadDataError(f"{what}: no [[landmark]] entries")
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise BadDataError(f"{what}: [[landmark]] entries must be tables")
     landmarks = [_read_landmark(item, what) for item in items]
     names = [lm.name for lm in landmarks]
     if len(set(names)) != len(names):
         raise BadDataError(f"{what}: a landmark is named twice")
     return LandmarkSet(landmarks, clusters, None, source)
+
+
+def _read_clusters(tables: dict, what: str) -> dict:
+    clusters = {}
+    for body, table in tables.items():
+        if body not in BODIES:
+            raise BadDataError(f"{what}: cluster {body!r} must be mandible or skull")
+        names = table.get("markers", [])
+        shape = np.asarray(table.get("shape_mm", []), dtype=float).reshape(-1, 3) / MM_PER_M
+        if (
+            not all(isinstance(n, str) for n in names)
+            or len(names) != len(shape)
+            or (names and len(names) < MIN_CLUSTER)
+            or not np.isfinite(shape).all()
+        ):
+            raise BadDataError(
+                f"{what}: [clusters.{body}] needs {MIN_CLUSTER}+ markers, one shape_mm row each"
+            )
+        clusters[body] = (list(names), shape)
+    return clusters
 
 
 def _read_landmark(item: dict, what: str) -> Landmark:
@@ -461,19 +478,17 @@ def _read_landmark(item: dict, what: str) -> Landmark:
     try:
         pos = np.asarray(item["position_mm"], dtype=float).reshape(3)
         noise = np.asarray(item.get("noise_mm", [0.0, 0.0, 0.0]), dtype=float).reshape(3)
+        window = tuple(float(v) for v in item.get("window_s", (np.nan, np.nan)))
+        frames = int(item.get("frames", 0))
     except (KeyError, TypeError, ValueError):
-        raise BadDataError(f"{what}: landmark {name!r} needs position_mm = [x, y, z]") from None
+        raise BadDataError(
+            f"{what}: landmark {name!r} needs position_mm = [x, y, z] (and numbers for "
+            "noise_mm, window_s, frames)"
+        ) from None
     if not (np.isfinite(pos).all() and np.abs(pos).max() <= MAX_ABS_MM):
         raise BadDataError(f"{what}: landmark {name!r} position_mm is not a plausible position")
-    window = tuple(item.get("window_s", (np.nan, np.nan)))
     return Landmark(
-        name,
-        body,
-        pos / MM_PER_M,
-        noise / MM_PER_M,
-        window,
-        str(item.get("trial", "")),
-        int(item.get("frames", 0)),
+        name, body, pos / MM_PER_M, noise / MM_PER_M, window, str(item.get("trial", "")), frames
     )
 
 

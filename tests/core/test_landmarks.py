@@ -161,3 +161,22 @@ def test_the_notebook_api_calibrates_and_gives_si_paths(session, jaw):
     true = X[:, :3] + euler_to_matrix(X[:, 3:]) @ jaw.condyles[0]
     v = poses.valid
     assert np.abs(paths["condyle_l"][v] - true[v]).max() < 1.5e-3  # metres
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '[[landmark]]\nname = "incisor"\nbody = "mandible"\nposition_mm = ["a", 0, 0]\n',
+        '[[landmark]]\nname = "incisor"\nbody = "jaw"\nposition_mm = [0, 0, 0]\n',
+        '[clusters]\nmandible = 3\n[[landmark]]\nname = "i"\nbody = "skull"\n'
+        "position_mm = [0, 0, 0]\n",
+        '[clusters.mandible]\nmarkers = ["A", "B", "C"]\nshape_mm = [[0, 0], [1, 1]]\n',
+        "landmark = 3\n",
+        "nothing = 1\n",
+    ],
+)
+def test_a_bad_landmarks_file_is_bad_data(tmp_path, text):
+    path = tmp_path / "lm.toml"
+    path.write_text(text)
+    with pytest.raises(BadDataError, match=rf"^landmarks {path}: "):
+        read_landmarks(path)

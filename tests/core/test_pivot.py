@@ -56,3 +56,15 @@ def test_a_pointer_never_seen_whole_is_refused():
     pts[1::2, 1] = np.nan
     with pytest.raises(BadDataError, match=r"pointer markers P1, P2, P3 are never all seen"):
         pivot_calibrate(pts, NAMES, source="pivot")
+
+
+def test_an_ill_conditioned_pivot_is_refused_naming_the_number(monkeypatch):
+    from masticate_cli.motion import pivot
+
+    df, _ = pivot_trial(seed=0)
+    # The trial's own condition number is about 8; a bound of 5 must refuse it.
+    monkeypatch.setattr(pivot, "MAX_CONDITION", 5.0)
+    with pytest.raises(
+        BadDataError, match=r"ill-conditioned \(condition number 8\.\d+, more than 5\)"
+    ):
+        pivot_calibrate(_points(df), NAMES, source="pivot")
