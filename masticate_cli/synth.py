@@ -336,3 +336,42 @@ def landmark_hold(
     for name, p in POINTER_MARKERS.items():
         columns[name] = tip_lab + np.einsum("tij,j->ti", R_p, np.asarray(p) / MM_PER_M)
     return _measured(columns, t, rng, noise_mm=noise_mm, jitter_mm=0.0)
+
+
+LANDMARK_NAMES = ("incisor", "condyle_l", "condyle_r")
+
+
+def calibration_session(geometry: Geometry, *, seed: int = 0) -> dict:
+    """Simulate a whole landmark session: pivot, holds on the incisor and condyles, chewing.
+
+    The files a lab has after such a session, as text: ``set.toml`` (the marker
+    set, its ``incisor_mm`` left at 0: the pointer finds the IP), ``protocol.toml``,
+    ``pivot.csv``, ``incisor.csv``, ``condyle_l.csv``, ``condyle_r.csv``,
+    ``chewing.csv`` and ``chewing_truth.csv`` (its IP poses, mm/deg).
+
+    Returns
+    -------
+    dict of str to str -- file name -> content
+    """
+    markers, truth, mset = synth_track("chewing", geometry, seed=seed)
+    at = {"incisor": np.zeros(3)}
+    at.update(zip(LANDMARK_NAMES[1:], geometry.condyles * MM_PER_M, strict=True))
+    files = {
+        "set.toml": markerset_toml(mset | {"incisor_mm": [0.0, 0.0, 0.0]}),
+        "pivot.csv": pivot_trial(seed=seed + 1)[0].to_csv(index=False, float_format="%.4f"),
+        "chewing.csv": markers.to_csv(index=False, float_format="%.4f"),
+        "chewing_truth.csv": truth.to_csv(index=False, float_format="%.6f"),
+    }
+    lines = [
+        "# calibration protocol of a mastic synthetic session (docs/recording.md)",
+        'markers = "set.toml"',
+        "[pointer]",
+        "markers = [" + ", ".join(f'"{n}"' for n in POINTER_MARKERS) + "]",
+        'pivot = "pivot.csv"',
+    ]
+    for k, (name, q) in enumerate(at.items()):
+        hold = landmark_hold(q, "mandible", seed=seed + 10 + k)
+        files[f"{name}.csv"] = hold.to_csv(index=False, float_format="%.4f")
+        lines += ["[[landmark]]", f'name = "{name}"', 'body = "mandible"', f'trial = "{name}.csv"']
+    files["protocol.toml"] = "\n".join(lines) + "\n"
+    return files

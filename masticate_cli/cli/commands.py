@@ -418,7 +418,12 @@ def markers_cmd(
 
 @command(app, "synth")
 def synth_cmd(
-    kind: Annotated[str, typer.Argument(help="chewing or opening.")] = "chewing",
+    kind: Annotated[
+        str,
+        typer.Argument(
+            help="chewing, opening, or calibration (a pointer session for mastic calibrate)."
+        ),
+    ] = "chewing",
     output_dir: Annotated[
         Path, typer.Option("--output-dir", "-o", help="Folder to write to.")
     ] = Path("."),

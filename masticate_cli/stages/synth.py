@@ -8,7 +8,7 @@ from ..errors import BadDataError
 from ..geometry import load_geometry
 from ..options import SynthOptions, resolve
 from ..outputs import write_text
-from ..synth import markerset_toml, synth_track
+from ..synth import calibration_session, markerset_toml, synth_track
 from .report import Report
 
 
@@ -23,7 +23,10 @@ def run(
     Parameters
     ----------
     kind : str
-        One of ``synth.KINDS`` ("chewing", "opening"); ``synth_track`` checks it.
+        One of ``synth.KINDS`` ("chewing", "opening"), checked by ``synth_track``; or
+        "calibration": a landmark session (``synth.calibration_session``: the
+        protocol, marker set, pivot and hold trials, and a chewing trial with its
+        truth) for ``mastic calibrate``.
     output_dir : path
         Folder for ``<kind>.csv``, ``<kind>_truth.csv`` and ``<kind>_markers.toml``.
     options : SynthOptions, optional
@@ -39,6 +42,11 @@ def run(
     if out.exists() and not out.is_dir():
         raise BadDataError(f"{out}: exists and is not a folder")
     geometry = load_geometry(opts.config)
+    if kind == "calibration":
+        files = calibration_session(geometry, seed=opts.seed)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = [write_text(text, out / name) for name, text in files.items()]
+        return Report(paths, {"frames": len(files["chewing.csv"].splitlines()) - 1, "kind": kind})
     markers, truth, markerset = synth_track(
         kind, geometry, seed=opts.seed, duration_s=opts.duration_s, head=opts.head
     )

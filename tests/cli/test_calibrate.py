@@ -16,7 +16,7 @@ from ..sessions import write_session
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory, jaw):
     folder = tmp_path_factory.mktemp("cal")
-    write_session(folder, jaw, holds={"condyle_r": {"duration_s": 2.0}})
+    write_session(folder, jaw)
     return folder
 
 
