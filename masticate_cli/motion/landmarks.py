@@ -354,7 +354,12 @@ def still_window(
 
 
 def landmarks_toml(lms: LandmarkSet, *, command: str = "mastic calibrate") -> str:
-    """Format a calibration as LANDMARKS.toml text (mm; documented in docs/recording.md)."""
+    """Format a calibration as LANDMARKS.toml text (mm; documented in docs/recording.md).
+
+    Its ``[provenance]`` table is ``provenance.provenance`` of the command (tool,
+    version, options, time, platform), written as TOML strings.
+    """
+    from ..provenance import provenance
 
     def vec(v):
         return "[" + ", ".join(f"{float(x) * MM_PER_M:.6f}" for x in np.ravel(v)) + "]"
@@ -367,6 +372,12 @@ def landmarks_toml(lms: LandmarkSet, *, command: str = "mastic calibrate") -> st
         "# Positions are in mm, relative to each landmark's cluster: the cluster's",
         "# markers in [clusters.<body>] shape_mm and the landmark in the same frame.",
         "# See docs/recording.md.",
+        "",
+        "[provenance]",
+        *(
+            f"{k} = {json.dumps(v if isinstance(v, str) else json.dumps(v, default=str))}"
+            for k, v in provenance(command, {"protocol": lms.source}).items()
+        ),
         "",
     ]
     if lms.pivot is not None:
@@ -428,7 +439,7 @@ def read_landmarks(path: str | Path) -> LandmarkSet:
     source = str(path)
     what = f"landmarks {source}"
     doc = _toml(path, what)
-    _known(doc, ("pointer", "clusters", "landmark"), what)
+    _known(doc, ("provenance", "pointer", "clusters", "landmark"), what)
     try:
         clusters = _read_clusters(doc.get("clusters") or {}, what)
     except (AttributeError, TypeError, ValueError):

@@ -180,3 +180,17 @@ def test_a_bad_landmarks_file_is_bad_data(tmp_path, text):
     path.write_text(text)
     with pytest.raises(BadDataError, match=rf"^landmarks {path}: "):
         read_landmarks(path)
+
+
+def test_landmarks_record_their_provenance_and_need_an_incisor(session, tmp_path):
+    import tomllib
+
+    doc = tomllib.loads((session["folder"] / "LANDMARKS.toml").read_text())
+    assert doc["provenance"]["tool"] == "mastic" and doc["provenance"]["command"]
+    path = tmp_path / "no_ip.toml"
+    path.write_text(
+        '[[landmark]]\nname = "condyle_l"\nbody = "mandible"\nposition_mm = [0, 0, 0]\n'
+    )
+    with pytest.raises(BadDataError, match=r"no landmark named 'incisor' \(the IP\)"):
+        ingest.run(session["chewing"], tmp_path / "p.parquet", landmarks=path)
+    assert not (tmp_path / "p.parquet").exists()
