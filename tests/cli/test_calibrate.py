@@ -92,3 +92,13 @@ def test_landmarks_out_without_landmarks_is_a_usage_error(run, tmp_path):
     line = one_line_error(result, 2)
     assert "--landmarks-out needs --landmarks" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_calibrate_has_help_in_the_setup_panel(run):
+    import typer
+
+    from masticate_cli.cli import app
+
+    result = run("calibrate", "--help")
+    assert result.exit_code == 0 and "Pivot-calibrate the pointer" in result.stdout
+    assert typer.main.get_command(app).commands["calibrate"].rich_help_panel == "Setup"
