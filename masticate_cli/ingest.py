@@ -51,6 +51,12 @@ DEFAULT_MAX_GAP_S = IngestOptions.max_gap_s
 # (measured: order 4 fails near 1e-10, order 1 near 1e-20); 1e-6 keeps a margin.
 MIN_CUTOFF_RATIO = 1e-6
 MIN_CLUSTER = 3
+# Each end of a filtered run is extended by a quadratic fitted over EDGE_FIT x the
+# filter's padding and carried EDGE_PAD x it out (both 0.12 s at 7 Hz and 250 Hz):
+# see ``_filtfilt_run``. Longer fits cannot follow chewing (2 mm at the end of the
+# bundled track with 6 x); shorter extensions leave the transient in the run.
+EDGE_FIT = 2
+EDGE_PAD = 2
 # Degenerate clusters (checked at the rest pose, and per frame on the markers seen):
 # two markers closer than DISTINCT_MM are one marker (a marker ball is >= 4 mm wide);
 # a cluster whose centred rest shape (M, 3) has a second singular value below
@@ -742,7 +748,7 @@ def lowpass(
         )
     finite = np.isfinite(flat)
     if finite.all():
-        return sosfiltfilt(sos, flat, axis=0).reshape(values.shape), design
+        return _filtfilt_run(sos, flat, padlen).reshape(values.shape), design
     # Columns sharing a pattern of gaps are filtered together.
     patterns: dict[bytes, list[int]] = {}
     for j in range(flat.shape[1]):
@@ -750,8 +756,39 @@ def lowpass(
     for cols in patterns.values():
         for a, b in runs(finite[:, cols[0]]):
             if b - a > padlen:
-                out[a:b, cols] = sosfiltfilt(sos, flat[a:b, cols], axis=0)
+                out[a:b, cols] = _filtfilt_run(sos, flat[a:b, cols], padlen)
     return out.reshape(values.shape), design
+
+
+def _filtfilt_run(sos: np.ndarray, x: np.ndarray, padlen: int) -> np.ndarray:
+    """``sosfiltfilt`` of one run (T, K), its ends extended by a least-squares quadratic.
+
+    sosfiltfilt's own odd extension reflects the end sample, noise and all, so
+    the last 0.06 s before a gap carried up to 0.5 mm and 0.45 deg of edge
+    transient on the bundled track (0.2 mm and 0.13 deg with this extension). A
+    quadratic fitted over the last EDGE_FIT x padlen samples (of each end) and
+    carried EDGE_PAD x padlen samples out moves the transient outside the run.
+
+    Parameters
+    ----------
+    sos : (S, 6) float -- the filter
+    x : (T, K) float -- one run, every sample finite, T > padlen
+    padlen : int -- sosfiltfilt's default padding (``filter_padlen``)
+
+    Returns
+    -------
+    (T, K) float -- the run, filtered forward and backward
+    """
+    n = len(x)
+    fit = min(n, EDGE_FIT * padlen)
+    ext = EDGE_PAD * padlen
+    k = np.arange(fit, dtype=float)
+    head = np.polynomial.polynomial.polyfit(k, x[:fit], 2)
+    tail = np.polynomial.polynomial.polyfit(k, x[n - fit :], 2)
+    before = np.polynomial.polynomial.polyval(np.arange(-ext, 0, dtype=float), head).T
+    after = np.polynomial.polynomial.polyval(np.arange(fit, fit + ext, dtype=float), tail).T
+    y = sosfiltfilt(sos, np.concatenate([before, x, after]), axis=0)
+    return y[ext : ext + n]
 
 
 def filter_padlen(sos: np.ndarray) -> int:

@@ -363,3 +363,17 @@ def test_markers_that_are_not_one_rigid_body_are_refused(jaw, tmp_path):
     path, ms = _write(tmp_path, markers, mset | mixed)
     with pytest.raises(BadDataError, match=r"the mandible markers do not move as one rigid body"):
         track_to_poses(path, markers=ms)
+
+
+def test_the_low_pass_edge_transient_at_a_long_gap_is_small():
+    from masticate_cli.resources import sample_track
+
+    path = sample_track("chewing")
+    truth = pd.read_csv(path.parent / "chewing_truth.csv")
+    table = track_to_poses(path).table
+    e = table[list(POSE_COLUMNS)].to_numpy() - truth[list(POSE_COLUMNS)].to_numpy()
+    # CH2 and CH3 (two of four) are gone from 3.0 s to 3.2 s. sosfiltfilt's own end
+    # reflection put 0.51 mm in the last 0.06 s before the gap and 0.84 deg after it.
+    before = ((table.time_s >= 2.94) & (table.time_s < 3.0)).to_numpy()
+    assert np.linalg.norm(e[before, :3], axis=1).max() < 0.4
+    assert np.nanmax(np.abs(e[table.valid.to_numpy(), 3:])) < 0.6
