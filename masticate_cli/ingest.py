@@ -68,7 +68,7 @@ MIN_SPREAD_MM = 2.0
 # marker is slipping, swapped or mislabelled, and the frames are named. A fit whose
 # residual exceeds the cluster's own size (RMS distance of its markers from their
 # centroid at rest) explains nothing: those frames are invalid, and a recording where
-# most frames are so is refused (the markers are not one rigid body: an unsorted set).
+# most frames are so is refused (the markers are not one rigid body).
 WARN_RMS_MM = 2.0
 MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")
 AXES = ("x", "y", "z")
@@ -764,8 +764,8 @@ def _filtfilt_run(sos: np.ndarray, x: np.ndarray, padlen: int) -> np.ndarray:
     """``sosfiltfilt`` of one run (T, K), its ends extended by a least-squares quadratic.
 
     sosfiltfilt's own odd extension reflects the end sample, noise and all, so
-    the last 0.06 s before a gap carried up to 0.5 mm and 0.45 deg of edge
-    transient on the bundled track (0.2 mm and 0.13 deg with this extension). A
+    the last 0.06 s before a gap carried up to 0.51 mm and 0.44 deg of edge
+    transient on the bundled track (0.32 mm and 0.25 deg with this extension). A
     quadratic fitted over the last EDGE_FIT x padlen samples (of each end) and
     carried EDGE_PAD x padlen samples out moves the transient outside the run.
 
