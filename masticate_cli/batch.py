@@ -219,10 +219,24 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
             raise  # Ctrl-C, SystemExit: stop the batch
         reason = _one_line(exc)
         code = exc.exit_code if isinstance(exc, MasticError) else 1
-        return {"row": failed_row(name, input_path, reason), "warnings": [], "exit_code": code}
+        row = failed_row(name, input_path, reason) | _sets_named(input_path, options)
+        return {"row": row, "warnings": [], "exit_code": code}
     if previous is not None:
         shutil.rmtree(previous, ignore_errors=True)
     return outcome | {"exit_code": 0}
+
+
+def _sets_named(input_path: Path, options: dict) -> dict:
+    """Return the cohort's ``markerset`` and ``landmarks`` of a recording: the sets given."""
+    from .ingest import looks_like_marker_track
+    from .options import RunOptions
+    from .stages.run import recording_sets
+
+    if not looks_like_marker_track(input_path):
+        return {}
+    keys = ("markers", "landmarks")
+    sets = recording_sets(input_path, RunOptions(**{k: options.get(k) for k in keys}))
+    return {"markerset": str(sets["markers"] or ""), "landmarks": str(sets["landmarks"] or "")}
 
 
 def _one_line(exc: BaseException) -> str:

@@ -31,10 +31,16 @@ def test_each_recording_uses_its_own_sidecar_set_and_the_cohort_names_it(run, ja
         '[[landmark]]\nname = "incisor"\nbody = "mandible"\n'
         f"position_mm = [{', '.join(map(str, ip))}]\n"
     )
+    # A third session whose own set names a marker its recording lacks: it fails,
+    # and the cohort still says which set it was given.
+    markers.to_csv(rec / "wrong.csv", index=False)
+    (rec / "wrong.markers.toml").write_text(markerset_toml(mset | {"skull": ["FH1", "FH2", "FH9"]}))
     out = tmp_path / "out"
     result = run("run", rec, "-o", out, "--markers", shared, "--jobs", 1, "--no-figures")
-    assert result.exit_code == 0, result.stderr
+    assert result.exit_code == 1, result.stderr
     cohort = pd.read_parquet(out / "cohort.parquet").set_index("recording")
+    assert cohort.status["wrong"] == "failed" and "'FH9'" in cohort.reason["wrong"]
+    assert cohort.markerset["wrong"] == str(rec / "wrong.markers.toml")
     assert cohort.markerset["here"] == str(shared)
     assert cohort.markerset["there"] == str(rec / "there.markers.toml")
     assert cohort.landmarks["here"] == "" and cohort.landmarks["there"] == str(
