@@ -156,6 +156,10 @@ class IngestOptions:
         Also write the filtered markers here (.trc or .csv, mm).
     markers_frame : str
         Frame of ``markers_out``: "lab" or "skull" ({S}).
+    landmarks : path or None
+        LANDMARKS.toml (``mastic calibrate``): the IP from its ``incisor`` landmark.
+    landmarks_out : path or None
+        Also write every landmark's trajectory in {S} here (.parquet or .csv, mm).
     """
 
     markers: PathLike | None = None
@@ -166,9 +170,16 @@ class IngestOptions:
     filter: bool = True
     markers_out: PathLike | None = None
     markers_frame: str = "lab"
+    landmarks: PathLike | None = None
+    landmarks_out: PathLike | None = None
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
+        if self.landmarks_out is not None and self.landmarks is None:
+            raise UsageError(
+                "landmarks_out needs landmarks (a LANDMARKS.toml from mastic calibrate)",
+                param=("landmarks_out", "landmarks"),
+            )
         if self.markers_frame not in MARKER_FRAMES:
             raise UsageError(
                 f"markers_frame must be one of {', '.join(MARKER_FRAMES)}, "
@@ -533,6 +544,11 @@ class RunOptions:
         End with actuator setpoints at this controller rate.
     fps : float or None, Hz
         Frame rate overriding a marker track's own (ignored for a pose table).
+    landmarks : path or None
+        LANDMARKS.toml of a marker track (``mastic calibrate``).
+
+    A ``<stem>.markers.toml`` or ``<stem>.landmarks.toml`` beside a recording is
+    used for it instead of ``markers`` / ``landmarks``.
     """
 
     markers: PathLike | None = None
@@ -544,6 +560,7 @@ class RunOptions:
     figures: bool = True
     rate_hz: float | None = None
     fps: float | None = None
+    landmarks: PathLike | None = None
 
     def fk_options(self) -> FKOptions:
         """Return the options of the run's FK stage (network guess, the default stop rule)."""

@@ -23,7 +23,7 @@ from ..options import (
     TrainOptions,
 )
 from . import render
-from .app import app, command
+from .app import MasticCommand, app, command
 from .types import Config, Fps, Model, warn
 
 IK, FK, TRAIN, INGEST = IKOptions, FKOptions, TrainOptions, IngestOptions
@@ -314,6 +314,22 @@ def ingest_cmd(
             "taken out: the frame of the `mastic osim` model, for OpenSim's IK).",
         ),
     ] = INGEST.markers_frame,
+    landmarks: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks",
+            help="LANDMARKS.toml from `mastic calibrate`: the IP is its incisor landmark "
+            "(incisor_mm of the marker set is not used).",
+        ),
+    ] = None,
+    landmarks_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks-out",
+            help="Also write every landmark's path in {S}, mm (.parquet or .csv); needs "
+            "--landmarks.",
+        ),
+    ] = None,
 ):
     """Marker track -> 7 Hz low-pass -> rigid fits -> incisor-point pose table."""
     from ..stages import ingest
@@ -327,6 +343,8 @@ def ingest_cmd(
         filter=filter,
         markers_out=markers_out,
         markers_frame=markers_frame,
+        landmarks=landmarks,
+        landmarks_out=landmarks_out,
     )
     report = ingest.run(input, output, opts)
     s, f = report.summary, report.summary["filter"]
@@ -341,13 +359,18 @@ def ingest_cmd(
         )
     else:
         typer.echo("  no low-pass (--no-filter)")
-    typer.echo(f"  filled {s['filled_samples']} marker samples in short gaps")
+    typer.echo(
+        f"  rebuilt {s['rebuilt_samples']} hidden marker samples from their cluster; "
+        f"filled {s['filled_samples']} in short gaps"
+    )
     typer.echo(
         f"  invalid frames {s['invalid_frames']}; max fit rms mandible "
         f"{s['mandible_rms_mm_max']:.3f} mm, skull {s['skull_rms_mm_max']:.3f} mm"
     )
     if markers_out is not None:
         typer.echo(f"  filtered markers ({markers_frame} frame) -> {markers_out}")
+    if landmarks_out is not None:
+        typer.echo(f"  landmark paths in {{S}} -> {landmarks_out}")
     warn("mastic ingest", report.warnings)
 
 
@@ -361,8 +384,8 @@ def markers_cmd(
         Path | None,
         typer.Option(
             "--template",
-            help="Also write a marker-set skeleton (.toml) listing every label under "
-            "mandible, to sort into skull and mandible.",
+            help="Also write a commented marker set (.toml): every label under mandible "
+            "to sort into skull and mandible, a rest window where every marker is seen.",
         ),
     ] = None,
     fps: Annotated[
@@ -370,7 +393,7 @@ def markers_cmd(
         typer.Option("--fps", help="Frame rate, Hz: overrides the file's own rate."),
     ] = None,
 ):
-    """What a recording holds: format, rate, frames, units; per marker % seen, longest gap."""  # noqa: D401 (the --help text)
+    """What a recording holds: format, rate, units; per marker % seen, longest gap, position."""  # noqa: D401 (the --help text)
     from ..stages import markers
 
     report = markers.run(input, MarkersOptions(template=template, fps=fps))
@@ -392,16 +415,23 @@ def markers_cmd(
         )
     for line in render.marker_table(report.table):
         typer.echo(line)
+    for line in render.complete_windows(s["complete_windows_s"], s["rest_window_s"]):
+        typer.echo(line)
     if report.outputs:
         typer.echo(
             f"  -> {report.outputs[0]}: {s['markers']} labels under mandible; sort them into "
-            "skull and mandible, check rest_s and incisor_mm"
+            "skull and mandible, check rest_s, incisor_mm and skull_axes"
         )
 
 
 @command(app, "synth", rich_help_panel="Development")
 def synth_cmd(
-    kind: Annotated[str, typer.Argument(help="chewing or opening.")] = "chewing",
+    kind: Annotated[
+        str,
+        typer.Argument(
+            help="chewing, opening, or calibration (a pointer session for mastic calibrate)."
+        ),
+    ] = "chewing",
     output_dir: Annotated[
         Path, typer.Option("--output-dir", "-o", help="Folder to write to.")
     ] = Path("."),
@@ -643,3 +673,39 @@ def osim_cmd(
     typer.echo("  actuators: " + ", ".join(s["actuators"]))
     if s["markers"]:
         typer.echo("  markers: " + ", ".join(f"{k} ({v})" for k, v in s["markers"].items()))
+
+
+@app.command("calibrate", cls=MasticCommand, rich_help_panel="Setup")
+def calibrate_cmd(
+    protocol: Annotated[
+        Path,
+        typer.Argument(
+            help="Protocol (TOML): the marker set, the pointer's markers and pivot trial, "
+            "one hold per landmark (docs/recording.md)."
+        ),
+    ],
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="LANDMARKS.toml to write (mm, per landmark's cluster)."
+        ),
+    ] = Path("landmarks.toml"),
+):
+    """Pivot-calibrate the pointer, digitise the landmarks (incisor, condyles): LANDMARKS.toml."""
+    from ..stages import calibrate
+
+    report = calibrate.run(protocol, output)
+    s, p = report.summary, report.summary["pivot"]
+    typer.echo(f"mastic calibrate: {s['protocol']} -> {output}")
+    typer.echo(
+        f"  pivot {p['trial']}: {p['frames']} frames, tip rms {p['rms_mm']:.3f} mm, largest "
+        f"{p['max_residual_mm']:.3f} mm, condition {p['condition']:.3g}, swing "
+        f"{p['swing_deg'][0]:.1f} / {p['swing_deg'][1]:.1f} deg RMS"
+    )
+    for lm in s["landmarks"]:
+        a, b = lm["window_s"]
+        noise = ", ".join(f"{v:.3f}" for v in lm["noise_mm"])
+        typer.echo(
+            f"  {lm['name']} ({lm['body']}): still {a:.3f}-{b:.3f} s ({lm['frames']} frames), "
+            f"noise (MAD) {noise} mm"
+        )
