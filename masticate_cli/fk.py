@@ -43,7 +43,7 @@ from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import UsageError
 from .options import STOP_RULES, FKOptions, check_solver_settings, check_threads
 
-STATUSES = (
+KERNEL_STATUSES = (
     "converged",  # the stop rule was met
     "max_iterations",  # still running when the iteration cap was reached
     "diverged",  # non-finite or runaway pose (possible only with fallback off)
@@ -52,9 +52,12 @@ STATUSES = (
     "no_solution",  # Levenberg-Marquardt cannot lower a non-zero residual: unreachable
     "invalid_input",  # NaN lengths or guess: the frame was not solved
 )
+# Given after the kernels, by ``retry_failed``: a first guess ended in no_solution, no
+# other start converged, and not every start stalled either, so "unreachable" is unproven.
+STATUSES = (*KERNEL_STATUSES, "not_found")
 CODE = {name: i for i, name in enumerate(STATUSES)}
 assert all(  # the kernels' status codes are indices into STATUSES
-    CODE[name] == getattr(kernels, name.upper()) for name in STATUSES
+    CODE[name] == getattr(kernels, name.upper()) for name in KERNEL_STATUSES
 )
 
 COND_MAX = kernels.COND_MAX
@@ -73,6 +76,9 @@ class FKResult:
     cond : (T,) float -- 1-norm condition number of the last Jacobian
     history : list of (T, 6) arrays -- the iterates, when recorded
     time_s : (T,) float, s, or None -- the frames' times, when known
+    flags : dict of str to (T,) arrays -- extra FK-table columns in table units
+        (``restart``, ``in_workspace``, ``pose_jump``, ``guess_moved_mm``,
+        ``guess_moved_deg``; see ``analysis.plausibility``), when assessed
     """
 
     pose: np.ndarray
@@ -84,6 +90,7 @@ class FKResult:
     settings: dict
     history: list = field(default_factory=list)
     time_s: np.ndarray | None = None  # the frames' times (s), when the input had them
+    flags: dict = field(default_factory=dict)
 
     @property
     def converged(self) -> np.ndarray:
@@ -102,7 +109,8 @@ class FKResult:
         time_s : (T,) float, s, or None -- the frames' times (None: ``self.time_s``, or
             without it a ``frame`` column)
         valid : (T,) bool or None -- the input's own valid flags; ``valid`` is
-            always written, false also where the frame was not solved
+            always written, false also where the frame did not converge (any other
+            status: its pose is a failed iterate, never a result)
         codes : status codes, when already computed
         in_place : convert ``pose`` to mm/deg in place (no copy; the result is spent)
         """
@@ -110,19 +118,21 @@ class FKResult:
         pose[:, :3] *= MM_PER_M
         np.rad2deg(pose[:, 3:], out=pose[:, 3:])
         codes = self.status_codes() if codes is None else codes
-        solved = codes != STATUSES.index("invalid_input")
+        converged = codes == CODE["converged"]
         time_s = self.time_s if time_s is None else time_s
         cols = {FRAME: np.arange(len(pose))} if time_s is None else {TIME: time_s}
         for k, c in enumerate(POSE_COLUMNS):
             cols[c] = pose[:, k]
         cols["iterations"] = self.iterations.astype("int64", copy=False)
         cols["residual_mm"] = self.residual * MM_PER_M
-        cols["converged"] = codes == STATUSES.index("converged")
+        cols["converged"] = converged
         cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
         cols["fallback"] = self.fallback
         cols["jacobian_cond"] = self.cond
-        # Always a valid column, so readers of ik-style tables accept fk's output.
-        cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
+        cols.update(self.flags)
+        # Always a valid column, so readers of ik-style tables accept fk's output and
+        # every later stage leaves the frames that did not converge out.
+        cols[VALID] = converged if valid is None else (np.asarray(valid, dtype=bool) & converged)
         return cols
 
     def to_frame(self, time_s=None, valid=None) -> pd.DataFrame:
@@ -329,6 +339,80 @@ def solve_fk_sequential(
     settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
     settings["guess"] = "previous"
     return _result(*out, settings)
+
+
+def retry_failed(
+    result: FKResult,
+    lengths: np.ndarray,
+    skull: np.ndarray,
+    mandible: np.ndarray,
+    starts: np.ndarray,
+    first_guess: np.ndarray,
+    **solver,
+) -> FKResult:
+    """Solve the frames that failed again from other starts; name what stays unsolved.
+
+    A failure from one guess says little about the lengths: Newton-type methods
+    and Levenberg-Marquardt find the solution of the basin they start in, and a
+    network guess far from the data, or the rest pose far from an open jaw, start
+    in another basin (or at a local minimum of ||F||). So every solved frame that
+    did not converge is solved again from each of ``starts`` (independently, frames
+    in parallel). Of the starts that converge, the solution nearest the frame's
+    first guess is kept (the branch the first guess aimed at). A frame where no
+    start converges keeps its status, except ``no_solution``: it stays that only
+    when every start stalled at a non-zero residual (then no pose near any start
+    reaches the lengths); otherwise it becomes ``not_found``.
+
+    Parameters
+    ----------
+    result : FKResult -- updated in place and returned; ``flags["restart"]``
+        (T,) int8 is 0 where the first guess did it, k where start k - 1 did, -1
+        where no start converged (and on frames not solved)
+    lengths : (T, 6) float, metres
+    skull, mandible : (6, 3) float, metres
+    starts : (S, 6) float, m/rad -- the other starting poses (e.g. the rest pose and
+        workspace samples, ``workspace.restart_poses``)
+    first_guess : (T, 6) float, m/rad -- where each frame started, for the nearest pick
+    **solver : the settings of ``solve_fk`` (order, tol, stop, max_iter, fallback, radius)
+
+    Returns
+    -------
+    FKResult
+    """
+    codes = result.status_codes()
+    conv, invalid = codes == CODE["converged"], codes == CODE["invalid_input"]
+    restart = np.where(conv, 0, -1).astype(np.int8)
+    failed = np.flatnonzero(~conv & ~invalid)
+    result.flags["restart"] = restart
+    if failed.size == 0 or len(starts) == 0:
+        return result
+    S = len(starts)
+    L = np.repeat(_lengths_array(lengths)[failed], S, axis=0)  # frame-major: (F * S, 6)
+    G = np.tile(np.asarray(starts, dtype=float), (failed.size, 1))
+    r = solve_fk(L, skull, mandible, G, **solver)
+    rcodes = r.status_codes().reshape(failed.size, S)
+    ok = rcodes == CODE["converged"]
+    radius = solver.get("radius") or float(np.mean(np.linalg.norm(mandible, axis=1)))
+    d = r.pose.reshape(failed.size, S, 6) - np.asarray(first_guess, float)[failed, None, :]
+    dist = np.linalg.norm(d[..., :3], axis=2) / radius + np.abs(d[..., 3:]).max(axis=2)
+    pick = np.argmin(np.where(ok, dist, np.inf), axis=1)
+    found = ok.any(axis=1)
+    rows = np.flatnonzero(found) * S + pick[found]
+    took = failed[found]
+    result.pose[took] = r.pose[rows]
+    result.residual[took] = r.residual[rows]
+    result.iterations[took] += r.iterations[rows]
+    result.fallback[took] |= r.fallback[rows]
+    result.cond[took] = r.cond[rows]
+    restart[took] = pick[found] + 1
+    status = np.array(result.status, dtype=object)
+    status[took] = "converged"
+    stalled = (rcodes == CODE["no_solution"]).all(axis=1)
+    unproven = failed[~found & ~stalled]
+    status[unproven[status[unproven] == "no_solution"]] = "not_found"
+    result.status = status
+    result.settings["restarts"] = {"starts": int(S), "frames_retried": int(failed.size)}
+    return result
 
 
 def wrap_angles(X: np.ndarray) -> np.ndarray:

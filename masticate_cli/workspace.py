@@ -176,3 +176,42 @@ def training_samples(geometry: Geometry, n: int, *, seed: int = 0):
         f"config {geometry.path}: fewer than {n} usable workspace samples in 100 rounds "
         f"(dropped {dropped}); check the workspace ranges and length limits"
     )
+
+
+# Workspace envelope: a box in pose space around ENVELOPE_SAMPLES workspace samples,
+# widened by ENVELOPE_MARGIN of each coordinate's range on each side (the samples'
+# extremes fall short of the workspace's own, and a pose at the edge is no branch).
+ENVELOPE_SAMPLES = 4000
+ENVELOPE_MARGIN = 0.10
+RESTART_SAMPLES = 16
+
+
+def workspace_box(geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """Return the pose-space envelope of the geometry's workspace: (lo, hi), (6,) m/rad.
+
+    The box around ``ENVELOPE_SAMPLES`` poses drawn with a fixed seed (the same box
+    every run), widened by ``ENVELOPE_MARGIN`` of each range on each side. For a
+    condylar workspace it is the box around the curved set, so a pose inside the
+    box may still be outside the set: it flags far-off poses, not marginal ones.
+    """
+    X = sample_poses(geometry, ENVELOPE_SAMPLES, np.random.default_rng(0))
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    pad = ENVELOPE_MARGIN * (hi - lo)
+    return lo - pad, hi + pad
+
+
+def restart_poses(geometry: Geometry, n: int = RESTART_SAMPLES) -> np.ndarray:
+    """Return the starts FK retries a failed frame from: the rest pose, then n samples.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    n : int
+        Workspace samples (fixed seed: the same starts every run).
+
+    Returns
+    -------
+    (n + 1, 6) float, m/rad
+    """
+    samples = sample_poses(geometry, n, np.random.default_rng(1))
+    return np.vstack([geometry.rest_pose, samples])

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..analysis.plausibility import fk_warnings, trusted_fk
 from ..columns import MM_PER_M
 from ..errors import ModelMismatchError
 from ..fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
@@ -72,6 +73,29 @@ def geometry_warnings(source, table: LengthsTable, geometry: Geometry) -> list[s
     return []
 
 
+def status_warnings(statuses: dict[str, int]) -> list[str]:
+    """One line for the solved frames that did not converge, counting exactly what it lists.
+
+    ``invalid_input`` frames (NaN lengths) are not in it: the input marked them
+    invalid, or the NaN-lengths warning names them.
+
+    Parameters
+    ----------
+    statuses : dict of str to int
+        Frames per status.
+
+    Returns
+    -------
+    list of str
+        Empty when every solved frame converged; every frame listed is ``valid = false``.
+    """
+    failed = {k: v for k, v in statuses.items() if k not in ("converged", "invalid_input")}
+    if not failed:
+        return []
+    listed = ", ".join(f"{k} {v}" for k, v in failed.items())
+    return [f"{sum(failed.values())} frame(s) did not converge (written valid = false): {listed}"]
+
+
 def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     """Solve every frame with the options' guess; return (FKResult, network used or None)."""
     kw = dict(
@@ -84,9 +108,11 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     g = geometry
     if opts.guess == "nn":
         net = load_model(opts.model, geometry=g)
-        return solve_fk(lengths, g.skull, g.mandible, model=net, **kw), net
+        result = solve_fk(lengths, g.skull, g.mandible, model=net, **kw)
+        return trusted_fk(result, lengths, g, guess="nn", model=net, solver=kw), net
     if opts.guess == "rest":
-        return solve_fk(lengths, g.skull, g.mandible, g.rest_pose, **kw), None
+        result = solve_fk(lengths, g.skull, g.mandible, g.rest_pose, **kw)
+        return trusted_fk(result, lengths, g, guess="rest", model=None, solver=kw), None
     # The kernel of FKSolver.step: the network restarts it where it has one for this
     # geometry; without one, the rest pose starts it.
     net = None
@@ -98,7 +124,7 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     result = solve_fk_sequential(
         lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m, **kw
     )
-    return result, net
+    return trusted_fk(result, lengths, g, guess="previous", model=net, solver=kw), net
 
 
 def run(
@@ -168,12 +194,8 @@ def run(
     statuses = {STATUSES[k]: int(n) for k, n in enumerate(counts) if n}
     solved = codes != STATUSES.index("invalid_input")
     converged = codes == STATUSES.index("converged")
-    not_conv = int((~converged & solved).sum())
-    if not_conv:
-        warnings.append(
-            f"{not_conv} frame(s) did not converge: "
-            + ", ".join(f"{k} {v}" for k, v in statuses.items() if k != "converged")
-        )
+    warnings += status_warnings(statuses)
+    warnings += fk_warnings(result, table.time_s)
     summary = {
         "input": str(input_path),
         "frames": len(codes),
@@ -183,6 +205,9 @@ def run(
         "iterations_max": int(result.iterations.max(initial=0)),
         "residual_max_mm": worst_residual_mm(result.residual[solved]),
         "fallback_frames": int(result.fallback.sum()),
+        "restarted_frames": int((result.flags["restart"] > 0).sum()),
+        "outside_workspace": int((converged & ~result.flags["in_workspace"]).sum()),
+        "pose_jumps": int(result.flags["pose_jump"].sum()),
         "time_s": elapsed,
         "threads": threads_used,
         "settings": result.settings | {"guess": opts.guess},
