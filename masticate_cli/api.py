@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .analysis.plausibility import check_lengths_units, check_pose_units, trusted_fk
 from .errors import BadDataError, UsageError
 from .fk import FKResult, solve_fk, solve_fk_sequential
 from .geometry import Geometry
@@ -141,9 +142,11 @@ def _check_track(track) -> None:
 def _as_poses(poses, rate_hz: float | None) -> PoseTable:
     if isinstance(poses, PoseTable):
         return poses
-    X = np.atleast_2d(np.asarray(poses, dtype=float))
+    X = np.atleast_2d(_numbers(poses, "poses"))
     if X.ndim != 2 or X.shape[1] != 6:
-        raise UsageError(f"poses must be a PoseTable or a (T, 6) array, got shape {X.shape}")
+        raise UsageError(
+            f"poses must be a PoseTable or a (T, 6) array, got shape {X.shape}", param="poses"
+        )
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise UsageError(f"rate_hz must be a positive number of Hz, got {rate_hz}")
     t = np.arange(len(X)) / (rate_hz or 1.0)
@@ -176,7 +179,19 @@ def inverse_kinematics(
     """
     if rates and not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("rates=True on an array of poses needs rate_hz (the sampling rate)")
-    return _inverse_kinematics(_as_poses(poses, rate_hz), _geometry(geometry), rates=rates)
+    g = _geometry(geometry)
+    table = _as_poses(poses, rate_hz)
+    check_pose_units(table.pose, g)
+    return _inverse_kinematics(table, g, rates=rates)
+
+
+def _numbers(values, name: str) -> np.ndarray:
+    # Real numbers only: booleans read as 0/1 m and complex numbers lose their imaginary
+    # part with a warning; both are slips, never data.
+    arr = np.asarray(values)
+    if arr.dtype == bool or np.iscomplexobj(arr) or arr.dtype.kind not in "iuf":
+        raise UsageError(f"{name} must be real numbers, got an array of {arr.dtype}", param=name)
+    return arr.astype(float)
 
 
 def forward_kinematics(
@@ -218,7 +233,9 @@ def forward_kinematics(
     g = _geometry(geometry)
     time_s = lengths.time_s if isinstance(lengths, IKResult) else None
     L = lengths.lengths if isinstance(lengths, IKResult) else lengths
+    L = check_lengths_units(L, g)
     kw = dict(order=order, tol=tol, stop=stop, max_iter=max_iter)
+    net = None
     if isinstance(guess, str) and guess in ("nn", "previous"):
         net = model if isinstance(model, MLP) else _load_model(model, geometry=g)
         if guess == "nn":
@@ -227,10 +244,22 @@ def forward_kinematics(
             jump_m = g.warm_start_jump_m
             result = solve_fk_sequential(L, g.skull, g.mandible, model=net, jump_m=jump_m, **kw)
     else:
-        start = g.rest_pose if isinstance(guess, str) else np.asarray(guess, dtype=float)
+        start = g.rest_pose if isinstance(guess, str) else _guess_array(guess, g, len(L))
         result = solve_fk(L, g.skull, g.mandible, start, **kw)
+    result = trusted_fk(result, L, g, guess=guess, model=net, solver=kw)
     result.time_s = time_s
     return result
+
+
+def _guess_array(guess, geometry: Geometry, frames: int) -> np.ndarray:
+    start = check_pose_units(_numbers(guess, "guess"), geometry, name="guess")
+    if start.shape not in ((6,), (1, 6), (frames, 6)):
+        raise UsageError(
+            f"guess must be a (6,) or ({frames}, 6) array of poses in m/rad, got shape "
+            f"{start.shape}",
+            param="guess",
+        )
+    return start
 
 
 def load_model(

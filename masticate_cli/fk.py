@@ -187,6 +187,12 @@ def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
 def _lengths_array(lengths) -> np.ndarray:
     # (T, 6) float64 in C order, or a UsageError: the kernels read six values a row
     # and do not check bounds, so a (T, 5) or (T, 7) array must never reach them.
+    raw = np.asarray(lengths)
+    if raw.dtype == bool or np.iscomplexobj(raw):  # read as 0/1 m, or a ComplexWarning
+        raise UsageError(
+            f"lengths must be real numbers in metres, got an array of {raw.dtype}",
+            param="lengths",
+        )
     try:
         L = np.asarray(lengths, dtype=np.float64)
     except (TypeError, ValueError):

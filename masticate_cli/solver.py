@@ -55,6 +55,19 @@ class StepResult:
         return self.status == "converged"
 
 
+def _guess(guess, frames: int) -> np.ndarray:
+    # An array guess: real numbers, one pose or one a frame (a UsageError otherwise).
+    arr = np.asarray(guess)
+    if arr.dtype == bool or np.iscomplexobj(arr) or arr.dtype.kind not in "iuf":
+        raise UsageError(f"guess must be real numbers (m/rad), got {arr.dtype}", param="guess")
+    if arr.shape not in ((6,), (1, 6), (frames, 6)):
+        raise UsageError(
+            f"guess must be (6,) or ({frames}, 6) poses in m/rad, got shape {arr.shape}",
+            param="guess",
+        )
+    return arr.astype(float)
+
+
 class FKSolver:
     """The hybrid FK solver (network guess + Newton-type iteration of order k).
 
@@ -92,10 +105,14 @@ class FKSolver:
         check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
         self.geometry = geometry if geometry is not None else load_geometry()
         if model is None:
+            from .errors import ModelMismatchError
             from .network import load_model
 
-            model = load_model(geometry=self.geometry)
-        self.model = model
+            try:
+                model = load_model(geometry=self.geometry)
+            except ModelMismatchError:
+                model = None  # no bundled network for it: guess="rest" and arrays still work
+        self._model = model
         self.order, self.tol, self.stop, self.max_iter = order, tol, stop, max_iter
         self.fallback = fallback
         self.threads = set_threads(threads)
@@ -103,7 +120,7 @@ class FKSolver:
         self._skull = np.ascontiguousarray(g.skull, dtype=np.float64)
         self._mandible = np.ascontiguousarray(g.mandible, dtype=np.float64)
         self._radius = g.size()
-        self._net = kernels.net_arrays(model)
+        self._net = None if model is None else kernels.net_arrays(model)
         self._cfg = kernel_settings(
             order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_m
         )
@@ -114,10 +131,25 @@ class FKSolver:
         self._vecs = np.empty((kernels.N_VECS, 6))
         self._mats = np.empty((kernels.N_MATS, 6, 6))
         self._piv = np.empty(6, dtype=np.int64)
-        self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
+        self._nbuf = self._nk = None
+        if self._net is not None:
+            self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
         self._x = np.empty(6)
         self._hist = np.empty((1, 1, 6))
         self._out = np.empty(11)
+
+    @property
+    def model(self):
+        """The initial-guess network (network.MLP).
+
+        Raises ModelMismatchError when none was given and none is bundled for the
+        geometry: then only ``solve(guess="rest")`` or an array guess can run.
+        """
+        if self._model is None:
+            from .network import load_model
+
+            self._model = load_model(geometry=self.geometry)  # raises, naming the geometry
+        return self._model
 
     def _kw(self) -> dict:
         return dict(
@@ -134,34 +166,44 @@ class FKSolver:
 
         guess : "nn" (network), "rest" (the rest pose), "previous" (warm start
             along the trajectory, sequential by nature) or an array (6,) or (T, 6).
+            Frames that fail are retried from other starts and every frame is
+            flagged for workspace and branch (``analysis.plausibility.trusted_fk``).
         """
+        from .analysis.plausibility import check_lengths_units, trusted_fk
+
         g = self.geometry
+        lengths = check_lengths_units(lengths, g)
+        model = None
         if isinstance(guess, str):
             if guess not in GUESSES:
                 raise UsageError(
                     f"guess must be one of {', '.join(GUESSES)} or an array, got {guess!r}",
                     param="guess",
                 )
-            if guess == "previous":
-                return solve_fk_sequential(
-                    lengths,
-                    g.skull,
-                    g.mandible,
-                    g.rest_pose,
-                    model=self.model,
-                    jump_m=g.warm_start_jump_m,
-                    **self._kw(),
-                )
-            if guess == "nn":
-                return solve_fk(
-                    lengths,
-                    g.skull,
-                    g.mandible,
-                    model=self.model,
-                    threads=self.threads,
-                    **self._kw(),
-                )
+            model = None if guess == "rest" else self.model
+        result = self._solve(lengths, guess, model)
+        return trusted_fk(result, lengths, g, guess=guess, model=model, solver=self._kw())
+
+    def _solve(self, lengths, guess, model) -> FKResult:
+        g = self.geometry
+        if isinstance(guess, str) and guess == "previous":
+            return solve_fk_sequential(
+                lengths,
+                g.skull,
+                g.mandible,
+                g.rest_pose,
+                model=model,
+                jump_m=g.warm_start_jump_m,
+                **self._kw(),
+            )
+        if isinstance(guess, str) and guess == "nn":
+            return solve_fk(
+                lengths, g.skull, g.mandible, model=model, threads=self.threads, **self._kw()
+            )
+        if isinstance(guess, str):
             guess = g.rest_pose
+        else:
+            guess = _guess(guess, len(np.atleast_2d(lengths)))
         return solve_fk(lengths, g.skull, g.mandible, guess, threads=self.threads, **self._kw())
 
     def step(self, lengths) -> StepResult:
@@ -175,6 +217,9 @@ class FKSolver:
             self._L[:] = lengths
         except (TypeError, ValueError):
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
+        if self._net is None:
+            self._net = kernels.net_arrays(self.model)
+            self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
         kernels.step_frame(
             self._L,
             self._rest,

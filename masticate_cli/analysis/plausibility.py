@@ -11,7 +11,7 @@ import numpy as np
 
 from ..columns import MM_PER_M
 from ..errors import UsageError
-from ..fk import CODE, FKResult, retry_failed, wrap_angles
+from ..fk import CODE, FKResult, _lengths_array, retry_failed, wrap_angles
 from ..geometry import Geometry
 from ..kinematics import leg_lengths
 from ..workspace import restart_poses, workspace_box
@@ -104,6 +104,7 @@ def trusted_fk(
         With ``flags``: ``restart``, ``in_workspace``, ``pose_jump``,
         ``guess_moved_mm``, ``guess_moved_deg`` (see ``flag_fk``).
     """
+    lengths = np.asarray(lengths, dtype=float).reshape(-1, 6)  # solve_fk checked the shape
     first = first_guesses(result, lengths, geometry, guess, model)
     kw = {k: solver[k] for k in ("order", "tol", "stop", "max_iter", "fallback") if k in solver}
     starts = restart_poses(geometry)
@@ -265,16 +266,17 @@ def check_lengths_units(lengths, geometry: Geometry, name: str = "lengths") -> n
 
     Returns
     -------
-    ndarray, float
+    (T, 6) float, metres
 
     Raises
     ------
     UsageError
-        Boolean, complex or non-numeric arrays; a finite length above ``MM_FACTOR``
+        Boolean, complex or non-numeric arrays, a shape other than (T, 6) or (6,);
+        a finite length above ``MM_FACTOR``
         times the longest closed length ("lengths look like millimetres: the API
         takes metres").
     """
-    L = _real_array(lengths, name)
+    L = _lengths_array(lengths)  # real numbers, (T, 6): refused by shape first
     closed = leg_lengths(geometry.rest_pose[None], geometry.skull, geometry.mandible)[0]
     bound = MM_FACTOR * float(closed.max())
     finite = L[np.isfinite(L)]
