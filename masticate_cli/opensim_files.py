@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .columns import MM_PER_M, POSE_COLUMNS, TIME, VALID
+from .columns import MAX_ABS_DEG, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import BadDataError
 from .outputs import write_text
 from .provenance import json_default
@@ -263,18 +263,30 @@ def _time(labels, data, source) -> np.ndarray:
     return time_s
 
 
+# A grid is put back only when whole frames are missing from a mostly uniform one: the
+# smallest spacing is also the median one, and the grid has at most this many times the
+# rows written. Anything else is kept as written (never expanded onto its smallest step).
+REGRID_MAX_FACTOR = 2
+
+
 def _regrid(time_s: np.ndarray, values: np.ndarray):
     """Put back the frames left out of a uniform time grid, as NaN rows.
 
     Returns (time_s, values, valid): valid is None when no frame was missing.
-    Times that are not a uniform grid with whole frames missing are kept as they are.
+    Times that are not a uniform grid with whole frames missing (most spacings
+    equal the smallest, at most ``REGRID_MAX_FACTOR`` x the rows) are kept as they are.
     """
     if time_s.size < 3:
         return time_s, values, None
-    step = float(np.min(np.diff(time_s)))
+    diffs = np.diff(time_s)
+    step = float(np.min(diffs))
+    if abs(float(np.median(diffs)) - step) > UNIFORM_RTOL * step:
+        return time_s, values, None  # irregular, not a grid with gaps: as written
     index = (time_s - time_s[0]) / step
     whole = np.round(index)
     if whole[-1] == len(time_s) - 1 or np.max(np.abs(index - whole)) > UNIFORM_RTOL:
+        return time_s, values, None
+    if whole[-1] + 1 > REGRID_MAX_FACTOR * len(time_s):
         return time_s, values, None
     whole = whole.astype(int)
     full_time = np.interp(np.arange(whole[-1] + 1), whole, time_s)
@@ -283,6 +295,26 @@ def _regrid(time_s: np.ndarray, values: np.ndarray):
     valid = np.zeros(len(full_time), bool)
     valid[whole] = True
     return full_time, full, valid
+
+
+def _one_column(labels: list[str], name: str, source: str) -> int | None:
+    # A coordinate or muscle given twice is ambiguous: which one is the data?
+    hits = [k for k, label in enumerate(labels) if _column([label], name) is not None]
+    if len(hits) > 1:
+        raise BadDataError(f"{source}: column {name!r} appears {len(hits)} times")
+    return hits[0] if hits else None
+
+
+def _check_range(values: np.ndarray, names, limits, units, source: str) -> None:
+    # The CSV's plausibility limits (columns.MAX_ABS_*), in the file's own units.
+    with np.errstate(invalid="ignore"):
+        huge = np.abs(values) > np.asarray(limits)
+    if huge.any():
+        row, col = (int(v[0]) for v in np.nonzero(huge))
+        raise BadDataError(
+            f"{source}: column {names[col]!r} row {row} is {values[row, col]:g}, beyond "
+            f"the plausible +-{limits[col]:g} {units[col]}"
+        )
 
 
 def read_mot(path: str | Path):
@@ -295,7 +327,8 @@ def read_mot(path: str | Path):
     """
     source = str(path)
     header, labels, data = read_storage(path)
-    missing = [c for c in COORDINATES if _column(labels, c) is None]
+    cols = {c: _one_column(labels, c, source) for c in COORDINATES}
+    missing = [c for c in COORDINATES if cols[c] is None]
     if missing:
         raise BadDataError(
             f"{source}: missing coordinate column(s) {', '.join(missing)} "
@@ -307,7 +340,12 @@ def read_mot(path: str | Path):
             f"{source}: missing 'inDegrees=yes' (or 'no') header line: the angle unit is unknown"
         )
     time_s = _time(labels, data, source)
-    pose = data[:, [_column(labels, c) for c in COORDINATES]].copy()
+    pose = data[:, [cols[c] for c in COORDINATES]].copy()
+    angle = (MAX_ABS_DEG, "deg") if degrees == "yes" else (np.deg2rad(MAX_ABS_DEG), "rad")
+    _check_range(
+        pose, COORDINATES, [MAX_ABS_MM / MM_PER_M] * 3 + [angle[0]] * 3,
+        ["m"] * 3 + [angle[1]] * 3, source,
+    )  # fmt: skip
     if degrees == "yes":
         pose[:, 3:] = np.deg2rad(pose[:, 3:])
     finite = np.isfinite(pose)
@@ -343,8 +381,20 @@ def read_sto_lengths(path: str | Path, muscles) -> tuple[np.ndarray, np.ndarray,
             f"{source}: missing length column(s) {', '.join(missing)} "
             f"(a lengths .sto has one column per muscle, in metres: {', '.join(muscles)})"
         )
+    for m in muscles:
+        if labels.count(m) > 1:
+            raise BadDataError(f"{source}: column {m!r} appears {labels.count(m)} times")
     time_s = _time(labels, data, source)
-    time_s, lengths, _ = _regrid(time_s, data[:, [labels.index(m) for m in muscles]])
+    lengths = data[:, [labels.index(m) for m in muscles]]
+    _check_range(lengths, muscles, [MAX_ABS_MM / MM_PER_M] * len(muscles), ["m"] * 6, source)
+    negative = np.argwhere(lengths < 0)
+    if negative.size:
+        row, col = (int(v) for v in negative[0])
+        raise BadDataError(
+            f"{source}: column {muscles[col]!r} row {row} is a negative length: "
+            f"{lengths[row, col]:g} m"
+        )
+    time_s, lengths, _ = _regrid(time_s, lengths)
     return time_s, lengths, _metadata(header, source)
 
 

@@ -240,8 +240,10 @@ def train_cmd(
         report = train.run(output, opts, progress=progress)
     s = report.summary
     typer.echo(
-        f"mastic train: {s['algorithm']} {s['hidden']} on {s['train']} samples "
-        f"({s['held_out']} held out, dropped {s['dropped']}) in {s['fit_time_s']:.1f} s "
+        f"mastic train: {s['algorithm']} {'-'.join(map(str, s['hidden']))} on {s['train']} "
+        f"samples ({s['held_out']} held out; dropped "
+        + ", ".join(f"{n} {why.replace('_', ' ')}" for why, n in s["dropped"].items())
+        + f") in {s['fit_time_s']:.1f} s "
         f"-> {report.outputs[0]}"
     )
     for name, unit in (("position_mm", "mm"), ("angle_deg", "deg")):

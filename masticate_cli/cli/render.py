@@ -75,12 +75,21 @@ def robot_report(df) -> str:
         )
         lines.append(
             f"{r['muscle']:<14}{r['min_mm']:>8.2f}{r['max_mm']:>8.2f}{stroke:>14}"
-            f"{min(r['length_min_margin_pct'], r['length_max_margin_pct']):>7.0f}%"
-            f"{r['peak_speed_mm_s']:>10.1f}{r['speed_limit_mm_s']:>7.0f}"
-            f"{r['speed_margin_pct']:>7.0f}%{r['peak_accel_mm_s2']:>11.0f}"
-            f"{r['accel_limit_mm_s2']:>7.0f}{r['accel_margin_pct']:>7.0f}%{viol:>15}"
+            f"{_pct(min(r['length_min_margin_pct'], r['length_max_margin_pct'])):>8}"
+            f"{r['peak_speed_mm_s']:>10.1f}{_num(r['speed_limit_mm_s']):>7}"
+            f"{_pct(r['speed_margin_pct']):>8}{r['peak_accel_mm_s2']:>11.0f}"
+            f"{_num(r['accel_limit_mm_s2']):>7}{_pct(r['accel_margin_pct']):>8}{viol:>15}"
         )
     return "\n".join(lines)
+
+
+def _num(value: float) -> str:
+    # A limit the config does not set is NaN in the report file and "-" on the terminal.
+    return "-" if value != value else f"{value:.0f}"
+
+
+def _pct(value: float) -> str:
+    return "-" if value != value else f"{value:.0f}%"
 
 
 def time_scale_line(s: dict, fit: bool) -> str:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..analysis.plausibility import length_warnings
 from ..geometry import load_geometry
 from ..harmonics import muscle_summary
 from ..ik import inverse_kinematics
@@ -66,7 +67,9 @@ def run(
     Returns
     -------
     Report
-        ``summary``: frames, invalid frames, rate (Hz) and the muscle summary (mm, mm/s).
+        ``summary``: frames, invalid frames, rate (Hz) and the muscle summary (mm, mm/s);
+        ``warnings``: one line per muscle outside its plausible band or actuator stroke
+        (``analysis.plausibility.length_warnings``).
     """
     opts = resolve(IKOptions, options, changes)
     input_path = Path(input_path) if input_path is not None else default_pose_path()
@@ -89,6 +92,7 @@ def run(
     # The poses, then the SI lengths, are let go as soon as they are used, so the
     # peak memory stays within about twice the input and output tables.
     del poses
+    warnings = length_warnings(result.lengths, geometry, result.valid, result.time_s)
     muscles = muscle_summary(result, geometry)
     df = result.to_frame(geometry.muscles)
     rate_hz = result.settings.get("rate_hz")
@@ -103,4 +107,4 @@ def run(
         "rate_hz": rate_hz,
         "muscles": muscles,
     }
-    return Report(outputs, summary)
+    return Report(outputs, summary, warnings)
