@@ -155,6 +155,30 @@ def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
     )
 
 
+def _checked_inputs(t, lengths, harmonics) -> tuple[np.ndarray, np.ndarray]:
+    # Shapes, dtypes and K as UsageErrors naming the parameter, never numpy's own errors.
+    if isinstance(harmonics, bool) or not isinstance(harmonics, int | np.integer):
+        raise UsageError(f"harmonics must be a whole number, got {harmonics!r}", param="harmonics")
+    if harmonics < 1:
+        raise UsageError(f"harmonics must be at least 1, got {harmonics}", param="harmonics")
+    arrays = []
+    for name, value, ndim in (("time_s", t, 1), ("lengths", lengths, 2)):
+        arr = np.asarray(value)
+        if arr.dtype == bool or np.iscomplexobj(arr) or arr.dtype.kind not in "iuf":
+            raise UsageError(f"{name} must be real numbers, got {arr.dtype}", param=name)
+        if arr.ndim != ndim:
+            want = "(T,)" if ndim == 1 else "(T, M)"
+            raise UsageError(f"{name} must be {want}, got shape {arr.shape}", param=name)
+        arrays.append(arr.astype(float))
+    if arrays[1].shape[0] != arrays[0].shape[0] or arrays[1].shape[1] < 1:
+        raise UsageError(
+            f"lengths must be (T, M) with T = {arrays[0].shape[0]} times, got shape "
+            f"{arrays[1].shape}",
+            param="lengths",
+        )
+    return arrays[0], arrays[1]
+
+
 def fit_harmonics(
     t: np.ndarray,
     lengths: np.ndarray,
@@ -171,10 +195,9 @@ def fit_harmonics(
     harmonics : int -- K
     f0_hz : float or None -- the fundamental; estimated from the data when None
     """
-    if harmonics < 1:
-        raise UsageError(f"harmonics must be at least 1, got {harmonics}", param="harmonics")
-    ok = np.isfinite(lengths).all(1)
-    t, Y = np.asarray(t, float)[ok], np.asarray(lengths, float)[ok]
+    t, Y = _checked_inputs(t, lengths, harmonics)
+    ok = np.isfinite(Y).all(1)
+    t, Y = t[ok], Y[ok]
     if len(t) < 2 * harmonics + 2:
         raise BadDataError(f"need more than {2 * harmonics + 1} valid frames, got {len(t)}")
     estimated = f0_hz is None
@@ -189,6 +212,13 @@ def fit_harmonics(
         )
     if estimated:
         f0_hz = estimate_f0(t, Y, harmonics)
+        if harmonics * f0_hz >= nyquist:  # as with a given f0: no fit above Nyquist
+            raise UsageError(
+                f"harmonics {harmonics} of the estimated f0 {f0_hz:.4g} Hz reach "
+                f"{harmonics * f0_hz:.4g} Hz, at or above the Nyquist frequency "
+                f"{nyquist:g} Hz of the data",
+                param="harmonics",
+            )
     span = float(t[-1] - t[0])
     if span * f0_hz < MIN_PERIODS:
         raise BadDataError(

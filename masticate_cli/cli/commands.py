@@ -70,6 +70,7 @@ def ik_cmd(
 
     opts = IKOptions(config=config, rates=rates, markers=markers, summary_path=summary_path)
     report = ik.run(input, output, opts)
+    warn("mastic ik", report.warnings)
     s = report.summary
     typer.echo(
         f"mastic ik: {s['frames']} frames from {s['input']} "
@@ -532,6 +533,7 @@ def harmonics_cmd(
         config=config,
     )
     report = harmonics.run(input, output, opts)
+    warn("mastic harmonics", report.warnings)
     s = report.summary
     typer.echo(
         f"mastic harmonics: f0 {s['f0_hz']:.4f} Hz "

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from .app import app, command
-from .types import Config, Figure
+from .types import Config, Figure, warn
 
 plot_app = typer.Typer(
     help="Figures (needs the optional extra: pip install 'masticate_cli[plot]').",
@@ -19,6 +19,7 @@ CONVERGENCE_GUESSES = ("rest", "nn")
 
 
 def _done(report) -> None:
+    warn("mastic plot", report.warnings)
     typer.echo(f"mastic plot: {report.outputs[0]}")
 
 

@@ -107,8 +107,17 @@ def run(
             series[name] = col * MM_PER_M
         extra = {"resample_hz": opts.resample_hz, "cycles": opts.cycles}
         outputs.append(write_table(series, resampled_path, meta | extra))
+    invalid = 0 if table.valid is None else int((~table.valid).sum())
+    warnings = [f"{input_path}: {invalid} invalid frame(s) left out of the fit"] if invalid else []
     return Report(
         outputs,
-        {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df, "fit": fit},
+        {
+            "f0_hz": fit.f0_hz,
+            "estimated": fit.f0_estimated,
+            "invalid_frames": invalid,
+            "rows": df,
+            "fit": fit,
+        },
+        warnings,
         table=df,
     )

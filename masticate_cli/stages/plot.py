@@ -19,7 +19,13 @@ from ..harmonics import fit_harmonics
 from ..kinematics import leg_vectors
 from ..osim import opening_poses
 from ..outputs import check_outputs
-from ..tables import numeric_column, read_lengths_table, read_pose_table, read_table
+from ..tables import (
+    numeric_column,
+    read_lengths_table,
+    read_pose_table,
+    read_table,
+    valid_column,
+)
 from .report import Report
 
 
@@ -100,13 +106,15 @@ def fk(fk_path: str | Path, truth_path: str | Path, output: str | Path) -> Repor
     missing = [c for c in POSE_COLUMNS if c not in fkdf.columns]
     if missing:
         raise BadDataError(f"{fk_path}: missing column {missing[0]!r}")
-    path = plot.fk_vs_truth(
-        poses.time_s,
-        fkdf[list(POSE_COLUMNS)].to_numpy(dtype=float),
-        pose_from_si(poses.pose),
-        output,
-    )
-    return Report([path], {})
+    fk_pose = fkdf[list(POSE_COLUMNS)].to_numpy(dtype=float)
+    # Frames that did not converge hold a failed iterate, not a pose: never drawn.
+    valid = valid_column(fkdf, source=str(fk_path))
+    invalid = 0 if valid is None else int((~valid).sum())
+    if valid is not None:
+        fk_pose[~valid] = np.nan
+    path = plot.fk_vs_truth(poses.time_s, fk_pose, pose_from_si(poses.pose), output)
+    warnings = [f"{fk_path}: {invalid} invalid frame(s) not drawn"] if invalid else []
+    return Report([path], {"invalid_frames": invalid}, warnings)
 
 
 def convergence(output: str | Path, *, frame: int, guess: str, config=None) -> Report:
