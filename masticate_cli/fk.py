@@ -363,20 +363,22 @@ def retry_failed(
     network guess far from the data, or the rest pose far from an open jaw, start
     in another basin (or at a local minimum of ||F||). So every solved frame that
     did not converge is solved again from each of ``starts`` (independently, frames
-    in parallel). Of the starts that converge, the solution nearest the frame's
-    first guess is kept (the branch the first guess aimed at). A frame where no
-    start converges keeps its status, except ``no_solution``: it stays that only
-    when every start stalled at a non-zero residual (then no pose near any start
-    reaches the lengths); otherwise it becomes ``not_found``.
+    in parallel); of the starts that converge, the solution nearest the frame's
+    first guess is kept (the branch the guess aimed at: other branches meet the
+    same lengths, and ``analysis.plausibility.flag_fk`` flags them when they lie
+    outside the workspace). A frame where nothing converges keeps
+    its status, except ``no_solution``: it stays that only when every start stalled
+    at a non-zero residual (no pose near any start reaches the lengths); otherwise
+    it becomes ``not_found``.
 
     Parameters
     ----------
     result : FKResult -- updated in place and returned; ``flags["restart"]``
-        (T,) int8 is 0 where the first guess did it, k where start k - 1 did, -1
-        where no start converged (and on frames not solved)
+        (T,) int8 is 0 where the first guess did it, k + 1 where start k did, -1
+        where nothing converged (and on frames not solved)
     lengths : (T, 6) float, metres
     skull, mandible : (6, 3) float, metres
-    starts : (S, 6) float, m/rad -- the other starting poses (e.g. the rest pose and
+    starts : (S, 6) float, m/rad -- the other starting poses (the rest pose and
         workspace samples, ``workspace.restart_poses``)
     first_guess : (T, 6) float, m/rad -- where each frame started, for the nearest pick
     **solver : the settings of ``solve_fk`` (order, tol, stop, max_iter, fallback, radius)
@@ -392,10 +394,13 @@ def retry_failed(
     result.flags["restart"] = restart
     if failed.size == 0 or len(starts) == 0:
         return result
+    L = _lengths_array(lengths)[failed]
+    status = np.array(result.status, dtype=object)
     S = len(starts)
-    L = np.repeat(_lengths_array(lengths)[failed], S, axis=0)  # frame-major: (F * S, 6)
-    G = np.tile(np.asarray(starts, dtype=float), (failed.size, 1))
-    r = solve_fk(L, skull, mandible, G, **solver)
+    r = solve_fk(  # frame-major: (F * S, 6)
+        np.repeat(L, S, axis=0), skull, mandible,
+        np.tile(np.asarray(starts, float), (failed.size, 1)), **solver,
+    )  # fmt: skip
     rcodes = r.status_codes().reshape(failed.size, S)
     ok = rcodes == CODE["converged"]
     radius = solver.get("radius") or float(np.mean(np.linalg.norm(mandible, axis=1)))
@@ -403,22 +408,28 @@ def retry_failed(
     dist = np.linalg.norm(d[..., :3], axis=2) / radius + np.abs(d[..., 3:]).max(axis=2)
     pick = np.argmin(np.where(ok, dist, np.inf), axis=1)
     found = ok.any(axis=1)
-    rows = np.flatnonzero(found) * S + pick[found]
-    took = failed[found]
-    result.pose[took] = r.pose[rows]
-    result.residual[took] = r.residual[rows]
-    result.iterations[took] += r.iterations[rows]
-    result.fallback[took] |= r.fallback[rows]
-    result.cond[took] = r.cond[rows]
-    restart[took] = pick[found] + 1
-    status = np.array(result.status, dtype=object)
-    status[took] = "converged"
-    stalled = (rcodes == CODE["no_solution"]).all(axis=1)
-    unproven = failed[~found & ~stalled]
+    _take(result, failed[found], r, np.flatnonzero(found) * S + pick[found], status)
+    restart[failed[found]] = pick[found] + 1
+    stalled = (rcodes == CODE["no_solution"]).all(axis=1)[~found]
+    left = failed[~found]
+    unproven = left[~stalled]
     status[unproven[status[unproven] == "no_solution"]] = "not_found"
     result.status = status
-    result.settings["restarts"] = {"starts": int(S), "frames_retried": int(failed.size)}
+    result.settings["restarts"] = {
+        "starts": len(starts),
+        "frames_retried": int(failed.size),
+    }
     return result
+
+
+def _take(result: FKResult, frames, other: FKResult, rows, status) -> None:
+    # Frames of ``result`` solved by a retry: its pose and diagnostics replace theirs.
+    result.pose[frames] = other.pose[rows]
+    result.residual[frames] = other.residual[rows]
+    result.iterations[frames] += other.iterations[rows]
+    result.fallback[frames] |= other.fallback[rows]
+    result.cond[frames] = other.cond[rows]
+    status[frames] = "converged"
 
 
 def wrap_angles(X: np.ndarray) -> np.ndarray:
