@@ -165,7 +165,7 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
     """
     path = Path(path)
     check_writable(path, option=option)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
@@ -176,9 +176,25 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
         os.chmod(tmp, 0o666 & ~mask)
         check_writable(path, option=option)  # again: the target may have changed meanwhile
         os.replace(tmp, path)
+    except OSError as exc:
+        # A full disk names no file, a refused rename names the temporary one: the
+        # user knows the target, so the message names it.
+        if exc.filename is None or Path(exc.filename) == tmp:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+# The temporary name (prefix, mkstemp's 8 random characters, ".tmp") must stay within
+# the 255-byte limit of a file name even when the target's own name is near it.
+TEMP_NAME_BYTES = 64
+
+
+def _temp_prefix(path: Path) -> str:
+    head = path.name.encode("utf-8")[:TEMP_NAME_BYTES].decode("utf-8", errors="ignore")
+    return f".{head}."
 
 
 def write_text(text: str, path: str | Path) -> Path:

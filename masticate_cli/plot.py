@@ -6,6 +6,9 @@ the non-interactive Agg backend; without it the command says how to install.
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +19,25 @@ from .errors import BadDataError
 FIGURE_FORMATS = (".png", ".pdf", ".svg")
 
 
+def _writable_config_dir() -> None:
+    # matplotlib warns on stderr when it cannot write its cache under HOME (read-only
+    # HOME, containers): give it a private temporary folder instead, before it loads.
+    if "MPLCONFIGDIR" in os.environ or "matplotlib" in sys.modules:
+        return
+    home = Path(os.environ.get("HOME") or Path.home())
+    dirs = [
+        Path(os.environ.get("XDG_CONFIG_HOME") or home / ".config") / "matplotlib",
+        Path(os.environ.get("XDG_CACHE_HOME") or home / ".cache") / "matplotlib",
+    ]
+    for d in dirs:
+        probe = next((p for p in (d, *d.parents) if p.exists()), None)
+        if probe is None or not os.access(probe, os.W_OK):
+            os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="mastic-mpl-")
+            return
+
+
 def _pyplot():
+    _writable_config_dir()
     try:
         import matplotlib
     except ImportError:

@@ -181,8 +181,25 @@ def _root(
     """mastic: jaw-motion kinematics for a 6-UPS mastication robot."""
 
 
+def check_environment(environ=None) -> None:
+    """Refuse environment settings the libraries would fail on later, as one line (exit 2).
+
+    ``NUMBA_NUM_THREADS`` must be a whole number >= 1: numba reads it at import and
+    prints a traceback for text, or fails inside the first FK call for 0.
+    """
+    env = os.environ if environ is None else environ
+    value = env.get("NUMBA_NUM_THREADS")
+    if value is not None and not (value.strip().isdigit() and int(value) >= 1):
+        _fail(
+            f"mastic: error: NUMBA_NUM_THREADS must be a whole number >= 1 (threads of the "
+            f"FK kernel), got {value!r}; unset it to use every core",
+            2,
+        )
+
+
 def main():
     """Run the console entry point (``mastic``), SIGINT and SIGTERM ending as one line."""
+    check_environment()
     with signals_as_exceptions():
         try:
             app()
