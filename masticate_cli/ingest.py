@@ -446,7 +446,7 @@ def resolve_markers(
         if len(hits) > 1:
             raise BadDataError(
                 f"{source}: marker {name!r} of marker set {markerset} matches "
-                f"{', '.join(labels[k] for k in hits)}; name it in full"
+                f"{', '.join(repr(labels[k]) for k in hits)}; name it in full"
             )
         if not hits:
             close = difflib.get_close_matches(name, labels, n=3, cutoff=0.5)
@@ -456,9 +456,9 @@ def resolve_markers(
                 if len(short[s]) == 1 and labels[short[s][0]] not in close
             ]
             hint = (
-                f"closest labels: {', '.join(close[:3])}"
+                f"closest labels: {', '.join(map(repr, close[:3]))}"
                 if close
-                else f"it has {', '.join(labels[:8])}{', ...' if len(labels) > 8 else ''}"
+                else f"it has {', '.join(map(repr, labels[:8]))}{', ...' if len(labels) > 8 else ''}"
             )
             raise BadDataError(
                 f"{source}: marker {name!r} of marker set {markerset} is not in the track; {hint}"

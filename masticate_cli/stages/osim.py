@@ -6,7 +6,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from ..geometry import load_geometry
-from ..ingest import read_markerset, skull_frame_markers, track_to_poses
+from ..ingest import read_markerset, resolve_markers, skull_frame_markers, track_to_poses
 from ..opensim_files import COORDINATES
 from ..options import OsimOptions, resolve
 from ..osim import coordinate_ranges, model_markers, write_osim
@@ -46,7 +46,14 @@ def run(output_path: str | Path, options: OsimOptions | None = None, **changes) 
         mset = read_markerset(opts.markers)
         filtered = track_to_poses(opts.track, markers=opts.markers).markers
         _, rest = skull_frame_markers(filtered, mset)
-        placed = model_markers(rest, filtered.names, mset.skull, mset.mandible)
+        # The set's names, found among the labels as ingest finds them (``Subject:Marker``
+        # too); the model's markers take the set's names.
+        names = list(filtered.names)
+        wanted = [*mset.skull, *mset.mandible]
+        found = resolve_markers(names, wanted, source=str(opts.track), markerset=mset.source)
+        for name, k in found.items():
+            names[k] = name
+        placed = model_markers(rest, names, mset.skull, mset.mandible)
     meta = provenance("mastic osim", {"output": output_path, **asdict(opts)}, geometry=geometry)
     path = write_osim(geometry, output_path, meta, markers=placed)
     ranges = coordinate_ranges(geometry)

@@ -217,6 +217,15 @@ def run(
     scale = time_scale(peak_speed, peak_accel, limits)
     k = scale.k if fit else 1.0
     n = setpoint_count(motion, rate_hz, time_scale=k)
+    duration = (motion.end_s - motion.start_s) * k
+    if n > MAX_SETPOINTS and k > 1 and setpoint_count(motion, rate_hz) <= MAX_SETPOINTS:
+        # The slowing, not the rate, is what overflows: say which limit asks for it.
+        raise BadDataError(
+            f"config {geometry.path}: with --fit the {geometry.muscles[scale.muscle]} {scale.limit} "
+            f"limit slows the motion by k = {k:.3g} (to {duration:.3g} s: "
+            f"{'more than 1e18' if n >= 2**62 else n} setpoints at {rate_hz:g} Hz, more than "
+            f"{MAX_SETPOINTS}); check the [actuators] limits of the config"
+        )
     if n > MAX_SETPOINTS:
         raise UsageError(
             f"rate_hz {rate_hz:g}: {n} setpoints ({(motion.end_s - motion.start_s) * k:.4g} s"
