@@ -44,7 +44,7 @@ from .ingest import markers_to_poses as _markers_to_poses
 from .network import MLP, training_settings
 from .network import load_model as _load_model
 from .network import train as _train
-from .options import GUESSES, FKOptions, check_fps, check_solver_settings
+from .options import GUESSES, FKOptions, as_whole, check_fps, check_solver_settings
 from .track import MarkerTrack, PoseTable, sampling_rate
 
 
@@ -225,6 +225,7 @@ def forward_kinematics(
     FKResult -- ``pose`` (T, 6) m/rad, ``status`` (T,) str, ``iterations`` (T,) int,
     ``residual`` (T,) m; ``to_frame()`` gives the FK table of CONTRACT.md.
     """
+    order, max_iter = as_whole(order), as_whole(max_iter)
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
     if isinstance(guess, str) and guess not in GUESSES:
         raise UsageError(

@@ -42,6 +42,17 @@ def _is_whole(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, (bool, *_np_bool_types()))
 
 
+def as_whole(value):
+    """Return an integral float (3.0) as an int, as the CLI reads ``--order 3.0``; else as given.
+
+    Booleans and non-integral values come back unchanged, for the checks to refuse.
+    """
+    if isinstance(value, numbers.Real) and not isinstance(value, (bool, *_np_bool_types())):
+        if not isinstance(value, numbers.Integral) and float(value).is_integer():
+            return int(value)
+    return value
+
+
 def _np_bool_types() -> tuple:
     # numpy's bool type when numpy is loaded (this module does not import it).
     numpy = sys.modules.get("numpy")

@@ -31,7 +31,7 @@ from .fk import (
     solve_fk_sequential,
 )
 from .geometry import Geometry, load_geometry
-from .options import GUESSES, FKOptions, check_solver_settings
+from .options import GUESSES, FKOptions, as_whole, check_solver_settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +102,7 @@ class FKSolver:
         threads: int | None = None,
         fallback: bool = True,
     ):
+        order, max_iter = as_whole(order), as_whole(max_iter)
         check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
         self.geometry = geometry if geometry is not None else load_geometry()
         if model is None:

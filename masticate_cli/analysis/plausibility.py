@@ -201,7 +201,8 @@ def length_warnings(lengths, geometry: Geometry, valid=None, time_s=None) -> lis
     """One line per muscle whose length leaves its band or its actuator stroke.
 
     The band is ``LENGTH_BAND`` times the muscle's closed length (its length at the
-    rest pose); with ``[actuators] length_mm`` limits in the config, the stroke too.
+    rest pose); with ``[actuators] length_mm`` (or the muscles' ``length_mm``) in the
+    config, the stroke too.
 
     Parameters
     ----------
@@ -222,7 +223,7 @@ def length_warnings(lengths, geometry: Geometry, valid=None, time_s=None) -> lis
         return []
     closed = leg_lengths(geometry.rest_pose[None], geometry.skull, geometry.mandible)[0]
     lo, hi = LENGTH_BAND[0] * closed, LENGTH_BAND[1] * closed
-    limits = geometry.length_limits
+    limits = _stroke(geometry)
     lines = []
     for k, name in enumerate(geometry.muscles):
         col = np.where(ok, L[:, k], np.nan)
@@ -246,6 +247,13 @@ def length_warnings(lengths, geometry: Geometry, valid=None, time_s=None) -> lis
             text += f"; actuator stroke {limits[k, 0] * MM_PER_M:g}-{limits[k, 1] * MM_PER_M:g} mm"
         lines.append(text + f") {where}")
     return lines
+
+
+def _stroke(geometry: Geometry) -> np.ndarray | None:
+    # (6, 2) metres: the [actuators] stroke (NaN where unset), else the muscles' length_mm.
+    if geometry.actuators is not None and np.isfinite(geometry.actuators.length).any():
+        return geometry.actuators.length
+    return geometry.length_limits
 
 
 def _real_array(values, name: str) -> np.ndarray:
