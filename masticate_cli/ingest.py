@@ -458,7 +458,8 @@ def resolve_markers(
             hint = (
                 f"closest labels: {', '.join(map(repr, close[:3]))}"
                 if close
-                else f"it has {', '.join(map(repr, labels[:8]))}{', ...' if len(labels) > 8 else ''}"
+                else f"it has {', '.join(map(repr, labels[:8]))}"
+                + (", ..." if len(labels) > 8 else "")
             )
             raise BadDataError(
                 f"{source}: marker {name!r} of marker set {markerset} is not in the track; {hint}"

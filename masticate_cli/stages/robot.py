@@ -221,8 +221,8 @@ def run(
     if n > MAX_SETPOINTS and k > 1 and setpoint_count(motion, rate_hz) <= MAX_SETPOINTS:
         # The slowing, not the rate, is what overflows: say which limit asks for it.
         raise BadDataError(
-            f"config {geometry.path}: with --fit the {geometry.muscles[scale.muscle]} {scale.limit} "
-            f"limit slows the motion by k = {k:.3g} (to {duration:.3g} s: "
+            f"config {geometry.path}: with --fit the {geometry.muscles[scale.muscle]} "
+            f"{scale.limit} limit slows the motion by k = {k:.3g} (to {duration:.3g} s: "
             f"{'more than 1e18' if n >= 2**62 else n} setpoints at {rate_hz:g} Hz, more than "
             f"{MAX_SETPOINTS}); check the [actuators] limits of the config"
         )
