@@ -282,12 +282,15 @@ def solve_fk(
         start = np.zeros((1, 6))
     else:
         if guess is None:
-            raise ValueError("solve_fk needs a guess or a model")
+            raise UsageError("solve_fk needs a guess or a model", param="guess")
         net = kernels.no_net()
         start = np.asarray(guess, dtype=np.float64)
         start = np.ascontiguousarray(start.reshape(1, 6) if start.size == 6 else start)
         if start.shape != (T, 6) and start.shape != (1, 6):
-            raise ValueError(f"guess must be (6,) or ({T}, 6), got {start.shape}")
+            raise UsageError(
+                f"guess must be (6,) or ({T}, 6) poses in m/rad, got shape {start.shape}",
+                param="guess",
+            )
     out = _outputs(T)
     hist = np.empty((max_iter + 1, T, 6)) if record else np.empty((1, 1, 6))
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius)
@@ -337,7 +340,7 @@ def solve_fk_sequential(
         net, first = kernels.net_arrays(model), np.zeros(6)
     else:
         if first_guess is None:
-            raise ValueError("solve_fk_sequential needs a first guess or a model")
+            raise UsageError("solve_fk_sequential needs a first guess or a model", param="guess")
         net, first = kernels.no_net(), np.ascontiguousarray(first_guess, dtype=float).reshape(6)
     out = _outputs(L.shape[0])
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m)

@@ -103,6 +103,16 @@ def periodic_in_band(Z: np.ndarray, dt: float) -> bool:
     return bool(np.any(p < PERIODIC_ALPHA))
 
 
+def _check_nyquist(K: int, f0_hz: float, nyquist: float) -> None:
+    # As with a given f0: no fit of harmonics at or above Nyquist (exit 2, not a warning).
+    if K * f0_hz >= nyquist:
+        raise UsageError(
+            f"harmonics {K} of the estimated f0 {f0_hz:.4g} Hz reach {K * f0_hz:.4g} Hz, "
+            f"at or above the Nyquist frequency {nyquist:g} Hz of the data",
+            param="harmonics",
+        )
+
+
 def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
     """Estimate the fundamental frequency the columns of Y share.
 
@@ -145,6 +155,7 @@ def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
         raise BadDataError(f"the recording is too short to find a frequency in {F0_BAND_HZ} Hz")
     peak = freqs[band][np.argmax(power[band])]
     width = 1.0 / (t[-1] - t[0])
+    _check_nyquist(K, max(peak - width, F0_BAND_HZ[0] / 2), 0.5 / dt)  # before the costly fit
 
     def unexplained(f0):
         return float(np.sum(_lstsq(t, Z, f0, K)[1] ** 2))
@@ -212,13 +223,7 @@ def fit_harmonics(
         )
     if estimated:
         f0_hz = estimate_f0(t, Y, harmonics)
-        if harmonics * f0_hz >= nyquist:  # as with a given f0: no fit above Nyquist
-            raise UsageError(
-                f"harmonics {harmonics} of the estimated f0 {f0_hz:.4g} Hz reach "
-                f"{harmonics * f0_hz:.4g} Hz, at or above the Nyquist frequency "
-                f"{nyquist:g} Hz of the data",
-                param="harmonics",
-            )
+        _check_nyquist(harmonics, f0_hz, nyquist)
     span = float(t[-1] - t[0])
     if span * f0_hz < MIN_PERIODS:
         raise BadDataError(

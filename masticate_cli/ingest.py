@@ -419,6 +419,15 @@ def read_track(path: str | Path, *, fps: float | None = None) -> MarkerTrack:
     return read_csv_track(path, fps=fps)
 
 
+def label_text(label: str) -> str:
+    """Write a marker label for a message: quoted when a space or comma would hide it."""
+    return (
+        repr(label)
+        if (not label or label != label.strip() or any(c in label for c in " ,\t"))
+        else label
+    )
+
+
 def resolve_markers(
     labels: list[str], wanted: list[str], *, source: str, markerset: str
 ) -> dict[str, int]:
@@ -446,7 +455,7 @@ def resolve_markers(
         if len(hits) > 1:
             raise BadDataError(
                 f"{source}: marker {name!r} of marker set {markerset} matches "
-                f"{', '.join(repr(labels[k]) for k in hits)}; name it in full"
+                f"{', '.join(label_text(labels[k]) for k in hits)}; name it in full"
             )
         if not hits:
             close = difflib.get_close_matches(name, labels, n=3, cutoff=0.5)
@@ -456,9 +465,9 @@ def resolve_markers(
                 if len(short[s]) == 1 and labels[short[s][0]] not in close
             ]
             hint = (
-                f"closest labels: {', '.join(map(repr, close[:3]))}"
+                f"closest labels: {', '.join(map(label_text, close[:3]))}"
                 if close
-                else f"it has {', '.join(map(repr, labels[:8]))}"
+                else f"it has {', '.join(map(label_text, labels[:8]))}"
                 + (", ..." if len(labels) > 8 else "")
             )
             raise BadDataError(

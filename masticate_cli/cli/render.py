@@ -31,6 +31,8 @@ def fk_summary(s: dict, output, opts) -> list[str]:
         + ", ".join(f"{k} {v}" for k, v in s["statuses"].items()),
         f"  iterations mean {s['iterations_mean']:.3f}, max {s['iterations_max']}; "
         f"worst residual {s['residual_max_mm']:.3g} mm; fallback {s['fallback_frames']}",
+        f"  restarted from other starts {s.get('restarted_frames', 0)}; outside the "
+        f"workspace {s.get('outside_workspace', 0)}; pose jumps {s.get('pose_jumps', 0)}",
         f"  time {s['time_s'] * 1e3:.1f} ms "
         f"({s['time_s'] / max(s['frames'], 1) * 1e6:.1f} us/frame)",
     ]

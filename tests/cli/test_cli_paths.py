@@ -212,8 +212,8 @@ def test_max_iter_1_caps_every_frame_at_one_iteration(run, tmp_path, truth, trut
     np.testing.assert_array_equal(fk.status == "converged", at_rest)
     assert (fk.status[~at_rest] == "max_iterations").all()
     assert result.stderr.splitlines() == [
-        f"mastic fk: warning: {(~at_rest).sum()} frame(s) did not converge: "
-        f"max_iterations {(~at_rest).sum()}"
+        f"mastic fk: warning: {(~at_rest).sum()} frame(s) did not converge (written valid "
+        f"= false): max_iterations {(~at_rest).sum()}"
     ]
 
 

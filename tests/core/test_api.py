@@ -141,7 +141,8 @@ def test_bad_arrays_are_refused_by_name_never_read_past_a_row():
         with pytest.raises(UsageError, match=r"^lengths must be \(T, 6\) metres") as err:
             mc.forward_kinematics(bad, guess="rest")
         assert err.value.params == ("lengths",)
-    for setting in ({"max_iter": 2.5}, {"max_iter": True}, {"order": 2.0}, {"tol": 0}):
+    # Integral floats (order=2.0) are taken, as the CLI takes --order 2.0.
+    for setting in ({"max_iter": 2.5}, {"max_iter": True}, {"order": 2.5}, {"tol": 0}):
         with pytest.raises(UsageError, match=rf"^{next(iter(setting))} must"):
             mc.forward_kinematics(L, **setting)
     # numpy scalars are numbers: the same result as Python ones.
