@@ -176,6 +176,12 @@ def inverse_kinematics(
     -------
     IKResult -- ``lengths`` (T, 6) metres (NaN on invalid frames), ``speed`` m/s and
     ``accel`` m/s^2 (or None); ``to_frame()`` gives the lengths table of CONTRACT.md.
+
+    Raises
+    ------
+    UsageError
+        Positions that look like millimetres or angles that look like degrees (the
+        bounds: docs/limits.md), boolean or complex arrays, a shape other than (T, 6).
     """
     if rates and not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("rates=True on an array of poses needs rate_hz (the sampling rate)")
@@ -223,7 +229,16 @@ def forward_kinematics(
     Returns
     -------
     FKResult -- ``pose`` (T, 6) m/rad, ``status`` (T,) str, ``iterations`` (T,) int,
-    ``residual`` (T,) m; ``to_frame()`` gives the FK table of CONTRACT.md.
+    ``residual`` (T,) m, ``flags`` (``restart``, ``in_workspace``, ``pose_jump``,
+    ``guess_moved_mm``, ``guess_moved_deg``); ``to_frame()`` gives the FK table.
+    Frames that fail from their guess are retried from the rest pose and workspace
+    samples before they are called unsolved (docs/limits.md).
+
+    Raises
+    ------
+    UsageError
+        Lengths that look like millimetres, an array guess of the wrong shape or
+        unit, boolean or complex arrays, settings out of range.
     """
     order, max_iter = as_whole(order), as_whole(max_iter)
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
 from ..columns import MM_PER_M
 from ..errors import UsageError
 from ..fk import CODE, FKResult, _lengths_array, retry_failed, wrap_angles
@@ -60,9 +61,10 @@ def first_guesses(result: FKResult, lengths, geometry: Geometry, guess, model) -
 def _network_guess(L: np.ndarray, model, geometry: Geometry) -> np.ndarray:
     if model is None:
         return np.broadcast_to(geometry.rest_pose, L.shape).copy()
-    out = np.full(L.shape, np.nan)
-    ok = np.isfinite(L).all(axis=1)
-    out[ok] = model.predict(L[ok])
+    # The kernels' own network pass: the very guesses the iteration started from, and
+    # several times faster than the numpy MLP on long tables.
+    out = np.empty(L.shape)
+    kernels.net_predict(np.ascontiguousarray(L), *kernels.net_arrays(model), out)
     return out
 
 

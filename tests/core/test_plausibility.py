@@ -224,3 +224,12 @@ def test_harmonics_above_nyquist_of_an_estimated_f0_are_refused():
     with pytest.raises(UsageError, match="Nyquist"):
         mc.fit_harmonics(t, y, harmonics=100)
     assert mc.fit_harmonics(t, y, harmonics=3).f0_hz == pytest.approx(1.5, rel=1e-3)
+
+
+def test_the_network_first_guesses_are_those_the_iteration_started_from(jaw):
+    from masticate_cli.analysis.plausibility import first_guesses
+
+    L = mc.inverse_kinematics(random_poses(8, seed=9), jaw).lengths
+    net = mc.load_model()
+    r = solve_fk(L, jaw.skull, jaw.mandible, model=net, record=True)
+    np.testing.assert_array_equal(first_guesses(r, L, jaw, "nn", net), r.history[0])
