@@ -71,10 +71,10 @@ def _with(values, row, col, value):
     return out
 
 
-def lengths_table(d: Path, *, scale_rows=(), scale=3.0) -> Path:
+def lengths_table(d: Path, *, scale_rows=(), scale=3.0, rows=60) -> Path:
     """IK lengths of the bundled track (mm table); some rows scaled out of reach."""
     df = mc.inverse_kinematics(mc.tables.read_pose_table(SAMPLES / "chewing_truth.csv"))
-    df = df.to_frame(MUSCLES).iloc[:60].copy()
+    df = df.to_frame(MUSCLES).iloc[:rows].copy()
     cols = [f"{m}_mm" for m in MUSCLES]
     df.loc[list(scale_rows), cols] *= scale
     path = d / "lengths.parquet"
@@ -92,6 +92,21 @@ def fk_table_with_failures(d: Path) -> dict:
     out = d / "fk.parquet"
     fk.run(lengths_table(d, scale_rows=(5, 6, 7)), out, guess="rest")
     return {"in": out}
+
+
+def fk_table_and_truth(d: Path) -> dict:
+    truth = d / "truth.csv"
+    pd.read_csv(SAMPLES / "chewing_truth.csv").iloc[:60].to_csv(truth, index=False)
+    return fk_table_with_failures(d) | {"truth": truth}
+
+
+def lengths_with_invalid_frames(d: Path) -> dict:
+    path = lengths_table(d, rows=None)
+    df = pd.read_parquet(path)
+    df["valid"] = True
+    df.loc[[10, 11], "valid"] = False
+    df.to_parquet(path)
+    return {"in": path}
 
 
 def badly_set_up_poses(d: Path) -> dict:
@@ -170,6 +185,12 @@ CASES = [
          "3 frame(s) did not converge (written valid = false): no_solution 3"),
     Case("ik of an fk table with failures counts them", fk_table_with_failures,
          ("ik", "{in}", "-o", "{out}/l.parquet", "--no-rates"), 0, "(3 invalid)"),
+    Case("plot fk leaves out and counts the failed frames", fk_table_and_truth,
+         ("plot", "fk", "{in}", "--truth", "{truth}", "-o", "{out}/fk.png"), 0,
+         "3 invalid frame(s) not drawn"),
+    Case("harmonics counts invalid frames", lengths_with_invalid_frames,
+         ("harmonics", "{in}", "-o", "{out}/h.csv", "--f0-hz", "1.25"), 0,
+         "2 invalid frame(s) left out of the fit"),
     Case("ik of badly set-up poses", badly_set_up_poses,
          ("ik", "{in}", "-o", "{out}/l.parquet", "--no-rates"), 0, "% of its closed"),
     Case("harmonics -k 200 above Nyquist, f0 estimated", nothing,
