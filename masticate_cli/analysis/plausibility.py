@@ -53,7 +53,7 @@ def first_guesses(result: FKResult, lengths, geometry: Geometry, guess, model) -
     if not isinstance(guess, str):
         return np.broadcast_to(np.asarray(guess, dtype=float).reshape(-1, 6), (T, 6)).copy()
     fresh = _network_guess(L, model, geometry)
-    if guess == "nn":
+    if guess == "nn" or T == 0:
         return fresh
     return _warm_starts(L, result, fresh, model is not None, geometry.warm_start_jump_m)
 

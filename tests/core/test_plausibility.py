@@ -233,3 +233,10 @@ def test_the_network_first_guesses_are_those_the_iteration_started_from(jaw):
     net = mc.load_model()
     r = solve_fk(L, jaw.skull, jaw.mandible, model=net, record=True)
     np.testing.assert_array_equal(first_guesses(r, L, jaw, "nn", net), r.history[0])
+
+
+@pytest.mark.parametrize("guess", ["nn", "rest", "previous"])
+def test_no_frames_give_an_empty_table_with_every_column(jaw, guess):
+    r = mc.forward_kinematics(np.empty((0, 6)), jaw, guess=guess)
+    df = r.to_frame()
+    assert len(df) == 0 and {"in_workspace", "pose_jump", "restart", "valid"} <= set(df)
