@@ -43,7 +43,7 @@ from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
 from .errors import UsageError
 from .options import STOP_RULES, FKOptions, check_solver_settings, check_threads
 
-STATUSES = (
+KERNEL_STATUSES = (
     "converged",  # the stop rule was met
     "max_iterations",  # still running when the iteration cap was reached
     "diverged",  # non-finite or runaway pose (possible only with fallback off)
@@ -52,9 +52,12 @@ STATUSES = (
     "no_solution",  # Levenberg-Marquardt cannot lower a non-zero residual: unreachable
     "invalid_input",  # NaN lengths or guess: the frame was not solved
 )
+# Given after the kernels, by ``retry_failed``: a first guess ended in no_solution, no
+# other start converged, and not every start stalled either, so "unreachable" is unproven.
+STATUSES = (*KERNEL_STATUSES, "not_found")
 CODE = {name: i for i, name in enumerate(STATUSES)}
 assert all(  # the kernels' status codes are indices into STATUSES
-    CODE[name] == getattr(kernels, name.upper()) for name in STATUSES
+    CODE[name] == getattr(kernels, name.upper()) for name in KERNEL_STATUSES
 )
 
 COND_MAX = kernels.COND_MAX
@@ -73,6 +76,9 @@ class FKResult:
     cond : (T,) float -- 1-norm condition number of the last Jacobian
     history : list of (T, 6) arrays -- the iterates, when recorded
     time_s : (T,) float, s, or None -- the frames' times, when known
+    flags : dict of str to (T,) arrays -- extra FK-table columns in table units
+        (``restart``, ``in_workspace``, ``pose_jump``, ``guess_moved_mm``,
+        ``guess_moved_deg``; see ``analysis.plausibility``), when assessed
     """
 
     pose: np.ndarray
@@ -84,6 +90,7 @@ class FKResult:
     settings: dict
     history: list = field(default_factory=list)
     time_s: np.ndarray | None = None  # the frames' times (s), when the input had them
+    flags: dict = field(default_factory=dict)
 
     @property
     def converged(self) -> np.ndarray:
@@ -102,7 +109,8 @@ class FKResult:
         time_s : (T,) float, s, or None -- the frames' times (None: ``self.time_s``, or
             without it a ``frame`` column)
         valid : (T,) bool or None -- the input's own valid flags; ``valid`` is
-            always written, false also where the frame was not solved
+            always written, false also where the frame did not converge (any other
+            status: its pose is a failed iterate, never a result)
         codes : status codes, when already computed
         in_place : convert ``pose`` to mm/deg in place (no copy; the result is spent)
         """
@@ -110,19 +118,21 @@ class FKResult:
         pose[:, :3] *= MM_PER_M
         np.rad2deg(pose[:, 3:], out=pose[:, 3:])
         codes = self.status_codes() if codes is None else codes
-        solved = codes != STATUSES.index("invalid_input")
+        converged = codes == CODE["converged"]
         time_s = self.time_s if time_s is None else time_s
         cols = {FRAME: np.arange(len(pose))} if time_s is None else {TIME: time_s}
         for k, c in enumerate(POSE_COLUMNS):
             cols[c] = pose[:, k]
         cols["iterations"] = self.iterations.astype("int64", copy=False)
         cols["residual_mm"] = self.residual * MM_PER_M
-        cols["converged"] = codes == STATUSES.index("converged")
+        cols["converged"] = converged
         cols["status"] = pd.Categorical.from_codes(codes, categories=STATUSES)
         cols["fallback"] = self.fallback
         cols["jacobian_cond"] = self.cond
-        # Always a valid column, so readers of ik-style tables accept fk's output.
-        cols[VALID] = solved if valid is None else (np.asarray(valid, dtype=bool) & solved)
+        cols.update(self.flags)
+        # Always a valid column, so readers of ik-style tables accept fk's output and
+        # every later stage leaves the frames that did not converge out.
+        cols[VALID] = converged if valid is None else (np.asarray(valid, dtype=bool) & converged)
         return cols
 
     def to_frame(self, time_s=None, valid=None) -> pd.DataFrame:
@@ -177,6 +187,12 @@ def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
 def _lengths_array(lengths) -> np.ndarray:
     # (T, 6) float64 in C order, or a UsageError: the kernels read six values a row
     # and do not check bounds, so a (T, 5) or (T, 7) array must never reach them.
+    raw = np.asarray(lengths)
+    if raw.dtype == bool or np.iscomplexobj(raw):  # read as 0/1 m, or a ComplexWarning
+        raise UsageError(
+            f"lengths must be real numbers in metres, got an array of {raw.dtype}",
+            param="lengths",
+        )
     try:
         L = np.asarray(lengths, dtype=np.float64)
     except (TypeError, ValueError):
@@ -266,12 +282,15 @@ def solve_fk(
         start = np.zeros((1, 6))
     else:
         if guess is None:
-            raise ValueError("solve_fk needs a guess or a model")
+            raise UsageError("solve_fk needs a guess or a model", param="guess")
         net = kernels.no_net()
         start = np.asarray(guess, dtype=np.float64)
         start = np.ascontiguousarray(start.reshape(1, 6) if start.size == 6 else start)
         if start.shape != (T, 6) and start.shape != (1, 6):
-            raise ValueError(f"guess must be (6,) or ({T}, 6), got {start.shape}")
+            raise UsageError(
+                f"guess must be (6,) or ({T}, 6) poses in m/rad, got shape {start.shape}",
+                param="guess",
+            )
     out = _outputs(T)
     hist = np.empty((max_iter + 1, T, 6)) if record else np.empty((1, 1, 6))
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius)
@@ -321,7 +340,7 @@ def solve_fk_sequential(
         net, first = kernels.net_arrays(model), np.zeros(6)
     else:
         if first_guess is None:
-            raise ValueError("solve_fk_sequential needs a first guess or a model")
+            raise UsageError("solve_fk_sequential needs a first guess or a model", param="guess")
         net, first = kernels.no_net(), np.ascontiguousarray(first_guess, dtype=float).reshape(6)
     out = _outputs(L.shape[0])
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m)
@@ -329,6 +348,91 @@ def solve_fk_sequential(
     settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
     settings["guess"] = "previous"
     return _result(*out, settings)
+
+
+def retry_failed(
+    result: FKResult,
+    lengths: np.ndarray,
+    skull: np.ndarray,
+    mandible: np.ndarray,
+    starts: np.ndarray,
+    first_guess: np.ndarray,
+    **solver,
+) -> FKResult:
+    """Solve the frames that failed again from other starts; name what stays unsolved.
+
+    A failure from one guess says little about the lengths: Newton-type methods
+    and Levenberg-Marquardt find the solution of the basin they start in, and a
+    network guess far from the data, or the rest pose far from an open jaw, start
+    in another basin (or at a local minimum of ||F||). So every solved frame that
+    did not converge is solved again from each of ``starts`` (independently, frames
+    in parallel); of the starts that converge, the solution nearest the frame's
+    first guess is kept (the branch the guess aimed at: other branches meet the
+    same lengths, and ``analysis.plausibility.flag_fk`` flags them when they lie
+    outside the workspace). A frame where nothing converges keeps
+    its status, except ``no_solution``: it stays that only when every start stalled
+    at a non-zero residual (no pose near any start reaches the lengths); otherwise
+    it becomes ``not_found``.
+
+    Parameters
+    ----------
+    result : FKResult -- updated in place and returned; ``flags["restart"]``
+        (T,) int8 is 0 where the first guess did it, k + 1 where start k did, -1
+        where nothing converged (and on frames not solved)
+    lengths : (T, 6) float, metres
+    skull, mandible : (6, 3) float, metres
+    starts : (S, 6) float, m/rad -- the other starting poses (the rest pose and
+        workspace samples, ``workspace.restart_poses``)
+    first_guess : (T, 6) float, m/rad -- where each frame started, for the nearest pick
+    **solver : the settings of ``solve_fk`` (order, tol, stop, max_iter, fallback, radius)
+
+    Returns
+    -------
+    FKResult
+    """
+    codes = result.status_codes()
+    conv, invalid = codes == CODE["converged"], codes == CODE["invalid_input"]
+    restart = np.where(conv, 0, -1).astype(np.int8)
+    failed = np.flatnonzero(~conv & ~invalid)
+    result.flags["restart"] = restart
+    if failed.size == 0 or len(starts) == 0:
+        return result
+    L = _lengths_array(lengths)[failed]
+    status = np.array(result.status, dtype=object)
+    S = len(starts)
+    r = solve_fk(  # frame-major: (F * S, 6)
+        np.repeat(L, S, axis=0), skull, mandible,
+        np.tile(np.asarray(starts, float), (failed.size, 1)), **solver,
+    )  # fmt: skip
+    rcodes = r.status_codes().reshape(failed.size, S)
+    ok = rcodes == CODE["converged"]
+    radius = solver.get("radius") or float(np.mean(np.linalg.norm(mandible, axis=1)))
+    d = r.pose.reshape(failed.size, S, 6) - np.asarray(first_guess, float)[failed, None, :]
+    dist = np.linalg.norm(d[..., :3], axis=2) / radius + np.abs(d[..., 3:]).max(axis=2)
+    pick = np.argmin(np.where(ok, dist, np.inf), axis=1)
+    found = ok.any(axis=1)
+    _take(result, failed[found], r, np.flatnonzero(found) * S + pick[found], status)
+    restart[failed[found]] = pick[found] + 1
+    stalled = (rcodes == CODE["no_solution"]).all(axis=1)[~found]
+    left = failed[~found]
+    unproven = left[~stalled]
+    status[unproven[status[unproven] == "no_solution"]] = "not_found"
+    result.status = status
+    result.settings["restarts"] = {
+        "starts": len(starts),
+        "frames_retried": int(failed.size),
+    }
+    return result
+
+
+def _take(result: FKResult, frames, other: FKResult, rows, status) -> None:
+    # Frames of ``result`` solved by a retry: its pose and diagnostics replace theirs.
+    result.pose[frames] = other.pose[rows]
+    result.residual[frames] = other.residual[rows]
+    result.iterations[frames] += other.iterations[rows]
+    result.fallback[frames] |= other.fallback[rows]
+    result.cond[frames] = other.cond[rows]
+    status[frames] = "converged"
 
 
 def wrap_angles(X: np.ndarray) -> np.ndarray:

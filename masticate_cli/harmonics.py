@@ -103,6 +103,16 @@ def periodic_in_band(Z: np.ndarray, dt: float) -> bool:
     return bool(np.any(p < PERIODIC_ALPHA))
 
 
+def _check_nyquist(K: int, f0_hz: float, nyquist: float) -> None:
+    # As with a given f0: no fit of harmonics at or above Nyquist (exit 2, not a warning).
+    if K * f0_hz >= nyquist:
+        raise UsageError(
+            f"harmonics {K} of the estimated f0 {f0_hz:.4g} Hz reach {K * f0_hz:.4g} Hz, "
+            f"at or above the Nyquist frequency {nyquist:g} Hz of the data",
+            param="harmonics",
+        )
+
+
 def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
     """Estimate the fundamental frequency the columns of Y share.
 
@@ -145,6 +155,7 @@ def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
         raise BadDataError(f"the recording is too short to find a frequency in {F0_BAND_HZ} Hz")
     peak = freqs[band][np.argmax(power[band])]
     width = 1.0 / (t[-1] - t[0])
+    _check_nyquist(K, max(peak - width, F0_BAND_HZ[0] / 2), 0.5 / dt)  # before the costly fit
 
     def unexplained(f0):
         return float(np.sum(_lstsq(t, Z, f0, K)[1] ** 2))
@@ -153,6 +164,30 @@ def estimate_f0(t: np.ndarray, Y: np.ndarray, K: int) -> float:
     return float(
         minimize_scalar(unexplained, bounds=(lo, hi), method="bounded", options={"xatol": 1e-8}).x
     )
+
+
+def _checked_inputs(t, lengths, harmonics) -> tuple[np.ndarray, np.ndarray]:
+    # Shapes, dtypes and K as UsageErrors naming the parameter, never numpy's own errors.
+    if isinstance(harmonics, bool) or not isinstance(harmonics, int | np.integer):
+        raise UsageError(f"harmonics must be a whole number, got {harmonics!r}", param="harmonics")
+    if harmonics < 1:
+        raise UsageError(f"harmonics must be at least 1, got {harmonics}", param="harmonics")
+    arrays = []
+    for name, value, ndim in (("time_s", t, 1), ("lengths", lengths, 2)):
+        arr = np.asarray(value)
+        if arr.dtype == bool or np.iscomplexobj(arr) or arr.dtype.kind not in "iuf":
+            raise UsageError(f"{name} must be real numbers, got {arr.dtype}", param=name)
+        if arr.ndim != ndim:
+            want = "(T,)" if ndim == 1 else "(T, M)"
+            raise UsageError(f"{name} must be {want}, got shape {arr.shape}", param=name)
+        arrays.append(arr.astype(float))
+    if arrays[1].shape[0] != arrays[0].shape[0] or arrays[1].shape[1] < 1:
+        raise UsageError(
+            f"lengths must be (T, M) with T = {arrays[0].shape[0]} times, got shape "
+            f"{arrays[1].shape}",
+            param="lengths",
+        )
+    return arrays[0], arrays[1]
 
 
 def fit_harmonics(
@@ -171,10 +206,9 @@ def fit_harmonics(
     harmonics : int -- K
     f0_hz : float or None -- the fundamental; estimated from the data when None
     """
-    if harmonics < 1:
-        raise UsageError(f"harmonics must be at least 1, got {harmonics}", param="harmonics")
-    ok = np.isfinite(lengths).all(1)
-    t, Y = np.asarray(t, float)[ok], np.asarray(lengths, float)[ok]
+    t, Y = _checked_inputs(t, lengths, harmonics)
+    ok = np.isfinite(Y).all(1)
+    t, Y = t[ok], Y[ok]
     if len(t) < 2 * harmonics + 2:
         raise BadDataError(f"need more than {2 * harmonics + 1} valid frames, got {len(t)}")
     estimated = f0_hz is None
@@ -189,6 +223,7 @@ def fit_harmonics(
         )
     if estimated:
         f0_hz = estimate_f0(t, Y, harmonics)
+        _check_nyquist(harmonics, f0_hz, nyquist)
     span = float(t[-1] - t[0])
     if span * f0_hz < MIN_PERIODS:
         raise BadDataError(

@@ -196,7 +196,7 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
     """
     path = Path(path)
     check_writable(path, option=option)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
@@ -207,6 +207,8 @@ def atomic_write(path: str | Path, *, option: str = "-o"):
         os.chmod(tmp, 0o666 & ~mask)
         check_writable(path, option=option)  # again: the target may have changed meanwhile
         os.replace(tmp, path)
+    except OSError as exc:
+        raise _naming_target(exc, {tmp: path}) from None
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -237,23 +239,36 @@ def atomic_write_pair(paths, *, option: str = "-o"):
     done: list[Path] = []
     with ExitStack() as stack:
         tmps = [stack.enter_context(_temporary(p, option=option)) for p in targets]
-        yield tmps
         try:
+            yield tmps
             for tmp, target in zip(tmps, targets, strict=True):
                 check_writable(target, option=option)
                 os.replace(tmp, target)
                 done.append(target)
-        except BaseException:
+        except BaseException as exc:
             for target in done:
                 target.unlink(missing_ok=True)
+            if isinstance(exc, OSError):
+                raise _naming_target(exc, dict(zip(tmps, targets, strict=True))) from None
             raise
+
+
+def _naming_target(exc: OSError, targets: dict[Path, Path]) -> OSError:
+    """The error, naming the target a user knows instead of a temporary file or nothing.
+
+    A full disk names no file and a refused rename names the temporary one.
+    """
+    if exc.filename is not None and Path(exc.filename) not in targets:
+        return exc
+    target = targets.get(Path(exc.filename)) if exc.filename else next(iter(targets.values()))
+    return OSError(exc.errno, exc.strerror or str(exc), str(target))
 
 
 @contextmanager
 def _temporary(path: Path, *, option: str):
     """Yield a temporary file beside ``path`` with a plain open()'s permissions; remove it after."""
     check_writable(path, option=option)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name[:200]}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
@@ -264,6 +279,16 @@ def _temporary(path: Path, *, option: str):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+# The temporary name (prefix, mkstemp's 8 random characters, ".tmp") must stay within
+# the 255-byte limit of a file name even when the target's own name is near it.
+TEMP_NAME_BYTES = 64
+
+
+def _temp_prefix(path: Path) -> str:
+    head = path.name.encode("utf-8")[:TEMP_NAME_BYTES].decode("utf-8", errors="ignore")
+    return f".{head}."
 
 
 def write_text(text: str, path: str | Path) -> Path:
