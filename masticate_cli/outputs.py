@@ -254,7 +254,7 @@ def atomic_write_pair(paths, *, option: str = "-o"):
 
 
 def _naming_target(exc: OSError, targets: dict[Path, Path]) -> OSError:
-    """The error, naming the target a user knows instead of a temporary file or nothing.
+    """Return the error naming the target a user knows, not a temporary file or nothing.
 
     A full disk names no file and a refused rename names the temporary one.
     """
