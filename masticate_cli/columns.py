@@ -60,6 +60,7 @@ def unit_of(column: str) -> str:
     for suffix, unit in (
         ("_mm_s2", "mm/s^2"),
         ("_mm_s", "mm/s"),
+        ("_mm2", "mm^2"),
         ("_mm", "mm"),
         ("_deg", "deg"),
         ("_hz", "Hz"),

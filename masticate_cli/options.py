@@ -363,6 +363,9 @@ class HarmonicsOptions:
         Fit only the frames in this window.
     config : path or None
         Geometry config (TOML, mm); None: the default jaw.
+    chewing_only : bool
+        Without ``start_s`` and ``end_s``: fit only the detected chewing part
+        (``analysis.cycles.chewing_window``), not the rest around it.
     """
 
     harmonics_k: int = 4
@@ -373,6 +376,7 @@ class HarmonicsOptions:
     start_s: float | None = None
     end_s: float | None = None
     config: PathLike | None = None
+    chewing_only: bool = True
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
@@ -545,6 +549,93 @@ class RunOptions:
         self.fk_options().validate()
         if self.rate_hz is not None:
             check_rate_hz(self.rate_hz)
+
+
+@dataclass(frozen=True)
+class RomOptions:
+    """``mastic rom``: pose table -> range of motion (and landmark paths).
+
+    Attributes
+    ----------
+    landmarks : path or None
+        Landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm in {S}, valid).
+    """
+
+    landmarks: PathLike | None = None
+
+    def validate(self) -> None:
+        """Nothing to check before the files are read."""
+
+
+@dataclass(frozen=True)
+class CyclesOptions:
+    """``mastic cycles``: pose table -> one row per chewing cycle.
+
+    Attributes
+    ----------
+    summary_path : path or None
+        Also write the summary (cycles, frequency_hz, duration_cv) here.
+    """
+
+    summary_path: PathLike | None = None
+
+    def validate(self) -> None:
+        """Nothing to check before the files are read."""
+
+
+@dataclass(frozen=True)
+class HelicalOptions:
+    """``mastic helical``: pose table -> finite helical axes, their mean and the hinge.
+
+    Attributes
+    ----------
+    min_angle_deg : float, deg
+        Net rotation that closes a window, in (0, 180).
+    summary_path : path or None
+        Also write the mean axis and the hinge fit here.
+    """
+
+    min_angle_deg: float = 5.0
+    summary_path: PathLike | None = None
+
+    def validate(self) -> None:
+        """Refuse a minimum angle outside (0, 180) deg."""
+        a = self.min_angle_deg
+        if not (_is_number(a) and 0 < a < 180):
+            raise UsageError(
+                f"min_angle_deg must be in (0, 180) deg, got {a!r}", param="min_angle_deg"
+            )
+
+
+@dataclass(frozen=True)
+class PrecisionOptions:
+    """``mastic precision``: rest trial -> noise floor; movement trial -> Winter's cutoff.
+
+    Attributes
+    ----------
+    markers : path or None
+        Marker set (TOML); None: the sample tracks' set.
+    movement : path or None
+        A movement trial for Winter's residual analysis.
+    window_s : float, s
+        Running-median width.
+    cutoff_hz : float, Hz
+        The low-pass of the rest trial's poses, as ingest applies it.
+    filter : bool
+        Low-pass the rest trial (off: the raw poses).
+    """
+
+    markers: PathLike | None = None
+    movement: PathLike | None = None
+    window_s: float = 0.4
+    cutoff_hz: float = IngestOptions.cutoff_hz
+    filter: bool = True
+
+    def validate(self) -> None:
+        """Refuse a window that is not a positive number of seconds."""
+        w = self.window_s
+        if not (_is_number(w) and math.isfinite(w) and w > 0):
+            raise UsageError(f"window_s must be a positive number of s, got {w!r}", param="window_s")
 
 
 Options = TypeVar("Options")

@@ -11,7 +11,8 @@ before touching any file, writes its tables atomically with provenance metadata
     report.summary["converged"]
 
 Modules: ``ingest``, ``markers``, ``ik``, ``train``, ``fk``, ``bench``, ``harmonics``,
-``synth``, ``robot``, ``osim``, ``plot`` (the figures) and ``run`` (the whole pipeline).
+``synth``, ``robot``, ``osim``, ``plot`` (the figures), ``run`` (the whole pipeline) and
+the jaw-motion analysis ``rom``, ``cycles``, ``helical``, ``precision``.
 A module is imported on first use, so ``import masticate_cli.stages`` stays light.
 """
 
@@ -30,6 +31,10 @@ STAGES = (
     "osim",
     "plot",
     "run",
+    "rom",
+    "cycles",
+    "helical",
+    "precision",
 )
 __all__ = ["STAGES", "Report", *STAGES]
 
