@@ -635,7 +635,9 @@ class PrecisionOptions:
         """Refuse a window that is not a positive number of seconds."""
         w = self.window_s
         if not (_is_number(w) and math.isfinite(w) and w > 0):
-            raise UsageError(f"window_s must be a positive number of s, got {w!r}", param="window_s")
+            raise UsageError(
+                f"window_s must be a positive number of s, got {w!r}", param="window_s"
+            )
 
 
 Options = TypeVar("Options")

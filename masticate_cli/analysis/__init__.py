@@ -1,1 +1,1 @@
-"""Jaw-motion analysis: what jaw researchers record motion for (ROM, cycles, helical axes, noise)."""
+"""Jaw-motion analysis: what jaw motion is recorded for (ROM, cycles, helical axes, noise)."""

@@ -78,6 +78,7 @@ class Cycles:
     flags: list[str]
 
     def __len__(self) -> int:
+        """Return the number of cycles."""
         return len(self.start)
 
     @property
@@ -112,13 +113,13 @@ def _max(x: np.ndarray) -> float:
 
 
 def _bridged(signal: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """The signal with its gaps bridged by straight lines (for peak finding only)."""
+    """Bridge the gaps of a signal by straight lines (for peak finding only)."""
     idx = np.arange(len(signal))
     return np.interp(idx, idx[ok], signal[ok])
 
 
 def find_peaks_rule(time_s: np.ndarray, signal: np.ndarray, ok: np.ndarray, *, min_prominence):
-    """Opening peaks by the module's rule (step 2), on a gap-bridged signal.
+    """Find the opening peaks by the module's rule (step 2), on a gap-bridged signal.
 
     Parameters
     ----------
@@ -162,9 +163,7 @@ def _frontal_area(y: np.ndarray, z: np.ndarray) -> float:
     return float(0.5 * abs(np.dot(y, np.roll(z, -1)) - np.dot(np.roll(y, -1), z)))
 
 
-def detect_cycles(
-    time_s: np.ndarray, pose: np.ndarray, valid: np.ndarray | None = None
-) -> Cycles:
+def detect_cycles(time_s: np.ndarray, pose: np.ndarray, valid: np.ndarray | None = None) -> Cycles:
     """Detect chewing cycles and measure each one (the module's rule).
 
     Parameters
@@ -239,7 +238,7 @@ def _one_cycle(P, speed, ok, s: int, p: int, e: int):
 
 
 def chewing_window(time_s: np.ndarray, signals: np.ndarray) -> tuple[float, float] | None:
-    """The chewing part of a recording from any signals that move with the jaw (lengths).
+    """Find the chewing part of a recording from any signals that move with the jaw.
 
     The signals' first principal component, turned so that the first valid frame
     lies below its median (recordings start closed), takes the place of the

@@ -60,6 +60,7 @@ class HelicalAxes:
     closest: np.ndarray
 
     def __len__(self) -> int:
+        """Return the number of windows."""
         return len(self.start)
 
 
@@ -136,7 +137,7 @@ def crossing(direction: np.ndarray, point: np.ndarray) -> np.ndarray:
 
 
 def _cos_to(R: np.ndarray, i: int, lo: int, hi: int) -> np.ndarray:
-    """cos of the net rotation angle from frame i to frames lo..hi-1."""
+    """Return the cosine of the net rotation angle from frame i to frames lo..hi-1."""
     return 0.5 * (np.einsum("jab,ab->j", R[lo:hi], R[i]) - 1.0)
 
 
@@ -230,7 +231,7 @@ def _signed_left(n: np.ndarray) -> np.ndarray:
 
 
 def mean_axis(axes: HelicalAxes) -> Axis:
-    """The direction that best fits all axes and the point closest to all of them.
+    """Fit the direction that best fits all axes, and the point closest to all of them.
 
     The direction is the principal eigenvector of ``sum w n n^T`` (weights
     ``w`` the window angles, so opening and closing axes, of opposite sign, agree),
@@ -263,7 +264,7 @@ def _about(n: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def hinge_fit(pose: np.ndarray, valid: np.ndarray | None = None) -> Axis:
-    """The fixed hinge axis that best explains a recording, and its RMS residual at the IP.
+    """Fit the fixed hinge axis that best explains a recording; its RMS residual at the IP.
 
     The axis is the line of mandible points that move least over all frames:
     with each frame's rotation R_k and IP position P_k (rest: identity and the

@@ -73,7 +73,7 @@ class WinterCutoff:
 
 
 def _odd_window(window_s: float, rate_hz: float, frames: int) -> int:
-    w = int(round(window_s * rate_hz)) | 1
+    w = round(window_s * rate_hz) | 1
     if w < 3 or w > frames:
         raise BadDataError(
             f"the running median of {window_s:g} s spans {w} frames; the trial has {frames}"
@@ -221,7 +221,7 @@ def winter_cutoff(values: np.ndarray, rate_hz: float, *, order: int = 2) -> Wint
         diff = (x - filtered)[np.isfinite(filtered) & np.isfinite(x)]
         residuals[k] = np.sqrt(np.mean(diff**2)) if diff.size else np.nan
     noise = cutoffs >= WINTER_NOISE_FROM * cutoffs[-1]
-    slope, intercept = np.polyfit(cutoffs[noise], residuals[noise], 1)
+    _, intercept = np.polyfit(cutoffs[noise], residuals[noise], 1)
     below = np.flatnonzero(residuals <= intercept)
     cutoff = float(cutoffs[below[0]]) if below.size else float(cutoffs[-1])
     return WinterCutoff(cutoff, float(intercept), cutoffs, residuals)

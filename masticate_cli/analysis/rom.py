@@ -43,7 +43,7 @@ class RangeOfMotion:
 
 
 def opening(position: np.ndarray, rest: np.ndarray | None = None) -> np.ndarray:
-    """Opening of the IP: how far it is below its rest height.
+    """Return the opening of the IP: how far it is below its rest height.
 
     Parameters
     ----------

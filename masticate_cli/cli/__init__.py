@@ -2,7 +2,8 @@
 
 ``app`` (the root and its one-line error handler, ``cli/app.py``), the shared
 option types (``cli/types.py``), the commands (``cli/commands.py``, ``cli/run.py``,
-``cli/plot.py``, ``cli/analysis.py``) and the terminal renderings of the reports (``cli/render.py``).
+``cli/plot.py``, ``cli/analysis.py``) and the terminal renderings of the reports
+(``cli/render.py``).
 Commands only parse, call one stage and format.
 """
 

@@ -20,7 +20,7 @@ from .report import Report
 
 
 def cycles_frame(c) -> pd.DataFrame:
-    """The cycles table (mm, s; docs/analysis.md) of a ``Cycles``."""
+    """Return the cycles table (mm, s; docs/analysis.md) of a ``Cycles``."""
     return pd.DataFrame(
         {
             "cycle": range(1, len(c) + 1),
@@ -39,7 +39,7 @@ def cycles_frame(c) -> pd.DataFrame:
 
 
 def settings() -> dict:
-    """The detection rule's numbers, for the provenance."""
+    """Return the detection rule's numbers, for the provenance."""
     return {
         "signal": "opening = -(z - z_rest) of the IP",
         "prominence_fraction": rule.PROMINENCE_FRACTION,
@@ -99,6 +99,4 @@ def run(
     outputs = [write_table(df, output_path, meta)]
     if opts.summary_path is not None:
         outputs.append(write_table(pd.DataFrame([summary]), opts.summary_path, meta))
-    return Report(
-        outputs, summary | {"window_s": found.window_s, "cycles_found": found}, table=df
-    )
+    return Report(outputs, summary | {"window_s": found.window_s, "cycles_found": found}, table=df)

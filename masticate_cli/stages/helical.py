@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..analysis.helical import hinge_fit, helical_axes, mean_axis
+from ..analysis.helical import helical_axes, hinge_fit, mean_axis
 from ..columns import MM_PER_M
 from ..errors import BadDataError
 from ..options import HelicalOptions, resolve
@@ -22,7 +22,7 @@ AXIS_COLUMNS = ("n_x", "n_y", "n_z", "p_x_mm", "p_y_mm", "p_z_mm")
 
 
 def axes_frame(h) -> pd.DataFrame:
-    """The FHA table (one row per window; deg, mm) of a ``HelicalAxes``."""
+    """Return the FHA table (one row per window; deg, mm) of a ``HelicalAxes``."""
     df = pd.DataFrame(
         {
             "start_s": h.start_s,
@@ -39,7 +39,7 @@ def axes_frame(h) -> pd.DataFrame:
 
 
 def summary_frame(mean, hinge) -> pd.DataFrame:
-    """The two-row summary: ``axis`` = mean and hinge (mm); the hinge's RMS residual."""
+    """Return the two-row summary: ``axis`` = mean and hinge (mm); the hinge's RMS residual."""
     rows = []
     for name, a in (("mean", mean), ("hinge", hinge)):
         row = {"axis": name}

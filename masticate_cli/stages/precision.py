@@ -26,7 +26,7 @@ def _scale(column: str) -> float:
 
 
 def _marker_xyz(track, mset) -> tuple[list[str], np.ndarray]:
-    """The marker set's markers of a track: names and (T, M, 3) metres."""
+    """Return the marker set's markers of a track: names and (T, M, 3) metres."""
     names = mset.skull + mset.mandible
     index = resolve_markers(track.names, names, source=track.source, markerset=mset.source)
     return names, track.xyz[:, [index[n] for n in names]]

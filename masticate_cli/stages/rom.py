@@ -29,14 +29,14 @@ AXES = ("x", "y", "z")
 
 
 def landmark_names(columns) -> list[str]:
-    """The landmarks a table holds: each name with all three ``<name>_x_mm/_y_mm/_z_mm``."""
+    """Return the landmarks a table holds: each name with all three ``<name>_x_mm/_y_mm/_z_mm``."""
     cols = set(map(str, columns))
     names = [c[: -len("_x_mm")] for c in map(str, columns) if c.endswith("_x_mm")]
     return [n for n in names if all(f"{n}_{a}_mm" in cols for a in AXES)]
 
 
 def landmarks_from_frame(df: pd.DataFrame, *, source: str):
-    """A landmarks table (LM.parquet) as SI arrays.
+    """Read a landmarks table (LM.parquet) as SI arrays.
 
     Parameters
     ----------
@@ -64,7 +64,7 @@ def landmarks_from_frame(df: pd.DataFrame, *, source: str):
 
 
 def rom_row(result) -> dict:
-    """The ROM table's one row (mm) from a ``RangeOfMotion``."""
+    """Return the ROM table's one row (mm) from a ``RangeOfMotion``."""
     row = {
         "max_opening_mm": result.max_opening,
         "protrusion_mm": result.protrusion,
@@ -122,9 +122,7 @@ def run(
         source = str(opts.landmarks or "landmarks table")
         _, points, lm_valid = landmarks_from_frame(landmarks_frame, source=source)
     try:
-        result = range_of_motion(
-            poses.pose, poses.mask, landmarks=points, landmarks_valid=lm_valid
-        )
+        result = range_of_motion(poses.pose, poses.mask, landmarks=points, landmarks_valid=lm_valid)
     except BadDataError as exc:
         raise BadDataError(f"{pose_path}: {exc}") from None
     row = rom_row(result)
