@@ -249,3 +249,88 @@ def robot(time_s, setpoints, muscles, path, *, limits=None) -> Path:
         axes[-1, col].set_xlabel("time (s)")
     fig.suptitle("Actuator setpoints (shaded: beyond the actuator limits)")
     return _save(fig, Path(path))
+
+
+def condyles(points_mm: dict, path, *, title="Condylar paths") -> Path:
+    """Landmark paths (condyles) in the sagittal (x-z) and horizontal (x-y) planes.
+
+    Parameters
+    ----------
+    points_mm : dict of str to (T, 3) float, mm -- landmark paths in {S} (NaN: gaps)
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    for ax, (i, j, name) in zip(axes, ((0, 2, "sagittal"), (0, 1, "horizontal")), strict=True):
+        for label, p in points_mm.items():
+            (line,) = ax.plot(p[:, i], p[:, j], lw=1.2, label=label)
+            first = np.flatnonzero(np.isfinite(p).all(1))
+            if first.size:
+                ax.plot(*p[first[0], [i, j]], "o", color=line.get_color(), ms=5)
+        ax.set_xlabel("x anterior (mm)")
+        ax.set_ylabel(["", "y left (mm)", "z superior (mm)"][j])
+        ax.set_title(name)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title + " (o: rest)")
+    return _save(fig, Path(path))
+
+
+def envelope(pose_mm_deg, bounds, flags, path, *, title="Chewing envelope, frontal plane") -> Path:
+    """Overlay the IP's cycles in the frontal plane (y-z), each from its own onset.
+
+    Parameters
+    ----------
+    pose_mm_deg : (T, 6) float, mm and deg
+    bounds : sequence of (start, end) frame indices, one per cycle
+    flags : sequence of str, one per cycle ('' clean; flagged cycles are dashed)
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    cmap = plt.get_cmap("viridis")
+    n = max(len(bounds), 1)
+    for k, ((s, e), flag) in enumerate(zip(bounds, flags, strict=True)):
+        seg = pose_mm_deg[s : e + 1, :3]
+        ax.plot(
+            seg[:, 1],
+            seg[:, 2],
+            lw=1.2,
+            ls="--" if flag else "-",
+            color=cmap(k / n),
+            label=f"cycle {k + 1}" + (f" ({flag})" if flag else ""),
+        )
+    ax.set_xlabel("y left (mm)")
+    ax.set_ylabel("z superior (mm)")
+    ax.set_title(title)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, Path(path))
+
+
+def fha(points_mm, angle_deg, path, *, summary=None, title="Finite helical axes") -> Path:
+    """Where each window's axis crosses the mid-sagittal plane (x-z), sized by its angle.
+
+    Parameters
+    ----------
+    points_mm : (N, 3) float, mm -- crossing points (NaN: parallel axes, not drawn)
+    angle_deg : (N,) float, deg
+    summary : dict of str to (3,) float, mm, optional -- the mean and hinge points
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    ok = np.isfinite(points_mm).all(1)
+    sc = ax.scatter(
+        points_mm[ok, 0], points_mm[ok, 2], s=6 + 2 * angle_deg[ok], c=np.flatnonzero(ok), alpha=0.7
+    )
+    for (name, p), marker in zip((summary or {}).items(), ("X", "P"), strict=False):
+        ax.plot(p[0], p[2], marker, ms=11, mec="k", label=f"{name} axis")
+    ax.set_xlabel("x anterior (mm)")
+    ax.set_ylabel("z superior (mm)")
+    ax.set_title(title + " crossing y = 0")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    fig.colorbar(sc, ax=ax, label="window", shrink=0.8)
+    if summary:
+        ax.legend(fontsize=8)
+    return _save(fig, Path(path))

@@ -515,6 +515,14 @@ def harmonics_cmd(
         float | None, typer.Option("--end-s", help="Fit only up to this time, s.")
     ] = None,
     config: Config = None,
+    chewing_only: Annotated[
+        bool,
+        typer.Option(
+            "--chewing-only/--whole-recording",
+            help="Without --start-s/--end-s: fit only the detected chewing part "
+            "(docs/analysis.md), not the rest around it.",
+        ),
+    ] = HARMONICS.chewing_only,
 ):
     """Fourier series of the muscle lengths: f0, amplitudes and phases, R^2 (mm, deg, Hz)."""
     from ..stages import harmonics
@@ -528,6 +536,7 @@ def harmonics_cmd(
         start_s=start_s,
         end_s=end_s,
         config=config,
+        chewing_only=chewing_only,
     )
     report = harmonics.run(input, output, opts)
     s = report.summary

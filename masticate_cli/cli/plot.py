@@ -97,3 +97,42 @@ def plot_robot(
     from ..stages import plot
 
     _done(plot.robot(setpoints, output, report_path=report))
+
+
+@command(plot_app, "condyles")
+def plot_condyles(
+    landmarks: Annotated[
+        Path, typer.Argument(help="Landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm, valid).")
+    ],
+    output: Figure = Path("condyles.png"),
+):
+    """Condylar (landmark) paths in the sagittal and horizontal planes."""
+    from ..stages import plot
+
+    _done(plot.condyles(landmarks, output))
+
+
+@command(plot_app, "envelope")
+def plot_envelope(
+    pose: Annotated[Path, typer.Argument(help="Pose table (.parquet/.csv, mm/deg).")],
+    output: Figure = Path("envelope.png"),
+):
+    """Chewing envelope: the detected cycles overlaid in the frontal plane."""
+    from ..stages import plot
+
+    _done(plot.envelope(pose, output))
+
+
+@command(plot_app, "fha")
+def plot_fha(
+    fha: Annotated[Path, typer.Argument(help="FHA table from mastic helical.")],
+    summary: Annotated[
+        Path | None,
+        typer.Option("--summary", help="Its axis summary: mark the mean and hinge axes."),
+    ] = None,
+    output: Figure = Path("fha.png"),
+):
+    """Where the finite helical axes cross the mid-sagittal plane (x-z)."""
+    from ..stages import plot
+
+    _done(plot.fha(fha, output, summary_path=summary))

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..analysis.cycles import chewing_window
 from ..columns import MM_PER_M, TIME, length_columns
 from ..errors import BadDataError, UsageError
 from ..geometry import load_geometry
@@ -22,6 +23,35 @@ from .report import Report
 
 # Longest synthesised series: ten million rows (some 500 MB of table).
 MAX_SERIES_ROWS = 10_000_000
+
+
+def fit_window(time_s: np.ndarray, lengths: np.ndarray, opts: HarmonicsOptions):
+    """Choose the frames to fit: the window given, else the detected chewing part, else all.
+
+    Parameters
+    ----------
+    time_s : (T,) float, s
+    lengths : (T, M) float, m (NaN: invalid frames)
+    opts : HarmonicsOptions
+        ``start_s``/``end_s`` if given; else with ``chewing_only`` the chewing part
+        (``analysis.cycles.chewing_window``).
+
+    Returns
+    -------
+    start_s, end_s : float or None, s
+    window : dict
+        What the provenance records: the window and where it came from.
+    """
+    if opts.start_s is not None or opts.end_s is not None or not opts.chewing_only:
+        how = "given" if opts.start_s is not None or opts.end_s is not None else "whole recording"
+        return opts.start_s, opts.end_s, {"start_s": opts.start_s, "end_s": opts.end_s, "how": how}
+    try:
+        found = chewing_window(time_s, lengths)
+    except BadDataError:  # not uniformly sampled: no cycles, the whole recording
+        found = None
+    if found is None:
+        return None, None, {"start_s": None, "end_s": None, "how": "no chewing found: all"}
+    return *found, {"start_s": found[0], "end_s": found[1], "how": "detected chewing part"}
 
 
 def run(
@@ -71,9 +101,10 @@ def run(
     lengths = table.lengths.copy()
     if table.valid is not None:
         lengths[~table.valid] = np.nan
+    start_s, end_s, window = fit_window(table.time_s, lengths, opts)
     # Frames outside [start_s, end_s] (e.g. a rest window before chewing) are left out.
-    lengths[table.time_s < (opts.start_s if opts.start_s is not None else -np.inf)] = np.nan
-    lengths[table.time_s > (opts.end_s if opts.end_s is not None else np.inf)] = np.nan
+    lengths[table.time_s < (start_s if start_s is not None else -np.inf)] = np.nan
+    lengths[table.time_s > (end_s if end_s is not None else np.inf)] = np.nan
     try:
         fit = fit_harmonics(table.time_s, lengths, harmonics=opts.harmonics_k, f0_hz=opts.f0_hz)
     except BadDataError as exc:
@@ -84,6 +115,7 @@ def run(
         "f0_hz": fit.f0_hz,
         "f0_estimated": fit.f0_estimated,
         "series": "mean + sum_k a_k cos(2 pi k f0 t + phase_k)",
+        "window": window,
     }
     meta = provenance(
         command,
@@ -109,6 +141,12 @@ def run(
         outputs.append(write_table(series, resampled_path, meta | extra))
     return Report(
         outputs,
-        {"f0_hz": fit.f0_hz, "estimated": fit.f0_estimated, "rows": df, "fit": fit},
+        {
+            "f0_hz": fit.f0_hz,
+            "estimated": fit.f0_estimated,
+            "rows": df,
+            "fit": fit,
+            "window": window,
+        },
         table=df,
     )

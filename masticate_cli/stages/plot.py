@@ -210,3 +210,96 @@ def robot(setpoints_path: str | Path, output: str | Path, *, report_path=None) -
     time_s = numeric_column(df, TIME, source=str(setpoints_path))
     path = plot.robot(time_s, values, muscles, output, limits=limits)
     return Report([path], {})
+
+
+def condyles(landmarks_path: str | Path, output: str | Path) -> Report:
+    """Draw the landmark (condylar) paths, sagittal and horizontal.
+
+    Parameters
+    ----------
+    landmarks_path : path
+        Landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm in {S}, valid).
+    output : path
+        Figure file (.png, .pdf, .svg).
+
+    Returns
+    -------
+    Report
+        The figure in ``outputs``.
+    """
+    from .rom import landmarks_from_frame
+
+    _check_figure(output, [landmarks_path])
+    _, points, valid = landmarks_from_frame(read_table(landmarks_path), source=str(landmarks_path))
+    return Report([plot.condyles(_landmarks_mm(points, valid), output)], {})
+
+
+def _landmarks_mm(points: dict, valid) -> dict:
+    """Landmark paths in mm, NaN on invalid frames (gaps in the lines)."""
+    out = {}
+    for name, p in points.items():
+        p = p * MM_PER_M
+        if valid is not None:
+            p[~valid] = np.nan
+        out[name] = p
+    return out
+
+
+def envelope(pose_path: str | Path, output: str | Path) -> Report:
+    """Draw the chewing envelope: every detected cycle in the frontal plane, overlaid.
+
+    Parameters
+    ----------
+    pose_path : path
+        Pose table (.parquet/.csv, mm/deg).
+    output : path
+        Figure file (.png, .pdf, .svg).
+
+    Returns
+    -------
+    Report
+        The figure in ``outputs``.
+    """
+    from ..analysis.cycles import detect_cycles
+
+    _check_figure(output, [pose_path])
+    poses = read_pose_table(pose_path)
+    try:
+        c = detect_cycles(poses.time_s, poses.pose, poses.mask)
+    except BadDataError as exc:
+        raise BadDataError(f"{pose_path}: {exc}") from None
+    pose = pose_from_si(poses.pose)
+    pose[~poses.mask] = np.nan
+    bounds = list(zip(c.start, c.end, strict=True))
+    return Report([plot.envelope(pose, bounds, c.flags, output)], {})
+
+
+def fha(fha_path: str | Path, output: str | Path, *, summary_path=None) -> Report:
+    """Draw where the finite helical axes cross the mid-sagittal plane.
+
+    Parameters
+    ----------
+    fha_path : path
+        FHA table from ``mastic helical``.
+    output : path
+        Figure file (.png, .pdf, .svg).
+    summary_path : path or None
+        Its summary (mean and hinge axes), to mark their points.
+
+    Returns
+    -------
+    Report
+        The figure in ``outputs``.
+    """
+    _check_figure(output, [fha_path, summary_path])
+    df, src = read_table(fha_path), str(fha_path)
+    points = np.column_stack([numeric_column(df, f"p_{a}_mm", source=src) for a in "xyz"])
+    angle = numeric_column(df, "angle_deg", source=src)
+    summary = None
+    if summary_path is not None:
+        s = read_table(summary_path)
+        if "axis" not in s.columns:
+            raise BadDataError(f"{summary_path}: not an axis summary (no 'axis' column)")
+        cols = [numeric_column(s, f"p_{a}_mm", source=str(summary_path)) for a in "xyz"]
+        summary = dict(zip(s["axis"].astype(str), np.column_stack(cols), strict=True))
+    return Report([plot.fha(points, angle, output, summary=summary)], {})
