@@ -21,6 +21,10 @@ _LAZY = {
     "load_model": "api",
     "train_network": "api",
     "fit_harmonics": "api",
+    "range_of_motion": "api",
+    "detect_cycles": "api",
+    "helical_axes": "api",
+    "noise_floor": "api",
 }
 _SUBMODULES = ("stages",)  # the command stages as Python functions, on first use
 __all__ = ["__version__", *_LAZY, *_SUBMODULES]

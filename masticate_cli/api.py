@@ -287,3 +287,102 @@ def fit_harmonics(
     rad, ``r2``, ``rms`` (M,); ``evaluate(t)`` gives the series (N, M) metres.
     """
     return _fit_harmonics(time_s, lengths, harmonics=harmonics, f0_hz=f0_hz)
+
+
+def range_of_motion(poses: PoseTable | np.ndarray, *, landmarks: dict | None = None):
+    """Ranges of motion of the incisor point, and landmark paths (docs/analysis.md).
+
+    Parameters
+    ----------
+    poses : PoseTable, or (T, 6) float, m/rad -- rows with NaN are invalid frames
+    landmarks : dict of str to (T, 3) float, metres in {S}, optional -- e.g. the condyles
+
+    Returns
+    -------
+    RangeOfMotion -- ``max_opening``, ``protrusion``, ``retrusion``, ``laterotrusion_l``,
+    ``laterotrusion_r``, ``deviation_at_max_opening`` (m) and ``paths`` (per landmark:
+    path length and largest displacement from rest, m).
+    """
+    from .analysis.rom import range_of_motion as _range_of_motion
+
+    p = _as_poses(poses, None)
+    return _range_of_motion(p.pose, p.mask, landmarks=landmarks)
+
+
+def detect_cycles(poses: PoseTable | np.ndarray, *, rate_hz: float | None = None):
+    """Chewing cycles of a pose trajectory, by the rule of docs/analysis.md.
+
+    Parameters
+    ----------
+    poses : PoseTable, or (T, 6) float, m/rad -- rows with NaN are gaps
+    rate_hz : float, Hz -- the sampling rate of an array of poses (needed for one)
+
+    Returns
+    -------
+    Cycles -- per cycle: frames and times (s) of onset, peak and end, opening and
+    lateral width (m), peak opening and closing speed (m/s), frontal area (m^2),
+    flags; ``summary()`` gives the count, frequency (Hz) and duration CV.
+    """
+    from .analysis.cycles import detect_cycles as _detect_cycles
+
+    if not isinstance(poses, PoseTable) and rate_hz is None:
+        raise UsageError("detect_cycles on an array of poses needs rate_hz (the sampling rate)")
+    p = _as_poses(poses, rate_hz)
+    return _detect_cycles(p.time_s, p.pose, p.mask)
+
+
+def helical_axes(
+    poses: PoseTable | np.ndarray,
+    *,
+    min_angle: float | None = None,
+    rate_hz: float | None = None,
+):
+    """Finite helical axes of windows of net rotation, their mean axis and the hinge fit.
+
+    Parameters
+    ----------
+    poses : PoseTable, or (T, 6) float, m/rad -- rows with NaN are gaps
+    min_angle : float, rad, in (0, pi) -- the net rotation that closes a window
+        (default 5 deg, docs/analysis.md)
+    rate_hz : float, Hz -- the sampling rate of an array of poses (times in s; without
+        it the times are frame numbers)
+
+    Returns
+    -------
+    axes : HelicalAxes -- per window: times (s), ``angle`` (rad), ``translation`` (m),
+        unit ``direction``, ``point`` (m, the crossing with y = 0)
+    mean : Axis -- the mean axis (direction, point on y = 0)
+    hinge : Axis -- the fixed-hinge fit, with ``rms_residual`` (m) at the IP
+    """
+    from .analysis import helical as h
+
+    angle = np.deg2rad(h.DEFAULT_MIN_ANGLE_DEG) if min_angle is None else float(min_angle)
+    if not (np.isfinite(angle) and 0 < angle < np.pi):
+        raise UsageError(f"min_angle must be in (0, pi) rad, got {min_angle}", param="min_angle")
+    p = _as_poses(poses, rate_hz)
+    axes = h.helical_axes(p.time_s, p.pose, p.mask, min_angle=angle)
+    return axes, h.mean_axis(axes), h.hinge_fit(p.pose, p.mask)
+
+
+def noise_floor(
+    poses: PoseTable | np.ndarray, *, rate_hz: float | None = None, window_s: float = 0.4
+):
+    """The pose noise of a rest (still) trial: RMS about a running median, per axis.
+
+    Parameters
+    ----------
+    poses : PoseTable, or (T, 6) float, m/rad -- a still trial
+    rate_hz : float, Hz -- the sampling rate of an array of poses (needed for one)
+    window_s : float, s -- the running median's width
+
+    Returns
+    -------
+    NoiseFloor -- ``rms`` (6,) m and rad (x, y, z, gamma, beta, alpha), ``ci`` (6, 2) its
+    95 % confidence interval, ``n_eff``, ``frames``, ``window``.
+    """
+    from .analysis.precision import noise_floor as _noise_floor
+
+    if not isinstance(poses, PoseTable) and rate_hz is None:
+        raise UsageError("noise_floor on an array of poses needs rate_hz (the sampling rate)")
+    p = _as_poses(poses, rate_hz)
+    return _noise_floor(p.time_s, p.pose, p.mask, window_s=window_s)

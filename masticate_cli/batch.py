@@ -171,7 +171,40 @@ def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles
         row[f"{m}_r2"] = float(h.loc[m, "r2"]) if m in h.index else np.nan
     for m in muscles:
         row[f"{m}_range_mm"] = float(ranges.get(m, np.nan))
+    row.update(analysis_row(summary))
     row["output_dir"] = str(out)
+    return row
+
+
+# Landmarks whose path length the cohort table carries (NaN without a landmarks table).
+COHORT_LANDMARKS = ("condyle_l", "condyle_r")
+
+
+def analysis_row(summary: dict) -> dict:
+    """Return the jaw-motion analysis columns of a cohort row (NaN where the data did not allow it).
+
+    Parameters
+    ----------
+    summary : dict
+        ``stages.run.run``'s summary, by stage.
+
+    Returns
+    -------
+    dict
+        ``chewing_frequency_hz``, ``cycles``, ``max_opening_mm``,
+        ``hinge_rms_residual_mm`` and ``<landmark>_path_mm`` per ``COHORT_LANDMARKS``.
+    """
+    cycles = summary.get("cycles") or {}
+    rom = summary.get("rom") or {}
+    helical = summary.get("helical") or {}
+    row = {
+        "chewing_frequency_hz": float(cycles.get("frequency_hz", np.nan)),
+        "cycles": float(cycles.get("cycles", 0)),
+        "max_opening_mm": float(rom.get("max_opening_mm", np.nan)),
+        "hinge_rms_residual_mm": float(helical.get("hinge_rms_residual_mm", np.nan)),
+    }
+    for name in COHORT_LANDMARKS:
+        row[f"{name}_path_mm"] = float(rom.get(f"{name}_path_mm", np.nan))
     return row
 
 
@@ -366,6 +399,11 @@ def cohort_columns(muscles) -> list[str]:
         "f0_hz",
         *(f"{m}_r2" for m in muscles),
         *(f"{m}_range_mm" for m in muscles),
+        "chewing_frequency_hz",
+        "cycles",
+        "max_opening_mm",
+        "hinge_rms_residual_mm",
+        *(f"{n}_path_mm" for n in COHORT_LANDMARKS),
         "output_dir",
     ]
 
@@ -376,8 +414,9 @@ def cohort_frame(rows: list[dict], muscles) -> pd.DataFrame:
     for c in ("recording", "input", "status", "reason", "output_dir"):
         df[c] = df[c].fillna("").astype(str)
     df["frames"] = df["frames"].astype("Int64")
+    df["cycles"] = df["cycles"].astype("Int64")
     numeric = [c for c in df.columns if c not in ("recording", "input", "status", "reason")]
     for c in numeric:
-        if c not in ("frames", "output_dir"):
+        if c not in ("frames", "cycles", "output_dir"):
             df[c] = df[c].astype(float)
     return df

@@ -231,10 +231,10 @@ def condyles(landmarks_path: str | Path, output: str | Path) -> Report:
 
     _check_figure(output, [landmarks_path])
     _, points, valid = landmarks_from_frame(read_table(landmarks_path), source=str(landmarks_path))
-    return Report([plot.condyles(_landmarks_mm(points, valid), output)], {})
+    return Report([plot.condyles(landmarks_mm(points, valid), output)], {})
 
 
-def _landmarks_mm(points: dict, valid) -> dict:
+def landmarks_mm(points: dict, valid) -> dict:
     """Landmark paths in mm, NaN on invalid frames (gaps in the lines)."""
     out = {}
     for name, p in points.items():

@@ -17,7 +17,7 @@ from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, 
 from ..outputs import check_output_folder
 from ..resources import sample_track
 from ..tables import read_lengths_table, read_pose_table, read_table
-from . import fk, harmonics, ik, ingest, robot
+from . import cycles, fk, harmonics, helical, ik, ingest, robot, rom
 from .report import Report
 
 COMMAND = "mastic run"
@@ -97,11 +97,15 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
     )
     reports["fk"] = fk.run(lengths_path, out / "fk.parquet", opts.fk_options(), command=COMMAND)
     skipped = []
+    # The landmarks table (condyles), when ingest has one, is passed here at the merge
+    # of the landmarks work; without it ROM has no condylar paths.
+    analysis_stages(pose_path, out, reports, skipped, landmarks=None)
+    window = reports["cycles"].summary["window_s"] if "cycles" in reports else (None, None)
     try:
         reports["harmonics"] = harmonics.run(
             lengths_path,
             out / "harmonics.parquet",
-            HarmonicsOptions(config=opts.config),
+            HarmonicsOptions(config=opts.config, start_s=window[0], end_s=window[1]),
             command=COMMAND,
         )
     except BadDataError as exc:  # not periodic, or too short: the kinematics still stand
@@ -133,9 +137,83 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
                 fit=reports["harmonics"].summary["fit"] if "harmonics" in reports else None,
                 config=opts.config,
             )
+            outputs += analysis_figures(out, pose_path, reports)
         except BadDataError as exc:  # matplotlib missing: tables are still complete
             warnings.append(str(exc))
     return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
+
+
+def analysis_stages(
+    pose_path: Path, out: Path, reports: dict, skipped: list, *, landmarks=None
+) -> None:
+    """ROM, chewing cycles and helical axes of one recording, as far as the data allow.
+
+    Writes rom.csv; cycles.csv and cycles_summary.csv when there is chewing;
+    helical.parquet and axis.csv when the jaw rotates past the minimum angle.
+    What the data do not allow goes into ``skipped`` as one line each.
+
+    Parameters
+    ----------
+    pose_path : Path
+        The recording's pose table.
+    out : Path
+        The run's folder.
+    reports : dict
+        The run's reports by stage; ``rom``, ``cycles``, ``helical`` are added.
+    skipped : list of str
+        Filled with what was skipped and why.
+    landmarks : DataFrame or None
+        A landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm, valid): condylar paths in ROM.
+    """
+    reports["rom"] = rom.run(pose_path, out / "rom.csv", landmarks_frame=landmarks, command=COMMAND)
+    if landmarks is not None:
+        reports["rom"].summary["landmarks"] = landmarks
+    try:
+        reports["cycles"] = cycles.run(
+            pose_path, out / "cycles.csv", summary_path=out / "cycles_summary.csv", command=COMMAND
+        )
+    except BadDataError as exc:
+        skipped.append(f"cycles skipped: {exc}")
+    try:
+        reports["helical"] = helical.run(
+            pose_path, out / "helical.parquet", summary_path=out / "axis.csv", command=COMMAND
+        )
+    except BadDataError as exc:
+        skipped.append(f"helical skipped: {exc}")
+
+
+def analysis_figures(out: Path, pose_path: Path, reports: dict) -> list[Path]:
+    """Draw the analysis figures the run's tables allow: envelope, FHA, condyles.
+
+    Parameters
+    ----------
+    out : Path
+        The run's folder (the figures go there).
+    pose_path : Path
+        The pose table.
+    reports : dict
+        The run's reports by stage.
+
+    Returns
+    -------
+    list of Path
+        envelope.png (chewing found), fha.png (helical axes found), condyles.png
+        (a landmarks table given).
+    """
+    from . import plot as figures
+
+    paths = []
+    if "cycles" in reports:
+        paths += figures.envelope(pose_path, out / "envelope.png").outputs
+    if "helical" in reports:
+        paths += figures.fha(
+            out / "helical.parquet", out / "fha.png", summary_path=out / "axis.csv"
+        ).outputs
+    landmarks = reports["rom"].summary.get("landmarks") if "rom" in reports else None
+    if landmarks is not None:
+        _, points, valid = rom.landmarks_from_frame(landmarks, source="landmarks table")
+        paths.append(plot.condyles(figures.landmarks_mm(points, valid), out / "condyles.png"))
+    return paths
 
 
 def run_figures(out: Path, pose_path: Path, *, fit, config=None) -> list[Path]:
