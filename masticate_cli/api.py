@@ -367,7 +367,7 @@ def helical_axes(
 def noise_floor(
     poses: PoseTable | np.ndarray, *, rate_hz: float | None = None, window_s: float = 0.4
 ):
-    """The pose noise of a rest (still) trial: RMS about a running median, per axis.
+    """Measure the pose noise of a rest (still) trial: RMS about a running median, per axis.
 
     Parameters
     ----------
