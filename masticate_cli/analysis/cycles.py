@@ -12,8 +12,8 @@ The rule (docs/analysis.md, "Chewing cycles"):
    previous peak (the moment the jaw leaves occlusion). It lasts until the next
    cycle's onset; the last cycle ends when the opening first comes back within
    the band of its lowest value after the peak.
-4. Flags: ``edge`` (the cycle touches the first or last frame: it may be
-   incomplete), ``gap`` (invalid frames inside it), ``low_amplitude`` (opening
+4. Flags: ``edge`` (the recording starts or ends inside the cycle, out of
+   occlusion, or the cycle touches its first or last frame: it may be incomplete), ``gap`` (invalid frames inside it), ``low_amplitude`` (opening
    below ``LOW_AMPLITUDE_FRACTION`` of the median cycle's).
 
 Pure numpy on SI arrays; the loops run over cycles (a few per second), never frames.
@@ -40,6 +40,8 @@ MIN_CYCLE_S = 0.3
 # Occlusion: within 0.2 mm of the lowest opening (a few times the noise floor).
 OCCLUSAL_BAND_M = 0.2e-3
 LOW_AMPLITUDE_FRACTION = 0.5
+# The occlusal level of a whole recording, for the edge flag: this percentile of the opening.
+OCCLUSION_PERCENTILE = 5.0
 # The band for a signal of no fixed unit (chewing_window): 1% of its range.
 SIGNAL_BAND_FRACTION = 0.01
 # Fewer opening peaks than this is no chewing.
@@ -202,7 +204,13 @@ def detect_cycles(time_s: np.ndarray, pose: np.ndarray, valid: np.ndarray | None
     rows = [_one_cycle(P, speed, ok, s, p, e) for s, p, e in zip(start, peaks, end, strict=True)]
     lateral, up, down, area, gap = (np.array(c) for c in zip(*rows, strict=True))
     low = amplitude < LOW_AMPLITUDE_FRACTION * np.median(amplitude)
-    edge = (start == 0) | (end == len(o) - 1)
+    # Occlusion is the lowest 5 % of the opening; a recording that starts or ends above
+    # its band (or on a cycle's bound) cut that cycle: it may be incomplete.
+    occlusion = float(np.percentile(o[ok], OCCLUSION_PERCENTILE)) + OCCLUSAL_BAND_M
+    first, last = np.flatnonzero(ok)[[0, -1]]
+    edge = (start <= first) | (end >= last)
+    edge[0] |= bool(o[first] > occlusion)
+    edge[-1] |= bool(o[last] > occlusion)
     flags = [
         ";".join(n for n, f in zip(FLAGS, fl, strict=True) if f)
         for fl in zip(edge, gap, low, strict=True)

@@ -74,9 +74,10 @@ class WinterCutoff:
 
 def _odd_window(window_s: float, rate_hz: float, frames: int) -> int:
     w = round(window_s * rate_hz) | 1
-    if w < 3 or w > frames:
+    if w < 3 or 2 * w > frames:
         raise BadDataError(
-            f"the running median of {window_s:g} s spans {w} frames; the trial has {frames}"
+            f"the running median of {window_s:g} s spans {w} frames; the trial has {frames} "
+            "(it needs at least two windows)"
         )
     return w
 
@@ -108,11 +109,13 @@ def rms_about_median(values: np.ndarray, window: int) -> tuple[np.ndarray, np.nd
 
     Returns
     -------
-    rms : (Q,) float -- corrected noise RMS
+    rms : (Q,) float -- corrected noise RMS, over the frames half a window from either end
     median : (T, Q) float
     """
     med = median_filter(values, size=(window, 1), mode="nearest")
-    resid = values - med
+    # Half a window at each end has a median of padded samples: left out of the RMS.
+    inner = slice(window // 2, len(values) - window // 2)
+    resid = (values - med)[inner]
     rms = np.sqrt(np.mean(resid**2, axis=0) / (1.0 - (2.0 - np.pi / 2) / window))
     return rms, med
 
@@ -159,7 +162,8 @@ def noise_floor(
             f"and {np.rad2deg(drift[3:].max()):.3g} deg (allowed {STILL_M * 1e3:g} mm, "
             f"{np.rad2deg(STILL_RAD):g} deg)"
         )
-    n_eff = _effective_n(X - med)
+    h = w // 2
+    n_eff = _effective_n((X - med)[h : len(X) - h])
     lo, hi = chi2.ppf([(1 + CONFIDENCE) / 2, (1 - CONFIDENCE) / 2], (n_eff - 1)[:, None]).T
     ci = np.column_stack([rms * np.sqrt((n_eff - 1) / lo), rms * np.sqrt((n_eff - 1) / hi)])
     return NoiseFloor(rms, ci, n_eff, len(X), w)
