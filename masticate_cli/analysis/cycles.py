@@ -13,7 +13,8 @@ The rule (docs/analysis.md, "Chewing cycles"):
    cycle's onset; the last cycle ends when the opening first comes back within
    the band of its lowest value after the peak.
 4. Flags: ``edge`` (the recording starts or ends inside the cycle, out of
-   occlusion, or the cycle touches its first or last frame: it may be incomplete), ``gap`` (invalid frames inside it), ``low_amplitude`` (opening
+   occlusion, or the cycle touches its first or last frame: it may be
+   incomplete), ``gap`` (invalid frames inside it), ``low_amplitude`` (opening
    below ``LOW_AMPLITUDE_FRACTION`` of the median cycle's).
 
 Pure numpy on SI arrays; the loops run over cycles (a few per second), never frames.

@@ -65,7 +65,7 @@ def test_opening_and_closing_give_opposite_axes_by_the_right_hand_rule():
 @pytest.mark.parametrize("deg", [150.0, 170.0, 179.0])
 def test_rotations_beyond_150_deg_keep_their_axis(deg):
     pitch = 0.001
-    pose, R, P = screw_motion(np.deg2rad([0.0, deg]), pitch=pitch)
+    _, R, P = screw_motion(np.deg2rad([0.0, deg]), pitch=pitch)
     angle, d, n, s = screw(R[:1], P[:1], R[1:], P[1:])
     assert np.rad2deg(angle[0]) == pytest.approx(deg, abs=1e-9)
     np.testing.assert_allclose(n[0], AXIS, atol=1e-8)
@@ -92,8 +92,8 @@ def test_a_recording_that_never_reaches_the_minimum_angle_is_refused():
 
 
 def test_the_identity_has_no_axis():
-    I = np.broadcast_to(np.eye(3), (1, 3, 3))
-    angle, d, n, _ = screw(I, np.zeros((1, 3)), I, np.array([[0.001, 0, 0]]))
+    eye = np.broadcast_to(np.eye(3), (1, 3, 3))
+    angle, d, n, _ = screw(eye, np.zeros((1, 3)), eye, np.array([[0.001, 0, 0]]))
     assert angle[0] == 0 and np.isnan(n).all() and d[0] == pytest.approx(0.001)
 
 
