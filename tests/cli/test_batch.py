@@ -66,6 +66,7 @@ def expected_row(rec_input, folder, muscles):
         row[f"{m}_r2"] = harm.loc[m, "r2"]
         col = lengths[f"{m}_mm"].to_numpy()[ok]
         row[f"{m}_range_mm"] = col.max() - col.min()
+    row["max_opening_mm"] = -pose["z_mm"][pose["valid"]].min()  # the IP in {S}: rest at z = 0
     return row
 
 

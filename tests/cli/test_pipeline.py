@@ -21,8 +21,21 @@ def test_run_writes_every_stage(run, tmp_path, jaw):
         "trajectory.png",
         "lengths.png",
         "fk.png",
+        "rom.csv",
+        "cycles.csv",
+        "cycles_summary.csv",
+        "helical.parquet",
+        "axis.csv",
+        "envelope.png",
+        "fha.png",
     ):
         assert (out / name).is_file(), name
+    # Harmonics fit over the chewing the cycles found, not the rest before it.
+    window = read_metadata(out / "harmonics.parquet")["harmonics"]["window"]
+    chewing = pd.read_csv(out / "cycles.csv", comment="#")
+    assert (
+        window["start_s"] == chewing.start_s.iloc[0] and window["end_s"] == chewing.end_s.iloc[-1]
+    )
     fk = pd.read_parquet(out / "fk.parquet")
     pose = pd.read_parquet(out / "pose.parquet")
     ok = pose.valid

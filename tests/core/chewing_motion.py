@@ -31,6 +31,7 @@ def chewing(periods, amplitudes_mm, laterals_mm, *, rest_s=(0.6, 0.7), start_u=0
     pose[:, 0] = -0.3 * opening / 1000  # the IP moves back as the jaw opens
     pose[:, 1] = lateral / 1000
     pose[:, 2] = -opening / 1000
+    pose[:, 4] = opening / 1000 / 0.1  # the jaw turns as it opens: 15 mm is 8.6 deg
     return t, pose, starts
 
 
