@@ -16,6 +16,8 @@ The rule (docs/analysis.md, "Chewing cycles"):
    occlusion, or the cycle touches its first or last frame: it may be
    incomplete), ``gap`` (invalid frames inside it), ``low_amplitude`` (opening
    below ``LOW_AMPLITUDE_FRACTION`` of the median cycle's).
+5. Fewer than ``MIN_CYCLES`` cycles, or cycles whose median lasts longer than
+   ``MAX_MEDIAN_CYCLE_S``, are no chewing.
 
 Pure numpy on SI arrays; the loops run over cycles (a few per second), never frames.
 """
@@ -47,6 +49,9 @@ OCCLUSION_PERCENTILE = 5.0
 SIGNAL_BAND_FRACTION = 0.01
 # Fewer opening peaks than this is no chewing.
 MIN_CYCLES = 2
+# Nor are cycles whose median lasts longer than this (below 0.5 Hz, slower than any
+# chewing rate Po et al. 2011 report): those are deliberate openings.
+MAX_MEDIAN_CYCLE_S = 2.0
 FLAGS = ("edge", "gap", "low_amplitude")
 
 
@@ -200,6 +205,12 @@ def detect_cycles(time_s: np.ndarray, pose: np.ndarray, valid: np.ndarray | None
             f"{MIN_CYCLE_S:g} s apart; chewing needs at least {MIN_CYCLES}"
         )
     start, end = _bounds(bridged, peaks, OCCLUSAL_BAND_M)
+    median_s = float(np.median(time_s[end] - time_s[start]))
+    if median_s > MAX_MEDIAN_CYCLE_S:
+        raise BadDataError(
+            f"no chewing: the {len(peaks)} opening cycles last {median_s:.3g} s (median), "
+            f"slower than chewing (at most {MAX_MEDIAN_CYCLE_S:g} s)"
+        )
     speed = np.gradient(o, time_s)  # central differences; NaN next to a gap
     amplitude = bridged[peaks] - bridged[start]
     rows = [_one_cycle(P, speed, ok, s, p, e) for s, p, e in zip(start, peaks, end, strict=True)]
@@ -278,4 +289,6 @@ def chewing_window(time_s: np.ndarray, signals: np.ndarray) -> tuple[float, floa
     if len(peaks) < MIN_CYCLES:
         return None
     start, end = _bounds(bridged, peaks, SIGNAL_BAND_FRACTION * float(np.ptp(score[ok])))
+    if np.median(time_s[end] - time_s[start]) > MAX_MEDIAN_CYCLE_S:
+        return None
     return float(time_s[start[0]]), float(time_s[end[-1]])

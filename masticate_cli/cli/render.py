@@ -110,6 +110,25 @@ def coordinate_ranges(coordinates: dict) -> list[str]:
     return lines
 
 
+def analysis_summary(s: dict) -> list[str]:
+    """Render the jaw-motion analysis lines of ``mastic run``: ROM, cycles, axes, notes."""
+    lines = []
+    if "rom" in s:
+        lines.append(f"rom:    max opening {s['rom']['max_opening_mm']:.2f} mm")
+    if "cycles" in s:
+        c = s["cycles"]
+        lines.append(
+            f"cycles: {c['cycles']} ({c['flagged']} flagged), {c['frequency_hz']:.3f} Hz, "
+            f"duration CV {c['duration_cv']:.3f}"
+        )
+    if "helical" in s:
+        h = s["helical"]
+        lines.append(
+            f"helical: {h['windows']} axes, hinge RMS residual {h['hinge_rms_residual_mm']:.3f} mm"
+        )
+    return lines + [f"note:   {n}" for n in s.get("notes", [])]
+
+
 def run_summary(s: dict) -> list[str]:
     """Render one line per stage of ``mastic run`` (the IK muscle summary after its line)."""
     lines = []
@@ -130,6 +149,7 @@ def run_summary(s: dict) -> list[str]:
     )
     if "harmonics" in s:
         lines.append(f"harmonics: f0 {s['harmonics']['f0_hz']:.3f} Hz")
+    lines += analysis_summary(s)
     if "robot" in s:
         b = s["robot"]["binding"]
         lines.append(

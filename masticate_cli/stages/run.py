@@ -99,7 +99,8 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
     skipped = []
     # The landmarks table (condyles), when ingest has one, is passed here at the merge
     # of the landmarks work; without it ROM has no condylar paths.
-    analysis_stages(pose_path, out, reports, skipped, landmarks=None)
+    notes: list[str] = []
+    analysis_stages(pose_path, out, reports, notes, landmarks=None)
     window = reports["cycles"].summary["window_s"] if "cycles" in reports else (None, None)
     try:
         reports["harmonics"] = harmonics.run(
@@ -140,17 +141,18 @@ def _run_stages(input_path: Path, out: Path, reports: dict, opts: RunOptions, ac
             outputs += analysis_figures(out, pose_path, reports)
         except BadDataError as exc:  # matplotlib missing: tables are still complete
             warnings.append(str(exc))
-    return Report(outputs, {k: r.summary for k, r in reports.items()}, warnings)
+    return Report(outputs, {k: r.summary for k, r in reports.items()} | {"notes": notes}, warnings)
 
 
 def analysis_stages(
-    pose_path: Path, out: Path, reports: dict, skipped: list, *, landmarks=None
+    pose_path: Path, out: Path, reports: dict, notes: list, *, landmarks=None
 ) -> None:
     """ROM, chewing cycles and helical axes of one recording, as far as the data allow.
 
     Writes rom.csv; cycles.csv and cycles_summary.csv when there is chewing;
     helical.parquet and axis.csv when the jaw rotates past the minimum angle.
-    What the data do not allow goes into ``skipped`` as one line each.
+    What the data do not allow goes into ``notes`` as one line each: information
+    about the recording (no chewing, too little rotation), not a warning.
 
     Parameters
     ----------
@@ -160,8 +162,8 @@ def analysis_stages(
         The run's folder.
     reports : dict
         The run's reports by stage; ``rom``, ``cycles``, ``helical`` are added.
-    skipped : list of str
-        Filled with what was skipped and why.
+    notes : list of str
+        Filled with what was not computed and why.
     landmarks : DataFrame or None
         A landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm, valid): condylar paths in ROM.
     """
@@ -173,13 +175,13 @@ def analysis_stages(
             pose_path, out / "cycles.csv", summary_path=out / "cycles_summary.csv", command=COMMAND
         )
     except BadDataError as exc:
-        skipped.append(f"cycles skipped: {exc}")
+        notes.append(f"no cycles table: {exc}")
     try:
         reports["helical"] = helical.run(
             pose_path, out / "helical.parquet", summary_path=out / "axis.csv", command=COMMAND
         )
     except BadDataError as exc:
-        skipped.append(f"helical skipped: {exc}")
+        notes.append(f"no helical axes: {exc}")
 
 
 def analysis_figures(out: Path, pose_path: Path, reports: dict) -> list[Path]:

@@ -117,3 +117,10 @@ def test_the_chewing_window_of_length_like_signals_brackets_the_chewing(motion):
     start_s, end_s = chewing_window(t, signals)
     assert on[0] - 0.05 <= start_s <= on[0] + FRAME
     assert end[-1] - FRAME <= end_s <= end[-1] + 0.05
+
+
+def test_slow_deliberate_openings_are_no_chewing():
+    t, pose, _ = chewing([2.5, 2.6], [40.0, 42.0], [1.0, 1.0])
+    with pytest.raises(BadDataError, match="slower than chewing"):
+        detect_cycles(t, pose)
+    assert chewing_window(t, pose[:, 2:3]) is None
