@@ -30,7 +30,8 @@ demo: $(VENV)/.installed-plot
 	$(BIN)/mastic run sample_tracks/chewing.csv -o $(DEMO)
 	$(BIN)/mastic run sample_tracks/chewing.csv sample_tracks/opening.csv -o $(DEMO)/batch
 	$(BIN)/mastic bench --quick -o $(DEMO)/bench
-	@echo "demo: wrote $(DEMO)/ (tables; figures trajectory.png, lengths.png, fk.png),"
+	@echo "demo: wrote $(DEMO)/ (tables; figures trajectory.png, lengths.png, fk.png,"
+	@echo "      envelope.png, fha.png),"
 	@echo "      $(DEMO)/batch/ (chewing/, opening/, cohort.csv) and $(DEMO)/bench/"
 
 # The suite and the linter: what CI runs (.ci/run).
