@@ -4,10 +4,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.columns import POSE_COLUMNS
 from masticate_cli.synth import INCISOR_LAB_MM, MANDIBLE_MARKERS, SKULL_MARKERS
 
-from ..core.chewing_motion import RATE_HZ, chewing
+from ..core.chewing_motion import RATE_HZ, chewing, write_pose
 from .conftest import one_line_error
 
 PERIODS = [0.7, 0.9, 0.8, 1.0, 0.65]
@@ -36,17 +35,6 @@ ROM_COLUMNS = [
 ]
 FHA_COLUMNS = ["start_s", "end_s", "angle_deg", "translation_mm"]
 FHA_COLUMNS += ["n_x", "n_y", "n_z", "p_x_mm", "p_y_mm", "p_z_mm"]
-
-
-def write_pose(path, t, pose, valid=None):
-    df = pd.DataFrame({"time_s": t})
-    scale = np.array([1000.0] * 3 + [np.rad2deg(1.0)] * 3)
-    for k, c in enumerate(POSE_COLUMNS):
-        df[c] = pose[:, k] * scale[k]
-    if valid is not None:
-        df["valid"] = valid
-    df.to_csv(path, index=False)
-    return path
 
 
 @pytest.fixture

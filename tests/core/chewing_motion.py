@@ -6,6 +6,9 @@ swing ``L_k sin 2 pi u``, with rest (occlusion) before and after.
 """
 
 import numpy as np
+import pandas as pd
+
+from masticate_cli.columns import POSE_COLUMNS
 
 RATE_HZ = 250.0
 
@@ -38,3 +41,15 @@ def chewing(periods, amplitudes_mm, laterals_mm, *, rest_s=(0.6, 0.7), start_u=0
 def onset(tk, T, A_mm, band_mm):
     """Time the opening of a raised-cosine cycle passes ``band_mm``: its onset, s."""
     return tk + T / (2 * np.pi) * np.arccos(1 - 2 * band_mm / A_mm)
+
+
+def write_pose(path, t, pose, valid=None):
+    """Write poses (T, 6) m/rad as a pose-table CSV (mm, deg); returns the path."""
+    df = pd.DataFrame({"time_s": t})
+    scale = np.array([1000.0] * 3 + [np.rad2deg(1.0)] * 3)
+    for k, c in enumerate(POSE_COLUMNS):
+        df[c] = pose[:, k] * scale[k]
+    if valid is not None:
+        df["valid"] = valid
+    df.to_csv(path, index=False)
+    return path

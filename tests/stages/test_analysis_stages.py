@@ -7,8 +7,11 @@ import pytest
 from masticate_cli.batch import analysis_row
 from masticate_cli.stages.run import analysis_figures, analysis_stages
 
-from ..cli.test_analysis_cli import AMPLITUDES, LATERALS, PERIODS, write_pose
-from ..core.chewing_motion import chewing
+from ..core.chewing_motion import chewing, write_pose
+
+PERIODS = [0.7, 0.9, 0.8, 1.0, 0.65]
+AMPLITUDES = [15.0, 10.0, 18.0, 12.0, 16.0]
+LATERALS = [3.0, -2.0, 4.0, 2.5, -3.0]
 
 
 def landmarks(t):
