@@ -38,7 +38,9 @@ def _save(fig, path: Path) -> Path:
                 tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png"
             )
     finally:
-        fig.clf()
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)  # pyplot keeps every figure it made until it is closed
     return Path(path)
 
 

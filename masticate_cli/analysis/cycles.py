@@ -45,6 +45,9 @@ OCCLUSAL_BAND_M = 0.2e-3
 LOW_AMPLITUDE_FRACTION = 0.5
 # The occlusal level of a whole recording, for the edge flag: this percentile of the opening.
 OCCLUSION_PERCENTILE = 5.0
+# What lies before the first cycle or after the last is rest when its range is below
+# this fraction of the recording's: less than the prominence a cycle needs.
+REST_FRACTION = PROMINENCE_FRACTION
 # The band for a signal of no fixed unit (chewing_window): 1% of its range.
 SIGNAL_BAND_FRACTION = 0.01
 # Fewer opening peaks than this is no chewing.
@@ -69,6 +72,7 @@ class Cycles:
     opening_speed, closing_speed : (N,) float, m/s -- peak speed of opening and closing
     frontal_area : (N,) float, m^2 -- area the path encloses in the frontal plane (y-z)
     flags : list of N str -- ``FLAGS`` joined by ``;``, '' for a clean cycle
+    window_s : (float, float), seconds -- the chewing part (``chewing_part``)
     """
 
     start: np.ndarray
@@ -84,6 +88,7 @@ class Cycles:
     closing_speed: np.ndarray
     frontal_area: np.ndarray
     flags: list[str]
+    window_s: tuple[float, float]
 
     def __len__(self) -> int:
         """Return the number of cycles."""
@@ -108,11 +113,6 @@ class Cycles:
             "frequency_hz": float(1.0 / np.median(d)),
             "duration_cv": cv,
         }
-
-    @property
-    def window_s(self) -> tuple[float, float]:
-        """(first onset, last end), seconds: the chewing part of the recording."""
-        return float(self.start_s[0]), float(self.end_s[-1])
 
 
 def _max(x: np.ndarray) -> float:
@@ -241,7 +241,34 @@ def detect_cycles(time_s: np.ndarray, pose: np.ndarray, valid: np.ndarray | None
         closing_speed=down.astype(float),
         frontal_area=area.astype(float),
         flags=flags,
+        window_s=chewing_part(time_s, bridged, ok, start[0], end[-1]),
     )
+
+
+def chewing_part(time_s, signal, ok, first: int, last: int) -> tuple[float, float]:
+    """Find the chewing part: first onset to last end, where what lies outside is rest.
+
+    An end of the recording outside the cycles counts as rest when the signal's
+    range there is below ``REST_FRACTION`` of its whole range (less than a cycle's
+    prominence); otherwise (a recording that starts or ends chewing) that end is kept.
+
+    Parameters
+    ----------
+    time_s : (T,) float, s
+    signal : (T,) float -- the opening-like signal, gaps bridged
+    ok : (T,) bool -- usable frames
+    first, last : int -- the first cycle's onset and the last cycle's end
+
+    Returns
+    -------
+    (start_s, end_s) : float, seconds
+    """
+    whole = float(np.ptp(signal[ok]))
+    frames = np.flatnonzero(ok)
+    head, tail = signal[: first + 1][ok[: first + 1]], signal[last:][ok[last:]]
+    start = first if np.ptp(head) <= REST_FRACTION * whole else frames[0]
+    end = last if np.ptp(tail) <= REST_FRACTION * whole else frames[-1]
+    return float(time_s[start]), float(time_s[end])
 
 
 def _one_cycle(P, speed, ok, s: int, p: int, e: int):
@@ -263,7 +290,7 @@ def chewing_window(time_s: np.ndarray, signals: np.ndarray) -> tuple[float, floa
     The signals' first principal component, turned so that the first valid frame
     lies below its median (recordings start closed), takes the place of the
     opening in the cycle rule; the chewing part runs from the first cycle's onset
-    to the last one's end.
+    to the last one's end (``chewing_part``).
 
     Parameters
     ----------
@@ -291,4 +318,4 @@ def chewing_window(time_s: np.ndarray, signals: np.ndarray) -> tuple[float, floa
     start, end = _bounds(bridged, peaks, SIGNAL_BAND_FRACTION * float(np.ptp(score[ok])))
     if np.median(time_s[end] - time_s[start]) > MAX_MEDIAN_CYCLE_S:
         return None
-    return float(time_s[start[0]]), float(time_s[end[-1]])
+    return chewing_part(time_s, bridged, ok, start[0], end[-1])

@@ -199,7 +199,8 @@ def test_harmonics_stage_finds_the_coefficients_of_a_known_series(tmp_path, jaw)
     s = pd.read_csv(series, comment="#")
     ts = s[TIME].to_numpy()
     np.testing.assert_allclose(ts, np.arange(len(ts)) / 100.0)
-    assert len(ts) == int(np.ceil(1 / f0 * 100))  # one cycle at 100 Hz
+    # One cycle of the fitted f0 at 100 Hz (f0 within 1e-6 of 1.25 Hz: 80 or 81 rows).
+    assert len(ts) == int(np.ceil(1 / report.summary["f0_hz"] * 100))
     expect = (
         mean
         + a1 * np.cos(2 * np.pi * f0 * ts[:, None] + ph1)
