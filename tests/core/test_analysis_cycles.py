@@ -124,3 +124,12 @@ def test_slow_deliberate_openings_are_no_chewing():
     with pytest.raises(BadDataError, match="slower than chewing"):
         detect_cycles(t, pose)
     assert chewing_window(t, pose[:, 2:3]) is None
+
+
+def test_the_chewing_part_trims_rest_but_not_chewing(motion):
+    t, pose, _ = motion
+    c = detect_cycles(t, pose)
+    assert c.window_s == (c.start_s[0], c.end_s[-1])  # rest at both ends: trimmed
+    t, pose, _ = chewing(PERIODS[:4], AMPLITUDES[:4], LATERALS[:4], start_u=0.3)
+    c = detect_cycles(t, pose)
+    assert c.window_s == (t[0], c.end_s[-1])  # chewing from the first frame: kept
