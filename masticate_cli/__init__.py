@@ -25,6 +25,10 @@ _LAZY = {
     "calibrate_landmarks": "api",
     "read_landmarks": "api",
     "landmark_paths": "api",
+    "range_of_motion": "api",
+    "detect_cycles": "api",
+    "helical_axes": "api",
+    "noise_floor": "api",
 }
 _SUBMODULES = ("stages",)  # the command stages as Python functions, on first use
 __all__ = ["__version__", *_LAZY, *_SUBMODULES]

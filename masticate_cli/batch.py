@@ -174,7 +174,40 @@ def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles
     sets = summary.get("sets", {})
     row["markerset"] = sets.get("markers", "")
     row["landmarks"] = sets.get("landmarks", "")
+    row.update(analysis_row(summary))
     row["output_dir"] = str(out)
+    return row
+
+
+# Landmarks whose path length the cohort table carries (NaN without a landmarks table).
+COHORT_LANDMARKS = ("condyle_l", "condyle_r")
+
+
+def analysis_row(summary: dict) -> dict:
+    """Return the jaw-motion analysis columns of a cohort row (NaN where the data did not allow it).
+
+    Parameters
+    ----------
+    summary : dict
+        ``stages.run.run``'s summary, by stage.
+
+    Returns
+    -------
+    dict
+        ``chewing_frequency_hz``, ``cycles``, ``max_opening_mm``,
+        ``hinge_rms_residual_mm`` and ``<landmark>_path_mm`` per ``COHORT_LANDMARKS``.
+    """
+    cycles = summary.get("cycles") or {}
+    rom = summary.get("rom") or {}
+    helical = summary.get("helical") or {}
+    row = {
+        "chewing_frequency_hz": float(cycles.get("frequency_hz", np.nan)),
+        "cycles": float(cycles.get("cycles", 0)),
+        "max_opening_mm": float(rom.get("max_opening_mm", np.nan)),
+        "hinge_rms_residual_mm": float(helical.get("hinge_rms_residual_mm", np.nan)),
+    }
+    for name in COHORT_LANDMARKS:
+        row[f"{name}_path_mm"] = float(rom.get(f"{name}_path_mm", np.nan))
     return row
 
 
@@ -391,6 +424,11 @@ def cohort_columns(muscles) -> list[str]:
         *(f"{m}_range_mm" for m in muscles),
         "markerset",  # the marker set used: the recording's sidecar, --markers, or "" (default)
         "landmarks",  # LANDMARKS.toml used, or ""
+        "chewing_frequency_hz",
+        "cycles",
+        "max_opening_mm",
+        "hinge_rms_residual_mm",
+        *(f"{n}_path_mm" for n in COHORT_LANDMARKS),
         "output_dir",
     ]
 
@@ -402,9 +440,10 @@ def cohort_frame(rows: list[dict], muscles) -> pd.DataFrame:
     for c in (*text, "output_dir"):
         df[c] = df[c].astype(object).fillna("").astype(str)
     df["frames"] = df["frames"].astype("Int64")
+    df["cycles"] = df["cycles"].astype("Int64")
     numeric = [c for c in df.columns if c not in text]
     for c in numeric:
-        if c not in ("frames", "output_dir"):
+        if c not in ("frames", "cycles", "output_dir"):
             df[c] = df[c].astype(float)
     # A rate from a time column is 1 / median interval: 249.99999999999977 for 250 Hz.
     # Twelve significant digits give the rate as people read it and keep any real one.

@@ -11,8 +11,9 @@ before touching any file, writes its tables atomically with provenance metadata
     report.summary["converged"]
 
 Modules: ``ingest``, ``markers``, ``ik``, ``train``, ``fk``, ``bench``, ``harmonics``,
-``synth``, ``robot``, ``osim``, ``plot`` (the figures), ``run`` (the whole pipeline)
-and ``calibrate`` (the pointer and the landmarks).
+``synth``, ``robot``, ``osim``, ``plot`` (the figures), ``run`` (the whole pipeline),
+``calibrate`` (the pointer and the landmarks) and the jaw-motion analysis ``rom``,
+``cycles``, ``helical``, ``precision``.
 A module is imported on first use, so ``import masticate_cli.stages`` stays light.
 """
 
@@ -32,6 +33,10 @@ STAGES = (
     "plot",
     "run",
     "calibrate",
+    "rom",
+    "cycles",
+    "helical",
+    "precision",
 )
 __all__ = ["STAGES", "Report", *STAGES]
 
