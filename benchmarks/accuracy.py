@@ -23,9 +23,9 @@ import pandas as pd
 
 import masticate_cli as mc
 from masticate_cli.columns import POSE_COLUMNS
-from masticate_cli.geometry import load_geometry
-from masticate_cli.ingest import track_to_poses
-from masticate_cli.network import load_model
+from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.network import load_model
+from masticate_cli.motion.ingest import track_to_poses
 from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path, default_model_path, paper_model_path
 

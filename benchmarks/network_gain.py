@@ -23,20 +23,20 @@ from pathlib import Path
 
 import numpy as np
 
-from masticate_cli.fk import solve_fk
-from masticate_cli.geometry import load_geometry
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.network import (
+from masticate_cli.formats.tables import read_pose_table
+from masticate_cli.kinematics.fk import solve_fk
+from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.network import (
     default_model_path,
     load_model,
     paper_model_path,
     pose_errors,
     train,
 )
+from masticate_cli.kinematics.workspace import sample_poses
 from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path
-from masticate_cli.tables import read_pose_table
-from masticate_cli.workspace import sample_poses
 
 TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 # (algorithm, hidden, samples, max_nfev); None: the trainer's own cap.

@@ -26,14 +26,19 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import root
 
-from masticate_cli.fk import available_threads, set_threads, solve_fk, solve_fk_sequential
-from masticate_cli.geometry import load_geometry
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.network import load_model
+from masticate_cli.formats.tables import read_pose_table
+from masticate_cli.kinematics.fk import (
+    available_threads,
+    set_threads,
+    solve_fk,
+    solve_fk_sequential,
+)
+from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.network import load_model
+from masticate_cli.kinematics.solver import FKSolver
 from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path
-from masticate_cli.solver import FKSolver
-from masticate_cli.tables import read_pose_table
 
 
 def lean_residual_jacobian(x, L, a, b):

@@ -11,8 +11,8 @@ __version__ = "0.1.0"
 # The notebook API (docs/formats.md), loaded on first use: importing the package
 # imports neither numba nor the compiled kernels, nor pandas.
 _LAZY = {
-    "FKSolver": "solver",
-    "StepResult": "solver",
+    "FKSolver": "kinematics.solver",
+    "StepResult": "kinematics.solver",
     "load_geometry": "api",
     "read_markers": "api",
     "markers_to_poses": "api",

@@ -23,16 +23,19 @@ from pathlib import Path
 
 import numpy as np
 
+from .analysis.harmonics import DEFAULT_HARMONICS, HarmonicFit
+from .analysis.harmonics import fit_harmonics as _fit_harmonics
 from .analysis.plausibility import check_lengths_units, check_pose_units, trusted_fk
 from .errors import BadDataError, UsageError
-from .fk import FKResult, solve_fk, solve_fk_sequential
-from .geometry import Geometry
-from .geometry import load_geometry as _load_geometry
-from .harmonics import DEFAULT_HARMONICS, HarmonicFit
-from .harmonics import fit_harmonics as _fit_harmonics
-from .ik import IKResult
-from .ik import inverse_kinematics as _inverse_kinematics
-from .ingest import (
+from .kinematics.fk import FKResult, solve_fk, solve_fk_sequential
+from .kinematics.geometry import Geometry
+from .kinematics.geometry import load_geometry as _load_geometry
+from .kinematics.ik import IKResult
+from .kinematics.ik import inverse_kinematics as _inverse_kinematics
+from .kinematics.network import MLP, training_settings
+from .kinematics.network import load_model as _load_model
+from .kinematics.network import train as _train
+from .motion.ingest import (
     DEFAULT_CUTOFF_HZ,
     DEFAULT_FILTER_ORDER,
     DEFAULT_MAX_GAP_S,
@@ -40,10 +43,7 @@ from .ingest import (
     read_markerset,
     read_track,
 )
-from .ingest import markers_to_poses as _markers_to_poses
-from .network import MLP, training_settings
-from .network import load_model as _load_model
-from .network import train as _train
+from .motion.ingest import markers_to_poses as _markers_to_poses
 from .options import GUESSES, FKOptions, as_whole, check_fps, check_solver_settings
 from .track import MarkerTrack, PoseTable, sampling_rate
 
@@ -354,7 +354,7 @@ def calibrate_pointer(track: MarkerTrack, markers: list[str]):
     PivotFit -- ``tip`` (3,) m in the pointer frame, ``divot`` (3,) m in the lab,
     ``shape`` (M, 3) m, ``rms`` and ``max_residual`` m, ``condition``, ``swing_deg``
     """
-    from .ingest import resolve_markers
+    from .motion.ingest import resolve_markers
     from .motion.pivot import pivot_calibrate
 
     _check_track(track)

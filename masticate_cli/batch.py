@@ -43,7 +43,7 @@ class Discovery:
 
 def _is_recording(path: Path) -> bool:
     """Tell whether a file found in a folder is a recording: .c3d, .trc, or a marker CSV."""
-    from .ingest import looks_like_marker_track
+    from .motion.ingest import looks_like_marker_track
 
     suffix = path.suffix.lower()
     if suffix not in RECORDING_SUFFIXES:
@@ -230,7 +230,7 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
     this recording fails, and removed once it succeeds. Never raises for a bad
     recording: the error becomes ``reason`` and ``exit_code`` (1 bad data, 2 bad usage).
     """
-    from .geometry import load_geometry
+    from .kinematics.geometry import load_geometry
     from .stages.run import run
 
     out = output_dir / name
@@ -261,7 +261,7 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
 
 def _sets_named(input_path: Path, options: dict) -> dict:
     """Return the cohort's ``markerset`` and ``landmarks`` of a recording: the sets given."""
-    from .ingest import looks_like_marker_track
+    from .motion.ingest import looks_like_marker_track
     from .options import RunOptions
     from .stages.run import recording_sets
 
@@ -293,8 +293,8 @@ def check_batch_options(jobs: int | None, **options) -> int:
         raise UsageError(f"jobs must be at least 1, got {jobs}", param="jobs")
     RunOptions(**options).validate()
     # The config and model every recording shares: one line now, not one per recording.
-    from .geometry import load_geometry
-    from .network import load_model
+    from .kinematics.geometry import load_geometry
+    from .kinematics.network import load_model
 
     load_model(options.get("model"), geometry=load_geometry(options.get("config")))
     return jobs
@@ -350,9 +350,9 @@ def run_batch(
     **options : forwarded to ``stages.run.run`` for every recording (markers, config,
         model, order, tol, figures, ...)
     """
-    from .geometry import load_geometry
+    from .formats.tables import write_table
+    from .kinematics.geometry import load_geometry
     from .provenance import provenance
-    from .tables import write_table
 
     jobs = check_batch_options(jobs, **options)
     inputs = [Path(p) for p in inputs]

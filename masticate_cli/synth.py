@@ -20,9 +20,9 @@ import pandas as pd
 
 from .columns import MM_PER_M, POSE_COLUMNS, TIME, pose_from_si
 from .errors import GeometryError, UsageError
-from .geometry import Geometry
-from .rotation import euler_to_matrix
-from .workspace import condylar_pose
+from .kinematics.geometry import Geometry
+from .kinematics.rotation import euler_to_matrix
+from .kinematics.workspace import condylar_pose
 
 FPS = 250.0
 REST_S = (0.0, 0.4)

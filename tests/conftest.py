@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from masticate_cli.cli import app
-from masticate_cli.geometry import load_geometry
+from masticate_cli.kinematics.geometry import load_geometry
 
 from .helpers import DATA, REPO, one_line_error, random_poses
 

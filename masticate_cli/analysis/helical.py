@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import BadDataError
-from ..rotation import euler_to_matrix
+from ..kinematics.rotation import euler_to_matrix
 
 DEFAULT_MIN_ANGLE_DEG = 5.0
 # An axis within this angle of parallel to the mid-sagittal plane has no crossing point.

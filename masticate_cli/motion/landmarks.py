@@ -30,7 +30,9 @@ from scipy.ndimage import uniform_filter1d
 from .. import __version__
 from ..columns import MAX_ABS_MM, MM_PER_M, TIME, VALID
 from ..errors import BadDataError
-from ..ingest import (
+from ..outputs import atomic_write
+from ..track import MarkerTrack, PoseTable, runs
+from .ingest import (
     MIN_CLUSTER,
     MarkerSet,
     check_cluster_shape,
@@ -40,8 +42,6 @@ from ..ingest import (
     rest_mean,
     rigid_fit,
 )
-from ..outputs import atomic_write
-from ..track import MarkerTrack, PoseTable, runs
 from .pivot import PivotFit, pivot_calibrate, pointer_shape, tip_positions
 
 BODIES = ("mandible", "skull")
@@ -578,7 +578,7 @@ def landmark_paths(poses: PoseTable, landmarks: dict) -> pd.DataFrame:
     DataFrame -- ``time_s``, then ``<name>_x_mm``, ``_y_mm``, ``_z_mm`` per landmark,
     and ``valid``
     """
-    from ..rotation import euler_to_matrix
+    from ..kinematics.rotation import euler_to_matrix
 
     valid = poses.mask & np.isfinite(poses.pose).all(1)
     R = np.full((len(poses.time_s), 3, 3), np.nan)

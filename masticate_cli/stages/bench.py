@@ -8,18 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import bench
+from ..analysis import bench
 from ..columns import POSE_COLUMNS
 from ..errors import BadDataError, ModelMismatchError
 from ..formats.csvw import write_csv
-from ..geometry import Geometry, load_geometry
-from ..ik import inverse_kinematics
-from ..network import load_model
+from ..formats.tables import read_lengths_table, table_columns, write_parquet
+from ..kinematics.geometry import Geometry, load_geometry
+from ..kinematics.ik import inverse_kinematics
+from ..kinematics.network import load_model
 from ..options import STOP_RULES, BenchOptions, resolve
 from ..outputs import check_output_folder, check_outputs, write_text
 from ..provenance import machine_info, provenance
 from ..resources import paper_model_path, sample_track
-from ..tables import read_lengths_table, table_columns, write_parquet
 from .ik import load_poses
 from .report import Report
 

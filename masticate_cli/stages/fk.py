@@ -12,15 +12,15 @@ import pandas as pd
 from ..analysis.plausibility import fk_warnings, trusted_fk
 from ..columns import MM_PER_M
 from ..errors import ModelMismatchError
-from ..fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
-from ..geometry import Geometry, load_geometry
-from ..ik import sample_lengths
-from ..network import load_model
+from ..formats.tables import arrow_table, read_lengths_table, write_parquet, write_table
+from ..kinematics.fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
+from ..kinematics.geometry import Geometry, load_geometry
+from ..kinematics.ik import sample_lengths
+from ..kinematics.network import load_model
 from ..options import FKOptions, resolve
 from ..outputs import POSE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import arrow_table, read_lengths_table, write_parquet, write_table
 from ..track import LengthsTable
 from .report import Report
 

@@ -9,16 +9,16 @@ import numpy as np
 import pandas as pd
 
 from ..analysis.cycles import chewing_window
+from ..analysis.harmonics import fit_harmonics, harmonics_rows
 from ..columns import MM_PER_M, TIME, length_columns
 from ..errors import BadDataError, UsageError
-from ..geometry import load_geometry
-from ..harmonics import fit_harmonics, harmonics_rows
-from ..ik import sample_lengths
+from ..formats.tables import read_lengths_table, write_table
+from ..kinematics.geometry import load_geometry
+from ..kinematics.ik import sample_lengths
 from ..options import HarmonicsOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import read_lengths_table, write_table
 from .report import Report
 
 # Longest synthesised series: ten million rows (some 500 MB of table).

@@ -11,11 +11,11 @@ import pandas as pd
 from ..analysis.helical import helical_axes, hinge_fit, mean_axis
 from ..columns import MM_PER_M
 from ..errors import BadDataError
+from ..formats.tables import read_pose_table, write_table
 from ..options import HelicalOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import read_pose_table, write_table
 from .report import Report
 
 AXIS_COLUMNS = ("n_x", "n_y", "n_z", "p_x_mm", "p_y_mm", "p_z_mm")

@@ -7,16 +7,16 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..analysis.harmonics import muscle_summary
 from ..analysis.plausibility import length_warnings
-from ..geometry import load_geometry
-from ..harmonics import muscle_summary
-from ..ik import inverse_kinematics
-from ..ingest import looks_like_marker_track, track_to_poses
+from ..formats.tables import read_pose_table, write_table
+from ..kinematics.geometry import load_geometry
+from ..kinematics.ik import inverse_kinematics
+from ..motion.ingest import looks_like_marker_track, track_to_poses
 from ..options import IKOptions, resolve
 from ..outputs import LENGTHS_FORMATS, TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..tables import read_pose_table, write_table
 from ..track import PoseTable
 from .report import Report
 

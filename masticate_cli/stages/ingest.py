@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from ..ingest import (
+from ..formats.tables import write_table
+from ..motion.ingest import (
     check_ingest_options,
     markers_to_poses,
     read_markerset,
@@ -17,7 +18,6 @@ from ..options import IngestOptions, resolve
 from ..outputs import MARKER_FORMATS, POSE_FORMATS, TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import sample_track
-from ..tables import write_table
 from .report import Report
 
 
@@ -79,7 +79,7 @@ def run(
         lm = landmark_paths(result.poses, at_rest)
         outputs.append(write_table(lm, opts.landmarks_out, meta | content))
     if opts.markers_out is not None:
-        from ..opensim_files import marker_frame
+        from ..formats.opensim import marker_frame
 
         track = result.markers
         if opts.markers_frame == "skull":

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import UsageError
-from ..ingest import read_track
-from ..markers import marker_table, recording_summary, write_template
+from ..motion.ingest import read_track
+from ..motion.markers import marker_table, recording_summary, write_template
 from ..options import MarkersOptions, resolve
 from ..outputs import check_outputs
 from ..resources import sample_track

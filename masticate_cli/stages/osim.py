@@ -5,11 +5,11 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from ..geometry import load_geometry
-from ..ingest import read_markerset, resolve_markers, skull_frame_markers, track_to_poses
-from ..opensim_files import COORDINATES
+from ..formats.opensim import COORDINATES
+from ..formats.osim import coordinate_ranges, model_markers, write_osim
+from ..kinematics.geometry import load_geometry
+from ..motion.ingest import read_markerset, resolve_markers, skull_frame_markers, track_to_poses
 from ..options import OsimOptions, resolve
-from ..osim import coordinate_ranges, model_markers, write_osim
 from ..outputs import check_outputs
 from ..provenance import provenance
 from .report import Report

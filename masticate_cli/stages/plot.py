@@ -11,21 +11,21 @@ from pathlib import Path
 import numpy as np
 
 from .. import plot
+from ..analysis.harmonics import fit_harmonics
 from ..columns import MM_PER_M, POSE_COLUMNS, TIME, pose_from_si
 from ..errors import BadDataError
-from ..fk import convergence_errors
-from ..geometry import load_geometry
-from ..harmonics import fit_harmonics
-from ..kinematics import leg_vectors
-from ..osim import opening_poses
-from ..outputs import check_outputs
-from ..tables import (
+from ..formats.osim import opening_poses
+from ..formats.tables import (
     numeric_column,
     read_lengths_table,
     read_pose_table,
     read_table,
     valid_column,
 )
+from ..kinematics.fk import convergence_errors
+from ..kinematics.geometry import load_geometry
+from ..kinematics.legs import leg_vectors
+from ..outputs import check_outputs
 from .report import Report
 
 

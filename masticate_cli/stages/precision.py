@@ -11,11 +11,11 @@ import pandas as pd
 from ..analysis.precision import marker_jitter, noise_floor, winter_cutoff
 from ..columns import MM_PER_M, POSE_COLUMNS
 from ..errors import BadDataError
-from ..ingest import markers_to_poses, read_markerset, read_track, resolve_markers
+from ..formats.tables import write_table
+from ..motion.ingest import markers_to_poses, read_markerset, read_track, resolve_markers
 from ..options import PrecisionOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
-from ..tables import write_table
 from .report import Report
 
 NOISE_METHOD = "RMS about a running median ({w} frames), chi-square CI on the effective n"

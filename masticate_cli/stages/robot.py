@@ -9,13 +9,21 @@ import numpy as np
 
 from ..columns import TIME, length_columns
 from ..errors import BadDataError, UsageError
-from ..geometry import ActuatorLimits, Geometry, load_geometry
-from ..ik import sample_lengths
+from ..formats.tables import (
+    check_finite,
+    numeric_column,
+    read_lengths_table,
+    read_table,
+    table_columns,
+    write_table,
+)
+from ..kinematics.geometry import ActuatorLimits, Geometry, load_geometry
+from ..kinematics.ik import sample_lengths
 from ..options import RobotOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..robot import (
+from ..robot.setpoints import (
     HarmonicMotion,
     SplineMotion,
     feasibility,
@@ -24,14 +32,6 @@ from ..robot import (
     sample,
     setpoint_count,
     time_scale,
-)
-from ..tables import (
-    check_finite,
-    numeric_column,
-    read_lengths_table,
-    read_table,
-    table_columns,
-    write_table,
 )
 from .report import Report
 

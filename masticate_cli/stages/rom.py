@@ -11,11 +11,7 @@ import pandas as pd
 from ..analysis.rom import range_of_motion
 from ..columns import MM_PER_M
 from ..errors import BadDataError
-from ..options import RomOptions, resolve
-from ..outputs import TABLE_FORMATS, check_outputs
-from ..provenance import provenance
-from ..resources import default_pose_path
-from ..tables import (
+from ..formats.tables import (
     numeric_column,
     read_pose_table,
     read_table,
@@ -23,6 +19,10 @@ from ..tables import (
     valid_column,
     write_table,
 )
+from ..options import RomOptions, resolve
+from ..outputs import TABLE_FORMATS, check_outputs
+from ..provenance import provenance
+from ..resources import default_pose_path
 from .report import Report
 
 AXES = ("x", "y", "z")

@@ -11,13 +11,13 @@ from .. import plot
 from ..columns import MM_PER_M, POSE_COLUMNS, pose_from_si
 from ..errors import BadDataError
 from ..formats.csvw import sidecar_path
-from ..geometry import load_geometry
-from ..ingest import looks_like_marker_track, read_markerset
-from ..network import load_model
+from ..formats.tables import read_lengths_table, read_pose_table, read_table
+from ..kinematics.geometry import load_geometry
+from ..kinematics.network import load_model
+from ..motion.ingest import looks_like_marker_track, read_markerset
 from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
 from ..outputs import check_output_folder
 from ..resources import sample_track
-from ..tables import read_lengths_table, read_pose_table, read_table
 from . import cycles, fk, harmonics, helical, ik, ingest, robot, rom
 from .report import Report
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import BadDataError
 from ..formats.csvw import write_csv
-from ..geometry import load_geometry
+from ..kinematics.geometry import load_geometry
 from ..options import SynthOptions, resolve
 from ..outputs import write_text
 from ..provenance import provenance

@@ -6,8 +6,8 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ..geometry import load_geometry
-from ..network import check_training, save_model, train, training_settings
+from ..kinematics.geometry import load_geometry
+from ..kinematics.network import check_training, save_model, train, training_settings
 from ..options import TrainOptions, resolve
 from ..outputs import check_outputs
 from ..provenance import provenance

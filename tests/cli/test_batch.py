@@ -262,7 +262,7 @@ def test_progress_bar_only_on_a_terminal(recordings, tmp_path):
 
 def test_the_cohort_csv_writes_a_rate_as_people_read_it(tmp_path, jaw):
     from masticate_cli.batch import cohort_frame
-    from masticate_cli.tables import write_table
+    from masticate_cli.formats.tables import write_table
 
     rate = 1 / np.median(np.diff(np.arange(500) / 250))  # what a 250 Hz time column gives
     assert rate != 250.0  # 249.99999999999977

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.tables import read_table
+from masticate_cli.formats.tables import read_table
 
 from ..helpers import one_line_error
 from ..sessions import write_session

@@ -18,10 +18,10 @@ from typer.testing import CliRunner
 
 from masticate_cli.cli import app
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_to_si
-from masticate_cli.geometry import Geometry, load_geometry
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.formats.tables import read_metadata
+from masticate_cli.kinematics.geometry import Geometry, load_geometry
+from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.resources import default_config_text, default_pose_path
-from masticate_cli.tables import read_metadata
 
 from ..core.test_core_paths import (
     BAD_SETS,
@@ -311,7 +311,7 @@ def test_mastic_debug_shows_the_traceback_of_a_bad_input_too(run, tmp_path, monk
 # The real process: its exit status and stderr, not CliRunner's view of them.
 BROKEN_MAIN = (
     "import runpy, sys\n"
-    "from masticate_cli.geometry import Geometry\n"
+    "from masticate_cli.kinematics.geometry import Geometry\n"
     "def explode(self):\n"
     "    raise RuntimeError('fingerprint exploded')\n"
     "Geometry.fingerprint = property(explode)\n"

@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 import masticate_cli as mc
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.kinematics.legs import leg_lengths
 
 from .conftest import DATA, REPO, one_line_error
 

@@ -3,7 +3,7 @@
 import pandas as pd
 import pytest
 
-from masticate_cli.tables import read_metadata
+from masticate_cli.formats.tables import read_metadata
 
 from .conftest import REPO, one_line_error
 

@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 
 from masticate_cli.errors import GeometryError, UsageError
-from masticate_cli.geometry import parse_geometry
+from masticate_cli.formats.tables import read_metadata
+from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.resources import data_path, default_config_text
-from masticate_cli.robot import SplineMotion
+from masticate_cli.robot.setpoints import SplineMotion
 from masticate_cli.stages.robot import run as robot
-from masticate_cli.tables import read_metadata
 
 from .conftest import REPO, one_line_error
 

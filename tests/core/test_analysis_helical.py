@@ -5,7 +5,7 @@ import pytest
 
 from masticate_cli.analysis.helical import helical_axes, hinge_fit, mean_axis, screw
 from masticate_cli.errors import BadDataError
-from masticate_cli.rotation import matrix_to_euler
+from masticate_cli.kinematics.rotation import matrix_to_euler
 
 AXIS = np.array([0.1, 1.0, 0.2]) / np.linalg.norm([0.1, 1.0, 0.2])
 CENTRE = np.array([-0.09, 0.0, 0.02])  # a point of the axis, on y = 0: m

@@ -4,12 +4,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.bench import METHODS, PAPER_TABLE1, TOLERANCES, table1, table2, track_names
-from masticate_cli.fk import solve_fk
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.network import load_model
+from masticate_cli.analysis.bench import (
+    METHODS,
+    PAPER_TABLE1,
+    TOLERANCES,
+    table1,
+    table2,
+    track_names,
+)
+from masticate_cli.formats.tables import read_metadata, read_pose_table
+from masticate_cli.kinematics.fk import solve_fk
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.network import load_model
 from masticate_cli.resources import data_path, default_model_path, paper_model_path
-from masticate_cli.tables import read_metadata, read_pose_table
 
 from .conftest import one_line_error
 
@@ -185,8 +192,8 @@ def test_bench_help_names_the_track_argument_and_says_what_no_output_means(run):
 
 
 def test_bench_on_a_users_lengths_table(run, tmp_path, jaw):
-    from masticate_cli.kinematics import leg_lengths
-    from masticate_cli.workspace import sample_poses
+    from masticate_cli.kinematics.legs import leg_lengths
+    from masticate_cli.kinematics.workspace import sample_poses
 
     L = leg_lengths(sample_poses(jaw, 40, np.random.default_rng(0)), jaw.skull, jaw.mandible)
     df = pd.DataFrame(L * 1000, columns=[f"{m}_mm" for m in jaw.muscles])

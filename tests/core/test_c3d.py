@@ -5,11 +5,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.c3d import _labels, read_c3d
 from masticate_cli.columns import POSE_COLUMNS
-from masticate_cli.ingest import track_to_poses
+from masticate_cli.formats.c3d_track import _labels, read_c3d
+from masticate_cli.formats.tables import read_metadata
+from masticate_cli.motion.ingest import track_to_poses
 from masticate_cli.synth import markerset_toml
-from masticate_cli.tables import read_metadata
 
 from .c3d_files import on_grid, parameter_offsets, to_integer_storage, write_c3d
 from .conftest import one_line_error

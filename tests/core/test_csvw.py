@@ -15,7 +15,7 @@ from masticate_cli.formats.csvw import (
     sidecar_path,
     write_csv,
 )
-from masticate_cli.tables import read_metadata, read_table
+from masticate_cli.formats.tables import read_metadata, read_table
 
 from ..helpers import check_plain_csv, check_sidecar, one_line_error
 

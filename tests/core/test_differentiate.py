@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from masticate_cli.differentiate import derivatives, savgol_settings
 from masticate_cli.errors import UsageError
+from masticate_cli.kinematics.differentiate import derivatives, savgol_settings
 
 
 @pytest.mark.parametrize("f_hz", [1.0, 3.0, 7.0])

@@ -5,11 +5,11 @@ import pandas as pd
 import pytest
 
 from masticate_cli.columns import length_columns
-from masticate_cli.fk import solve_fk, solve_fk_sequential
-from masticate_cli.geometry import load_geometry, parse_geometry
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.rotation import euler_to_matrix, matrix_to_euler
-from masticate_cli.workspace import sample_poses
+from masticate_cli.kinematics.fk import solve_fk, solve_fk_sequential
+from masticate_cli.kinematics.geometry import load_geometry, parse_geometry
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.rotation import euler_to_matrix, matrix_to_euler
+from masticate_cli.kinematics.workspace import sample_poses
 
 from .conftest import REPO, one_line_error
 
@@ -321,9 +321,9 @@ def test_residual_rule_below_round_off_stagnates_instead_of_looping(jaw, workspa
 @pytest.mark.parametrize("track", ["chewing", "opening"])
 @pytest.mark.parametrize("order, guess", [(2, "rest"), (3, "nn"), (3, "rest"), (5, "nn")])
 def test_every_frame_converges_at_1e_15_on_the_bundled_tracks(jaw, track, order, guess):
-    from masticate_cli.network import load_model
+    from masticate_cli.formats.tables import read_pose_table
+    from masticate_cli.kinematics.network import load_model
     from masticate_cli.resources import data_path
-    from masticate_cli.tables import read_pose_table
 
     poses = read_pose_table(data_path(f"sample_tracks/{track}_truth.csv"))
     X = poses.pose[poses.mask]
@@ -389,7 +389,7 @@ def test_threads_below_one_is_exit_2(run, tmp_path, threads):
 
 
 def test_threads_option_reaches_the_kernel(run, tmp_path):
-    from masticate_cli.tables import read_metadata
+    from masticate_cli.formats.tables import read_metadata
 
     out = tmp_path / "fk.parquet"
     result = run("fk", "-o", out, "--threads", "1")
@@ -403,9 +403,9 @@ def test_guess_previous_uses_the_warm_start_kernel(run, jaw, tmp_path):
     assert result.exit_code == 0, result.stderr
     df = pd.read_parquet(out)
     assert df.converged[df.valid].all()
-    from masticate_cli.fk import solve_fk_sequential
-    from masticate_cli.ik import sample_lengths
-    from masticate_cli.network import load_model
+    from masticate_cli.kinematics.fk import solve_fk_sequential
+    from masticate_cli.kinematics.ik import sample_lengths
+    from masticate_cli.kinematics.network import load_model
 
     t = sample_lengths(jaw)
     L = t.lengths if t.valid is None else np.where(t.valid[:, None], t.lengths, np.nan)
@@ -431,8 +431,8 @@ def test_no_frame_claims_convergence_with_a_leftover_residual(jaw):
 
 @pytest.mark.parametrize("suffix", [".csv", ".mot"])
 def test_fk_writes_csv_and_mot_by_extension_with_the_true_poses(run, tmp_path, suffix):
+    from masticate_cli.formats.tables import read_pose_table
     from masticate_cli.resources import default_pose_path
-    from masticate_cli.tables import read_pose_table
 
     out = tmp_path / f"fk{suffix}"
     result = run("fk", "-o", out)
@@ -454,7 +454,7 @@ def test_core_fk_refuses_a_setting_by_its_python_name(jaw, setting, param):
     # One check for the CLI, the stages and the core: a UsageError (also a ValueError)
     # that names the Python parameter, which the CLI writes as the flag.
     from masticate_cli.errors import UsageError
-    from masticate_cli.solver import FKSolver
+    from masticate_cli.kinematics.solver import FKSolver
 
     L = leg_lengths(jaw.rest_pose[None], jaw.skull, jaw.mandible)
     with pytest.raises(UsageError, match=rf"^{param} must") as err:

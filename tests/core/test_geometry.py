@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from masticate_cli.errors import GeometryError
-from masticate_cli.geometry import load_geometry, parse_geometry
+from masticate_cli.kinematics.geometry import load_geometry, parse_geometry
 from masticate_cli.resources import default_config_text
 
 from .conftest import REPO, one_line_error

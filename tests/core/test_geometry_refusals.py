@@ -5,7 +5,7 @@ import re
 import pytest
 
 from masticate_cli.errors import GeometryError
-from masticate_cli.geometry import parse_geometry
+from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.resources import default_config_text
 
 from .conftest import DATA, one_line_error

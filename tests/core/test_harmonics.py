@@ -2,10 +2,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from masticate_cli.analysis.harmonics import fit_harmonics, muscle_summary
 from masticate_cli.errors import BadDataError, UsageError
-from masticate_cli.harmonics import fit_harmonics, muscle_summary
-from masticate_cli.ik import inverse_kinematics
-from masticate_cli.tables import read_metadata
+from masticate_cli.formats.tables import read_metadata
+from masticate_cli.kinematics.ik import inverse_kinematics
 from masticate_cli.track import PoseTable
 
 from .conftest import one_line_error

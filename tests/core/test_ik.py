@@ -9,7 +9,7 @@ import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si, pose_to_si
 from masticate_cli.errors import BadDataError
-from masticate_cli.kinematics import leg_lengths, length_rates
+from masticate_cli.kinematics.legs import leg_lengths, length_rates
 from masticate_cli.stages.ik import run as ik
 from masticate_cli.track import PoseTable
 
@@ -194,8 +194,8 @@ def test_output_that_is_a_folder_is_refused_cleanly(run, tmp_path):
 
 
 def test_chunked_rates_equal_those_of_the_whole_trajectory(jaw, monkeypatch):
-    import masticate_cli.ik as ik_module
-    from masticate_cli.differentiate import derivatives
+    import masticate_cli.kinematics.ik as ik_module
+    from masticate_cli.kinematics.differentiate import derivatives
 
     t = np.arange(1003) / 250.0
     X = analytic_trajectory(t)[0]

@@ -7,10 +7,10 @@ from scipy.spatial.transform import Rotation
 
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
 from masticate_cli.errors import BadDataError
-from masticate_cli.ingest import butter_design, lowpass, rigid_fit, track_to_poses
+from masticate_cli.formats.tables import read_metadata
+from masticate_cli.motion.ingest import butter_design, lowpass, rigid_fit, track_to_poses
 from masticate_cli.resources import data_path
 from masticate_cli.synth import markerset_toml, synth_track
-from masticate_cli.tables import read_metadata
 
 from .conftest import one_line_error
 
@@ -202,7 +202,7 @@ def test_ik_chains_ingest_for_a_marker_track(run, jaw, tmp_path):
     assert result.exit_code == 0, result.stderr
     df = pd.read_parquet(out)
     truth = pd.read_csv(data_path("sample_tracks/chewing_truth.csv"))
-    from masticate_cli.kinematics import leg_lengths
+    from masticate_cli.kinematics.legs import leg_lengths
 
     L_true = leg_lengths(pose_to_si(truth[list(POSE_COLUMNS)].to_numpy()), jaw.skull, jaw.mandible)
     got = df[[f"{m}_mm" for m in jaw.muscles]].to_numpy()
@@ -265,7 +265,7 @@ def test_synth_command_writes_a_track_its_truth_and_marker_set_into_a_new_folder
 
 
 def test_skull_frame_markers_take_out_head_motion(jaw):
-    from masticate_cli.ingest import read_markerset, read_track, skull_frame_markers
+    from masticate_cli.motion.ingest import read_markerset, read_track, skull_frame_markers
     from masticate_cli.resources import data_path
 
     track = read_track(data_path("sample_tracks/chewing.csv"))

@@ -7,11 +7,11 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from masticate_cli import kernels as K
-from masticate_cli.fk import solve_fk
-from masticate_cli.kinematics import jacobian_pose, leg_lengths, residual_and_jacobian
-from masticate_cli.network import load_model
-from masticate_cli.workspace import sample_poses
+from masticate_cli.kinematics import kernels as K
+from masticate_cli.kinematics.fk import solve_fk
+from masticate_cli.kinematics.legs import jacobian_pose, leg_lengths, residual_and_jacobian
+from masticate_cli.kinematics.network import load_model
+from masticate_cli.kinematics.workspace import sample_poses
 
 from .conftest import random_poses
 
@@ -201,8 +201,8 @@ def test_threads_do_not_change_results(jaw):
 
 def test_every_call_form_reuses_one_compiled_signature(jaw):
     # Stable argument types: one compilation (or cache load) per kernel per process.
-    from masticate_cli.fk import solve_fk_sequential
-    from masticate_cli.solver import FKSolver
+    from masticate_cli.kinematics.fk import solve_fk_sequential
+    from masticate_cli.kinematics.solver import FKSolver
 
     net = load_model(geometry=jaw)
     L = leg_lengths(random_poses(5, seed=1), jaw.skull, jaw.mandible)

@@ -3,14 +3,14 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from masticate_cli.kinematics import (
+from masticate_cli.kinematics.legs import (
     jacobian_pose,
     jacobian_twist,
     leg_lengths,
     length_rates,
     residual_and_jacobian,
 )
-from masticate_cli.rotation import skew
+from masticate_cli.kinematics.rotation import skew
 
 from .conftest import random_poses
 

@@ -10,7 +10,8 @@ import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
 from masticate_cli.errors import BadDataError
-from masticate_cli.ingest import track_to_poses
+from masticate_cli.kinematics.rotation import euler_to_matrix
+from masticate_cli.motion.ingest import track_to_poses
 from masticate_cli.motion.landmarks import (
     calibrate,
     landmark_paths,
@@ -18,7 +19,6 @@ from masticate_cli.motion.landmarks import (
     still_window,
     write_landmarks,
 )
-from masticate_cli.rotation import euler_to_matrix
 from masticate_cli.stages import ingest
 from masticate_cli.synth import HOLD_S
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from masticate_cli.columns import POSE_COLUMNS
-from masticate_cli.ingest import read_track, track_to_poses
-from masticate_cli.markers import marker_table, recording_summary
+from masticate_cli.motion.ingest import read_track, track_to_poses
+from masticate_cli.motion.markers import marker_table, recording_summary
 from masticate_cli.resources import data_path
 from masticate_cli.synth import markerset_toml
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from masticate_cli.errors import BadDataError, ModelMismatchError, UsageError
-from masticate_cli.fk import solve_fk
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.network import (
+from masticate_cli.kinematics.fk import solve_fk
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.network import (
     DEFAULT_SETTINGS,
     MLP,
     PAPER_SETTINGS,
@@ -24,8 +24,8 @@ from masticate_cli.network import (
     train,
     training_settings,
 )
+from masticate_cli.kinematics.workspace import sample_poses, training_samples
 from masticate_cli.resources import default_model_path, paper_model_path
-from masticate_cli.workspace import sample_poses, training_samples
 
 from .conftest import REPO, one_line_error
 
@@ -82,7 +82,7 @@ def test_network_jacobian_matches_finite_differences():
 
 
 def test_pack_and_unpack_are_inverse(small_net):
-    from masticate_cli.network import _unpack
+    from masticate_cli.kinematics.network import _unpack
 
     theta = _pack(small_net.W, small_net.b)
     W, b = _unpack(theta, small_net.hidden)
@@ -355,7 +355,7 @@ def test_workspace_samples_stay_in_the_configured_ranges(jaw):
 
 
 def test_length_limits_drop_samples_and_say_how_many(tmp_path):
-    from masticate_cli.geometry import parse_geometry
+    from masticate_cli.kinematics.geometry import parse_geometry
     from masticate_cli.resources import default_config_text
 
     text = (

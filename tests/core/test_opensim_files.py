@@ -9,15 +9,15 @@ import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_from_si
 from masticate_cli.errors import BadDataError
-from masticate_cli.geometry import load_geometry
-from masticate_cli.ingest import read_track, track_to_poses
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.opensim_files import COORDINATES, marker_frame, read_mot
+from masticate_cli.formats.opensim import COORDINATES, marker_frame, read_mot
+from masticate_cli.formats.tables import read_lengths_table, read_pose_table, write_table
+from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.motion.ingest import read_track, track_to_poses
 from masticate_cli.stages.fk import run as fk
 from masticate_cli.stages.ik import run as ik
 from masticate_cli.stages.ingest import run as ingest
 from masticate_cli.stages.osim import run as osim
-from masticate_cli.tables import read_lengths_table, read_pose_table, write_table
 
 from .conftest import DATA, one_line_error, random_poses
 

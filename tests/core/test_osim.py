@@ -8,18 +8,18 @@ import numpy as np
 import opensim
 import pytest
 
-from masticate_cli.kinematics import leg_lengths
-from masticate_cli.opensim_files import COORDINATES
-from masticate_cli.osim import coordinate_ranges, opening_poses
-from masticate_cli.rotation import euler_to_matrix
-from masticate_cli.stages.osim import run as osim
-from masticate_cli.workspace import (
+from masticate_cli.formats.opensim import COORDINATES
+from masticate_cli.formats.osim import coordinate_ranges, opening_poses
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.rotation import euler_to_matrix
+from masticate_cli.kinematics.workspace import (
     CONDYLAR_KEYS,
     condylar_pose,
     sample_poses,
     training_samples,
     workspace_spec,
 )
+from masticate_cli.stages.osim import run as osim
 
 from .conftest import REPO, one_line_error
 

@@ -17,10 +17,10 @@ from masticate_cli.analysis.plausibility import (
     length_warnings,
 )
 from masticate_cli.errors import UsageError
-from masticate_cli.fk import FKResult, solve_fk
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.kinematics.fk import FKResult, solve_fk
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.workspace import workspace_box
 from masticate_cli.stages.fk import status_warnings
-from masticate_cli.workspace import workspace_box
 
 from .conftest import REPO, random_poses
 
@@ -96,7 +96,7 @@ def test_poses_far_outside_the_workspace_are_reproduced_or_flagged(jaw, guess):
 
 
 def test_workspace_poses_are_in_the_workspace_and_not_flagged(jaw):
-    from masticate_cli.workspace import sample_poses
+    from masticate_cli.kinematics.workspace import sample_poses
 
     X = sample_poses(jaw, 30, np.random.default_rng(11))
     X = X[np.argsort(X[:, 4])]  # a smooth-ish sweep, so no frame-to-frame jump either

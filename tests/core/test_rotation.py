@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from masticate_cli.rotation import (
+from masticate_cli.kinematics.rotation import (
     angle_rate_matrix,
     angle_rate_matrix_dot,
     euler_to_matrix,

@@ -8,10 +8,10 @@ import pytest
 
 import masticate_cli as mc
 from masticate_cli.errors import GeometryError
-from masticate_cli.geometry import parse_geometry
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.formats.tables import read_pose_table
+from masticate_cli.kinematics.geometry import parse_geometry
+from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.resources import data_path, default_config_text
-from masticate_cli.tables import read_pose_table
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from masticate_cli.errors import BadDataError, UsageError
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.formats.tables import read_metadata, read_pose_table, read_table
+from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.outputs import atomic_write, check_outputs, check_writable
-from masticate_cli.tables import read_metadata, read_pose_table, read_table
 
 from .conftest import DATA, one_line_error
 

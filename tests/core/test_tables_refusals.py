@@ -15,8 +15,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from masticate_cli.columns import POSE_COLUMNS, length_columns, pose_to_si
-from masticate_cli.geometry import load_geometry
-from masticate_cli.kinematics import leg_lengths
+from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.legs import leg_lengths
 
 from .conftest import DATA, one_line_error
 

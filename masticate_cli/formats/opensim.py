@@ -36,12 +36,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .columns import MAX_ABS_DEG, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID
-from .errors import BadDataError
-from .formats.text import read_text
-from .outputs import write_text
-from .provenance import json_default
-from .track import UNIFORM_RTOL, PoseTable
+from ..columns import MAX_ABS_DEG, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID
+from ..errors import BadDataError
+from ..outputs import write_text
+from ..provenance import json_default
+from ..track import UNIFORM_RTOL, PoseTable
+from .text import read_text
 
 # The model's coordinates in the order of our pose X (columns.POSE_COLUMNS).
 COORDINATES = ("x", "y", "z", "gamma", "beta", "alpha")

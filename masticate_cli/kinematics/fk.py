@@ -38,10 +38,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ..columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
+from ..errors import UsageError
+from ..options import STOP_RULES, FKOptions, check_solver_settings, check_threads
 from . import kernels
-from .columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
-from .errors import UsageError
-from .options import STOP_RULES, FKOptions, check_solver_settings, check_threads
 
 KERNEL_STATUSES = (
     "converged",  # the stop rule was met
@@ -180,7 +180,7 @@ def settings_dict(order, tol, stop, max_iter, fallback, radius) -> dict:
         "radius_m": radius,
         "cond_max": COND_MAX,
         "precise_residual_below_tol": kernels.PRECISE_TOL,
-        "solver": "masticate_cli.kernels (numba)",
+        "solver": "masticate_cli.kinematics.kernels (numba)",
     }
 
 
@@ -467,13 +467,13 @@ def convergence_errors(
         worst position error (mm) and the worst angle error (deg).
     """
     # Local imports: this analysis sits on top of the solver (IK, tables, the network).
-    from .columns import pose_from_si
-    from .errors import UsageError
+    from ..columns import pose_from_si
+    from ..errors import UsageError
+    from ..formats.tables import read_pose_table
+    from ..resources import default_pose_path
+    from ..track import PoseTable
     from .geometry import load_geometry
     from .ik import inverse_kinematics
-    from .resources import default_pose_path
-    from .tables import read_pose_table
-    from .track import PoseTable
 
     geometry = load_geometry(config)
     poses = read_pose_table(default_pose_path())

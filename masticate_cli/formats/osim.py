@@ -23,12 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .columns import MM_PER_M, POSE_COLUMNS, pose_to_si
-from .geometry import Geometry
-from .opensim_files import COORDINATES
-from .rotation import euler_to_matrix
-from .workspace import workspace_spec
+from .. import __version__
+from ..columns import MM_PER_M, POSE_COLUMNS, pose_to_si
+from ..kinematics.geometry import Geometry
+from ..kinematics.rotation import euler_to_matrix
+from ..kinematics.workspace import workspace_spec
+from .opensim import COORDINATES
 
 OSIM_VERSION = "40600"  # the file format of OpenSim 4.6
 GRAVITY = (0.0, 0.0, -9.80665)  # z is superior in {S}
@@ -110,7 +110,7 @@ def model_tree(
     ``markers``: name -> (``"ground"`` or ``"mandible"``, (3,) location in metres in
     that frame), written as the model's MarkerSet (for OpenSim's IK).
     """
-    from .opensim_files import metadata_json
+    from .opensim import metadata_json
 
     doc = ET.Element("OpenSimDocument", Version=OSIM_VERSION)
     model = _sub(doc, "Model", name=re.sub(r"[^A-Za-z0-9_-]+", "_", geometry.name or "mastic"))
@@ -188,7 +188,7 @@ def write_osim(
     geometry: Geometry, path: str | Path, meta: dict | None = None, markers: dict | None = None
 ) -> Path:
     """Write the model (``model_tree``) atomically."""
-    from .outputs import atomic_write
+    from ..outputs import atomic_write
 
     tree = model_tree(geometry, meta=meta, markers=markers)
     with atomic_write(path) as tmp:
@@ -209,7 +209,7 @@ def opening_poses(geometry: Geometry) -> np.ndarray:
         opened = rest.copy()
         opened[4] = rest[4] + np.deg2rad(spec["beta_deg"][1])
         return np.stack([rest, opened])
-    from .workspace import condylar_pose
+    from ..kinematics.workspace import condylar_pose
 
     forward = spec["condyle_forward_mm"][1] / MM_PER_M
     down = -np.tan(np.deg2rad(spec["eminence_slope_deg"])) * forward

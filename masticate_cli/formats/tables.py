@@ -23,7 +23,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .columns import (
+from ..columns import (
     MAX_ABS_DEG,
     MAX_ABS_MM,
     MAX_ABS_S,
@@ -35,15 +35,15 @@ from .columns import (
     pose_to_si,
     unit_of,
 )
-from .errors import BadDataError
-from .formats.csvw import read_csv_provenance, write_csv
-from .opensim_files import read_mot, read_sto_lengths, write_mot, write_sto, write_trc
-from .outputs import (
+from ..errors import BadDataError
+from ..outputs import (
     atomic_write,
     output_format,
 )
-from .provenance import json_default
-from .track import LengthsTable, PoseTable
+from ..provenance import json_default
+from ..track import LengthsTable, PoseTable
+from .csvw import read_csv_provenance, write_csv
+from .opensim import read_mot, read_sto_lengths, write_mot, write_sto, write_trc
 
 
 def read_table(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:

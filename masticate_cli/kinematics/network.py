@@ -29,12 +29,12 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import expit
 
-from . import __version__
-from .columns import MM_PER_M
-from .errors import BadDataError, ModelMismatchError, UsageError
+from .. import __version__
+from ..columns import MM_PER_M
+from ..errors import BadDataError, ModelMismatchError, UsageError
+from ..outputs import atomic_write
+from ..resources import default_model_path
 from .geometry import Geometry
-from .outputs import atomic_write
-from .resources import default_model_path
 from .workspace import training_samples, workspace_spec
 
 FORMAT = "mastic-mlp-1"

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import UsageError
+from ..options import GUESSES, FKOptions, as_whole, check_solver_settings
 from . import kernels
-from .errors import UsageError
 from .fk import (
     STATUSES,
     FKResult,
@@ -31,7 +32,6 @@ from .fk import (
     solve_fk_sequential,
 )
 from .geometry import Geometry, load_geometry
-from .options import GUESSES, FKOptions, as_whole, check_solver_settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +106,7 @@ class FKSolver:
         check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
         self.geometry = geometry if geometry is not None else load_geometry()
         if model is None:
-            from .errors import ModelMismatchError
+            from ..errors import ModelMismatchError
             from .network import load_model
 
             try:
@@ -170,7 +170,7 @@ class FKSolver:
             Frames that fail are retried from other starts and every frame is
             flagged for workspace and branch (``analysis.plausibility.trusted_fk``).
         """
-        from .analysis.plausibility import check_lengths_units, trusted_fk
+        from ..analysis.plausibility import check_lengths_units, trusted_fk
 
         g = self.geometry
         lengths = check_lengths_units(lengths, g)

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d
 from scipy.signal import savgol_filter
 
-from .errors import UsageError
+from ..errors import UsageError
 
 DEFAULT_WINDOW_S = 0.06
 DEFAULT_POLYORDER = 5

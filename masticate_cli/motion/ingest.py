@@ -35,15 +35,15 @@ import numpy as np
 import pandas as pd
 from scipy.signal import butter, sosfiltfilt
 
-from .c3d import read_c3d
-from .columns import FRAME, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
-from .errors import BadDataError, UsageError
-from .formats.text import read_text
-from .options import IngestOptions, check_fps
-from .resources import default_markerset_path
-from .rotation import matrix_to_euler
-from .tables import numeric_column, read_table, table_columns, time_column
-from .track import MarkerTrack, PoseTable, fps_grid, runs, sampling_rate
+from ..columns import FRAME, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VALID, pose_from_si
+from ..errors import BadDataError, UsageError
+from ..formats.c3d_track import read_c3d
+from ..formats.tables import numeric_column, read_table, table_columns, time_column
+from ..formats.text import read_text
+from ..kinematics.rotation import matrix_to_euler
+from ..options import IngestOptions, check_fps
+from ..resources import default_markerset_path
+from ..track import MarkerTrack, PoseTable, fps_grid, runs, sampling_rate
 
 DEFAULT_CUTOFF_HZ = IngestOptions.cutoff_hz
 DEFAULT_FILTER_ORDER = IngestOptions.filter_order  # per pass; zero-lag: twice this

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import __version__
-from .columns import MM_PER_M
-from .outputs import atomic_write
-from .track import MarkerTrack, runs
+from .. import __version__
+from ..columns import MM_PER_M
+from ..outputs import atomic_write
+from ..track import MarkerTrack, runs
 
 TEMPLATE_REST_S = 0.4  # length of the rest window the template proposes, s
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import MM_PER_M, POSE_COLUMNS, pose_to_si
-from .errors import GeometryError
+from ..columns import MM_PER_M, POSE_COLUMNS, pose_to_si
+from ..errors import GeometryError
 from .geometry import Geometry
-from .kinematics import jacobian_pose, leg_lengths
+from .legs import jacobian_pose, leg_lengths
 from .rotation import euler_to_matrix
 
 CONDYLAR_KEYS = (

@@ -24,11 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import root
 
-from .columns import MM_PER_M
-from .fk import FKResult, solve_fk, solve_fk_sequential
-from .geometry import Geometry
-from .kinematics import leg_lengths, residual_and_jacobian
-from .options import FKOptions
+from ..columns import MM_PER_M
+from ..kinematics.fk import FKResult, solve_fk, solve_fk_sequential
+from ..kinematics.geometry import Geometry
+from ..kinematics.legs import leg_lengths, residual_and_jacobian
+from ..options import FKOptions
 
 TOLERANCES = (1e-3, 1e-6, 1e-10, 1e-15)
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .columns import MM_PER_M
-from .errors import BadDataError
-from .track import MarkerTrack, fps_grid
+from ..columns import MM_PER_M
+from ..errors import BadDataError
+from ..track import MarkerTrack, fps_grid
 
 C3D_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 BLOCK_BYTES = 512

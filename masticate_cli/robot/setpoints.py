@@ -23,10 +23,10 @@ import numpy as np
 import pandas as pd
 from scipy.interpolate import CubicSpline
 
-from .columns import MM_PER_M, TIME, accel_columns, length_columns, speed_columns
-from .errors import BadDataError
-from .geometry import ActuatorLimits
-from .harmonics import HarmonicFit
+from ..analysis.harmonics import HarmonicFit
+from ..columns import MM_PER_M, TIME, accel_columns, length_columns, speed_columns
+from ..errors import BadDataError
+from ..kinematics.geometry import ActuatorLimits
 
 # A setpoint counts as over a limit only beyond this relative tolerance, so that a
 # motion slowed to touch a limit exactly is not flagged for the last bit of rounding.

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .columns import MM_PER_M
-from .errors import BadDataError, UsageError
-from .options import HarmonicsOptions
+from ..columns import MM_PER_M
+from ..errors import BadDataError, UsageError
+from ..options import HarmonicsOptions
 
 DEFAULT_HARMONICS = HarmonicsOptions.harmonics_k
 F0_BAND_HZ = (0.3, 5.0)

@@ -7,14 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .columns import MM_PER_M, TIME, VALID, accel_columns, length_columns, speed_columns
+from ..columns import MM_PER_M, TIME, VALID, accel_columns, length_columns, speed_columns
+from ..errors import BadDataError
+from ..formats.tables import read_pose_table
+from ..resources import default_pose_path
+from ..track import LengthsTable, PoseTable, sampling_rate
 from .differentiate import derivatives, savgol_settings
-from .errors import BadDataError
 from .geometry import Geometry
-from .kinematics import leg_lengths, length_rates
-from .resources import default_pose_path
-from .tables import read_pose_table
-from .track import LengthsTable, PoseTable, sampling_rate
+from .legs import leg_lengths, length_rates
 
 CHUNK_FRAMES = 1 << 14
 

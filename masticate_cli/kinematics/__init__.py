@@ -1,0 +1,1 @@
+"""Kinematics: rotations, geometry, IK and Jacobians, the FK kernels and solver, the network."""

@@ -1,0 +1,1 @@
+"""The robot: actuator setpoints at the controller rate, limits and time scaling."""
