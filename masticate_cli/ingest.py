@@ -939,6 +939,10 @@ def track_to_poses(
     check_ingest_options(max_gap_s=max_gap_s, order=order, cutoff_hz=cutoff_hz, filter=filter)
     check_fps(fps)
     track = read_track(path, fps=fps)
+    if not track.names:  # an analog-only C3D: nothing to fit (`mastic markers` shows it)
+        raise BadDataError(
+            f"{path}: the recording holds no 3D points ({track.meta.get('analog', '')})"
+        )
     mset = read_markerset(markers)
     return markers_to_poses(
         track, mset, cutoff_hz=cutoff_hz, order=order, max_gap_s=max_gap_s, filter=filter

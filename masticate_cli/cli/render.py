@@ -38,7 +38,7 @@ def fk_summary(s: dict, output, opts) -> list[str]:
 
 def marker_table(table) -> list[str]:
     """Render per marker the % of frames seen and the longest gap (s)."""
-    width = max(6, *(len(n) for n in table.marker))
+    width = max([6, *(len(n) for n in table.marker)])
     lines = [f"  {'marker':<{width}}  seen %  longest gap s"]
     for row in table.itertuples():
         lines.append(f"  {row.marker:<{width}}  {row.seen_pct:6.1f}  {row.longest_gap_s:13.3f}")

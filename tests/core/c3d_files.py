@@ -113,3 +113,112 @@ def on_grid(xyz_mm: np.ndarray, scale_mm: float) -> np.ndarray:
     """Points rounded to the integer-storage grid, as a reader computes them (int * scale)."""
     grid = np.float64(np.float32(scale_mm))
     return np.round(xyz_mm / grid) * grid
+
+
+def parameter_entries(buf: bytes) -> dict:
+    """Every parameter of an Intel C3D: (group, name) -> where its fields are and what they hold.
+
+    Each value: ``name_at`` (first byte of the name), ``type_at`` (the type byte;
+    the dimension count follows it), ``data_at``, ``kind`` and ``dims``.
+    """
+    base = (buf[0] - 1) * BLOCK
+    entries, groups = [], {}
+    p = base + 4
+    while p + 2 < len(buf):
+        nchar, gid = struct.unpack_from("<bb", buf, p)
+        if nchar == 0:
+            break
+        name = bytes(buf[p + 2 : p + 2 + abs(nchar)]).decode()
+        q = p + 2 + abs(nchar)
+        (offset,) = struct.unpack_from("<H", buf, q)
+        if gid < 0:
+            groups[-gid] = name
+        else:
+            kind, ndim = struct.unpack_from("<bB", buf, q + 2)
+            dims = tuple(buf[q + 4 : q + 4 + ndim])
+            entry = {"name_at": p + 2, "type_at": q + 2, "data_at": q + 4 + ndim}
+            entries.append((gid, name, entry | {"kind": kind, "dims": dims}))
+        if offset == 0:
+            break
+        p = q + offset
+    return {(groups[g], n): e for g, n, e in entries}
+
+
+def vax_floats(values: np.ndarray) -> bytes:
+    """IEEE floats written as DEC VAX F floats (the halves swapped, 4 times the IEEE value)."""
+    ieee = (np.asarray(values, dtype="<f4") * np.float32(4.0)).astype("<f4")
+    words = ieee.view("<u2").reshape(-1, 2)[:, ::-1]
+    return np.ascontiguousarray(words).tobytes()
+
+
+def _convert_floats(raw: bytes, processor: int) -> bytes:
+    values = np.frombuffer(raw, dtype="<f4")
+    return vax_floats(values) if processor == 85 else values.astype(">f4").tobytes()
+
+
+def to_processor(path: Path, processor: int, *, out: Path) -> Path:
+    """Rewrite an Intel C3D (no analogs) as a DEC (85) or SGI/MIPS (86) file, value for value.
+
+    The header words, every parameter's offset word and numbers, and the
+    point data are re-encoded; characters stay as they are.
+    """
+    buf = bytearray(path.read_bytes())
+    ints, floats = ">h" if processor == 86 else "<h", processor
+    for word in (1, 2, 3, 4, 5, 8, 9):  # 0-based 16-bit header words (not the float pairs)
+        (v,) = struct.unpack_from("<h", buf, 2 * word)
+        struct.pack_into(ints, buf, 2 * word, v)
+    for at in (12, 20):  # the point scale and the frame rate
+        buf[at : at + 4] = _convert_floats(bytes(buf[at : at + 4]), floats)
+    base = (buf[0] - 1) * BLOCK
+    for entry in parameter_entries(bytes(buf)).values():
+        n = int(np.prod(entry["dims"], dtype=int))
+        at = entry["data_at"]
+        if entry["kind"] == 2:
+            values = np.frombuffer(bytes(buf[at : at + 2 * n]), dtype="<i2")
+            buf[at : at + 2 * n] = values.astype(ints[0] + "i2").tobytes()
+        elif entry["kind"] == 4:
+            buf[at : at + 4 * n] = _convert_floats(bytes(buf[at : at + 4 * n]), floats)
+    _swap_offsets(buf, base, processor)
+    buf[base + 3] = processor
+    (data_start,) = struct.unpack_from("<H", path.read_bytes(), 16)
+    start = (data_start - 1) * BLOCK
+    (scale,) = struct.unpack_from("<f", path.read_bytes(), 12)
+    data = bytes(buf[start:])
+    if scale < 0:
+        buf[start:] = _convert_floats(data[: len(data) // 4 * 4], floats)
+    elif processor == 86:
+        buf[start:] = np.frombuffer(data, dtype="<i2").astype(">i2").tobytes()
+    out.write_bytes(bytes(buf))
+    return out
+
+
+def _swap_offsets(buf: bytearray, base: int, processor: int) -> None:
+    """Re-encode the chain's offset words (walked while they are still little-endian)."""
+    if processor != 86:
+        return
+    p = base + 4
+    while p + 2 < len(buf):
+        nchar = struct.unpack_from("<b", buf, p)[0]
+        if nchar == 0:
+            break
+        q = p + 2 + abs(nchar)
+        (offset,) = struct.unpack_from("<H", buf, q)
+        struct.pack_into(">H", buf, q, offset)
+        if offset == 0:
+            break
+        p = q + offset
+
+
+def set_word(path: Path, word: int, value: int) -> None:
+    """Set a 16-bit header word (1-based, as the C3D manual counts them) of an Intel C3D."""
+    buf = bytearray(path.read_bytes())
+    struct.pack_into("<H", buf, 2 * (word - 1), value)
+    path.write_bytes(bytes(buf))
+
+
+def set_parameter(path: Path, group: str, name: str, fmt: str, *values) -> None:
+    """Overwrite a parameter's first values in place (``fmt``: struct format, e.g. ``"<h"``)."""
+    buf = bytearray(path.read_bytes())
+    at = parameter_entries(bytes(buf))[(group, name)]["data_at"]
+    struct.pack_into(fmt, buf, at, *values)
+    path.write_bytes(bytes(buf))

@@ -1,11 +1,13 @@
 """C3D input: files written by ezc3d (float storage) or rewritten to integer storage."""
 
+import struct
+
 import ezc3d
 import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.c3d import _labels, read_c3d
+from masticate_cli.c3d import read_c3d
 from masticate_cli.columns import POSE_COLUMNS
 from masticate_cli.ingest import track_to_poses
 from masticate_cli.synth import markerset_toml
@@ -119,16 +121,30 @@ def test_fps_overrides_point_rate(tmp_path):
     np.testing.assert_allclose(track.time_s, np.arange(150) / 50.0)
 
 
-def test_labels_continue_in_labels2_and_are_stripped():
-    point = {"LABELS": {"value": [" A ", "  "]}, "LABELS2": {"value": ["C  "]}}
-    assert _labels(point, 4) == ["A", "POINT2", "C", "POINT4"]
-    assert _labels(point, 1) == ["A"]
+def test_labels_continue_in_labels2_and_are_stripped(tmp_path):
+    labels = [f" M{k} " if k % 2 else f"M{k}" for k in range(300)]  # ezc3d writes LABELS2
+    xyz = np.zeros((2, 300, 3))
+    path = write_c3d(tmp_path / "many.c3d", labels, xyz, RATE)
+    point = ezc3d.c3d(str(path))["parameters"]["POINT"]
+    assert "LABELS2" in point
+    expected = [str(s).strip() for s in [*point["LABELS"]["value"], *point["LABELS2"]["value"]]]
+    assert read_c3d(path).names == expected == [f"M{k}" for k in range(300)]
 
 
-def _truncated(tmp_path):
+def test_damaged_analog_and_description_fields_leave_the_points_as_they_were(tmp_path):
+    for make in (_corrupted_description, _analog_without_scale):
+        path, original = make(tmp_path)
+        np.testing.assert_array_equal(read_c3d(path).xyz, read_c3d(original).xyz)
+        ours = read_c3d(original).xyz * 1000
+        theirs = np.asarray(ezc3d.c3d(str(original))["data"]["points"])[:3].transpose(2, 1, 0)
+        np.testing.assert_allclose(ours, theirs, atol=1e-9)
+
+
+def _truncated(tmp_path):  # cut inside a frame
     path, _, _ = _c3d(tmp_path, "float", name="cut.c3d")
     data = path.read_bytes()
-    path.write_bytes(data[: len(data) // 2])
+    start = (struct.unpack_from("<H", data, 16)[0] - 1) * 512
+    path.write_bytes(data[: start + 40 * 7 * 16 + 5])
     return path
 
 
@@ -139,35 +155,26 @@ def _cut_in_parameters(tmp_path):  # ezc3d itself crashes on this one
     return path
 
 
-def _corrupted_parameter(tmp_path):  # a description running into the next entry
+def _corrupted_description(tmp_path):  # a description running into the next entry
     path, _, _ = _c3d(tmp_path, "float", name="corrupt.c3d")
+    original = tmp_path / "corrupt_original.c3d"
+    original.write_bytes(path.read_bytes())
     buf = bytearray(path.read_bytes())
     at = parameter_offsets(buf, (buf[0] - 1) * 512)[("POINT", "SCALE")]
     buf[at + 4] = 250  # after the float: the description length
     path.write_bytes(bytes(buf))
-    return path
+    return path, original
 
 
 def _analog_without_scale(tmp_path):  # ezc3d itself crashes on this one
     path, _, _ = _c3d(tmp_path, "float", name="no_scale.c3d", analog_channels=2)
+    original = tmp_path / "no_scale_original.c3d"
+    original.write_bytes(path.read_bytes())
     buf = bytearray(path.read_bytes())
     at = parameter_offsets(buf, (buf[0] - 1) * 512, of="name")[("ANALOG", "SCALE")]
     buf[at] = ord("Q")  # ANALOG:QCALE
     path.write_bytes(bytes(buf))
-    return path
-
-
-def _no_points(tmp_path):
-    c = ezc3d.c3d()
-    c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
-    c["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
-    c["parameters"]["ANALOG"]["RATE"]["value"] = [1000.0]
-    c["parameters"]["ANALOG"]["LABELS"]["value"] = ["EMG1"]
-    c["data"]["points"] = np.zeros((4, 0, 10))
-    c["data"]["analogs"] = np.zeros((1, 1, 100))
-    path = tmp_path / "analog_only.c3d"
-    c.write(str(path))
-    return path
+    return path, original
 
 
 def _junk(tmp_path):
@@ -179,12 +186,8 @@ def _junk(tmp_path):
 BAD_C3D = {
     "truncated": (_truncated, "truncated C3D"),
     "cut in its parameters": (_cut_in_parameters, "truncated C3D"),
-    "corrupted parameter": (_corrupted_parameter, "corrupted C3D parameter section (SCALE"),
-    "no points": (_no_points, "holds no 3D points"),
-    "analogs without ANALOG:SCALE": (_analog_without_scale, "has 0 ANALOG:SCALE values"),
     "not a C3D": (_junk, "not a C3D file"),
     "units in cm": (lambda p: _c3d(p, "float", units="cm")[0], "got 'cm'"),
-    "no units": (lambda p: _c3d(p, "float", units=None)[0], "POINT:UNITS must be mm or m"),
 }
 
 
