@@ -119,7 +119,11 @@ def _units(contents: C3DContents, source: str) -> tuple[str, dict]:
         values = contents.strings("POINT", "UNITS")
     except BadDataError as exc:
         raise _named(exc, source) from None
-    text = _decode(values[0])[0].strip().lower() if values else ""
+    texts = {_decode(v)[0].strip().lower() for v in values or []}
+    if len(texts) > 1:  # one string per point is allowed (Optotrak), but the same one
+        shown = ", ".join(sorted(map(repr, texts))[:3])
+        raise BadDataError(f"{source}: POINT:UNITS holds different units ({shown}, ...)")
+    text = texts.pop() if texts else ""
     if not text:
         how = "missing" if values is None else "empty"
         return DEFAULT_UNITS, {"units_source": f"C3D default (POINT:UNITS {how})"}
@@ -143,6 +147,11 @@ def _decode(raw: bytes) -> tuple[str, str]:
 def _labels(contents: C3DContents, n_points: int, source: str) -> tuple[list[str], str]:
     """POINT:LABELS, LABELS2, ... stripped; unlabelled points are POINT<k> (from 1)."""
     raw: list[bytes] = []
+    for key, p in contents.parameters.items():
+        if key[0] == "POINT" and key[1].startswith("LABELS") and len(p.dims) not in (1, 2):
+            raise BadDataError(
+                f"{source}: POINT:{key[1]} has {len(p.dims)} dimensions; labels have 1 or 2"
+            )
     try:
         raw += contents.strings("POINT", "LABELS") or []
         k = 2

@@ -1,1 +1,4 @@
-"""Jaw-motion analysis: what jaw researchers record motion for (ROM, cycles, helical axes, noise)."""
+"""Jaw-motion analysis: what jaw researchers record motion for.
+
+ROM, cycles, helical axes, noise.
+"""

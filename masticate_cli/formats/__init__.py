@@ -1,1 +1,4 @@
-"""File formats: one module per format read or written (C3D, TRC, CSV with its sidecar, tables, OpenSim)."""
+"""File formats: one module per format read or written.
+
+C3D, TRC, CSV with its sidecar, tables, OpenSim.
+"""

@@ -321,6 +321,20 @@ def _first(values: np.ndarray | None) -> float | None:
     return None if values is None or not values.size else float(values[0])
 
 
+def count(c: C3DContents, group: str, name: str) -> int | None:
+    """Return a count parameter's first value (POINT:USED, ANALOG:USED, ...), or None.
+
+    Stored as int16 it is read unsigned; stored as a float it must be a whole
+    number. A count of another kind shifts every frame, so it is refused.
+    """
+    value = _first(c.numbers(group, name, unsigned=True))
+    if value is None:
+        return None
+    if not math.isfinite(value) or value < 0 or value != int(value) or value > 2**31:
+        raise BadDataError(f"{group}:{name} is {value:g}, not a count")
+    return int(value)
+
+
 def point_layout(c: C3DContents, source: str) -> PointLayout:
     """Check the header against the parameters and the file size; where the points are.
 
@@ -336,14 +350,14 @@ def point_layout(c: C3DContents, source: str) -> PointLayout:
         A contradiction, or fewer bytes than the frames need.
     """
     h = c.header
-    used = _first(c.numbers("POINT", "USED", unsigned=True))
-    if used is not None and int(used) != h.points:
+    used = count(c, "POINT", "USED")
+    if used is not None and used != h.points:
         raise BadDataError(
             f"{source}: inconsistent C3D: POINT:USED is {int(used)}, "
             f"the header says {h.points} points"
         )
-    data_start = _first(c.numbers("POINT", "DATA_START", unsigned=True))
-    if data_start and int(data_start) != h.data_start:  # 0: not given (some writers)
+    data_start = count(c, "POINT", "DATA_START")
+    if data_start and data_start != h.data_start:  # 0: not given (some writers)
         raise BadDataError(
             f"{source}: inconsistent C3D: the header's data start is block {h.data_start}, "
             f"POINT:DATA_START says {int(data_start)}"
@@ -389,8 +403,8 @@ def analog_words(c: C3DContents) -> int:
     number of channels there; ezc3d and the ``c3d`` package both go by the
     parameters, and so does this reader when they are there.
     """
+    used = count(c, "ANALOG", "USED")
     try:
-        used = _first(c.numbers("ANALOG", "USED", unsigned=True))
         analog_rate = _first(c.numbers("ANALOG", "RATE"))
         point_rate = _first(c.numbers("POINT", "RATE"))
     except BadDataError:
@@ -399,8 +413,8 @@ def analog_words(c: C3DContents) -> int:
         return c.header.analog_per_frame
     with np.errstate(all="ignore"):
         ratio = np.float64(analog_rate) / np.float64(point_rate)
-    if not np.isfinite(ratio) or ratio < 0 or ratio > 1e6:
-        return c.header.analog_per_frame
+    if not np.isfinite(ratio) or ratio > 1e6 or (used > 0 and ratio < 1):
+        return c.header.analog_per_frame  # channels without a rate: the header says
     return int(used) * int(ratio)
 
 
@@ -420,7 +434,7 @@ def _frame_count(
     h = c.header
     header_frames = max(h.last_frame - max(h.first_frame, 1) + 1, 0)
     long = _first(c.numbers("POINT", "LONG_FRAMES"))
-    frames = _first(c.numbers("POINT", "FRAMES", unsigned=True))
+    frames = count(c, "POINT", "FRAMES")
     if long is not None and long > 0:
         declared, what = long, "POINT:LONG_FRAMES"
     elif frames is not None and frames > 0:
