@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 DEMO   := demo_out
 
-.PHONY: demo test check lint model model-paper bench bench-full speed memory clean
+.PHONY: demo test check lint model model-paper bench bench-full speed memory realfiles clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -62,6 +62,13 @@ speed: $(VENV)/.installed
 # Peak memory of mastic ik and fk on 2 M and 10 M frames (about 10 min; needs /usr/bin/time).
 memory: $(VENV)/.installed
 	$(BIN)/python benchmarks/memory.py
+
+# Real recordings (C3D, TRC) under DIR, read by mastic and by the reference readers
+# (ezc3d, the c3d package, OpenSim): one row per file. The corpora are not in the
+# repository; see docs/c3d.md. Example: make realfiles DIR=~/c3d-corpus
+realfiles: $(VENV)/.installed-test
+	@test -n "$(DIR)" || { echo "make realfiles: give the folder, DIR=..." >&2; exit 2; }
+	$(BIN)/python benchmarks/real_files.py $(DIR)
 
 clean:
 	rm -rf $(VENV) $(DEMO) bench_out .pytest_cache

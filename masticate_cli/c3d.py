@@ -218,9 +218,9 @@ def _meta(contents: C3DContents, layout: PointLayout, units: str, file_rate: flo
 def _analog_note(points: int, channels: list[str]) -> str:
     """Describe the analog channels in one line, for ``mastic markers``."""
     names = ", ".join(channels[:8]) + (", ..." if len(channels) > 8 else "")
-    listed = f" ({names})" if channels else ""
+    listed = f": {names}" if channels else ""
     if points == 0:
-        return f"0 points (an analog-only file); {len(channels)} analog channels{listed}, not read"
+        return f"0 points (an analog-only file); {len(channels)} analog channels, not read{listed}"
     return f"{len(channels)} analog channels ignored (only 3D points are read){listed}"
 
 

@@ -63,7 +63,9 @@ def template_toml(track: MarkerTrack) -> str:
     """Write a marker-set TOML with every label under ``mandible``, commented, to be sorted."""
     start = float(track.time_s[0])
     rest = [start, min(start + TEMPLATE_REST_S, float(track.time_s[-1]))]
-    labels = "".join(f"    {json.dumps(n)},\n" for n in track.names)
+    # A JSON string is a TOML basic string once DEL (raw in JSON, a control in TOML) is escaped.
+    quoted = [json.dumps(n).replace("\x7f", "\\u007f") for n in track.names]
+    labels = "".join(f"    {q},\n" for q in quoted)
     return (
         f"# Marker set for {Path(track.source).name}, written by `mastic markers --template`\n"
         f"# (mastic {__version__}). Sort the labels before `mastic ingest --markers`:\n"

@@ -228,6 +228,14 @@ def test_a_latin1_label_is_decoded_and_the_template_is_valid_toml(run, tmp_path)
     assert "M\xfcller1" in line and "\\udc" not in line and "\udcfc" not in line
 
 
+def test_the_template_is_valid_toml_whatever_the_labels_hold(run, tmp_path):
+    labels = ['A"1', "B\\2", "C\x7f3"]
+    path, _ = _file(tmp_path, labels=labels)
+    template = tmp_path / "set.toml"
+    assert run("markers", path, "--template", template).exit_code == 0
+    assert tomllib.loads(template.read_text(encoding="utf-8"))["mandible"] == labels
+
+
 @pytest.mark.parametrize("rate", [float("inf"), float("nan"), 0.0, -100.0, 1e9])
 def test_point_rate_not_a_camera_rate_is_refused(run, tmp_path, rate):
     path, _ = _file(tmp_path)
