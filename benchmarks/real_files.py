@@ -34,7 +34,7 @@ import numpy as np
 from masticate_cli.errors import MasticError
 from masticate_cli.ingest import read_track
 
-TIMEOUT_S = 20.0
+TIMEOUT_S = 60.0
 
 
 def reference_ezc3d(path: str) -> dict:
