@@ -75,13 +75,19 @@ def reference_c3d_package(path: str) -> dict:
 
 
 def reference_trc(path: str) -> dict:
+    """Read a TRC with OpenSim: labels, (T, M, 3) in the file's units, the units."""
     import opensim
 
     table = opensim.TimeSeriesTableVec3(path)
     labels = list(table.getColumnLabels())
-    xyz = table.getMatrix().to_numpy()  # (T, M, 3) in the file's units
+    flat = table.flatten()  # columns <marker>_1, _2, _3 of doubles
+    matrix = flat.getMatrix()
+    values = np.array(
+        [[matrix.getElt(r, c) for c in range(matrix.ncol())] for r in range(matrix.nrow())]
+    )
+    xyz = values.reshape(matrix.nrow(), len(labels), 3)
     units = table.getTableMetaDataAsString("Units") if table.hasTableMetaDataKey("Units") else ""
-    return {"reader": "opensim", "labels": labels, "xyz": np.asarray(xyz, float), "units": units}
+    return {"reader": "opensim", "labels": labels, "xyz": xyz, "units": units}
 
 
 READERS = {"ezc3d": reference_ezc3d, "c3d": reference_c3d_package, "opensim": reference_trc}
