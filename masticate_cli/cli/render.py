@@ -40,7 +40,7 @@ def fk_summary(s: dict, output, opts) -> list[str]:
 
 def marker_table(table) -> list[str]:
     """Render per marker the % of frames seen, the longest gap (s) and the rest position (mm)."""
-    width = max(6, *(len(n) for n in table.marker))
+    width = max([6, *(len(n) for n in table.marker)])
     lines = [f"  {'marker':<{width}}  seen %  longest gap s      x mm      y mm      z mm"]
     for row in table.itertuples():
         lines.append(

@@ -112,7 +112,9 @@ def template_toml(track: MarkerTrack) -> str:
         rest_note = "# No frame of this recording sees every marker: choose the window yourself.\n"
     else:
         rest_note = "# Proposed: the first 0.4 s in which every marker is seen.\n"
-    labels = "".join(f"    {json.dumps(n)},\n" for n in track.names)
+    # A JSON string is a TOML basic string once DEL (raw in JSON, a control in TOML) is escaped.
+    quoted = [json.dumps(n).replace("\x7f", "\\u007f") for n in track.names]
+    labels = "".join(f"    {q},\n" for q in quoted)
     return (
         f"# Marker set for {Path(track.source).name}, written by `mastic markers --template`\n"
         f"# (mastic {__version__}). `mastic markers` prints each marker's mean position\n"
