@@ -169,7 +169,14 @@ def fps_grid(start_s: float, n: int, fps: float, source: str) -> np.ndarray:
     """
     if not math.isfinite(start_s):
         raise BadDataError(f"{source}: the first time value is empty or not finite")
-    return start_s + np.arange(n) / fps
+    time_s = start_s + np.arange(n) / fps
+    # Far from zero a float cannot hold the step: the grid would repeat times.
+    if n > 1 and not np.all(np.diff(time_s) > 0):
+        raise BadDataError(
+            f"{source}: a first time of {start_s:g} s is too large for frames 1/{fps:g} s apart "
+            "(the times would repeat)"
+        )
+    return time_s
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
