@@ -43,10 +43,10 @@ def test_fps_grid_lays_frames_at_the_rate_from_the_start():
     np.testing.assert_allclose(t, [-0.5, -0.495, -0.49, -0.485], rtol=0, atol=1e-15)
     with pytest.raises(BadDataError, match="first time value"):
         fps_grid(float("nan"), 4, 200.0, "x")
-    # 2.8e14 s + 1/100 s is 2.8e14 s again in a float: refused, not a repeated time.
-    assert 2.8e14 + 0.01 == 2.8e14 + 0.02
+    # 1e15 s + 1/100 s is 1e15 s again in a float: refused, not a repeated time.
+    assert 1e15 + 0.01 == 1e15
     with pytest.raises(BadDataError, match="too large for frames"):
-        fps_grid(2.8e14, 4, 100.0, "x")
+        fps_grid(1e15, 4, 100.0, "x")
 
 
 def test_runs_are_the_half_open_stretches_of_true():
