@@ -20,6 +20,7 @@ from masticate_cli.stages.synth import run as synth
 
 from ..helpers import check_plain_csv, check_sidecar
 from .conftest import DATA, REPO
+from .test_analysis_cli import marker_track
 
 ROBOT_CFG = REPO / "configs" / "robot_linear_actuators.toml"
 POSE = DATA / "pose_small.csv"
@@ -49,6 +50,26 @@ CSV_WRITERS = {
         ["batch/cohort.csv", "batch/chew/muscle_summary.csv"],
     ),
     "synth": (["synth", "opening", "-o", "{out}/synth"], ["synth/opening.csv"]),
+    "rom": (["rom", "{in}/t/chewing_truth.csv", "-o", "{out}/rom.csv"], ["rom.csv"]),
+    "cycles": (
+        ["cycles", "{in}/t/chewing_truth.csv", "-o", "{out}/c.csv", "--summary", "{out}/cs.csv"],
+        ["c.csv", "cs.csv"],
+    ),
+    "helical": (
+        [
+            "helical",
+            "{in}/t/chewing_truth.csv",
+            "-o",
+            "{out}/h.parquet",
+            "--summary",
+            "{out}/a.csv",
+        ],
+        ["a.csv"],
+    ),
+    "precision": (
+        ["precision", "{in}/rest.csv", "--movement", "{in}/move.csv", "-o", "{out}/noise.csv"],
+        ["noise.csv"],
+    ),
 }
 # bench.csv: tests/core/test_bench.py checks it the same way, on the bench its module runs
 # anyway (a second bench here would cost half a minute).
@@ -61,6 +82,9 @@ def inputs(tmp_path_factory):
     synth("chewing", root / "s", seed=5, duration_s=2.0)
     (root / "rec").mkdir()
     (root / "s" / "chewing.csv").rename(root / "rec" / "chew.csv")
+    synth("chewing", root / "t", seed=6)  # chewing_truth.csv: a pose table with chewing
+    marker_track(root / "rest.csv", 750, noise_mm=0.05)
+    marker_track(root / "move.csv", 750, noise_mm=0.05, opening_mm=10.0)
     args = ["ik", POSE, "-o", root / "lengths.parquet", "-c", ROBOT_CFG]
     result = CliRunner().invoke(app, [str(a) for a in args])
     assert result.exit_code == 0, result.stderr
