@@ -25,7 +25,7 @@ import pandas as pd
 from scipy.optimize import root
 
 from .columns import MM_PER_M
-from .fk import FKResult, solve_fk, solve_fk_sequential
+from .fk import FKResult, solve_fk, solve_fk_sequential, warm_up
 from .geometry import Geometry
 from .kinematics import leg_lengths, residual_and_jacobian
 from .options import FKOptions
@@ -250,6 +250,7 @@ def run_bench(
     frames : DataFrame, one row per (track, method, tol, frame)
     """
     methods = [m for m in methods if m.network != "paper" or paper_net is not None]
+    warm_up(sequential=True)  # no timing below includes a compilation
     nets = {"default": net, "paper": paper_net}
     rows, per_frame = [], []
     runs = len(tracks) * len(methods) * len(tolerances)

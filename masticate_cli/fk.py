@@ -277,9 +277,12 @@ def solve_fk(
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius)
     import numba
 
-    parallel = T >= kernels.PARALLEL_MIN_FRAMES and numba.get_num_threads() > 1
-    kernel = kernels.solve_batch if parallel else kernels.solve_batch_serial
-    kernel(L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
+    n_threads = numba.get_num_threads()
+    args = (L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
+    if T >= kernels.PARALLEL_MIN_FRAMES and n_threads > 1:
+        kernels.solve_batch(*args, threads=n_threads)
+    else:
+        kernels.solve_batch_serial(*args)
     history = []
     if record:
         n = int(out[1].max(initial=0)) + 1
@@ -329,6 +332,59 @@ def solve_fk_sequential(
     settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
     settings["guess"] = "previous"
     return _result(*out, settings)
+
+
+COMPILING = "compiling FK kernels (first run only, about {seconds:.0f} s)"
+
+
+def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> float:
+    """Compile the FK kernels now (or load them from the cache), before any timing.
+
+    Parameters
+    ----------
+    sequential : bool -- also the warm start's kernel (``guess="previous"``)
+    step : bool -- also ``FKSolver.step``'s kernel
+    announce : callable(str) or None -- called with one line, ``COMPILING``, before
+        a compilation (not when every kernel is in the cache)
+
+    Returns
+    -------
+    float
+        Seconds spent (compiling, or loading from the cache).
+    """
+    import time
+
+    groups = ["batch"] + ["sequential"] * sequential + ["step"] * step
+    seconds = kernels.compile_estimate_s(groups)
+    if seconds and announce is not None:
+        announce(COMPILING.format(seconds=seconds))
+    t0 = time.perf_counter()
+    # A small regular hexapod at its rest pose: every argument of the real calls' type.
+    angle = np.deg2rad([0, 100, 120, 220, 240, 340])
+    skull = np.c_[0.06 * np.cos(angle), 0.06 * np.sin(angle), np.full(6, 0.05)]
+    mandible = np.c_[0.04 * np.cos(angle + 0.3), 0.04 * np.sin(angle + 0.3), np.zeros(6)]
+    L = np.linalg.norm(mandible - skull, axis=1)[None]
+    net = kernels.net_arrays(_identity_net())
+    out = _outputs(1)
+    cfg = kernel_settings(3, 1e-10, "step", 10, True, 0.04, 2e-3)
+    kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out,
+                               np.empty((1, 1, 6)))  # fmt: skip
+    if sequential:
+        kernels.solve_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
+    if step:
+        floats, ints, _views = kernels.step_workspace(np.zeros(6), skull, mandible, cfg, *net, 1)
+        kernels.step_packed(floats, ints)
+    return time.perf_counter() - t0
+
+
+def _identity_net():
+    # A network of one linear layer (6 -> 6): the types of any trained one.
+    from types import SimpleNamespace
+
+    zeros, ones = np.zeros(6), np.ones(6)
+    return SimpleNamespace(
+        W=[np.zeros((6, 6))], b=[zeros], x_mean=zeros, x_scale=ones, y_mean=zeros, y_scale=ones
+    )
 
 
 def wrap_angles(X: np.ndarray) -> np.ndarray:

@@ -19,8 +19,8 @@ compiled function per frame (``_solve_frame``):
 - the initial-guess network's forward pass (the MLP of ``network.py``), from
   flat weight arrays so any hidden layout works (``net_arrays``).
 
-Batches run in parallel over frames (``prange`` over chunks of frames, one set
-of scratch buffers per chunk). The warm start (``solve_sequential``,
+Batches run in parallel over frames (threads over chunks of frames, one set of
+scratch buffers per chunk). The warm start (``solve_sequential``,
 ``step_frame``) is sequential by nature: each frame starts from the last one.
 Status codes are indices into ``fk.STATUSES``.
 """
@@ -84,7 +84,13 @@ _PIO2_3 = 2.02226624871116645580e-21
 _REDUCE_MAX = 1e4  # beyond this (and for inf, NaN) the libm functions
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# The scalar helpers (sin and cos, the rotation, the angle wrap) are plain compiled
+# functions, not inline="always": LLVM inlines them all the same (checked in the
+# emitted code), and numba's own IR inlining of them was most of the first run's
+# compile time (measured by profiling the compiler: copying and re-typing the IR).
+# Inlining stays for helpers that take arrays, which cost reference counts as calls.
+# Contract (fused multiply-add) as where they were inlined, so the results are the same.
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _sincos_reduced(r):
     # cos r, sin r for |r| <= pi/4: the two polynomials in r^2, side by side (Horner).
     s1, s2, s3, s4, s5, s6, s7, s8 = _SIN_TAYLOR_D[1:]
@@ -95,7 +101,7 @@ def _sincos_reduced(r):
     return (c + c1) * z + 1.0, (s * z) * r + r
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _sincos(x):
     """Return (cos x, sin x), within 2 ulps of libm.
 
@@ -119,12 +125,12 @@ def _sincos(x):
     return c, s
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _rotation(x):
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def _rotation(gamma, beta, alpha):
     # Eq. 2, the same expressions as rotation.euler_to_matrix.
-    cg, sg = _sincos(x[3])
-    cb, sb = _sincos(x[4])
-    ca, sa = _sincos(x[5])
+    cg, sg = _sincos(gamma)
+    cb, sb = _sincos(beta)
+    ca, sa = _sincos(alpha)
     return (
         cg * cb,
         cg * sb * sa - sg * ca,
@@ -145,7 +151,7 @@ def _rotation(x):
 @njit(cache=True, error_model="numpy", inline="always")
 def residual_frame(x, L, skull, mandible, F):
     """F(X) of Eq. 7 for one frame into F (6,): |P + R b_i - a_i| - L_i, metres."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x[3], x[4], x[5])
     for i in range(6):
         b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
         s0 = x[0] + (r00 * b0 + r01 * b1 + r02 * b2) - skull[i, 0]
@@ -161,7 +167,7 @@ def residual_jacobian_frame(x, L, skull, mandible, F, J):
     Row i: u_i = s_i / S_i, then (R b_i x u_i) times the angle-rate map E of
     ``rotation.angle_rate_matrix`` (columns gamma, beta, alpha).
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22, cg, sg, cb, sb = _rotation(x)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, cg, sg, cb, sb = _rotation(x[3], x[4], x[5])
     for i in range(6):
         b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
         q0 = r00 * b0 + r01 * b1 + r02 * b2
@@ -479,7 +485,7 @@ def _residual(x, lo, L, skull, mandible, F, precise):
         residual_frame(x, L, skull, mandible, F)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _wrap(a):
     # Only outside [-pi, pi]: adding pi to a small angle would cost it its last digits.
     if -math.pi <= a <= math.pi:
@@ -911,30 +917,55 @@ def _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, s
         code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
+def solve_chunks(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                 use_net, pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
+    """Chunks c0 .. c1 - 1 of ``solve_batch``, without the GIL (threads run it side by side)."""
+    for c in range(c0, c1):
+        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+
+
+def _chunks(lengths) -> int:
+    return (lengths.shape[0] + CHUNK - 1) // CHUNK
+
+
 def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
-                pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
-    """Every frame of lengths (T, 6) m, in parallel; results into the given outputs.
+                pose, iterations, residual, code, fellback, cond, hist, *, threads=2):  # fmt: skip
+    """Every frame of lengths (T, 6) m, on ``threads`` threads; results into the given outputs.
 
     guess : (T, 6) or (1, 6) m/rad, used when ``use_net`` is false; else the
         network (weights, sizes, scalers; see ``net_arrays``) gives each guess.
     settings : float64 [order, tol, stop code, max_iter, fallback, radius_m, jump_m]
     outputs : pose (T, 6), iterations (T,) int64, residual (T,) m, code (T,) int8,
         fellback (T,) bool, cond (T,); hist (max_iter + 1, T, 6) or (1, 1, 6).
+
+    Python threads over the one compiled ``solve_chunks`` (nogil), not numba's
+    ``parallel=True``: the parallel variant was a second compilation of the whole
+    iteration (10.8 s of a first run, measured), for the same speed. Each thread
+    takes runs of chunks from a shared queue, so slow frames do not idle the others.
     """
-    for c in prange((lengths.shape[0] + CHUNK - 1) // CHUNK):
-        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
-                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = _chunks(lengths)
+    args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
+            pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+    per_task = max(1, n // (8 * threads))
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        tasks = [
+            pool.submit(solve_chunks, c, min(c + per_task, n), *args) for c in range(0, n, per_task)
+        ]
+        for task in tasks:
+            task.result()
 
 
-@njit(cache=True, error_model="numpy")
 def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes, scalers,
                        use_net, pose, iterations, residual, code, fellback, cond,
                        hist):  # fmt: skip
-    """``solve_batch`` on the calling thread: short batches, or one thread (no pool wake-up)."""
-    for c in range((lengths.shape[0] + CHUNK - 1) // CHUNK):
-        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
-                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+    """``solve_batch`` on the calling thread: short batches, or one thread."""
+    solve_chunks(0, _chunks(lengths), lengths, guess, skull, mandible, settings, weights, sizes,
+                 scalers, use_net, pose, iterations, residual, code, fellback, cond,
+                 hist)  # fmt: skip
 
 
 # ---------------------------------------------------------------- warm start
@@ -976,16 +1007,20 @@ def step_frame(
         settings[5],
         settings[6],
     )
+    # Literal 0 and 1 would be typed Literal[int] and compile a second _solve_frame and
+    # net_chunk (20 s of a first run, measured): np.int64 makes them plain int64.
+    zero, one = np.int64(0), np.int64(1)
     if _warm(state, L, use_net, jump):
         for i in range(6):
             x[i] = state[1 + i]
     elif use_net:
-        net_chunk(L.reshape((1, 6)), 0, 1, weights, sizes, scalers, nbuf, nk, x.reshape((1, 6)))
+        L1, x1 = L.reshape((1, 6)), x.reshape((1, 6))
+        net_chunk(L1, zero, one, weights, sizes, scalers, nbuf, nk, x1)
     else:
         _copy(first_guess, x)
     k, n, fb, cn, precise = _solve_frame(
         L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
-        hist, 0,
+        hist, zero,
     )  # fmt: skip
     out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], out[0:6])
     out[6], out[8], out[9], out[10] = n, k, fb, cn
@@ -1035,3 +1070,127 @@ def solve_sequential(
             pose[t, i] = out[i]
         iterations[t], residual[t], code[t] = int(out[6]), out[7], int(out[8])
         fellback[t], cond[t] = out[9] != 0.0, out[10]
+
+
+# ---------------------------------------------------------------- one call per step
+
+# FKSolver.step's buffers in two flat arrays, so one call passes two arguments: the
+# dispatcher's type check costs about 0.1 us per argument, and step_frame takes 18
+# (measured: 1.5-2 us of a 5 us step). The views below have step_frame's own types
+# (C-contiguous float64 / int64), so it is compiled once for both callers.
+_F_FIXED = {
+    "L": 6,
+    "first_guess": 6,
+    "skull": 18,
+    "mandible": 18,
+    "settings": 7,
+    "state": STATE_SIZE,
+    "vecs": N_VECS * 6,
+    "mats": N_MATS * 36,
+    "x": 6,
+    "out": 11,
+    "hist": 6,
+    "scalers": 24,
+}
+_F_OFF = {name: sum(list(_F_FIXED.values())[:k]) for k, name in enumerate(_F_FIXED)}
+# The offsets as module constants, which numba compiles in.
+_FL, _FG, _FS, _FM = _F_OFF["L"], _F_OFF["first_guess"], _F_OFF["skull"], _F_OFF["mandible"]
+_FC, _FST, _FV, _FMA = _F_OFF["settings"], _F_OFF["state"], _F_OFF["vecs"], _F_OFF["mats"]
+_FX, _FO, _FH, _FSC = _F_OFF["x"], _F_OFF["out"], _F_OFF["hist"], _F_OFF["scalers"]
+F_WEIGHTS = sum(_F_FIXED.values())  # then the network's weights, then net_scratch (1 frame)
+# I: [weights, layers + 1, scratch rows, use_net, piv (6), nk (1), sizes]
+I_SIZES = 11
+
+
+def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scalers, use_net):
+    """Pack ``step_frame``'s arguments into (F float64, I int64) for ``step_packed``.
+
+    Returns the two arrays and a dict of named views into F (``L``, ``out``,
+    ``state``, ...), through which the caller writes the lengths and reads the result.
+    """
+    rows = 2 * max(6, int(np.max(sizes))) + 1
+    F = np.zeros(F_WEIGHTS + weights.size + rows)
+    I = np.zeros(I_SIZES + sizes.size, dtype=np.int64)  # noqa: E741 (F floats, I ints)
+    I[0], I[1], I[2], I[3] = weights.size, sizes.size, rows, int(bool(use_net))
+    I[I_SIZES:] = sizes
+    views = {name: F[_F_OFF[name] : _F_OFF[name] + n] for name, n in _F_FIXED.items()}
+    views["first_guess"][:] = np.ravel(first_guess)
+    views["skull"][:] = np.ravel(skull)
+    views["mandible"][:] = np.ravel(mandible)
+    views["settings"][:] = settings
+    views["scalers"][:] = np.ravel(scalers)
+    F[F_WEIGHTS : F_WEIGHTS + weights.size] = weights
+    return F, I, views
+
+
+@njit(cache=True, error_model="numpy")
+def step_packed(F, I):  # noqa: E741 (F floats, I ints)
+    """``step_frame`` on the buffers of ``step_workspace``; returns (code, iterations, residual m).
+
+    The pose and the rest of the result are in F's ``out`` view (see ``step_frame``).
+    """
+    nw, nl, rows, use_net = I[0], I[1], I[2], I[3] != 0
+    o_w = F_WEIGHTS
+    out = F[_FO : _FO + 11]
+    step_frame(
+        F[_FL : _FL + 6],
+        F[_FG : _FG + 6],
+        F[_FS : _FS + 18].reshape((6, 3)),
+        F[_FM : _FM + 18].reshape((6, 3)),
+        F[_FC : _FC + 7],
+        F[o_w : o_w + nw],
+        I[I_SIZES : I_SIZES + nl],
+        F[_FSC : _FSC + 24].reshape((4, 6)),
+        use_net,
+        F[_FST : _FST + STATE_SIZE],
+        F[_FV : _FV + 6 * N_VECS].reshape((N_VECS, 6)),
+        F[_FMA : _FMA + 36 * N_MATS].reshape((N_MATS, 6, 6)),
+        I[4:10],
+        F[o_w + nw : o_w + nw + rows].reshape((rows, 1)),
+        I[10:11],
+        F[_FX : _FX + 6],
+        F[_FH : _FH + 6].reshape((1, 1, 6)),
+        out,
+    )
+    return int(out[8]), int(out[6]), out[7]
+
+
+# ---------------------------------------------------------------- first run
+
+# CPU seconds to compile each group of kernels with an empty cache (2-core x86-64
+# machine, measured by benchmarks/throughput.py's cold start): the batch (with the
+# iteration and the network), then what the warm start and FKSolver.step add.
+COMPILE_S = {"batch": 13.0, "sequential": 3.0, "step": 1.0}
+
+
+def _dispatchers(group: str):
+    return {
+        "batch": (solve_chunks,),
+        "sequential": (solve_sequential,),
+        "step": (step_packed,),
+    }[group]
+
+
+def in_cache(dispatcher) -> bool:
+    """Tell whether a ``cache=True`` kernel is compiled in this process or in numba's cache.
+
+    Read from the cache index (a private part of numba, hence the guard): an index
+    that is missing, stale (the source changed) or empty means a compile. When the
+    index cannot be read it says True, so no false "compiling" line is printed.
+    """
+    if dispatcher.signatures:
+        return True
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # numba's private API changed: say nothing
+        return True
+
+
+def is_cached(group: str) -> bool:
+    """Tell whether a group of kernels ("batch", "sequential", "step") needs no compile."""
+    return all(in_cache(d) for d in _dispatchers(group))
+
+
+def compile_estimate_s(groups) -> float:
+    """Return the estimated compile time (s) of the groups not cached, 0 when all are."""
+    return sum(COMPILE_S[g] for g in groups if not is_cached(g))

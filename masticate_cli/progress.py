@@ -81,3 +81,12 @@ def progress_bar(
             bar.update(task, **fields)
 
         yield update
+
+
+def notice(message: str) -> None:
+    """Print one line of news on stderr (e.g. the first run's "compiling FK kernels").
+
+    Written to ``sys.stderr`` as it is at the call, so a progress bar that redirects
+    stderr shows it above the bar.
+    """
+    print(message, file=sys.stderr, flush=True)

@@ -3,8 +3,14 @@
 ``solve`` runs a whole trajectory (frames in parallel); ``step`` solves one
 frame in one call of a compiled kernel, warm-started from the last converged
 frame, with buffers allocated once in the constructor, so a control loop pays
-no allocation beyond the small result. Both run the one FK kernel of
+no allocation beyond the small result; ``step_into`` writes the pose into the
+caller's array and allocates nothing. Both run the one FK kernel of
 ``kernels.py`` that ``mastic fk`` runs.
+
+One instance may be shared by threads: ``step``, ``step_into`` and ``reset``
+hold the instance's lock while they use its buffers, so concurrent calls run
+one after the other and never see each other's frame. They share one warm
+start, though: give each stream of frames its own solver.
 
 Example
 -------
@@ -16,7 +22,7 @@ Example
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
 
 import numpy as np
 
@@ -34,7 +40,6 @@ from .geometry import Geometry, load_geometry
 from .options import GUESSES, FKOptions, check_solver_settings
 
 
-@dataclass(frozen=True, slots=True)
 class StepResult:
     """One frame of ``FKSolver.step``.
 
@@ -44,10 +49,19 @@ class StepResult:
     residual : float, metres -- max |leg-length error| at ``pose``
     """
 
-    pose: np.ndarray
-    status: str
-    iterations: int
-    residual: float
+    # A slotted class with a plain __init__, not a frozen dataclass: its construction
+    # took a third of step's time (frozen fields are set through object.__setattr__).
+    __slots__ = ("iterations", "pose", "residual", "status")
+
+    def __init__(self, pose: np.ndarray, status: str, iterations: int, residual: float):
+        self.pose, self.status, self.iterations, self.residual = pose, status, iterations, residual
+
+    def __repr__(self) -> str:
+        """Show the four fields."""
+        return (
+            f"StepResult(pose={self.pose!r}, status={self.status!r}, "
+            f"iterations={self.iterations!r}, residual={self.residual!r})"
+        )
 
     @property
     def converged(self) -> bool:
@@ -75,6 +89,10 @@ class FKSolver:
     ``invalid_input`` and keep the warm start; lengths no pose reaches give
     ``no_solution`` (or another failure status) and the next frame starts
     afresh. Neither raises.
+
+    Thread safety: an instance may be shared; its lock makes concurrent ``step``
+    calls run one at a time (each sees only its own frame), with one warm start
+    for all of them.
     """
 
     def __init__(
@@ -107,17 +125,15 @@ class FKSolver:
         self._cfg = kernel_settings(
             order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_m
         )
-        # Everything step() touches, allocated once.
+        # Everything step() touches, allocated once, in the two flat arrays of one
+        # kernel call (kernels.step_workspace).
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
-        self._L = np.empty(6)
-        self._state = np.zeros(kernels.STATE_SIZE)
-        self._vecs = np.empty((kernels.N_VECS, 6))
-        self._mats = np.empty((kernels.N_MATS, 6, 6))
-        self._piv = np.empty(6, dtype=np.int64)
-        self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
-        self._x = np.empty(6)
-        self._hist = np.empty((1, 1, 6))
-        self._out = np.empty(11)
+        self._F, self._I, views = kernels.step_workspace(
+            self._rest, self._skull, self._mandible, self._cfg, *self._net, True
+        )
+        self._L, self._state, self._out = views["L"], views["state"], views["out"]
+        self._pose = self._out[:6]
+        self._lock = threading.Lock()
 
     def _kw(self) -> dict:
         return dict(
@@ -164,8 +180,8 @@ class FKSolver:
             guess = g.rest_pose
         return solve_fk(lengths, g.skull, g.mandible, guess, threads=self.threads, **self._kw())
 
-    def step(self, lengths) -> StepResult:
-        """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+    def _load(self, lengths) -> None:
+        # Into the kernel's buffer; the caller holds the lock.
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
             raise UsageError(
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
@@ -175,27 +191,37 @@ class FKSolver:
             self._L[:] = lengths
         except (TypeError, ValueError):
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
-        kernels.step_frame(
-            self._L,
-            self._rest,
-            self._skull,
-            self._mandible,
-            self._cfg,
-            *self._net,
-            True,
-            self._state,
-            self._vecs,
-            self._mats,
-            self._piv,
-            self._nbuf,
-            self._nk,
-            self._x,
-            self._hist,
-            self._out,
-        )
-        out = self._out
-        return StepResult(out[:6].copy(), STATUSES[int(out[8])], int(out[6]), float(out[7]))
+
+    def step(self, lengths) -> StepResult:
+        """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+        with self._lock:
+            self._load(lengths)
+            code, iterations, residual = kernels.step_packed(self._F, self._I)
+            return StepResult(self._pose.copy(), STATUSES[code], iterations, residual)
+
+    def step_into(self, lengths, out: np.ndarray) -> int:
+        """Solve one frame into ``out``; return its status code (an index into fk.STATUSES).
+
+        The lower-level ``step`` for a control loop that must allocate nothing:
+        the same solve, the pose written into the caller's array.
+
+        Parameters
+        ----------
+        lengths : (6,) float, metres
+        out : (6,) float64 array -- receives the pose, m/rad (NaN for invalid_input)
+
+        Returns
+        -------
+        int
+            The status code: 0 is converged (``fk.STATUSES[code]`` names it).
+        """
+        with self._lock:
+            self._load(lengths)
+            code = kernels.step_packed(self._F, self._I)[0]
+            out[:6] = self._pose
+            return code
 
     def reset(self) -> None:
         """Forget the warm start: the next ``step`` starts from the network."""
-        self._state[0] = 0.0
+        with self._lock:
+            self._state[0] = 0.0

@@ -17,6 +17,15 @@ from .helpers import DATA, REPO, one_line_error, random_poses
 __all__ = ["DATA", "REPO", "one_line_error", "random_poses"]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile (or load) the FK kernels once, first: a cold cache's "compiling" line
+    then never lands in the output of whichever command test happens to run first."""
+    from masticate_cli.fk import warm_up
+
+    warm_up(sequential=True, step=True)
+
+
 @pytest.fixture(scope="session")
 def jaw():
     return load_geometry()

@@ -11,11 +11,13 @@ import numpy as np
 from .. import bench
 from ..columns import POSE_COLUMNS
 from ..errors import BadDataError, ModelMismatchError
+from ..fk import warm_up
 from ..geometry import Geometry, load_geometry
 from ..ik import inverse_kinematics
 from ..network import load_model
 from ..options import STOP_RULES, BenchOptions, resolve
 from ..outputs import check_output_folder, check_outputs, write_text
+from ..progress import notice
 from ..provenance import machine_info, provenance
 from ..resources import paper_model_path, sample_track
 from ..tables import read_lengths_table, table_columns, write_parquet
@@ -117,6 +119,7 @@ def run(
     paper_net, paper_note = paper_network(geometry)
     inputs = bench_inputs(tracks, geometry, quick=opts.quick)
     repeats = 1 if opts.quick else opts.repeats
+    warm_up(sequential=True, announce=notice)  # the first run's compile, said before it
     summary, frames = bench.run_bench(
         inputs,
         geometry,

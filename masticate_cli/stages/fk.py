@@ -11,12 +11,13 @@ import pandas as pd
 
 from ..columns import MM_PER_M
 from ..errors import ModelMismatchError
-from ..fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
+from ..fk import STATUSES, set_threads, solve_fk, solve_fk_sequential, warm_up
 from ..geometry import Geometry, load_geometry
 from ..ik import sample_lengths
 from ..network import load_model
 from ..options import FKOptions, resolve
 from ..outputs import POSE_FORMATS, check_outputs
+from ..progress import notice
 from ..provenance import provenance
 from ..resources import default_pose_path
 from ..tables import arrow_table, read_lengths_table, write_parquet, write_table
@@ -156,6 +157,8 @@ def run(
         )
 
     threads_used = set_threads(opts.threads)
+    # Compile (first run) or load the kernels before the clock starts: time_s is the solve.
+    warm_up(sequential=opts.guess == "previous", announce=notice)
     t0 = time.perf_counter()
     result, net = _solve(lengths, geometry, opts)
     elapsed = time.perf_counter() - t0

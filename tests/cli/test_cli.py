@@ -137,3 +137,17 @@ def test_sigterm_during_a_write_removes_the_temporary_file(tmp_path):
         time.sleep(1)  # the handler raises at the next bytecode
     assert list(tmp_path.iterdir()) == []
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_fk_says_it_compiles_before_a_first_run_and_times_only_the_solve(
+    run, tmp_path, monkeypatch
+):
+    from masticate_cli import kernels
+
+    monkeypatch.setattr(kernels, "is_cached", lambda group: group != "batch")
+    r = run("fk", "-o", tmp_path / "fk.parquet")
+    assert r.exit_code == 0, r.stderr
+    expected = f"compiling FK kernels (first run only, about {kernels.COMPILE_S['batch']:.0f} s)"
+    assert r.stderr.splitlines()[0] == expected
+    monkeypatch.setattr(kernels, "is_cached", lambda group: True)
+    assert "compiling" not in run("fk", "-o", tmp_path / "fk2.parquet").stderr

@@ -1,6 +1,9 @@
 """The compiled kernels against the numpy reference (kinematics.py) and extended precision."""
 
 import math
+import os
+import subprocess
+import sys
 from decimal import Decimal, getcontext
 from fractions import Fraction
 
@@ -214,8 +217,29 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     s = FKSolver(jaw, net)
     s.step(L[0])
     s.step(list(L[1]))
-    assert len(K.solve_batch_serial.signatures) == 1
     solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
-    assert len(K.solve_batch.signatures) <= 1  # parallel on long batches (one compile)
-    assert len(K.solve_sequential.signatures) == 1
-    assert len(K.step_frame.signatures) == 1
+    # Threads share the one batch kernel; the iteration and the network are compiled
+    # once for the batch, the warm start and step alike (a literal 0 once made two).
+    for kernel in (K.solve_chunks, K.solve_sequential, K.step_frame, K.step_packed):
+        assert len(kernel.signatures) == 1, kernel
+    assert len(K._solve_frame.signatures) == 1
+    assert len(K.net_chunk.signatures) == 1
+
+
+def test_cache_check_reads_numba_index(tmp_path):
+    # A cache=True function in a fresh module: not cached, then cached once compiled.
+    (tmp_path / "tiny_kernel.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n"
+    )
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import tiny_kernel as m; "
+        "from masticate_cli.kernels import in_cache; print(in_cache(m.twice)); "
+        "m.twice(1.0)"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    runs = [
+        subprocess.run([sys.executable, "-c", code, str(tmp_path)], env=env, check=True,
+                       capture_output=True, text=True).stdout.strip()
+        for _ in range(2)
+    ]  # fmt: skip
+    assert runs == ["False", "True"]

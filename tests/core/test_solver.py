@@ -8,6 +8,7 @@ import pytest
 
 import masticate_cli as mc
 from masticate_cli.errors import GeometryError
+from masticate_cli.fk import STATUSES
 from masticate_cli.geometry import parse_geometry
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.resources import data_path, default_config_text
@@ -114,3 +115,51 @@ def test_solver_settings_are_validated():
         mc.FKSolver(threads=0)
     with pytest.raises(ValueError, match="guess"):
         mc.FKSolver().solve(np.zeros((1, 6)), guess="best")
+
+
+def test_step_into_writes_the_pose_step_returns(jaw, track):
+    X, L = track
+    a, b = mc.FKSolver(geometry=jaw), mc.FKSolver(geometry=jaw)
+    out = np.full(6, -1.0)
+    for t in range(20):
+        code = b.step_into(L[t], out)
+        r = a.step(L[t])
+        assert STATUSES[code] == r.status == "converged"
+        np.testing.assert_array_equal(out, r.pose)
+    np.testing.assert_allclose(out, X[19], atol=1e-12)
+    assert STATUSES[b.step_into(np.full(6, np.nan), out)] == "invalid_input"
+    assert np.isnan(out).all()
+
+
+def test_one_solver_shared_by_two_threads_gives_each_call_its_own_frame(jaw, track):
+    # Before the lock, 9-11 of 6000 such calls returned another frame's pose marked
+    # converged. Switching threads every microsecond makes the interleaving dense.
+    import sys
+    import threading
+
+    X, L = track
+    solver = mc.FKSolver(geometry=jaw)
+    errors = []
+
+    def stream(frames):
+        for t in frames:
+            r = solver.step(L[t])
+            if r.status != "converged" or np.abs(r.pose - X[t]).max() > 1e-9:
+                errors.append((t, r.status))
+            out = np.empty(6)
+            code = solver.step_into(L[t], out)
+            if code != 0 or np.abs(out - X[t]).max() > 1e-9:
+                errors.append((t, code))
+
+    frames = np.arange(len(L))
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=stream, args=(f,)) for f in (frames, frames[::-1])]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert errors == []
