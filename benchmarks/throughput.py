@@ -2,31 +2,48 @@
 
 Not part of `make test` (timings depend on the machine). Run: `make speed` or
 `python benchmarks/throughput.py [--frames 200000]`. Prints a table and writes
-benchmarks/throughput.json.
+benchmarks/throughput.json; docs/performance.md's tables come from it.
 
 Rows (all on a long chewing trajectory, the bundled 4 s track repeated with a
 slow drift, tol 1e-10, step rule of Eq. 16):
-- FKSolver.step: one frame per call, warm start, guess included; per-call
-  median and p99 over every frame;
+- FKSolver.step and FKSolver.step_into: one frame per call, warm start, guess
+  included; per-call median and p99 over every frame;
 - scipy.optimize.root (MINPACK hybr, analytic Jacobian), warm-started from the
   previous frame: the same, per call;
 - batched: TOH (order 3) with the network guess inside the kernel on one thread
   and on all threads, guess="previous" (sequential), NR from the rest pose;
-  median and p99 of the per-frame time over the repeats;
-- IK (numpy, Eq. 4) for scale.
+  per frame, the minimum (and median) over the repeats;
+- IK (numpy, Eq. 4) for scale;
+- the cold start: a fresh process with an empty numba cache compiles the batch
+  kernels, then the warm start's, then step's (CPU and wall seconds of each).
+
+The machine's load average is recorded with every row: on a shared machine the
+minimum over repeats is the figure that load disturbs least, and per-call medians
+of step are robust to it; wall-clock rows taken at a load above the core count are
+flagged in the printout.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import root
 
-from masticate_cli.fk import available_threads, set_threads, solve_fk, solve_fk_sequential
+from masticate_cli.fk import (
+    available_threads,
+    set_threads,
+    solve_fk,
+    solve_fk_sequential,
+    warm_up,
+)
 from masticate_cli.geometry import load_geometry
 from masticate_cli.kinematics import leg_lengths
 from masticate_cli.network import load_model
@@ -34,6 +51,13 @@ from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path
 from masticate_cli.solver import FKSolver
 from masticate_cli.tables import read_pose_table
+
+GOALS = {  # issue 23, per frame or per call, us; the compile in s
+    "batch, 1 thread": 0.6,
+    "warm start": 0.9,
+    "step median": 2.0,
+    "first compile": 10.0,
+}
 
 
 def lean_residual_jacobian(x, L, a, b):
@@ -72,25 +96,139 @@ def scipy_warm(L, a, b, x0, tol):
     return times, X
 
 
+def load() -> float:
+    return os.getloadavg()[0]
+
+
 def repeat(fn, n):
-    """Wall-clock times of n runs, the last output, and the median CPU time of this process."""
-    times, cpu, out = [], [], None
+    """Per-run wall times (s) of n runs, the last output, the load at the start."""
+    times, out, at = [], None, load()
     for _ in range(n):
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return np.array(times), out, float(np.median(cpu))
+    return np.array(times), out, at
 
 
-def stats_us(per_frame_s, cpu_s=None):
-    out = {
-        "median_us": float(np.median(per_frame_s) * 1e6),
-        "p99_us": float(np.percentile(per_frame_s, 99) * 1e6),
+def batch_row(times_s, frames, at):
+    per = times_s / frames * 1e6
+    return {"min_us": float(per.min()), "median_us": float(np.median(per)), "load": at}
+
+
+def call_row(times_s, at):
+    return {
+        "min_us": float(times_s.min() * 1e6),
+        "median_us": float(np.median(times_s) * 1e6),
+        "p99_us": float(np.percentile(times_s, 99) * 1e6),
+        "load": at,
     }
-    if cpu_s is not None:  # CPU seconds of this process: less sensitive to other load
-        out["cpu_median_us"] = cpu_s * 1e6
+
+
+COLD = """
+import json, sys, time
+t0, c0 = time.perf_counter(), time.process_time()
+from masticate_cli.fk import warm_up
+out = {}
+for name, kw in (("batch", {}), ("sequential", {"sequential": True}), ("step", {"step": True})):
+    t, c = time.perf_counter(), time.process_time()
+    warm_up(**kw)
+    out[name] = {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c}
+print(json.dumps(out))
+"""
+
+
+def cold_start() -> dict:
+    """Compile every FK kernel in a fresh process with an empty numba cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        at = load()
+        proc = subprocess.run(
+            [sys.executable, "-c", COLD], env=env, capture_output=True, text=True, check=True
+        )
+    out = json.loads(proc.stdout)
+    out["total_cpu_s"] = sum(v["cpu_s"] for v in out.values())
+    out["total_wall_s"] = sum(v["wall_s"] for k, v in out.items() if k != "total_cpu_s")
+    out["load"] = at
     return out
+
+
+def step_rows(g, net, L, m, tol):
+    """Per-call times of FKSolver.step and step_into over m frames, warm-started."""
+    solver = FKSolver(g, net, order=3, tol=tol)
+    rows = {}
+    for name in ("step", "step_into"):
+        solver.reset()
+        out = np.empty(6)
+        times = np.empty(m)
+        at = load()
+        for t in range(m):  # a control loop: one call per frame, sequential by nature
+            t0 = time.perf_counter()
+            if name == "step":
+                ok = solver.step(L[t]).status == "converged"
+            else:
+                ok = solver.step_into(L[t], out) == 0
+            times[t] = time.perf_counter() - t0
+            assert ok, t
+        rows[f"FKSolver.{name}, TOH, warm start (guess included), per call"] = call_row(times, at)
+    return rows
+
+
+def batch_rows(g, net, X, L, reps, tol):
+    a, b = g.skull, g.mandible
+    n, rows = len(L), {}
+    set_threads(1)
+    t, _, at = repeat(lambda: leg_lengths(X, a, b), reps)
+    rows["IK (numpy, Eq. 4), batched"] = batch_row(t, n, at)
+    t, r, at = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), reps)
+    assert r.converged.all()
+    rows["TOH + network, batched, 1 thread"] = batch_row(t, n, at)
+    t, r, at = repeat(
+        lambda: solve_fk_sequential(L, a, b, model=net, order=3, tol=tol, jump_m=2e-3), reps
+    )
+    assert r.converged.all()
+    rows['TOH, guess="previous" (warm start, sequential), 1 thread'] = batch_row(t, n, at)
+    t, r, at = repeat(lambda: solve_fk(L, a, b, g.rest_pose, order=2, tol=tol), reps)
+    rows["NR from the rest pose, batched, 1 thread"] = batch_row(t, n, at)
+    threads = set_threads(None)
+    t, r, at = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), reps)
+    rows[f"TOH + network, batched, {threads} threads"] = batch_row(t, n, at)
+    return rows
+
+
+def goals_met(rows, cold):
+    batch = rows["TOH + network, batched, 1 thread"]["min_us"]
+    warm = rows['TOH, guess="previous" (warm start, sequential), 1 thread']["min_us"]
+    step = rows["FKSolver.step, TOH, warm start (guess included), per call"]["median_us"]
+    return {
+        f"batch <= {GOALS['batch, 1 thread']} us/frame on one core": batch
+        <= GOALS["batch, 1 thread"],
+        f"warm start <= {GOALS['warm start']} us/frame": warm <= GOALS["warm start"],
+        f"step median <= {GOALS['step median']} us": step <= GOALS["step median"],
+        f"first compile <= {GOALS['first compile']} s (CPU)": cold["total_cpu_s"]
+        <= GOALS["first compile"],
+    }
+
+
+def report(rows, cold, goals, header):
+    print(header)
+    cores = available_threads()
+    print(
+        f"cold start (empty cache), CPU / wall s: batch {cold['batch']['cpu_s']:.1f} / "
+        f"{cold['batch']['wall_s']:.1f}, + warm start {cold['sequential']['cpu_s']:.1f} / "
+        f"{cold['sequential']['wall_s']:.1f}, + step {cold['step']['cpu_s']:.1f} / "
+        f"{cold['step']['wall_s']:.1f}; load {cold['load']:.1f}"
+    )
+    print(f"{'stage':<66}{'min us':>9}{'median us':>10}{'p99 us':>9}{'x scipy':>9}{'load':>6}")
+    for name, v in rows.items():
+        p99 = f"{v['p99_us']:>9.3f}" if "p99_us" in v else f"{'':>9}"
+        flag = " *" if v["load"] > cores else ""
+        print(
+            f"{name:<66}{v['min_us']:>9.3f}{v['median_us']:>10.3f}{p99}"
+            f"{v['x_faster_than_scipy']:>9.1f}{v['load']:>6.1f}{flag}"
+        )
+    print(f"* load average above the {cores} cores when the row was timed")
+    for goal, met in goals.items():
+        print(f"goal {goal}: {'met' if met else 'NOT met'}")
 
 
 def main():
@@ -99,118 +237,61 @@ def main():
     ap.add_argument("--step-frames", type=int, default=20_000)
     ap.add_argument("--scipy-frames", type=int, default=2_000)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-start compile")
     args = ap.parse_args()
     g = load_geometry()
     net = load_model(geometry=g)
     poses = read_pose_table(data_path("sample_tracks/chewing_truth.csv"))
     P = poses.pose[poses.mask]
-    reps = int(np.ceil(args.frames / len(P)))
-    X = np.tile(P, (reps, 1))[: args.frames]
+    X = np.tile(P, (int(np.ceil(args.frames / len(P))), 1))[: args.frames]
     X = X + 1e-4 * np.sin(np.arange(len(X)) / 5000.0)[:, None]
-    n = len(X)
     L = leg_lengths(X, g.skull, g.mandible)
-    a, b = g.skull, g.mandible
     tol = 1e-10
-
-    # Compile (or load from the cache) once, outside every timing.
-    t0 = time.perf_counter()
-    solve_fk(L[:10], a, b, model=net)
-    solve_fk_sequential(L[:10], a, b, model=net)
-    warmup_s = time.perf_counter() - t0
-    solver = FKSolver(g, net, order=3, tol=tol)
-    solver.step(L[0])
-
-    rows = {}
-    m = min(args.step_frames, n)
-    solver.reset()
-    step_t = np.empty(m)
-    for t in range(m):  # a control loop: one call per frame, sequential by nature
-        t0 = time.perf_counter()
-        r = solver.step(L[t])
-        step_t[t] = time.perf_counter() - t0
-        assert r.status == "converged", (t, r)
-    rows["FKSolver.step, TOH, warm start (guess included), per call"] = stats_us(step_t)
-    k = min(args.scipy_frames, n)
-    sp_t, sp_X = scipy_warm(L[:k], a, b, X[0], tol)
+    warm_s = warm_up(sequential=True, step=True)  # outside every timing below
+    m, k = min(args.step_frames, len(L)), min(args.scipy_frames, len(L))
+    rows = step_rows(g, net, L, m, tol)
+    at = load()
+    sp_t, sp_X = scipy_warm(L[:k], g.skull, g.mandible, X[0], tol)
     assert np.abs(sp_X - X[:k]).max() < 1e-8
-    rows["scipy.optimize.root hybr, warm start, per call"] = stats_us(sp_t)
-
-    set_threads(1)
-    t_ik, _, c = repeat(lambda: leg_lengths(X, a, b), args.repeats)
-    rows["IK (numpy, Eq. 4), batched"] = stats_us(t_ik / n, c / n)
-    t_toh, r, c = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
-    assert r.converged.all()
-    rows["TOH + network, batched, 1 thread"] = stats_us(t_toh / n, c / n)
-    t_prev, r, c = repeat(
-        lambda: solve_fk_sequential(L, a, b, model=net, order=3, tol=tol, jump_m=2e-3),
-        args.repeats,
-    )
-    assert r.converged.all()
-    rows['TOH, guess="previous" (sequential), 1 thread'] = stats_us(t_prev / n, c / n)
-    t_nr, r, c = repeat(lambda: solve_fk(L, a, b, g.rest_pose, order=2, tol=tol), args.repeats)
-    rows["NR from the rest pose, batched, 1 thread"] = stats_us(t_nr / n, c / n)
-    threads = set_threads(None)
-    t_all, r, _ = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), args.repeats)
-    rows[f"TOH + network, batched, {threads} threads"] = stats_us(t_all / n)
-
+    rows["scipy.optimize.root hybr, warm start, per call"] = call_row(sp_t, at)
+    rows.update(batch_rows(g, net, X, L, args.repeats, tol))
+    cold = {"batch": {}, "sequential": {}, "step": {}, "total_cpu_s": np.nan, "load": np.nan}
+    if not args.no_cold:
+        cold = cold_start()
     scipy_us = rows["scipy.optimize.root hybr, warm start, per call"]["median_us"]
     for v in rows.values():
-        v["frames_per_s"] = 1e6 / v["median_us"]
         v["x_faster_than_scipy"] = scipy_us / v["median_us"]
-    goals = {
-        "step median <= 10 us": rows["FKSolver.step, TOH, warm start (guess included), per call"][
-            "median_us"
-        ]
-        <= 10,
-        "TOH + network >= 500000 frames/s on one core": rows["TOH + network, batched, 1 thread"][
-            "frames_per_s"
-        ]
-        >= 5e5,
-        "previous >= 500000 frames/s": rows['TOH, guess="previous" (sequential), 1 thread'][
-            "frames_per_s"
-        ]
-        >= 5e5,
-        ">= 100x scipy.root per frame (batched TOH, 1 thread)": rows[
-            "TOH + network, batched, 1 thread"
-        ]["x_faster_than_scipy"]
-        >= 100,
-    }
-    load = open("/proc/loadavg").read().split()[:3] if Path("/proc/loadavg").exists() else None
-    print(
-        f"{n} frames batched, {m} step calls, {k} scipy calls; "
-        f"{machine_info().get('cpu', '')}, {available_threads()} cores, load {load}"
+    goals = goals_met(rows, cold) if not args.no_cold else {}
+    header = (
+        f"{len(L)} frames batched, {m} step calls, {k} scipy calls; "
+        f"{machine_info().get('cpu', '')}, {available_threads()} cores; "
+        f"kernels loaded from the cache in {warm_s:.2f} s"
     )
-    print(f"first solve in this process (compile or cache load): {warmup_s:.2f} s")
-    print(
-        f"{'stage':<58}{'median us':>10}{'p99 us':>10}{'frames/s':>12}{'x scipy':>9}{'CPU us':>8}"
-    )
-    for name, v in rows.items():
-        cpu = f"{v['cpu_median_us']:>8.3f}" if "cpu_median_us" in v else f"{'':>8}"
-        print(
-            f"{name:<58}{v['median_us']:>10.3f}{v['p99_us']:>10.3f}"
-            f"{v['frames_per_s']:>12.0f}{v['x_faster_than_scipy']:>9.1f}{cpu}"
-        )
-    for goal, met in goals.items():
-        print(f"goal {goal}: {'met' if met else 'NOT met'}")
+    report(rows, cold if not args.no_cold else {**cold, **_NO_COLD}, goals, header)
     out = Path(__file__).with_name("throughput.json")
     out.write_text(
         json.dumps(
             {
-                "frames": n,
+                "frames": len(L),
                 "step_frames": m,
                 "scipy_frames": k,
                 "repeats": args.repeats,
                 "tol": tol,
-                "first_solve_s": warmup_s,
+                "cache_load_s": warm_s,
+                "cold_start": cold,
                 "rows": rows,
+                "goals": GOALS,
                 "goals_met": goals,
-                "load_average": load,
+                "load_average_end": list(os.getloadavg()),
                 "machine": machine_info(),
             },
             indent=2,
         )
         + "\n"
     )
+
+
+_NO_COLD = {k: {"cpu_s": np.nan, "wall_s": np.nan} for k in ("batch", "sequential", "step")}
 
 
 if __name__ == "__main__":

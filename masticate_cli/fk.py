@@ -373,7 +373,7 @@ def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> f
         kernels.solve_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
     if step:
         floats, ints, _views = kernels.step_workspace(np.zeros(6), skull, mandible, cfg, *net, 1)
-        kernels.step_packed(floats, ints)
+        kernels.step_packed(L[0], floats, ints)
     return time.perf_counter() - t0
 
 

@@ -1105,8 +1105,8 @@ I_SIZES = 11
 def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scalers, use_net):
     """Pack ``step_frame``'s arguments into (F float64, I int64) for ``step_packed``.
 
-    Returns the two arrays and a dict of named views into F (``L``, ``out``,
-    ``state``, ...), through which the caller writes the lengths and reads the result.
+    Returns the two arrays and a dict of named views into F (``L``, a place for
+    lengths that must be copied first; ``out``, ``state``, ...).
     """
     rows = 2 * max(6, int(np.max(sizes))) + 1
     F = np.zeros(F_WEIGHTS + weights.size + rows)
@@ -1124,16 +1124,17 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
 
 
 @njit(cache=True, error_model="numpy")
-def step_packed(F, I):  # noqa: E741 (F floats, I ints)
-    """``step_frame`` on the buffers of ``step_workspace``; returns (code, iterations, residual m).
+def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
+    """``step_frame`` of lengths L (6,) m on the buffers of ``step_workspace``.
 
-    The pose and the rest of the result are in F's ``out`` view (see ``step_frame``).
+    Returns (status code, iterations, residual m); the pose and the rest of the
+    result are in F's ``out`` view (see ``step_frame``).
     """
     nw, nl, rows, use_net = I[0], I[1], I[2], I[3] != 0
     o_w = F_WEIGHTS
     out = F[_FO : _FO + 11]
     step_frame(
-        F[_FL : _FL + 6],
+        L,
         F[_FG : _FG + 6],
         F[_FS : _FS + 18].reshape((6, 3)),
         F[_FM : _FM + 18].reshape((6, 3)),

@@ -39,6 +39,8 @@ from .fk import (
 from .geometry import Geometry, load_geometry
 from .options import GUESSES, FKOptions, check_solver_settings
 
+_F64 = np.dtype(np.float64)
+
 
 class StepResult:
     """One frame of ``FKSolver.step``.
@@ -180,8 +182,14 @@ class FKSolver:
             guess = g.rest_pose
         return solve_fk(lengths, g.skull, g.mandible, guess, threads=self.threads, **self._kw())
 
-    def _load(self, lengths) -> None:
-        # Into the kernel's buffer; the caller holds the lock.
+    def _lengths(self, lengths) -> np.ndarray:
+        # A writeable C-contiguous float64 (6,) array goes to the kernel as it is (the
+        # one type it is compiled for; copying it cost 0.6 us); anything else is checked
+        # and copied into the solver's own buffer. The caller holds the lock.
+        if type(lengths) is np.ndarray and lengths.shape == (6,) and lengths.dtype == _F64:
+            flags = lengths.flags
+            if flags.c_contiguous and flags.writeable:
+                return lengths
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
             raise UsageError(
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
@@ -191,12 +199,13 @@ class FKSolver:
             self._L[:] = lengths
         except (TypeError, ValueError):
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
+        return self._L
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
         with self._lock:
-            self._load(lengths)
-            code, iterations, residual = kernels.step_packed(self._F, self._I)
+            L = self._lengths(lengths)
+            code, iterations, residual = kernels.step_packed(L, self._F, self._I)
             return StepResult(self._pose.copy(), STATUSES[code], iterations, residual)
 
     def step_into(self, lengths, out: np.ndarray) -> int:
@@ -216,8 +225,7 @@ class FKSolver:
             The status code: 0 is converged (``fk.STATUSES[code]`` names it).
         """
         with self._lock:
-            self._load(lengths)
-            code = kernels.step_packed(self._F, self._I)[0]
+            code = kernels.step_packed(self._lengths(lengths), self._F, self._I)[0]
             out[:6] = self._pose
             return code
 
