@@ -101,18 +101,27 @@ def load() -> float:
 
 
 def repeat(fn, n):
-    """Per-run wall times (s) of n runs, the last output, the load at the start."""
+    """Per-run wall and CPU times (s) of n runs, the last output, the load at the start.
+
+    CPU time of this process is what a loaded machine disturbs least on one thread
+    (it leaves out the time other jobs held the core); on several threads it sums them.
+    """
     times, out, at = [], None, load()
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        times.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0, time.process_time() - c0))
     return np.array(times), out, at
 
 
 def batch_row(times_s, frames, at):
     per = times_s / frames * 1e6
-    return {"min_us": float(per.min()), "median_us": float(np.median(per)), "load": at}
+    return {
+        "min_us": float(per[:, 0].min()),
+        "median_us": float(np.median(per[:, 0])),
+        "cpu_min_us": float(per[:, 1].min()),
+        "load": at,
+    }
 
 
 def call_row(times_s, at):
@@ -196,8 +205,9 @@ def batch_rows(g, net, X, L, reps, tol):
 
 
 def goals_met(rows, cold):
-    batch = rows["TOH + network, batched, 1 thread"]["min_us"]
-    warm = rows['TOH, guess="previous" (warm start, sequential), 1 thread']["min_us"]
+    # One thread: CPU time, which leaves out the time other jobs held the core.
+    batch = rows["TOH + network, batched, 1 thread"]["cpu_min_us"]
+    warm = rows['TOH, guess="previous" (warm start, sequential), 1 thread']["cpu_min_us"]
     step = rows["FKSolver.step, TOH, warm start (guess included), per call"]["median_us"]
     return {
         f"batch <= {GOALS['batch, 1 thread']} us/frame on one core": batch
@@ -218,12 +228,16 @@ def report(rows, cold, goals, header):
         f"{cold['sequential']['wall_s']:.1f}, + step {cold['step']['cpu_s']:.1f} / "
         f"{cold['step']['wall_s']:.1f}; load {cold['load']:.1f}"
     )
-    print(f"{'stage':<66}{'min us':>9}{'median us':>10}{'p99 us':>9}{'x scipy':>9}{'load':>6}")
+    print(
+        f"{'stage':<66}{'min us':>9}{'median us':>10}{'p99 us':>9}{'CPU us':>8}"
+        f"{'x scipy':>9}{'load':>6}"
+    )
     for name, v in rows.items():
         p99 = f"{v['p99_us']:>9.3f}" if "p99_us" in v else f"{'':>9}"
+        cpu = f"{v['cpu_min_us']:>8.3f}" if "cpu_min_us" in v else f"{'':>8}"
         flag = " *" if v["load"] > cores else ""
         print(
-            f"{name:<66}{v['min_us']:>9.3f}{v['median_us']:>10.3f}{p99}"
+            f"{name:<66}{v['min_us']:>9.3f}{v['median_us']:>10.3f}{p99}{cpu}"
             f"{v['x_faster_than_scipy']:>9.1f}{v['load']:>6.1f}{flag}"
         )
     print(f"* load average above the {cores} cores when the row was timed")
