@@ -84,12 +84,13 @@ _PIO2_3 = 2.02226624871116645580e-21
 _REDUCE_MAX = 1e4  # beyond this (and for inf, NaN) the libm functions
 
 
-# The scalar helpers (sin and cos, the rotation, the angle wrap) are plain compiled
-# functions, not inline="always": LLVM inlines them all the same (checked in the
-# emitted code), and numba's own IR inlining of them was most of the first run's
-# compile time (measured by profiling the compiler: copying and re-typing the IR).
-# Inlining stays for helpers that take arrays, which cost reference counts as calls.
-# Contract (fused multiply-add) as where they were inlined, so the results are the same.
+# sin and cos (and the angle wrap) are plain compiled functions, not inline="always":
+# numba's own inlining of their polynomials into every residual and Jacobian was most
+# of the first run's compile time (profiled: copying and re-typing the IR at each call
+# site), and they take and return numbers, so a call costs no reference counts. The
+# rotation stays inlined (a few lines: three calls and the products), because LLVM
+# did not inline it as a call (checked in the emitted code) and the call cost 5-10 %
+# of a batch. Contract (fused multiply-adds) as where sin and cos used to be inlined.
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def _sincos_reduced(r):
     # cos r, sin r for |r| <= pi/4: the two polynomials in r^2, side by side (Horner).
@@ -125,7 +126,7 @@ def _sincos(x):
     return c, s
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotation(gamma, beta, alpha):
     # Eq. 2, the same expressions as rotation.euler_to_matrix.
     cg, sg = _sincos(gamma)

@@ -220,10 +220,13 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
     # Threads share the one batch kernel; the iteration and the network are compiled
     # once for the batch, the warm start and step alike (a literal 0 once made two).
-    for kernel in (K.solve_chunks, K.solve_sequential, K.step_frame, K.step_packed):
+    for kernel in (K.solve_chunks, K.solve_sequential, K.step_packed):
         assert len(kernel.signatures) == 1, kernel
-    assert len(K._solve_frame.signatures) == 1
-    assert len(K.net_chunk.signatures) == 1
+    for callee in (K.step_frame, K._solve_frame, K.net_chunk):
+        # Compiled in this process, or loaded with its caller: then only the cache's
+        # index knows its variants (a callee loaded from the cache registers none).
+        variants = callee.signatures or callee._cache._cache_file._load_index()
+        assert len(variants) == 1, callee
 
 
 def test_cache_check_reads_numba_index(tmp_path):
