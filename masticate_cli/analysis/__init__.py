@@ -1,1 +1,1 @@
-"""Jaw-motion analysis: what jaw researchers record motion for (ROM, cycles, helical axes, noise)."""
+"""Jaw-motion analysis: ranges of motion, chewing cycles, helical axes, the noise floor."""

@@ -1,1 +1,1 @@
-"""File formats: one module per format read or written (C3D, TRC, CSV with its sidecar, tables, OpenSim)."""
+"""File formats: one module per format (C3D, TRC, CSV and its sidecar, tables, OpenSim)."""
