@@ -194,12 +194,20 @@ def test_kernel_fk_of_ik_round_trips(jaw, order):
 
 
 def test_threads_do_not_change_results(jaw):
-    X = random_poses(600, seed=9)
-    L = leg_lengths(X, jaw.skull, jaw.mandible)
-    one = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=1)
-    two = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=2)
+    # Long enough for the threaded batch; workspace poses, unreachable lengths, NaN rows.
+    rng = np.random.default_rng(9)
+    T = 2 * K.PARALLEL_MIN_FRAMES
+    L = leg_lengths(sample_poses(jaw, T, rng), jaw.skull, jaw.mandible)
+    L[::5] *= rng.choice([0.2, 3.0], (len(L[::5]), 1))
+    L[3::11, 2] = np.nan
+    net = load_model(geometry=jaw)
+    one = solve_fk(L, jaw.skull, jaw.mandible, model=net, threads=1)
+    two = solve_fk(L, jaw.skull, jaw.mandible, model=net, threads=2)
+    assert {"converged", "no_solution", "invalid_input"} <= set(one.status)
     np.testing.assert_array_equal(one.pose, two.pose)
     np.testing.assert_array_equal(one.iterations, two.iterations)
+    np.testing.assert_array_equal(one.status, two.status)
+    np.testing.assert_array_equal(one.residual, two.residual)
 
 
 def test_every_call_form_reuses_one_compiled_signature(jaw):
