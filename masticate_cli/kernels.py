@@ -1159,10 +1159,10 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
 
 # ---------------------------------------------------------------- first run
 
-# CPU seconds to compile each group of kernels with an empty cache (2-core x86-64
-# machine, measured by benchmarks/throughput.py's cold start): the batch (with the
-# iteration and the network), then what the warm start and FKSolver.step add.
-COMPILE_S = {"batch": 13.0, "sequential": 3.0, "step": 1.0}
+# Seconds to compile each group of kernels with an empty cache, an estimate for the
+# "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
+# x86-64 machine under load (CPU 21.7, 3.5 and 1.9 s at load 2.8), less for idle.
+COMPILE_S = {"batch": 15.0, "sequential": 3.0, "step": 2.0}
 
 
 def _dispatchers(group: str):
