@@ -354,6 +354,9 @@ def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> f
     """
     import time
 
+    import numba
+
+    numba.get_num_threads()  # starts numba's threading layer: 13 ms on a first call
     groups = ["batch"] + ["sequential"] * sequential + ["step"] * step
     seconds = kernels.compile_estimate_s(groups)
     if seconds and announce is not None:
