@@ -3,8 +3,14 @@
 ``solve`` runs a whole trajectory (frames in parallel); ``step`` solves one
 frame in one call of a compiled kernel, warm-started from the last converged
 frame, with buffers allocated once in the constructor, so a control loop pays
-no allocation beyond the small result. Both run the one FK kernel of
+no allocation beyond the small result; ``step_into`` writes the pose into the
+caller's array and allocates nothing. Both run the one FK kernel of
 ``kernels.py`` that ``mastic fk`` runs.
+
+One instance may be shared by threads: ``step``, ``step_into`` and ``reset``
+hold the instance's lock while they use its buffers, so concurrent calls run
+one after the other and never see each other's frame. They share one warm
+start, though: give each stream of frames its own solver.
 
 Example
 -------
@@ -16,7 +22,7 @@ Example
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
 
 import numpy as np
 
@@ -33,8 +39,9 @@ from .fk import (
 )
 from .geometry import Geometry, load_geometry
 
+_F64 = np.dtype(np.float64)
 
-@dataclass(frozen=True, slots=True)
+
 class StepResult:
     """One frame of ``FKSolver.step``.
 
@@ -44,10 +51,19 @@ class StepResult:
     residual : float, metres -- max |leg-length error| at ``pose``
     """
 
-    pose: np.ndarray
-    status: str
-    iterations: int
-    residual: float
+    # A slotted class with a plain __init__, not a frozen dataclass: its construction
+    # took a third of step's time (frozen fields are set through object.__setattr__).
+    __slots__ = ("iterations", "pose", "residual", "status")
+
+    def __init__(self, pose: np.ndarray, status: str, iterations: int, residual: float):
+        self.pose, self.status, self.iterations, self.residual = pose, status, iterations, residual
+
+    def __repr__(self) -> str:
+        """Show the four fields."""
+        return (
+            f"StepResult(pose={self.pose!r}, status={self.status!r}, "
+            f"iterations={self.iterations!r}, residual={self.residual!r})"
+        )
 
     @property
     def converged(self) -> bool:
@@ -88,6 +104,10 @@ class FKSolver:
     ``invalid_input`` and keep the warm start; lengths no pose reaches give
     ``no_solution`` (or another failure status) and the next frame starts
     afresh. Neither raises.
+
+    Thread safety: an instance may be shared; its lock makes concurrent ``step``
+    calls run one at a time (each sees only its own frame), with one warm start
+    for all of them.
     """
 
     def __init__(
@@ -125,19 +145,9 @@ class FKSolver:
         self._cfg = kernel_settings(
             order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_m
         )
-        # Everything step() touches, allocated once.
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
-        self._L = np.empty(6)
-        self._state = np.zeros(kernels.STATE_SIZE)
-        self._vecs = np.empty((kernels.N_VECS, 6))
-        self._mats = np.empty((kernels.N_MATS, 6, 6))
-        self._piv = np.empty(6, dtype=np.int64)
-        self._nbuf = self._nk = None
-        if self._net is not None:
-            self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
-        self._x = np.empty(6)
-        self._hist = np.empty((1, 1, 6))
-        self._out = np.empty(11)
+        self._lock = threading.Lock()
+        self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
 
     @property
     def model(self):
@@ -207,8 +217,30 @@ class FKSolver:
             guess = _guess(guess, len(np.atleast_2d(lengths)))
         return solve_fk(lengths, g.skull, g.mandible, guess, threads=self.threads, **self._kw())
 
-    def step(self, lengths) -> StepResult:
-        """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+    def _workspace(self) -> None:
+        # Everything step() touches, allocated once, in the two flat arrays of one
+        # kernel call (kernels.step_workspace). Built by the first step, since it holds
+        # the network: a solver without one still solves with guess="rest".
+        if self._F is not None:
+            return
+        if self._net is None:
+            self._net = kernels.net_arrays(self.model)  # ModelMismatchError when none is bundled
+        self._F, self._I, views = kernels.step_workspace(
+            self._rest, self._skull, self._mandible, self._cfg, *self._net, True
+        )
+        self._L, self._state, self._out = views["L"], views["state"], views["out"]
+        self._pose = self._out[:6]
+
+    def _lengths(self, lengths) -> np.ndarray:
+        # A writeable C-contiguous float64 (6,) array goes to the kernel as it is (the
+        # one type it is compiled for; copying it cost 0.6 us); anything else is checked
+        # and copied into the solver's own buffer. The caller holds the lock.
+        if type(lengths) is np.ndarray and lengths.shape == (6,) and lengths.dtype == _F64:
+            flags = lengths.flags
+            if flags.c_contiguous and flags.writeable:
+                return lengths
+        if np.iscomplexobj(lengths) or np.asarray(lengths).dtype == bool:
+            raise UsageError("lengths must be six real numbers in metres", param="lengths")
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
             raise UsageError(
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
@@ -218,30 +250,40 @@ class FKSolver:
             self._L[:] = lengths
         except (TypeError, ValueError):
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
-        if self._net is None:
-            self._net = kernels.net_arrays(self.model)
-            self._nbuf, self._nk = kernels.net_scratch(self._net[1], frames=1)
-        kernels.step_frame(
-            self._L,
-            self._rest,
-            self._skull,
-            self._mandible,
-            self._cfg,
-            *self._net,
-            True,
-            self._state,
-            self._vecs,
-            self._mats,
-            self._piv,
-            self._nbuf,
-            self._nk,
-            self._x,
-            self._hist,
-            self._out,
-        )
-        out = self._out
-        return StepResult(out[:6].copy(), STATUSES[int(out[8])], int(out[6]), float(out[7]))
+        return self._L
+
+    def step(self, lengths) -> StepResult:
+        """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+        with self._lock:
+            self._workspace()
+            L = self._lengths(lengths)
+            code, iterations, residual = kernels.step_packed(L, self._F, self._I)
+            return StepResult(self._pose.copy(), STATUSES[code], iterations, residual)
+
+    def step_into(self, lengths, out: np.ndarray) -> int:
+        """Solve one frame into ``out``; return its status code (an index into fk.STATUSES).
+
+        The lower-level ``step`` for a control loop that must allocate nothing:
+        the same solve, the pose written into the caller's array.
+
+        Parameters
+        ----------
+        lengths : (6,) float, metres
+        out : (6,) float64 array -- receives the pose, m/rad (NaN for invalid_input)
+
+        Returns
+        -------
+        int
+            The status code: 0 is converged (``fk.STATUSES[code]`` names it).
+        """
+        with self._lock:
+            self._workspace()
+            code = kernels.step_packed(self._lengths(lengths), self._F, self._I)[0]
+            out[:6] = self._pose
+            return code
 
     def reset(self) -> None:
         """Forget the warm start: the next ``step`` starts from the network."""
-        self._state[0] = 0.0
+        with self._lock:
+            if self._F is not None:
+                self._state[0] = 0.0

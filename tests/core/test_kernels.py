@@ -1,6 +1,9 @@
 """The compiled kernels against the numpy reference (kinematics.py) and extended precision."""
 
 import math
+import os
+import subprocess
+import sys
 from decimal import Decimal, getcontext
 from fractions import Fraction
 
@@ -191,12 +194,20 @@ def test_kernel_fk_of_ik_round_trips(jaw, order):
 
 
 def test_threads_do_not_change_results(jaw):
-    X = random_poses(600, seed=9)
-    L = leg_lengths(X, jaw.skull, jaw.mandible)
-    one = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=1)
-    two = solve_fk(L, jaw.skull, jaw.mandible, np.zeros(6), threads=2)
+    # Long enough for the threaded batch; workspace poses, unreachable lengths, NaN rows.
+    rng = np.random.default_rng(9)
+    T = 2 * K.PARALLEL_MIN_FRAMES
+    L = leg_lengths(sample_poses(jaw, T, rng), jaw.skull, jaw.mandible)
+    L[::5] *= rng.choice([0.2, 3.0], (len(L[::5]), 1))
+    L[3::11, 2] = np.nan
+    net = load_model(geometry=jaw)
+    one = solve_fk(L, jaw.skull, jaw.mandible, model=net, threads=1)
+    two = solve_fk(L, jaw.skull, jaw.mandible, model=net, threads=2)
+    assert {"converged", "no_solution", "invalid_input"} <= set(one.status)
     np.testing.assert_array_equal(one.pose, two.pose)
     np.testing.assert_array_equal(one.iterations, two.iterations)
+    np.testing.assert_array_equal(one.status, two.status)
+    np.testing.assert_array_equal(one.residual, two.residual)
 
 
 def test_every_call_form_reuses_one_compiled_signature(jaw):
@@ -214,8 +225,32 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     s = FKSolver(jaw, net)
     s.step(L[0])
     s.step(list(L[1]))
-    assert len(K.solve_batch_serial.signatures) == 1
     solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
-    assert len(K.solve_batch.signatures) <= 1  # parallel on long batches (one compile)
-    assert len(K.solve_sequential.signatures) == 1
-    assert len(K.step_frame.signatures) == 1
+    # Threads share the one batch kernel; the iteration and the network are compiled
+    # once for the batch, the warm start and step alike (a literal 0 once made two).
+    for kernel in (K.solve_chunks, K.solve_sequential, K.step_packed):
+        assert len(kernel.signatures) == 1, kernel
+    for callee in (K.step_frame, K._solve_frame, K.net_chunk):
+        # Compiled in this process, or loaded with its caller: then only the cache's
+        # index knows its variants (a callee loaded from the cache registers none).
+        variants = callee.signatures or callee._cache._cache_file._load_index()
+        assert len(variants) == 1, callee
+
+
+def test_cache_check_reads_numba_index(tmp_path):
+    # A cache=True function in a fresh module: not cached, then cached once compiled.
+    (tmp_path / "tiny_kernel.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n"
+    )
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import tiny_kernel as m; "
+        "from masticate_cli.kinematics.kernels import in_cache; print(in_cache(m.twice)); "
+        "m.twice(1.0)"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    runs = [
+        subprocess.run([sys.executable, "-c", code, str(tmp_path)], env=env, check=True,
+                       capture_output=True, text=True).stdout.strip()
+        for _ in range(2)
+    ]  # fmt: skip
+    assert runs == ["False", "True"]
