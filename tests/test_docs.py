@@ -15,16 +15,6 @@ import pytest
 from .helpers import REPO
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
-# Pages written on other branches of issue 24, linked from here before they exist.
-# Delete this constant (and its one use below) once they are merged.
-PENDING_PAGES = {
-    "docs/formats.md",
-    "docs/c3d.md",
-    "docs/recording.md",
-    "docs/analysis.md",
-    "docs/limits.md",
-    "docs/performance.md",
-}
 RUNNABLE = "<!-- runnable -->"  # the line just above a ```sh block that a test runs
 MAX_MODULE_LINES = 600
 LONG_BY_DESIGN = {"kernels.py"}  # the compiled FK iteration: one numba module (issue 24)
@@ -84,14 +74,8 @@ def _relative_links():
 
 def _params():
     for page, line, target in _relative_links():
-        path = target.split("#")[0]
-        resolved = (page.parent / path).resolve() if path else page
-        name = resolved.relative_to(REPO).as_posix() if resolved.is_relative_to(REPO) else path
-        marks = []
-        if name in PENDING_PAGES:
-            marks = [pytest.mark.xfail(strict=False, reason=f"{name} is written on another branch")]
         rel = page.relative_to(REPO).as_posix()
-        yield pytest.param(page, target, id=f"{rel}:{line}:{target}", marks=marks)
+        yield pytest.param(page, target, id=f"{rel}:{line}:{target}")
 
 
 @pytest.mark.parametrize(("page", "target"), list(_params()))
