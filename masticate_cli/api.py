@@ -35,15 +35,10 @@ from .kinematics.ik import inverse_kinematics as _inverse_kinematics
 from .kinematics.network import MLP, training_settings
 from .kinematics.network import load_model as _load_model
 from .kinematics.network import train as _train
-from .motion.ingest import (
-    DEFAULT_CUTOFF_HZ,
-    DEFAULT_FILTER_ORDER,
-    DEFAULT_MAX_GAP_S,
-    MarkerSet,
-    read_markerset,
-    read_track,
-)
+from .motion.filtering import DEFAULT_CUTOFF_HZ, DEFAULT_FILTER_ORDER, DEFAULT_MAX_GAP_S
 from .motion.ingest import markers_to_poses as _markers_to_poses
+from .motion.ingest import read_track
+from .motion.markerset import MarkerSet, read_markerset
 from .options import GUESSES, FKOptions, as_whole, check_fps, check_solver_settings
 from .track import MarkerTrack, PoseTable, sampling_rate
 
@@ -354,7 +349,7 @@ def calibrate_pointer(track: MarkerTrack, markers: list[str]):
     PivotFit -- ``tip`` (3,) m in the pointer frame, ``divot`` (3,) m in the lab,
     ``shape`` (M, 3) m, ``rms`` and ``max_residual`` m, ``condition``, ``swing_deg``
     """
-    from .motion.ingest import resolve_markers
+    from .motion.markerset import resolve_markers
     from .motion.pivot import pivot_calibrate
 
     _check_track(track)

@@ -20,6 +20,8 @@ from .errors import BadDataError
 
 # Relative spread of the sample intervals still counted as uniform sampling.
 UNIFORM_RTOL = 1e-3
+# Every command that reads a recording has --fps: the hint for times without one rate.
+FPS_HINT = "give --fps to lay the frames on a uniform grid"
 
 
 @dataclass

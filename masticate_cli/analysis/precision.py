@@ -212,7 +212,7 @@ def winter_cutoff(values: np.ndarray, rate_hz: float, *, order: int = 2) -> Wint
     -------
     WinterCutoff
     """
-    from ..motion.ingest import lowpass  # the pipeline's own zero-lag filter
+    from ..motion.filtering import lowpass  # the pipeline's own zero-lag filter
 
     x = np.asarray(values, float).reshape(len(values), -1)
     top = WINTER_TOP_FRACTION * rate_hz

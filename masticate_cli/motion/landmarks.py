@@ -32,17 +32,10 @@ from ..columns import MAX_ABS_MM, MM_PER_M, TIME, VALID
 from ..errors import BadDataError
 from ..outputs import atomic_write
 from ..track import MarkerTrack, PoseTable, runs
-from .ingest import (
-    MIN_CLUSTER,
-    MarkerSet,
-    check_cluster_shape,
-    read_markerset,
-    read_track,
-    resolve_markers,
-    rest_mean,
-    rigid_fit,
-)
+from .ingest import read_track
+from .markerset import MarkerSet, read_markerset, resolve_markers
 from .pivot import PivotFit, pivot_calibrate, pointer_shape, tip_positions
+from .rigid import MIN_CLUSTER, check_cluster_shape, rest_mean, rigid_fit
 
 BODIES = ("mandible", "skull")
 INCISOR = "incisor"  # the landmark that is the IP

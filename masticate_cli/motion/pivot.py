@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from ..columns import MM_PER_M
 from ..errors import BadDataError
-from .ingest import MIN_CLUSTER, MIN_SPREAD_MM, check_cluster_shape, rigid_fit
+from .rigid import MIN_CLUSTER, MIN_SPREAD_MM, check_cluster_shape, rigid_fit
 
 # The weaker of the swing's two principal axes must carry at least this RMS angle.
 # Below it the tip's error grows as noise / angle: with 0.2 mm marker noise and a

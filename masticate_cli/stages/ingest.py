@@ -9,11 +9,11 @@ from ..formats.tables import write_table
 from ..motion.ingest import (
     check_ingest_options,
     markers_to_poses,
-    read_markerset,
     read_track,
     skull_frame_markers,
     track_to_poses,
 )
+from ..motion.markerset import read_markerset
 from ..options import IngestOptions, resolve
 from ..outputs import MARKER_FORMATS, POSE_FORMATS, TABLE_FORMATS, check_outputs
 from ..provenance import provenance

@@ -8,7 +8,8 @@ from pathlib import Path
 from ..formats.opensim import COORDINATES
 from ..formats.osim import coordinate_ranges, model_markers, write_osim
 from ..kinematics.geometry import load_geometry
-from ..motion.ingest import read_markerset, resolve_markers, skull_frame_markers, track_to_poses
+from ..motion.ingest import skull_frame_markers, track_to_poses
+from ..motion.markerset import read_markerset, resolve_markers
 from ..options import OsimOptions, resolve
 from ..outputs import check_outputs
 from ..provenance import provenance

@@ -12,7 +12,8 @@ from ..analysis.precision import marker_jitter, noise_floor, winter_cutoff
 from ..columns import MM_PER_M, POSE_COLUMNS
 from ..errors import BadDataError
 from ..formats.tables import write_table
-from ..motion.ingest import markers_to_poses, read_markerset, read_track, resolve_markers
+from ..motion.ingest import markers_to_poses, read_track
+from ..motion.markerset import read_markerset, resolve_markers
 from ..options import PrecisionOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance

@@ -14,7 +14,8 @@ from ..formats.csvw import sidecar_path
 from ..formats.tables import read_lengths_table, read_pose_table, read_table
 from ..kinematics.geometry import load_geometry
 from ..kinematics.network import load_model
-from ..motion.ingest import looks_like_marker_track, read_markerset
+from ..motion.ingest import looks_like_marker_track
+from ..motion.markerset import read_markerset
 from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
 from ..outputs import check_output_folder
 from ..resources import sample_track

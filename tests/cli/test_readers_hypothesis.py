@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from masticate_cli.cli import app
-from masticate_cli.motion.ingest import MARKERSET_KEYS
+from masticate_cli.motion.markerset import MARKERSET_KEYS
 from masticate_cli.resources import default_config_text
 
 from .conftest import DATA

@@ -10,9 +10,10 @@ import masticate_cli as mc
 from masticate_cli.columns import POSE_COLUMNS, length_columns
 from masticate_cli.errors import UsageError
 from masticate_cli.formats.tables import read_pose_table
-from masticate_cli.motion.ingest import MarkerSet, MarkerTrack
+from masticate_cli.motion.markerset import MarkerSet
 from masticate_cli.resources import default_pose_path
 from masticate_cli.synth import synth_track
+from masticate_cli.track import MarkerTrack
 
 from .conftest import REPO
 

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 import masticate_cli as mc
 from masticate_cli.errors import BadDataError
-from masticate_cli.motion.ingest import MarkerSet, read_markerset
+from masticate_cli.motion.markerset import MarkerSet, read_markerset
 
 # ------------------------------------------------------------- a TRC of known motion
 

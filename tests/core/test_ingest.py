@@ -8,7 +8,9 @@ from scipy.spatial.transform import Rotation
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
 from masticate_cli.errors import BadDataError
 from masticate_cli.formats.tables import read_metadata
-from masticate_cli.motion.ingest import butter_design, lowpass, rigid_fit, track_to_poses
+from masticate_cli.motion.filtering import butter_design, lowpass
+from masticate_cli.motion.ingest import track_to_poses
+from masticate_cli.motion.rigid import rigid_fit
 from masticate_cli.resources import data_path
 from masticate_cli.synth import markerset_toml, synth_track
 
@@ -265,7 +267,8 @@ def test_synth_command_writes_a_track_its_truth_and_marker_set_into_a_new_folder
 
 
 def test_skull_frame_markers_take_out_head_motion(jaw):
-    from masticate_cli.motion.ingest import read_markerset, read_track, skull_frame_markers
+    from masticate_cli.motion.ingest import read_track, skull_frame_markers
+    from masticate_cli.motion.markerset import read_markerset
     from masticate_cli.resources import data_path
 
     track = read_track(data_path("sample_tracks/chewing.csv"))

@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 from masticate_cli.columns import POSE_COLUMNS
 from masticate_cli.errors import BadDataError, UsageError
 from masticate_cli.formats.tables import read_metadata
-from masticate_cli.motion.ingest import read_track, read_trc, resolve_markers, track_to_poses
+from masticate_cli.formats.trc import read_trc
+from masticate_cli.motion.ingest import read_track, track_to_poses
+from masticate_cli.motion.markerset import resolve_markers
 from masticate_cli.synth import markerset_toml
 
 from .conftest import one_line_error
@@ -422,7 +424,7 @@ def test_a_marker_set_with_a_latin_1_comment_is_read(tmp_path):
     plain = _markerset(tmp_path, mset)
     latin = tmp_path / "mueller.toml"
     latin.write_bytes(("# author: Müller\n" + plain.read_text()).encode("latin-1"))
-    from masticate_cli.motion.ingest import read_markerset
+    from masticate_cli.motion.markerset import read_markerset
 
     a, b = read_markerset(plain), read_markerset(latin)
     assert (a.skull, a.mandible, a.rest_s) == (b.skull, b.mandible, b.rest_s)

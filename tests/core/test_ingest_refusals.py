@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from masticate_cli.motion.ingest import rigid_fit, track_to_poses
+from masticate_cli.motion.ingest import track_to_poses
+from masticate_cli.motion.rigid import rigid_fit
 from masticate_cli.synth import markerset_toml, synth_track
 
 from .conftest import one_line_error
