@@ -1,4 +1,4 @@
-"""The jaw-motion analysis commands: ``rom``, ``cycles``, ``helical``, ``precision``."""
+"""The analysis commands: ``rom``, ``cycles``, ``helical``, ``precision`` and ``harmonics``."""
 
 from __future__ import annotations
 
@@ -7,10 +7,13 @@ from typing import Annotated
 
 import typer
 
-from ..options import HelicalOptions, PrecisionOptions
-from .app import MasticCommand, app
+from ..options import HarmonicsOptions, HelicalOptions, PrecisionOptions
+from . import render
+from .app import MasticCommand, app, command
+from .types import Config, warn
 
 PANEL = "Analysis"
+HARMONICS = HarmonicsOptions
 POSE_HELP = "Pose table (.parquet/.csv, mm/deg). Default: the bundled chewing pose table."
 Pose = Annotated[Path | None, typer.Argument(help=POSE_HELP)]
 
@@ -142,3 +145,78 @@ def precision_cmd(
     for _, r in report.table.iterrows():
         typer.echo(f"  {r['quantity']:24s} {r['value']:10.4g} {r['unit']}")
     _wrote("precision", report)
+
+
+@command(app, "harmonics", rich_help_panel="Analysis")
+def harmonics_cmd(
+    input: Annotated[
+        Path | None,
+        typer.Argument(help="Lengths table. Default: lengths of the bundled chewing track."),
+    ] = None,
+    output: Annotated[
+        Path,
+        typer.Option("--output", "-o", help="Harmonics table (.parquet or .csv)."),
+    ] = Path("harmonics.parquet"),
+    harmonics_k: Annotated[
+        int, typer.Option("--harmonics", "-k", help="Number of harmonics K.")
+    ] = HARMONICS.harmonics_k,
+    f0_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--f0-hz", help="Chewing frequency, Hz (default: estimated, shared by all muscles)."
+        ),
+    ] = None,
+    resample_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--resample-hz", help="Also write the fitted series sampled at this rate, Hz."
+        ),
+    ] = None,
+    cycles: Annotated[int, typer.Option(help="Cycles of the series to write.")] = HARMONICS.cycles,
+    resampled_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--series", help="Where to write the series (default: <output>_series.parquet)."
+        ),
+    ] = None,
+    start_s: Annotated[
+        float | None,
+        typer.Option("--start-s", help="Fit only from this time, s (e.g. after a rest window)."),
+    ] = None,
+    end_s: Annotated[
+        float | None, typer.Option("--end-s", help="Fit only up to this time, s.")
+    ] = None,
+    config: Config = None,
+    chewing_only: Annotated[
+        bool,
+        typer.Option(
+            "--chewing-only/--whole-recording",
+            help="Without --start-s/--end-s: fit only the detected chewing part "
+            "(docs/analysis.md), not the rest around it.",
+        ),
+    ] = HARMONICS.chewing_only,
+):
+    """Fourier series of the muscle lengths: f0, amplitudes and phases, R^2 (mm, deg, Hz)."""
+    from ..stages import harmonics
+
+    opts = HarmonicsOptions(
+        harmonics_k=harmonics_k,
+        f0_hz=f0_hz,
+        resample_hz=resample_hz,
+        cycles=cycles,
+        resampled_path=resampled_path,
+        start_s=start_s,
+        end_s=end_s,
+        config=config,
+        chewing_only=chewing_only,
+    )
+    report = harmonics.run(input, output, opts)
+    warn("mastic harmonics", report.warnings)
+    s = report.summary
+    typer.echo(
+        f"mastic harmonics: f0 {s['f0_hz']:.4f} Hz "
+        f"({'estimated' if s['estimated'] else 'given'}), K = {harmonics_k} -> "
+        + ", ".join(str(p) for p in report.outputs)
+    )
+    for line in render.harmonics_rows(s["rows"]):
+        typer.echo(line)
