@@ -1,6 +1,7 @@
-"""Each command's options in one place: a frozen dataclass per stage, its defaults and checks.
+"""Each command's options: a frozen dataclass per stage, its defaults and checks.
 
-A leaf module (standard library only): the CLI reads its defaults here without
+The analysis commands' options live in ``analysis/options.py``, on the same
+helpers. A leaf module (standard library only): the CLI reads its defaults here without
 importing the numeric core, the stages validate with ``validate()`` before any
 file is touched, and provenance records ``asdict(options)``. Errors name the
 Python parameter (``tol``, ``max_iter``) and carry it in ``UsageError.param``;
@@ -30,15 +31,19 @@ STOP_RULES = {  # FK stop rules: what the tolerance bounds
 MARKER_FRAMES = ("lab", "skull")  # ingest markers_frame
 MAX_ITER = 10_000  # FK iteration cap's upper end (the kernels count in int64)
 MAX_REPEATS = 1000  # bench timings
+# Longest synthetic track: an hour at 250 fps is about 900 k frames (some 100 MB).
+MAX_DURATION_S = 3600.0  # synth
 FPS_RANGE = (1e-3, 1e6)  # Hz: outside it no motion-capture rate
 
 
-def _is_number(value) -> bool:
+def is_number(value) -> bool:
+    """Tell a real number: Python or numpy, not a bool."""
     # Python and numpy reals (np.float32 too); a bool is no number here.
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, *_np_bool_types()))
 
 
-def _is_whole(value) -> bool:
+def is_whole(value) -> bool:
+    """Tell an integer: Python or numpy, not a bool."""
     return isinstance(value, numbers.Integral) and not isinstance(value, (bool, *_np_bool_types()))
 
 
@@ -74,7 +79,7 @@ def check_fps(fps: float | None) -> None:
     """
     if fps is None:
         return
-    if not (_is_number(fps) and math.isfinite(fps) and fps > 0):
+    if not (is_number(fps) and math.isfinite(fps) and fps > 0):
         raise UsageError(f"fps must be positive, got {fps}", param="fps")
     if not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
         raise UsageError(
@@ -93,7 +98,7 @@ def check_rate_hz(rate_hz, *, param: str = "rate_hz") -> None:
     param : str
         The parameter's name in the error.
     """
-    if not (_is_number(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
+    if not (is_number(rate_hz) and math.isfinite(rate_hz) and rate_hz > 0):
         raise UsageError(f"{param} must be a positive number of Hz, got {rate_hz}", param=param)
 
 
@@ -126,13 +131,13 @@ def check_solver_settings(
     UsageError
         Naming the parameter out of range.
     """
-    if not (_is_whole(order) and order in ORDERS):
+    if not (is_whole(order) and order in ORDERS):
         raise UsageError(f"order must be a whole number in 2..8, got {order!r}", param="order")
-    positive = _is_number(tol) and math.isfinite(tol) and (tol > 0 or (zero_tol and tol == 0))
+    positive = is_number(tol) and math.isfinite(tol) and (tol > 0 or (zero_tol and tol == 0))
     if not positive:
         raise UsageError(f"tol must be a positive number, got {tol!r}", param="tol")
     check_stop(stop)
-    if not (_is_whole(max_iter) and 1 <= max_iter <= MAX_ITER):
+    if not (is_whole(max_iter) and 1 <= max_iter <= MAX_ITER):
         raise UsageError(
             f"max_iter must be a whole number in 1..{MAX_ITER}, got {max_iter!r}", param="max_iter"
         )
@@ -374,67 +379,6 @@ class BenchOptions:
 
 
 @dataclass(frozen=True)
-class HarmonicsOptions:
-    """``mastic harmonics``: lengths table -> Fourier series of each muscle.
-
-    Attributes
-    ----------
-    harmonics_k : int
-        Number of harmonics K.
-    f0_hz : float or None, Hz
-        Chewing frequency; None: estimated, shared by all muscles.
-    resample_hz : float or None, Hz
-        Also write the fitted series sampled at this rate.
-    cycles : int
-        Cycles of the series to write.
-    resampled_path : path or None
-        Where to write the series (None: ``<output>_series.parquet``).
-    start_s, end_s : float or None, s
-        Fit only the frames in this window.
-    config : path or None
-        Geometry config (TOML, mm); None: the default jaw.
-    chewing_only : bool
-        Without ``start_s`` and ``end_s``: fit only the detected chewing part
-        (``analysis.cycles.chewing_window``), not the rest around it.
-    """
-
-    harmonics_k: int = 4
-    f0_hz: float | None = None
-    resample_hz: float | None = None
-    cycles: int = 1
-    resampled_path: PathLike | None = None
-    start_s: float | None = None
-    end_s: float | None = None
-    config: PathLike | None = None
-    chewing_only: bool = True
-
-    def validate(self) -> None:
-        """Refuse a value out of range (UsageError naming the parameter)."""
-        if not (_is_whole(self.harmonics_k) and self.harmonics_k >= 1):
-            raise UsageError(
-                f"harmonics_k must be a whole number >= 1, got {self.harmonics_k!r}",
-                param="harmonics_k",
-            )
-        f0 = self.f0_hz
-        if f0 is not None and not (_is_number(f0) and f0 > 0 and math.isfinite(f0)):
-            raise UsageError(f"f0_hz must be a positive number, got {f0!r}", param="f0_hz")
-        r = self.resample_hz
-        if r is not None and not (_is_number(r) and r > 0 and math.isfinite(r)):
-            raise UsageError(f"resample_hz must be a positive number, got {r}", param="resample_hz")
-        if self.cycles < 1:
-            raise UsageError(f"cycles must be at least 1, got {self.cycles}", param="cycles")
-        for name in ("start_s", "end_s"):
-            value = getattr(self, name)
-            if value is not None and not math.isfinite(value):
-                raise UsageError(f"{name} must be a finite time in s, got {value}", param=name)
-        if self.start_s is not None and self.end_s is not None and not self.start_s < self.end_s:
-            raise UsageError(
-                f"start_s {self.start_s:g} must be before end_s {self.end_s:g}",
-                param=("start_s", "end_s"),
-            )
-
-
-@dataclass(frozen=True)
 class SynthOptions:
     """``mastic synth``: a synthetic marker track with known truth.
 
@@ -443,7 +387,7 @@ class SynthOptions:
     seed : int
         Random seed, 0 or more.
     duration_s : float or None, s
-        Length, above 1 s and up to ``synth.MAX_DURATION_S``; None: the kind's own.
+        Length, above 1 s and up to ``MAX_DURATION_S``; None: the kind's own.
     config : path or None
         Geometry config (TOML, mm); None: the default jaw.
     head : bool
@@ -457,8 +401,6 @@ class SynthOptions:
 
     def validate(self) -> None:
         """Refuse a value out of range (UsageError naming the parameter)."""
-        from .synth import MAX_DURATION_S
-
         d = self.duration_s
         if d is not None and not 1.0 < d <= MAX_DURATION_S:
             raise UsageError(
@@ -593,95 +535,6 @@ class RunOptions:
         check_fps(self.fps)
         if self.rate_hz is not None:
             check_rate_hz(self.rate_hz)
-
-
-@dataclass(frozen=True)
-class RomOptions:
-    """``mastic rom``: pose table -> range of motion (and landmark paths).
-
-    Attributes
-    ----------
-    landmarks : path or None
-        Landmarks table (time_s, <name>_x_mm/_y_mm/_z_mm in {S}, valid).
-    """
-
-    landmarks: PathLike | None = None
-
-    def validate(self) -> None:
-        """Nothing to check before the files are read."""
-
-
-@dataclass(frozen=True)
-class CyclesOptions:
-    """``mastic cycles``: pose table -> one row per chewing cycle.
-
-    Attributes
-    ----------
-    summary_path : path or None
-        Also write the summary (cycles, frequency_hz, duration_cv) here.
-    """
-
-    summary_path: PathLike | None = None
-
-    def validate(self) -> None:
-        """Nothing to check before the files are read."""
-
-
-@dataclass(frozen=True)
-class HelicalOptions:
-    """``mastic helical``: pose table -> finite helical axes, their mean and the hinge.
-
-    Attributes
-    ----------
-    min_angle_deg : float, deg
-        Net rotation that closes a window, in (0, 180).
-    summary_path : path or None
-        Also write the mean axis and the hinge fit here.
-    """
-
-    min_angle_deg: float = 5.0
-    summary_path: PathLike | None = None
-
-    def validate(self) -> None:
-        """Refuse a minimum angle outside (0, 180) deg."""
-        a = self.min_angle_deg
-        if not (_is_number(a) and 0 < a < 180):
-            raise UsageError(
-                f"min_angle_deg must be in (0, 180) deg, got {a!r}", param="min_angle_deg"
-            )
-
-
-@dataclass(frozen=True)
-class PrecisionOptions:
-    """``mastic precision``: rest trial -> noise floor; movement trial -> Winter's cutoff.
-
-    Attributes
-    ----------
-    markers : path or None
-        Marker set (TOML); None: the sample tracks' set.
-    movement : path or None
-        A movement trial for Winter's residual analysis.
-    window_s : float, s
-        Running-median width.
-    cutoff_hz : float, Hz
-        The low-pass of the rest trial's poses, as ingest applies it.
-    filter : bool
-        Low-pass the rest trial (off: the raw poses).
-    """
-
-    markers: PathLike | None = None
-    movement: PathLike | None = None
-    window_s: float = 0.4
-    cutoff_hz: float = IngestOptions.cutoff_hz
-    filter: bool = True
-
-    def validate(self) -> None:
-        """Refuse a window that is not a positive number of seconds."""
-        w = self.window_s
-        if not (_is_number(w) and math.isfinite(w) and w > 0):
-            raise UsageError(
-                f"window_s must be a positive number of s, got {w!r}", param="window_s"
-            )
 
 
 Options = TypeVar("Options")

@@ -44,8 +44,6 @@ MANDIBLE_MARKERS = {
 INCISOR_LAB_MM = (150.0, 40.0, 1250.0)
 KINDS = ("chewing", "opening")
 DURATION_S = {"chewing": 4.0, "opening": 5.5}
-# Longest synthetic track: an hour at 250 fps is about 900 k frames (some 100 MB).
-MAX_DURATION_S = 3600.0
 
 
 @dataclass

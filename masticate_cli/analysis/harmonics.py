@@ -16,7 +16,7 @@ from scipy.optimize import minimize_scalar
 
 from ..columns import MM_PER_M
 from ..errors import BadDataError, UsageError
-from ..options import HarmonicsOptions
+from .options import HarmonicsOptions
 
 DEFAULT_HARMONICS = HarmonicsOptions.harmonics_k
 F0_BAND_HZ = (0.3, 5.0)

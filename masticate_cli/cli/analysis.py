@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ..options import HarmonicsOptions, HelicalOptions, PrecisionOptions
+from ..analysis.options import HarmonicsOptions, HelicalOptions, PrecisionOptions
 from . import render
 from .app import MasticCommand, app, command
 from .types import Config, warn

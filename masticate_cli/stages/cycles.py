@@ -9,10 +9,11 @@ import pandas as pd
 
 from ..analysis import cycles as rule
 from ..analysis.cycles import detect_cycles
+from ..analysis.options import CyclesOptions
 from ..columns import MM_PER_M
 from ..errors import BadDataError
 from ..formats.tables import read_pose_table, write_table
-from ..options import CyclesOptions, resolve
+from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path

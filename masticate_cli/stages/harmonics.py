@@ -10,12 +10,13 @@ import pandas as pd
 
 from ..analysis.cycles import chewing_window
 from ..analysis.harmonics import fit_harmonics, harmonics_rows
+from ..analysis.options import HarmonicsOptions
 from ..columns import MM_PER_M, TIME, length_columns
 from ..errors import BadDataError, UsageError
 from ..formats.tables import read_lengths_table, write_table
 from ..kinematics.geometry import load_geometry
 from ..kinematics.ik import sample_lengths
-from ..options import HarmonicsOptions, resolve
+from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path

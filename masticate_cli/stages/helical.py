@@ -9,10 +9,11 @@ import numpy as np
 import pandas as pd
 
 from ..analysis.helical import helical_axes, hinge_fit, mean_axis
+from ..analysis.options import HelicalOptions
 from ..columns import MM_PER_M
 from ..errors import BadDataError
 from ..formats.tables import read_pose_table, write_table
-from ..options import HelicalOptions, resolve
+from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path

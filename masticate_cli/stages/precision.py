@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..analysis.options import PrecisionOptions
 from ..analysis.precision import marker_jitter, noise_floor, winter_cutoff
 from ..columns import MM_PER_M, POSE_COLUMNS
 from ..errors import BadDataError
 from ..formats.tables import write_table
 from ..motion.ingest import markers_to_poses, read_track
 from ..motion.markerset import read_markerset, resolve_markers
-from ..options import PrecisionOptions, resolve
+from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from .report import Report

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..analysis.options import RomOptions
 from ..analysis.rom import range_of_motion
 from ..columns import MM_PER_M
 from ..errors import BadDataError
@@ -19,7 +20,7 @@ from ..formats.tables import (
     valid_column,
     write_table,
 )
-from ..options import RomOptions, resolve
+from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import plot
+from ..analysis.options import HarmonicsOptions
 from ..columns import MM_PER_M, POSE_COLUMNS, pose_from_si
 from ..errors import BadDataError
 from ..formats.csvw import sidecar_path
@@ -16,7 +17,7 @@ from ..kinematics.geometry import load_geometry
 from ..kinematics.network import load_model
 from ..motion.ingest import looks_like_marker_track
 from ..motion.markerset import read_markerset
-from ..options import HarmonicsOptions, IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
+from ..options import IKOptions, IngestOptions, RobotOptions, RunOptions, resolve
 from ..outputs import check_output_folder
 from ..resources import sample_track
 from . import cycles, fk, harmonics, helical, ik, ingest, robot, rom

@@ -11,11 +11,12 @@ import pandas as pd
 import pytest
 
 from masticate_cli import stages
+from masticate_cli.analysis.options import HarmonicsOptions
 from masticate_cli.columns import POSE_COLUMNS, TIME, VALID, length_columns, pose_to_si
 from masticate_cli.errors import UsageError
 from masticate_cli.formats.tables import read_metadata, read_pose_table
 from masticate_cli.kinematics.rotation import euler_to_matrix
-from masticate_cli.options import FKOptions, HarmonicsOptions, IngestOptions
+from masticate_cli.options import FKOptions, IngestOptions
 from masticate_cli.resources import default_pose_path, sample_track
 from masticate_cli.synth import markerset_toml, synth_track
 
