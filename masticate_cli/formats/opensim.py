@@ -40,8 +40,8 @@ from ..columns import MAX_ABS_DEG, MAX_ABS_MM, MM_PER_M, POSE_COLUMNS, TIME, VAL
 from ..errors import BadDataError
 from ..outputs import write_text
 from ..provenance import json_default
+from ..text import read_text
 from ..track import UNIFORM_RTOL, PoseTable
-from .text import read_text
 
 # The model's coordinates in the order of our pose X (columns.POSE_COLUMNS).
 COORDINATES = ("x", "y", "z", "gamma", "beta", "alpha")

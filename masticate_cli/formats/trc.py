@@ -17,8 +17,8 @@ import pandas as pd
 
 from ..columns import MM_PER_M
 from ..errors import BadDataError
+from ..text import read_text
 from ..track import FPS_HINT, MarkerTrack, fps_grid, sampling_rate
-from .text import read_text
 
 TRC_UNITS = {"mm": 1.0 / MM_PER_M, "m": 1.0}
 

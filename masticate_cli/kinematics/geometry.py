@@ -19,8 +19,8 @@ import numpy as np
 
 from ..columns import MAX_ABS_MM, MM_PER_M, pose_to_si
 from ..errors import GeometryError, UsageError
-from ..formats.text import read_text
 from ..resources import default_config_text
+from ..text import read_text
 from .rotation import euler_to_matrix
 
 N_LEGS = 6

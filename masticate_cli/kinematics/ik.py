@@ -9,9 +9,7 @@ import pandas as pd
 
 from ..columns import MM_PER_M, TIME, VALID, accel_columns, length_columns, speed_columns
 from ..errors import BadDataError
-from ..formats.tables import read_pose_table
-from ..resources import default_pose_path
-from ..track import LengthsTable, PoseTable, sampling_rate
+from ..track import PoseTable, sampling_rate
 from .differentiate import derivatives, savgol_settings
 from .geometry import Geometry
 from .legs import leg_lengths, length_rates
@@ -121,23 +119,3 @@ def inverse_kinematics(poses: PoseTable, geometry: Geometry, *, rates: bool = Tr
             inner = slice(lo - c0, hi - c0)
             speed[lo:hi], accel[lo:hi] = length_rates(X[lo:hi], X_dot[inner], X_ddot[inner], a, b)
     return IKResult(poses.time_s, lengths, speed, accel, poses.valid, settings, geometry.muscles)
-
-
-def sample_lengths(geometry: Geometry) -> LengthsTable:
-    """Compute the IK lengths of the bundled chewing pose table.
-
-    The input of fk, harmonics and robot when none is given.
-
-    Parameters
-    ----------
-    geometry : Geometry
-        The platform whose muscle lengths to compute.
-
-    Returns
-    -------
-    LengthsTable
-        Lengths (T, 6) in metres, the pose table's times and valid flags.
-    """
-    poses = read_pose_table(default_pose_path())
-    result = inverse_kinematics(poses, geometry, rates=False)
-    return LengthsTable(poses.time_s, result.lengths, poses.valid, {})

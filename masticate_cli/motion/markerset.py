@@ -16,8 +16,8 @@ import numpy as np
 
 from ..columns import MAX_ABS_MM, MM_PER_M
 from ..errors import BadDataError
-from ..formats.text import read_text
 from ..resources import default_markerset_path
+from ..text import read_text
 from .rigid import MIN_CLUSTER
 
 MARKERSET_KEYS = ("skull", "mandible", "rest_s", "incisor_mm", "skull_axes")

@@ -15,13 +15,13 @@ from ..errors import ModelMismatchError
 from ..formats.tables import arrow_table, read_lengths_table, write_parquet, write_table
 from ..kinematics.fk import STATUSES, set_threads, solve_fk, solve_fk_sequential
 from ..kinematics.geometry import Geometry, load_geometry
-from ..kinematics.ik import sample_lengths
 from ..kinematics.network import load_model
 from ..options import FKOptions, resolve
 from ..outputs import POSE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
 from ..track import LengthsTable
+from .ik import sample_lengths
 from .report import Report
 
 

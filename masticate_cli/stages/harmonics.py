@@ -15,11 +15,11 @@ from ..columns import MM_PER_M, TIME, length_columns
 from ..errors import BadDataError, UsageError
 from ..formats.tables import read_lengths_table, write_table
 from ..kinematics.geometry import load_geometry
-from ..kinematics.ik import sample_lengths
 from ..options import resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
+from .ik import sample_lengths
 from .report import Report
 
 # Longest synthesised series: ten million rows (some 500 MB of table).

@@ -10,14 +10,14 @@ import pandas as pd
 from ..analysis.harmonics import muscle_summary
 from ..analysis.plausibility import length_warnings
 from ..formats.tables import read_pose_table, write_table
-from ..kinematics.geometry import load_geometry
+from ..kinematics.geometry import Geometry, load_geometry
 from ..kinematics.ik import inverse_kinematics
 from ..motion.ingest import looks_like_marker_track, track_to_poses
 from ..options import IKOptions, resolve
 from ..outputs import LENGTHS_FORMATS, TABLE_FORMATS, check_outputs
 from ..provenance import provenance
 from ..resources import default_pose_path
-from ..track import PoseTable
+from ..track import LengthsTable, PoseTable
 from .report import Report
 
 
@@ -40,6 +40,26 @@ def load_poses(path: str | Path, **ingest_options) -> PoseTable:
     if looks_like_marker_track(path):
         return track_to_poses(path, **ingest_options).poses
     return read_pose_table(path)
+
+
+def sample_lengths(geometry: Geometry) -> LengthsTable:
+    """Compute the IK lengths of the bundled chewing pose table.
+
+    The input of fk, harmonics and robot when none is given.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The platform whose muscle lengths to compute.
+
+    Returns
+    -------
+    LengthsTable
+        Lengths (T, 6) in metres, the pose table's times and valid flags.
+    """
+    poses = read_pose_table(default_pose_path())
+    result = inverse_kinematics(poses, geometry, rates=False)
+    return LengthsTable(poses.time_s, result.lengths, poses.valid, {})
 
 
 def run(

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import plot
+from ..analysis.convergence import convergence_errors
 from ..analysis.harmonics import fit_harmonics
 from ..columns import MM_PER_M, POSE_COLUMNS, TIME, pose_from_si
 from ..errors import BadDataError
@@ -22,7 +23,6 @@ from ..formats.tables import (
     read_table,
     valid_column,
 )
-from ..kinematics.fk import convergence_errors
 from ..kinematics.geometry import load_geometry
 from ..kinematics.legs import leg_vectors
 from ..outputs import check_outputs
@@ -135,7 +135,7 @@ def convergence(output: str | Path, *, frame: int, guess: str, config=None) -> R
     -------
     Report
         The figure in ``outputs``; ``summary["errors"]``: order -> error per iterate
-        (``fk.convergence_errors``).
+        (``analysis.convergence.convergence_errors``).
     """
     _check_figure(output, [config])
     errors = convergence_errors(frame=frame, guess=guess, config=config)

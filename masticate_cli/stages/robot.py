@@ -18,7 +18,6 @@ from ..formats.tables import (
     write_table,
 )
 from ..kinematics.geometry import ActuatorLimits, Geometry, load_geometry
-from ..kinematics.ik import sample_lengths
 from ..options import RobotOptions, resolve
 from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
@@ -33,6 +32,7 @@ from ..robot.setpoints import (
     setpoint_count,
     time_scale,
 )
+from .ik import sample_lengths
 from .report import Report
 
 # Setpoint rows one robot call may write (10 million: about 2 GB of CSV).

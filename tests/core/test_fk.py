@@ -404,8 +404,8 @@ def test_guess_previous_uses_the_warm_start_kernel(run, jaw, tmp_path):
     df = pd.read_parquet(out)
     assert df.converged[df.valid].all()
     from masticate_cli.kinematics.fk import solve_fk_sequential
-    from masticate_cli.kinematics.ik import sample_lengths
     from masticate_cli.kinematics.network import load_model
+    from masticate_cli.stages.ik import sample_lengths
 
     t = sample_lengths(jaw)
     L = t.lengths if t.valid is None else np.where(t.valid[:, None], t.lengths, np.nan)

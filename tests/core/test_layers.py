@@ -1,10 +1,11 @@
-"""Layers: no import cycle in the package, counting imports inside functions.
+"""Layers: no import cycle in the package, and a lower layer never imports a higher one.
 
 Every module of ``masticate_cli`` (subpackages too: a module is its dotted path)
 is parsed with ``ast``, not imported, so an import hidden in a function body
 counts as much as one at the top. Relative imports (``from .x import y``,
 ``from . import x``, ``from ..x import y``) and absolute ones
 (``import masticate_cli.x``, ``from masticate_cli.x import y``) are all edges.
+The layers, low to high, are the table ``LAYERS`` below.
 """
 
 from __future__ import annotations
@@ -107,6 +108,71 @@ def test_the_package_has_no_import_cycle(graph):
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
+# The layers, low to high. A module may import its own layer and those below it,
+# never one above. A module's layer is that of its first name under the package
+# (``masticate_cli.motion.rigid`` -> ``motion``); "" is the package's __init__.
+LAYERS = """
+layer  modules
+0      "" (the package __init__), columns, errors, resources, text, track,
+       outputs, provenance, progress, options
+1      kinematics
+2      formats, motion
+3      analysis, robot, synth, plot
+4      stages, batch
+5      cli, api, __main__
+"""
+# Known upward edges, each to be fixed on a branch that owns the file, not exempted
+# for good. kinematics/solver.py belongs to the fk branch until it is merged; then
+# move analysis/plausibility.py (kinematics only) to kinematics/ and delete this entry.
+PENDING = {("masticate_cli.kinematics.solver", "masticate_cli.analysis.plausibility")}
+
+
+def layer_of() -> dict[str, int]:
+    """First name under the package -> its layer, read from the LAYERS table."""
+    rank, number = {}, None
+    for line in LAYERS.strip().splitlines()[1:]:
+        head, _, rest = line.strip().partition(" ")
+        if head.isdigit():
+            number, line = int(head), rest
+        for word in line.replace('"" (the package __init__)', '""').split(","):
+            if word.strip():
+                rank[word.strip().strip('"')] = number
+    return rank
+
+
+def layer(module: str, rank: dict[str, int]) -> int:
+    """The layer of a dotted module of the package."""
+    parts = module.split(".")
+    return rank[parts[1] if len(parts) > 1 else ""]
+
+
+def upward_edges(graph: dict[str, set[str]], rank: dict[str, int]) -> set[tuple[str, str]]:
+    """Every (importer, imported) pair where the imported module sits in a higher layer."""
+    return {(a, b) for a in graph for b in graph[a] if layer(b, rank) > layer(a, rank)}
+
+
+def test_the_layer_table_reads_as_written():
+    rank = layer_of()
+    assert rank[""] == 0 and rank["options"] == 0 and rank["kinematics"] == 1
+    assert rank["formats"] == rank["motion"] == 2 and rank["synth"] == 3
+    assert rank["batch"] == 4 and rank["__main__"] == rank["api"] == rank["cli"] == 5
+
+
+def test_every_module_has_a_layer(graph):
+    rank = layer_of()
+    unplaced = sorted({m.split(".")[1] for m in graph if "." in m} - set(rank))
+    assert not unplaced, f"add {unplaced} to LAYERS"
+
+
+def test_a_lower_layer_never_imports_a_higher_one(graph):
+    rank = layer_of()
+    up = upward_edges(graph, rank)
+    assert up <= PENDING, "upward imports: " + ", ".join(
+        f"{a} ({layer(a, rank)}) -> {b} ({layer(b, rank)})" for a, b in sorted(up - PENDING)
+    )
+    assert PENDING <= up, f"fixed: delete {sorted(PENDING - up)} from PENDING"
+
+
 def test_resources_imports_nothing_from_the_package(graph):
     assert graph["masticate_cli.resources"] == set()
 
@@ -178,3 +244,19 @@ def test_a_layered_package_has_no_cycle(tmp_path):
     assert graph["masticate_cli.stages"] == {"masticate_cli.stages.fk"}
     assert graph["masticate_cli.stages.fk"] == {"masticate_cli.core"}
     assert find_cycle(graph) is None
+
+
+def test_an_upward_import_inside_a_function_is_found(tmp_path):
+    pkg = _write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "columns.py": "",
+            "kinematics/__init__.py": "",
+            "kinematics/fk.py": "def f():\n    from ..formats.tables import read\n",
+            "formats/__init__.py": "",
+            "formats/tables.py": "from ..kinematics import fk\nfrom .. import columns\n",
+        },
+    )
+    up = upward_edges(import_graph(pkg), layer_of())
+    assert up == {("masticate_cli.kinematics.fk", "masticate_cli.formats.tables")}
