@@ -27,7 +27,11 @@ PENDING_PAGES = {
 }
 RUNNABLE = "<!-- runnable -->"  # the line just above a ```sh block that a test runs
 MAX_MODULE_LINES = 600
-LONG_BY_DESIGN = {"kernels.py"}  # the compiled FK iteration: one numba module (issue 24)
+# kernels.py may exceed the limit, for the reason its top docstring is to give once the
+# fk branch (which owns kernels.py now) is merged: "This module is longer than the
+# package's 600-line limit by design: it is one compiled FK iteration whose helpers are
+# inlined into ``_solve_frame``, so they are read and checked together."
+LONG_BY_DESIGN = {"kernels.py"}
 
 
 def _blank(match: re.Match) -> str:
@@ -196,7 +200,6 @@ def test_commands_md_documents_every_option():
                         assert flag in page, (name, flag)
 
 
-@pytest.mark.xfail(strict=False, reason="modules are split in the restructure")
 def test_no_module_over_600_lines():
     too_long = {}
     for module in sorted((REPO / "masticate_cli").rglob("*.py")):
