@@ -1,9 +1,24 @@
 """mastic: jaw-motion kinematics for a 6-UPS mastication robot.
 
-Pipeline, one module per stage: ``ingest`` (markers -> pose), ``kinematics``
-(pose -> muscle lengths, Jacobians), ``network`` (initial guess), ``fk``
-(lengths -> pose), ``bench`` (the paper's tables, measured). Everything inside
-is SI (m, s, rad); files speak mm, s and degrees (see ``columns``).
+The pipeline: markers -> incisor-point pose (``motion.ingest``) -> muscle
+lengths (``kinematics.ik``) -> pose again (``kinematics.fk``, from the
+network's guess, ``kinematics.network``) -> the paper's tables (``analysis.bench``).
+Everything inside is SI (m, s, rad); files speak mm, s and degrees (``columns``).
+
+The layout, in layers from the bottom (a module imports only its own layer and
+those below; ``tests/core/test_layers.py`` checks it):
+
+- base: ``columns``, ``errors``, ``resources``, ``text``, ``track``, ``outputs``,
+  ``provenance``, ``progress``, ``options``;
+- ``kinematics/``: rotations, geometry, legs (IK and the Jacobians), IK, the
+  compiled FK kernels, FK, the solver, the network, the workspace;
+- ``formats/``: one module per file format (C3D, TRC, CSV tracks, tables, CSVW
+  sidecars, OpenSim files and models); ``motion/``: marker sets and their templates, filtering and
+  gap filling, rigid fits, ingest, landmarks and pivot calibration;
+- ``analysis/`` (ROM, cycles, helical axes, precision, harmonics, plausibility,
+  convergence, the bench), ``robot/`` (setpoints), ``synth``, ``plot``;
+- ``stages/`` (one function per command), ``batch``;
+- ``cli/`` (the commands, by help panel), ``api`` (the notebook functions below).
 """
 
 __version__ = "0.1.0"

@@ -18,7 +18,7 @@ from pathlib import Path
 from .errors import BadDataError, UsageError
 
 TABLE_FORMATS = (".parquet", ".csv")
-# What each kind of output accepts: OpenSim's own formats beside ours (opensim_files).
+# What each kind of output accepts: OpenSim's own formats beside ours (formats/opensim.py).
 POSE_FORMATS = (*TABLE_FORMATS, ".mot")
 LENGTHS_FORMATS = (*TABLE_FORMATS, ".sto")
 MARKER_FORMATS = (".trc", ".csv")

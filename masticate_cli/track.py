@@ -1,7 +1,7 @@
 """Trajectories on a time grid: the marker track, the pose table, and their sampling.
 
 The value types the readers return (``MarkerTrack`` from ``ingest`` and ``c3d``,
-``PoseTable`` from ``tables`` and ``opensim_files``) and the time-grid facts they
+``PoseTable`` from ``formats.tables`` and ``formats.opensim``) and the time-grid facts they
 share: when a time column counts as uniformly sampled, its rate, the grid an
 ``--fps`` override lays down, the runs of missing frames. A low module: it
 imports only the column names and the domain errors.

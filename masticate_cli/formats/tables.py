@@ -9,7 +9,7 @@ half-written file is ever left.
 
 Layers: the value types and time grid come from ``track``, the output checks
 and atomic writes from ``outputs``, the metadata from ``provenance``, and the
-OpenSim formats from ``opensim_files``; none of them imports this module.
+OpenSim formats from ``formats.opensim``; none of them imports this module.
 """
 
 from __future__ import annotations
@@ -426,7 +426,7 @@ def write_table(df: pd.DataFrame, path: str | Path, meta: dict) -> Path:
 
     ``.parquet`` and ``.csv`` take any table; ``.mot`` a pose table, ``.sto`` a
     lengths table and ``.trc`` a marker track, converted to OpenSim's units
-    (``opensim_files``). Which command accepts which is checked up front
+    (``formats.opensim``). Which command accepts which is checked up front
     (``check_outputs`` with ``POSE_FORMATS``, ``LENGTHS_FORMATS``, ``MARKER_FORMATS``).
     """
     writers = {

@@ -6,7 +6,7 @@ itself (never from finite differences of the samples):
 
 - ``SplineMotion``: a cubic spline through the samples of a lengths table
   (scipy ``CubicSpline``, not-a-knot ends), C2 between and at the knots;
-- ``HarmonicMotion``: the series of ``harmonics.py``,
+- ``HarmonicMotion``: the series of ``analysis/harmonics.py``,
   mean + sum_k a_k cos(2 pi k f0 t + phase_k), over N cycles.
 
 Slowing the motion uniformly by k (L_k(tau) = L(tau / k)) leaves the stroke

@@ -1,6 +1,6 @@
 """Core readers on the paths no other test takes (issue 15, item 7).
 
-The marker-set reader (``ingest.read_markerset``) and the TRC reader through the
+The marker-set reader (``motion.markerset.read_markerset``) and the TRC reader through the
 notebook API (``mc.read_markers``, ``mc.markers_to_poses``): good files give the
 values written into them, bad ones a ``BadDataError`` naming the file and the
 problem. The same files through ``mastic ingest`` are in ``test_cli_paths.py``.

@@ -1,4 +1,4 @@
-"""The compiled kernels against the numpy reference (kinematics.py) and extended precision."""
+"""The compiled kernels against the numpy reference (kinematics/legs.py) and extended precision."""
 
 import math
 from decimal import Decimal, getcontext
