@@ -23,6 +23,7 @@ import pandas as pd
 import pytest
 
 import masticate_cli as mc
+from masticate_cli.formats.tables import read_pose_table
 from masticate_cli.kinematics.legs import leg_lengths
 
 from .conftest import DATA, REPO, one_line_error
@@ -73,7 +74,7 @@ def _with(values, row, col, value):
 
 def lengths_table(d: Path, *, scale_rows=(), scale=3.0, rows=60) -> Path:
     """IK lengths of the bundled track (mm table); some rows scaled out of reach."""
-    df = mc.inverse_kinematics(mc.tables.read_pose_table(SAMPLES / "chewing_truth.csv"))
+    df = mc.inverse_kinematics(read_pose_table(SAMPLES / "chewing_truth.csv"))
     df = df.to_frame(MUSCLES).iloc[:rows].copy()
     cols = [f"{m}_mm" for m in MUSCLES]
     df.loc[list(scale_rows), cols] *= scale
@@ -259,7 +260,7 @@ def test_a_pose_table_from_fk_failures_is_counted_invalid_by_ik(tmp_path):
     # The row above checks the message; here the lengths: NaN exactly on the failures.
     paths = fk_table_with_failures(tmp_path)
     fk = pd.read_parquet(paths["in"])
-    poses = mc.tables.read_pose_table(paths["in"])
+    poses = read_pose_table(paths["in"])
     ik = mc.inverse_kinematics(poses)
     np.testing.assert_array_equal(np.isnan(ik.lengths).all(1), ~fk["valid"].to_numpy())
     assert (~fk["valid"]).sum() == 3

@@ -17,7 +17,7 @@ from masticate_cli.analysis.plausibility import (
     length_warnings,
 )
 from masticate_cli.errors import UsageError
-from masticate_cli.kinematics.fk import FKResult, solve_fk
+from masticate_cli.kinematics.fk import FKResult, solve_fk, wrap_angles
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.workspace import workspace_box
 from masticate_cli.stages.fk import status_warnings
@@ -88,7 +88,7 @@ def test_poses_far_outside_the_workspace_are_reproduced_or_flagged(jaw, guess):
     )[:, [0, 1, 2, 3, 5, 4]]
     L = mc.inverse_kinematics(X, jaw).lengths
     r = mc.forward_kinematics(L, jaw, guess=guess)
-    err = np.abs(mc.fk.wrap_angles(r.pose - X)).max(axis=1)
+    err = np.abs(wrap_angles(r.pose - X)).max(axis=1)
     reproduced = r.converged & (err < 1e-6)
     flagged = ~r.converged | ~r.flags["in_workspace"] | r.flags["pose_jump"]
     assert (reproduced | flagged).all(), np.flatnonzero(~(reproduced | flagged))
