@@ -10,7 +10,8 @@ the trial that is the linear least-squares problem
 solved here in one ``lstsq`` over the (3N, 6) stack. The tip is determined only
 when the pointer turns about two axes: a swing in one plane leaves d undetermined
 along the swing's axis, and a small swing amplifies the marker noise by about
-1 / angle. Both are refused (``MIN_SWING_DEG``, ``MAX_CONDITION``).
+1 / angle. Both are refused (``MIN_SWING_DEG``, ``MAX_CONDITION``), and so is a fit
+whose tip strays from the divot by more than ``MAX_RMS_MM`` RMS.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ MIN_SWING_DEG = 5.0
 # two-axis swing (20-40 for 5-10 deg); above this the solve is numerically unsafe
 # whatever the swing statistics say.
 MAX_CONDITION = 100.0
+# RMS distance of the per-frame tip from the divot. A rigid pointer about a fixed
+# divot gives about 1 mm (0.2 mm camera noise levered to the tip, above); several mm
+# mean markers that are not one rigid body with the tip, or a tip that slid.
+MAX_RMS_MM = 5.0
 
 
 @dataclass
@@ -124,7 +129,8 @@ def pivot_calibrate(points: np.ndarray, names: list[str], *, source: str) -> Piv
     ------
     BadDataError
         Fewer than 3 markers, the pointer never seen, a swing in one plane or under
-        ``MIN_SWING_DEG``, or a condition number above ``MAX_CONDITION``; each
+        ``MIN_SWING_DEG``, a condition number above ``MAX_CONDITION``, or a tip
+        RMS above ``MAX_RMS_MM``; each
         message names the number.
     """
     if len(names) < MIN_CLUSTER:
@@ -152,6 +158,13 @@ def pivot_calibrate(points: np.ndarray, names: list[str], *, source: str) -> Piv
     x = np.linalg.lstsq(A, -t.reshape(-1), rcond=None)[0]
     tip, divot = x[:3], x[3:]
     residual = np.linalg.norm(np.einsum("tij,j->ti", R, tip) + t - divot, axis=1)
+    rms_mm = float(np.sqrt(np.mean(residual**2))) * MM_PER_M
+    if not rms_mm <= MAX_RMS_MM:
+        raise BadDataError(
+            f"{source}: the pivot fit leaves the tip {rms_mm:.3g} mm RMS from the divot "
+            f"(more than {MAX_RMS_MM:g} mm): the pointer markers are not rigid with a tip "
+            "resting in one divot (check the pointer's markers, and that the tip did not slide)"
+        )
     return PivotFit(
         shape,
         tip,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from masticate_cli.errors import BadDataError
-from masticate_cli.motion.pivot import MAX_CONDITION, MIN_SWING_DEG, pivot_calibrate
+from masticate_cli.motion.pivot import MAX_CONDITION, MAX_RMS_MM, MIN_SWING_DEG, pivot_calibrate
 from masticate_cli.synth import POINTER_MARKERS, pivot_trial
 
 NAMES = list(POINTER_MARKERS)
@@ -68,3 +68,15 @@ def test_an_ill_conditioned_pivot_is_refused_naming_the_number(monkeypatch):
         BadDataError, match=r"ill-conditioned \(condition number 8\.\d+, more than 5\)"
     ):
         pivot_calibrate(_points(df), NAMES, source="pivot")
+
+
+def test_a_tip_that_slides_is_refused_naming_the_rms():
+    # The whole pointer drifts 20 mm back and forth in the lab while it swings: no
+    # fixed divot, so the fit's tip strays far more than any camera noise explains.
+    df, _ = pivot_trial(seed=0, noise_mm=0.0)
+    pts = _points(df)
+    drift = 0.02 * np.sin(np.linspace(0, 6 * np.pi, len(pts)))
+    pts[:, :, 0] += drift[:, None]
+    message = rf"mm RMS from the divot \(more than {MAX_RMS_MM:g} mm\)"
+    with pytest.raises(BadDataError, match=message):
+        pivot_calibrate(pts, NAMES, source="pivot")
