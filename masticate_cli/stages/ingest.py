@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
+from ..columns import MM_PER_M, POSE_COLUMNS, TIME, VALID
 from ..formats.tables import write_table
 from ..motion.ingest import (
     check_ingest_options,
@@ -90,7 +93,9 @@ def run(
     return Report(
         outputs,
         {"input": str(input_path), **result.summary, "filter": result.settings["filter"]},
-        warnings=track_warnings(result.settings["track"], input_path) + result.warnings,
+        warnings=track_warnings(result.settings["track"], input_path)
+        + result.warnings
+        + setup_warnings(result),
     )
 
 
@@ -129,3 +134,54 @@ def _poses(input_path: Path, opts: IngestOptions):
         "at_rest_mm": {n: (q * 1000.0).tolist() for n, (_b, q) in at_rest.items()},
     }
     return result, at_rest
+
+
+# The incisor lies within a jaw's reach of the mandible's markers (a chin or clutch
+# cluster is 50-150 mm from it); farther, the IP is a placeholder or in other units.
+MAX_IP_DISTANCE_MM = 250.0
+# Within the rest window the jaw is still, in occlusion: the pose is its reference.
+# Skin-marker noise moves it by tenths of a mm and deg; more is a window in motion.
+REST_STILL_MM, REST_STILL_DEG = 1.0, 1.0
+
+
+def setup_warnings(result) -> list[str]:
+    """Flag a marker set whose IP or rest window cannot be right (docs/recording.md).
+
+    - the IP (``incisor_mm``, or the incisor landmark) farther than
+      ``MAX_IP_DISTANCE_MM`` from the mandible markers' centre at rest;
+    - a rest window in which the pose moves more than ``REST_STILL_MM`` or
+      ``REST_STILL_DEG`` (the jaw was not still there).
+    """
+    ms = result.settings["markerset"]
+    lo, hi = ms["rest_s"]
+    warnings = []
+    track = result.markers
+    rest = (track.time_s >= lo) & (track.time_s <= hi)
+    index = [track.names.index(result.settings["labels"][n]) for n in ms["mandible"]]
+    points = track.xyz[rest][:, index].reshape(-1, 3)
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points):
+        distance = np.linalg.norm(points.mean(axis=0) * MM_PER_M - np.asarray(ms["incisor_mm"]))
+        if distance > MAX_IP_DISTANCE_MM:
+            warnings.append(
+                f"the incisor point {_mm(ms['incisor_mm'])} mm lies {distance:.0f} mm from the "
+                f"mandible markers at rest (more than {MAX_IP_DISTANCE_MM:g} mm): is incisor_mm "
+                "a placeholder? Give it in lab mm at rest, or --landmarks"
+            )
+    table = result.table
+    window = table[(table[TIME] >= lo) & (table[TIME] <= hi) & table[VALID]]
+    if len(window) > 1 and not warnings:  # a wrong IP levers any rotation into translation
+        pose = window[list(POSE_COLUMNS)].to_numpy()
+        spread = pose.max(axis=0) - pose.min(axis=0)
+        mm, deg = float(spread[:3].max()), float(spread[3:].max())
+        if mm > REST_STILL_MM or deg > REST_STILL_DEG:
+            warnings.append(
+                f"the rest window {lo:g}-{hi:g} s is not still: the jaw moves {mm:.1f} mm and "
+                f"{deg:.1f} deg within it (more than {REST_STILL_MM:g} mm or {REST_STILL_DEG:g} "
+                "deg); every pose is relative to it: choose rest_s in occlusion, at rest"
+            )
+    return warnings
+
+
+def _mm(values) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in values) + "]"

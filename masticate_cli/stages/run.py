@@ -166,6 +166,12 @@ def _run_stages(
         )
     outputs = [p for r in reports.values() for p in r.outputs]
     warnings = [w for r in reports.values() for w in r.warnings] + skipped
+    if opts.landmarks is not None and "ingest" not in reports:
+        warnings.append(
+            f"--landmarks: {input_path} is a pose table, and landmarks place their paths "
+            "from a marker track: give the recording itself (mastic rom POSE --landmarks "
+            "LM.parquet takes paths ingest wrote)"
+        )
     if opts.rate_hz is not None and actuators is None:
         warnings.append(
             "--rate-hz: the config sets no [actuators] limits, so no setpoints were "

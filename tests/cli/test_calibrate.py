@@ -3,6 +3,8 @@
 Each bad input: one line on stderr, exit 1, nothing written.
 """
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -102,3 +104,34 @@ def test_calibrate_has_help_in_the_setup_panel(run):
     result = run("calibrate", "--help")
     assert result.exit_code == 0 and "Pivot-calibrate the pointer" in result.stdout
     assert typer.main.get_command(app).commands["calibrate"].rich_help_panel == "Setup"
+
+
+def test_run_of_a_pose_table_with_landmarks_says_they_were_not_used(run, folder, tmp_path):
+    lm = tmp_path / "LANDMARKS.toml"
+    assert run("calibrate", folder / "protocol.toml", "-o", lm).exit_code == 0
+    pose = tmp_path / "pose.parquet"
+    args = ("ingest", folder / "chewing.csv", "--markers", folder / "set.toml", "-o", pose)
+    assert run(*args).exit_code == 0
+    result = run("run", pose, "--landmarks", lm, "-o", tmp_path / "out", "--no-figures")
+    assert result.exit_code == 0, result.stderr
+    assert "--landmarks" in result.stderr and "is a pose table" in result.stderr
+    assert not (tmp_path / "out" / "landmarks.parquet").exists()
+
+
+def test_ingest_flags_a_placeholder_ip_and_a_rest_window_in_motion(run, folder, tmp_path):
+    lm = tmp_path / "LANDMARKS.toml"
+    assert run("calibrate", folder / "protocol.toml", "-o", lm).exit_code == 0
+    track, good = folder / "chewing.csv", folder / "set.toml"
+    # The session's set has no IP of its own (the landmarks give it): [0, 0, 0] in
+    # the lab is over a metre from the jaw's markers.
+    placeholder = run("ingest", track, "--markers", good, "-o", tmp_path / "a.parquet")
+    assert placeholder.exit_code == 0 and "is incisor_mm a placeholder?" in placeholder.stderr
+    fine = run("ingest", track, "--markers", good, "--landmarks", lm, "-o", tmp_path / "b.parquet")
+    assert fine.exit_code == 0 and "warning" not in fine.stderr, fine.stderr
+    # A rest window at the first cycle's widest opening (the jaw moving fast there).
+    text = good.read_text()
+    moving = tmp_path / "moving.toml"
+    moving.write_text(re.sub(r"rest_s = \[[^]]*\]", "rest_s = [1.1, 1.3]", text))
+    args = ("ingest", track, "--markers", moving, "--landmarks", lm, "-o", tmp_path / "c.parquet")
+    result = run(*args)
+    assert result.exit_code == 0 and "the rest window 1.1-1.3 s is not still" in result.stderr
