@@ -142,7 +142,7 @@ def test_sigterm_during_a_write_removes_the_temporary_file(tmp_path):
 def test_fk_says_it_compiles_before_a_first_run_and_times_only_the_solve(
     run, tmp_path, monkeypatch
 ):
-    from masticate_cli import kernels
+    from masticate_cli.kinematics import kernels
 
     monkeypatch.setattr(kernels, "is_cached", lambda group: group != "batch")
     r = run("fk", "-o", tmp_path / "fk.parquet")
