@@ -164,6 +164,7 @@ def recording_row(name: str, input_path: Path, out: Path, summary: dict, muscles
         "reason": "",
         "frames": frames,
         "valid_pct": 100.0 * (frames - int(ik["invalid_frames"])) / frames,
+        "fk_converged_pct": _converged_pct(summary.get("fk") or {}),
         "rate_hz": float(rate_hz) if rate_hz is not None else np.nan,
         "f0_hz": float(fit["f0_hz"]) if fit else np.nan,
     }
@@ -409,6 +410,12 @@ def run_batch(
     return BatchReport(cohort, outputs, warnings, code)
 
 
+def _converged_pct(fk: dict) -> float:
+    # FK of the recording's own IK lengths: the share of solved frames it gets back.
+    solved = fk.get("solved", 0)
+    return 100.0 * fk["converged"] / solved if solved else np.nan
+
+
 def cohort_columns(muscles) -> list[str]:
     """Return the cohort table's columns, in order."""
     return [
@@ -418,6 +425,7 @@ def cohort_columns(muscles) -> list[str]:
         "reason",
         "frames",
         "valid_pct",
+        "fk_converged_pct",
         "rate_hz",
         "f0_hz",
         *(f"{m}_r2" for m in muscles),

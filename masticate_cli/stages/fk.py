@@ -206,7 +206,9 @@ def run(
         "statuses": statuses,
         "iterations_mean": float(result.iterations[solved].mean()) if solved.any() else 0.0,
         "iterations_max": int(result.iterations.max(initial=0)),
-        "residual_max_mm": worst_residual_mm(result.residual[solved]),
+        "solved": int(solved.sum()),
+        # Of the converged frames: a failed frame's residual is no result (its status says so).
+        "residual_max_mm": worst_residual_mm(result.residual[converged]),
         "fallback_frames": int(result.fallback.sum()),
         "restarted_frames": int((result.flags["restart"] > 0).sum()),
         "outside_workspace": int((converged & ~result.flags["in_workspace"]).sum()),

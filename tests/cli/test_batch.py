@@ -67,6 +67,9 @@ def expected_row(rec_input, folder, muscles):
         col = lengths[f"{m}_mm"].to_numpy()[ok]
         row[f"{m}_range_mm"] = col.max() - col.min()
     row["max_opening_mm"] = -pose["z_mm"][pose["valid"]].min()  # the IP in {S}: rest at z = 0
+    status = pd.read_parquet(folder / "fk.parquet")["status"]
+    solved = status != "invalid_input"
+    row["fk_converged_pct"] = 100.0 * (status[solved] == "converged").mean()
     return row
 
 
