@@ -25,7 +25,6 @@ import numpy as np
 
 from .analysis.harmonics import DEFAULT_HARMONICS, HarmonicFit
 from .analysis.harmonics import fit_harmonics as _fit_harmonics
-from .analysis.plausibility import check_lengths_units, check_pose_units, trusted_fk
 from .errors import BadDataError, UsageError
 from .kinematics.fk import FKResult, solve_fk, solve_fk_sequential
 from .kinematics.geometry import Geometry
@@ -35,6 +34,7 @@ from .kinematics.ik import inverse_kinematics as _inverse_kinematics
 from .kinematics.network import MLP, training_settings
 from .kinematics.network import load_model as _load_model
 from .kinematics.network import train as _train
+from .kinematics.plausibility import check_lengths_units, check_pose_units, trusted_fk
 from .motion.filtering import DEFAULT_CUTOFF_HZ, DEFAULT_FILTER_ORDER, DEFAULT_MAX_GAP_S
 from .motion.ingest import markers_to_poses as _markers_to_poses
 from .motion.ingest import read_track

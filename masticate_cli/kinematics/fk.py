@@ -78,7 +78,7 @@ class FKResult:
     time_s : (T,) float, s, or None -- the frames' times, when known
     flags : dict of str to (T,) arrays -- extra FK-table columns in table units
         (``restart``, ``in_workspace``, ``pose_jump``, ``guess_moved_mm``,
-        ``guess_moved_deg``; see ``analysis.plausibility``), when assessed
+        ``guess_moved_deg``; see ``kinematics.plausibility``), when assessed
     """
 
     pose: np.ndarray
@@ -371,7 +371,7 @@ def retry_failed(
     did not converge is solved again from each of ``starts`` (independently, frames
     in parallel); of the starts that converge, the solution nearest the frame's
     first guess is kept (the branch the guess aimed at: other branches meet the
-    same lengths, and ``analysis.plausibility.flag_fk`` flags them when they lie
+    same lengths, and ``kinematics.plausibility.flag_fk`` flags them when they lie
     outside the workspace). A frame where nothing converges keeps
     its status, except ``no_solution``: it stays that only when every start stalled
     at a non-zero residual (no pose near any start reaches the lengths); otherwise

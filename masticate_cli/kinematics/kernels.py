@@ -4,7 +4,7 @@ Everything ``fk.solve_fk`` and ``FKSolver`` do per frame happens here, in one
 compiled function per frame (``_solve_frame``):
 
 - the residual F(X) of Eq. 7 and its pose Jacobian (Eq. 8), with the rotation
-  of Eq. 2, R = Rz(gamma) Ry(beta) Rx(alpha), exactly as ``kinematics.py`` and
+  of Eq. 2, R = Rz(gamma) Ry(beta) Rx(alpha), exactly as ``legs.py`` and
   ``rotation.py`` write them (those numpy functions stay the readable reference,
   and the tests compare the two);
 - a 6x6 LU factorisation with partial pivoting, written out, its solve, and the
@@ -18,6 +18,11 @@ compiled function per frame (``_solve_frame``):
   drowned by the round-off of the residual, so 1e-15 is reached;
 - the initial-guess network's forward pass (the MLP of ``network.py``), from
   flat weight arrays so any hidden layout works (``net_arrays``).
+
+This module is longer than the package's 600-line limit by design: it is one
+compiled FK iteration whose helpers numba inlines into ``_solve_frame`` (an
+array passed to a helper costs a reference count per call), so they are read
+and checked together.
 
 Batches run in parallel over frames (threads over chunks of frames, one set of
 scratch buffers per chunk). The warm start (``solve_sequential``,

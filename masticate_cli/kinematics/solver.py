@@ -178,9 +178,9 @@ class FKSolver:
         guess : "nn" (network), "rest" (the rest pose), "previous" (warm start
             along the trajectory, sequential by nature) or an array (6,) or (T, 6).
             Frames that fail are retried from other starts and every frame is
-            flagged for workspace and branch (``analysis.plausibility.trusted_fk``).
+            flagged for workspace and branch (``kinematics.plausibility.trusted_fk``).
         """
-        from ..analysis.plausibility import check_lengths_units, trusted_fk
+        from .plausibility import check_lengths_units, trusted_fk
 
         g = self.geometry
         lengths = check_lengths_units(lengths, g)

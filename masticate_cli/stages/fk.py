@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..analysis.plausibility import fk_warnings, trusted_fk
 from ..columns import MM_PER_M
 from ..errors import ModelMismatchError
 from ..formats.tables import arrow_table, read_lengths_table, write_parquet, write_table
 from ..kinematics.fk import STATUSES, set_threads, solve_fk, solve_fk_sequential, warm_up
 from ..kinematics.geometry import Geometry, load_geometry
 from ..kinematics.network import load_model
+from ..kinematics.plausibility import fk_warnings, trusted_fk
 from ..options import FKOptions, resolve
 from ..outputs import POSE_FORMATS, check_outputs
 from ..progress import notice

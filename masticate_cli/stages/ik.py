@@ -8,10 +8,10 @@ from pathlib import Path
 import pandas as pd
 
 from ..analysis.harmonics import muscle_summary
-from ..analysis.plausibility import length_warnings
 from ..formats.tables import read_pose_table, write_table
 from ..kinematics.geometry import Geometry, load_geometry
 from ..kinematics.ik import inverse_kinematics
+from ..kinematics.plausibility import length_warnings
 from ..motion.ingest import looks_like_marker_track, track_to_poses
 from ..options import IKOptions, resolve
 from ..outputs import LENGTHS_FORMATS, TABLE_FORMATS, check_outputs
@@ -89,7 +89,7 @@ def run(
     Report
         ``summary``: frames, invalid frames, rate (Hz) and the muscle summary (mm, mm/s);
         ``warnings``: one line per muscle outside its plausible band or actuator stroke
-        (``analysis.plausibility.length_warnings``).
+        (``kinematics.plausibility.length_warnings``).
     """
     opts = resolve(IKOptions, options, changes)
     input_path = Path(input_path) if input_path is not None else default_pose_path()

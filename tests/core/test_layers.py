@@ -121,10 +121,6 @@ layer  modules
 4      stages, batch
 5      cli, api, __main__
 """
-# Known upward edges, each to be fixed on a branch that owns the file, not exempted
-# for good. kinematics/solver.py belongs to the fk branch until it is merged; then
-# move analysis/plausibility.py (kinematics only) to kinematics/ and delete this entry.
-PENDING = {("masticate_cli.kinematics.solver", "masticate_cli.analysis.plausibility")}
 
 
 def layer_of() -> dict[str, int]:
@@ -167,10 +163,9 @@ def test_every_module_has_a_layer(graph):
 def test_a_lower_layer_never_imports_a_higher_one(graph):
     rank = layer_of()
     up = upward_edges(graph, rank)
-    assert up <= PENDING, "upward imports: " + ", ".join(
-        f"{a} ({layer(a, rank)}) -> {b} ({layer(b, rank)})" for a, b in sorted(up - PENDING)
+    assert not up, "upward imports: " + ", ".join(
+        f"{a} ({layer(a, rank)}) -> {b} ({layer(b, rank)})" for a, b in sorted(up)
     )
-    assert PENDING <= up, f"fixed: delete {sorted(PENDING - up)} from PENDING"
 
 
 def test_resources_imports_nothing_from_the_package(graph):

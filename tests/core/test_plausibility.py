@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 import masticate_cli as mc
-from masticate_cli.analysis.plausibility import (
+from masticate_cli.errors import UsageError
+from masticate_cli.kinematics.fk import FKResult, solve_fk, wrap_angles
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.plausibility import (
     LENGTH_BAND,
     check_lengths_units,
     check_pose_units,
     flag_fk,
     length_warnings,
 )
-from masticate_cli.errors import UsageError
-from masticate_cli.kinematics.fk import FKResult, solve_fk, wrap_angles
-from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.workspace import workspace_box
 from masticate_cli.stages.fk import status_warnings
 
@@ -227,7 +227,7 @@ def test_harmonics_above_nyquist_of_an_estimated_f0_are_refused():
 
 
 def test_the_network_first_guesses_are_those_the_iteration_started_from(jaw):
-    from masticate_cli.analysis.plausibility import first_guesses
+    from masticate_cli.kinematics.plausibility import first_guesses
 
     L = mc.inverse_kinematics(random_poses(8, seed=9), jaw).lengths
     net = mc.load_model()

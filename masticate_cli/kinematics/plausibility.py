@@ -11,11 +11,11 @@ import numpy as np
 
 from ..columns import MM_PER_M
 from ..errors import UsageError
-from ..kinematics import kernels
-from ..kinematics.fk import CODE, FKResult, _lengths_array, retry_failed, wrap_angles
-from ..kinematics.geometry import Geometry
-from ..kinematics.legs import leg_lengths
-from ..kinematics.workspace import restart_poses, workspace_box
+from . import kernels
+from .fk import CODE, FKResult, _lengths_array, retry_failed, wrap_angles
+from .geometry import Geometry
+from .legs import leg_lengths
+from .workspace import restart_poses, workspace_box
 
 # A pose change between consecutive converged frames larger than this fraction of the
 # workspace envelope's range, in any coordinate: a jump to another branch of the FK.
