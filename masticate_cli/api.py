@@ -34,7 +34,12 @@ from .kinematics.ik import inverse_kinematics as _inverse_kinematics
 from .kinematics.network import MLP, training_settings
 from .kinematics.network import load_model as _load_model
 from .kinematics.network import train as _train
-from .kinematics.plausibility import check_lengths_units, check_pose_units, trusted_fk
+from .kinematics.plausibility import (
+    MM_FACTOR,
+    check_lengths_units,
+    check_pose_units,
+    trusted_fk,
+)
 from .motion.filtering import DEFAULT_CUTOFF_HZ, DEFAULT_FILTER_ORDER, DEFAULT_MAX_GAP_S
 from .motion.ingest import markers_to_poses as _markers_to_poses
 from .motion.ingest import read_track
@@ -417,6 +422,40 @@ def _landmark_set(landmarks):
     return landmarks if isinstance(landmarks, LandmarkSet) else read_landmarks(landmarks)
 
 
+def _analysis_poses(poses, rate_hz: float | None) -> PoseTable:
+    # The analyses take any 6-DOF jaw motion; the units are checked against the default
+    # jaw's size, as inverse_kinematics does (docs/limits.md).
+    table = _as_poses(poses, rate_hz)
+    check_pose_units(table.pose, _geometry(None))
+    return table
+
+
+def _landmark_arrays(landmarks, frames: int) -> dict | None:
+    if landmarks is None:
+        return None
+    if not isinstance(landmarks, dict):
+        raise UsageError(
+            "landmarks must be a dict of name -> (T, 3) array, metres", param="landmarks"
+        )
+    bound = MM_FACTOR * _geometry(None).size()
+    arrays = {}
+    for name, path in landmarks.items():
+        arr = np.asarray(_numbers(path, f"landmarks[{name!r}]"), dtype=float)
+        if arr.shape != (frames, 3):
+            raise UsageError(
+                f"landmarks[{name!r}] must be ({frames}, 3), one row per pose, got {arr.shape}",
+                param="landmarks",
+            )
+        with np.errstate(invalid="ignore"):
+            if np.nanmax(np.abs(arr), initial=0.0) > bound:
+                raise UsageError(
+                    f"landmarks[{name!r}] look like millimetres: the API takes metres",
+                    param="landmarks",
+                )
+        arrays[name] = arr
+    return arrays
+
+
 def range_of_motion(poses: PoseTable | np.ndarray, *, landmarks: dict | None = None):
     """Ranges of motion of the incisor point, and landmark paths (docs/analysis.md).
 
@@ -433,8 +472,8 @@ def range_of_motion(poses: PoseTable | np.ndarray, *, landmarks: dict | None = N
     """
     from .analysis.rom import range_of_motion as _range_of_motion
 
-    p = _as_poses(poses, None)
-    return _range_of_motion(p.pose, p.mask, landmarks=landmarks)
+    p = _analysis_poses(poses, None)
+    return _range_of_motion(p.pose, p.mask, landmarks=_landmark_arrays(landmarks, len(p.pose)))
 
 
 def detect_cycles(poses: PoseTable | np.ndarray, *, rate_hz: float | None = None):
@@ -455,7 +494,7 @@ def detect_cycles(poses: PoseTable | np.ndarray, *, rate_hz: float | None = None
 
     if not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("detect_cycles on an array of poses needs rate_hz (the sampling rate)")
-    p = _as_poses(poses, rate_hz)
+    p = _analysis_poses(poses, rate_hz)
     return _detect_cycles(p.time_s, p.pose, p.mask)
 
 
@@ -487,7 +526,7 @@ def helical_axes(
     angle = np.deg2rad(h.DEFAULT_MIN_ANGLE_DEG) if min_angle is None else float(min_angle)
     if not (np.isfinite(angle) and 0 < angle < np.pi):
         raise UsageError(f"min_angle must be in (0, pi) rad, got {min_angle}", param="min_angle")
-    p = _as_poses(poses, rate_hz)
+    p = _analysis_poses(poses, rate_hz)
     axes = h.helical_axes(p.time_s, p.pose, p.mask, min_angle=angle)
     return axes, h.mean_axis(axes), h.hinge_fit(p.pose, p.mask)
 
@@ -512,5 +551,5 @@ def noise_floor(
 
     if not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("noise_floor on an array of poses needs rate_hz (the sampling rate)")
-    p = _as_poses(poses, rate_hz)
+    p = _analysis_poses(poses, rate_hz)
     return _noise_floor(p.time_s, p.pose, p.mask, window_s=window_s)

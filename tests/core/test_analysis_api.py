@@ -50,3 +50,32 @@ def test_noise_floor_of_an_array(motion):
         mc.noise_floor(pose)
     floor = mc.noise_floor(pose, rate_hz=RATE_HZ)
     np.testing.assert_allclose(floor.rms, 1e-5, rtol=0.07)
+
+
+def test_millimetres_and_degrees_are_refused_as_in_the_rest_of_the_api(motion):
+    _, pose, _ = motion
+    mm = pose.copy()
+    mm[:, :3] *= 1000.0
+    deg = np.degrees(pose)
+    deg[:, :3] = pose[:, :3]
+    deg[:, 3:] *= 100.0  # 100x: some angle beyond one turn, whatever the motion
+    for call in (
+        lambda p: mc.range_of_motion(p),
+        lambda p: mc.detect_cycles(p, rate_hz=RATE_HZ),
+        lambda p: mc.helical_axes(p, rate_hz=RATE_HZ),
+        lambda p: mc.noise_floor(p, rate_hz=RATE_HZ),
+    ):
+        with pytest.raises(UsageError, match="look like millimetres"):
+            call(mm)
+        with pytest.raises(UsageError, match="look like degrees"):
+            call(deg)
+
+
+def test_landmark_paths_must_be_metres_and_one_row_per_pose(motion):
+    _, pose, _ = motion
+    path = np.zeros((len(pose), 3))
+    assert "c" in mc.range_of_motion(pose, landmarks={"c": path}).paths
+    with pytest.raises(UsageError, match="look like millimetres"):
+        mc.range_of_motion(pose, landmarks={"c": path + 10000.0})
+    with pytest.raises(UsageError, match=r"must be \(\d+, 3\), one row per pose"):
+        mc.range_of_motion(pose, landmarks={"c": path[:-5]})
