@@ -155,14 +155,16 @@ def noise_floor(
     rate = 1.0 / float(np.median(np.diff(t)))
     w = _odd_window(window_s, rate, len(X))
     rms, med = rms_about_median(X, w)
-    drift = np.ptp(med, axis=0)
+    h = w // 2
+    # Over the inner frames only: at the ends the median is of padded samples, and
+    # collapses towards the first or last raw sample (its noise, not a drift).
+    drift = np.ptp(med[h : len(X) - h], axis=0)
     if drift[:3].max() > STILL_M or drift[3:].max() > STILL_RAD:
         raise BadDataError(
             f"the rest trial is not still: its running median moves {drift[:3].max() * 1e3:.3g} mm "
             f"and {np.rad2deg(drift[3:].max()):.3g} deg (allowed {STILL_M * 1e3:g} mm, "
             f"{np.rad2deg(STILL_RAD):g} deg)"
         )
-    h = w // 2
     n_eff = _effective_n((X - med)[h : len(X) - h])
     lo, hi = chi2.ppf([(1 + CONFIDENCE) / 2, (1 - CONFIDENCE) / 2], (n_eff - 1)[:, None]).T
     ci = np.column_stack([rms * np.sqrt((n_eff - 1) / lo), rms * np.sqrt((n_eff - 1) / hi)])
