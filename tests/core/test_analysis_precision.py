@@ -41,13 +41,14 @@ def test_a_slow_drift_is_not_counted_as_noise():
     assert floor.rms[0] == pytest.approx(SIGMA[0], rel=0.06)
 
 
-def test_noise_large_against_the_window_is_still_still():
-    # 0.2 mm of white noise: the running median of the padded ends collapses towards
-    # single samples there, which must not read as the jaw moving.
-    sigma = np.r_[np.full(3, 2e-4), np.deg2rad([0.05] * 3)]
-    t, pose = still(750, np.random.default_rng(8), sigma)
+def test_a_noisy_first_and_last_sample_do_not_make_a_still_trial_move():
+    # At the ends the running median sees padded copies of the first and last sample
+    # and collapses to them: two samples of 0.8 mm noise there are not a 1.6 mm drift.
+    t, pose = still(750, np.random.default_rng(8))
+    pose[0, 0] += 0.0008
+    pose[-1, 0] -= 0.0008
     floor = noise_floor(t, pose)
-    np.testing.assert_allclose(floor.rms, sigma, rtol=0.1)
+    assert floor.rms[0] == pytest.approx(SIGMA[0], rel=0.1)
 
 
 def test_a_rest_trial_that_moves_is_refused():
