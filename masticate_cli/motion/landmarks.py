@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.ndimage import uniform_filter1d
 
 from .. import __version__
 from ..columns import MAX_ABS_MM, MM_PER_M, TIME, VALID
 from ..errors import BadDataError
 from ..outputs import atomic_write
-from ..track import MarkerTrack, PoseTable, runs
+from ..track import MarkerTrack, PoseTable
+from .holds import MAX_HOLD_MAD_MM, check_window, still_window
 from .ingest import read_track
 from .markerset import MarkerSet, read_markerset, resolve_markers
 from .pivot import PivotFit, pivot_calibrate, pointer_shape, tip_positions
@@ -39,16 +39,6 @@ from .rigid import MIN_CLUSTER, check_cluster_shape, rest_mean, rigid_fit
 
 BODIES = ("mandible", "skull")
 INCISOR = "incisor"  # the landmark that is the IP
-# The still-part rule: the tip, relative to its cluster and averaged over
-# SMOOTH_S, moves slower than STILL_MM_S (speed over SMOOTH_S) for at least
-# MIN_HOLD_S; the longest such run is the hold. A pointer's tip scatters about
-# 1 mm per frame (0.2 mm camera noise on markers 30-40 mm apart, levered 120 mm
-# to the tip); 0.2 s of averaging brings that to about 2 mm/s of apparent speed
-# at 250 Hz and takes out a hand's 8-12 Hz tremor, while placing and lifting the
-# pointer is far faster than 5 mm/s.
-SMOOTH_S = 0.2
-STILL_MM_S = 5.0
-MIN_HOLD_S = 0.3
 PROTOCOL_KEYS = ("markers", "pointer", "landmark")
 POINTER_KEYS = ("markers", "pivot")
 LANDMARK_KEYS = ("name", "body", "trial", "window_s")
@@ -261,6 +251,7 @@ def _digitise(entry: dict, proto: Protocol, fit: PivotFit, clusters: dict) -> La
     if window is None:
         rows = still_window(local, track.time_s, track.rate_hz, source=source)
     else:
+        check_window(window, track.time_s, source)
         rows = (track.time_s >= window[0]) & (track.time_s <= window[1])
     rows &= np.isfinite(local).all(1)
     if rows.sum() < 1:
@@ -271,6 +262,13 @@ def _digitise(entry: dict, proto: Protocol, fit: PivotFit, clusters: dict) -> La
     held = local[rows]
     median = np.median(held, axis=0)
     mad = np.median(np.abs(held - median), axis=0)
+    if mad.max() * MM_PER_M > MAX_HOLD_MAD_MM:
+        raise BadDataError(
+            f"{source}: the tip is not still in {entry['name']}'s hold "
+            f"{track.time_s[rows][0]:g}-{track.time_s[rows][-1]:g} s: it spreads "
+            f"{mad.max() * MM_PER_M:.3g} mm (MAD; more than {MAX_HOLD_MAD_MM:g} mm); "
+            "give window_s over the part where the tip rests on the landmark"
+        )
     t = track.time_s[rows]
     return Landmark(
         entry["name"],
@@ -297,50 +295,6 @@ def _in_cluster(
     shape = clusters[body][1]
     R, t, _, _ = rigid_fit(shape, points)
     return np.einsum("tji,tj->ti", R, tip - t)
-
-
-def still_window(
-    local: np.ndarray, time_s: np.ndarray, rate_hz: float, *, source: str
-) -> np.ndarray:
-    """Find a hold's still part: the longest run slower than STILL_MM_S, of MIN_HOLD_S or more.
-
-    Parameters
-    ----------
-    local : (T, 3) float, metres -- the tip relative to its cluster, NaN unseen
-    time_s : (T,) float, seconds
-    rate_hz : float, Hz
-
-    Returns
-    -------
-    (T,) bool -- the still frames
-
-    Raises
-    ------
-    BadDataError
-        When the tip never stays still that long.
-    """
-    width = max(1, round(SMOOTH_S * rate_hz))
-    seen = np.isfinite(local).all(1)
-    smooth = np.full_like(local, np.nan)
-    for a, b in runs(seen):  # average within each seen run only
-        smooth[a:b] = uniform_filter1d(local[a:b], size=min(width, b - a), axis=0, mode="nearest")
-    h = max(1, width // 2)
-    speed = np.full(len(local), np.inf)
-    if len(local) > 2 * h:
-        step = np.linalg.norm(smooth[2 * h :] - smooth[: -2 * h], axis=1)
-        speed[h:-h] = np.where(np.isfinite(step), step, np.inf) * rate_hz / (2 * h)
-    still = speed * MM_PER_M < STILL_MM_S
-    best = max(runs(still), key=lambda r: r[1] - r[0], default=(0, 0))
-    if (best[1] - best[0]) / rate_hz < MIN_HOLD_S:
-        slowest = float(np.min(speed)) * MM_PER_M
-        raise BadDataError(
-            f"{source}: the pointer tip never stays still for {MIN_HOLD_S:g} s (slower than "
-            f"{STILL_MM_S:g} mm/s relative to its cluster; slowest {slowest:.3g} mm/s); "
-            "give window_s"
-        )
-    rows = np.zeros(len(local), dtype=bool)
-    rows[best[0] : best[1]] = True
-    return rows
 
 
 # ------------------------------------------------------------------ LANDMARKS.toml

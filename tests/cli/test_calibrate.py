@@ -54,6 +54,16 @@ def _protocol(folder, tmp_path, old, new):
         ('body = "mandible"', 'body = "maxilla"', "body must be mandible or skull, got 'maxilla'"),
         ('pivot = "pivot.csv"', 'pivot = "gone.csv"', "pivot 'gone.csv': no such file"),
         ('markers = "set.toml"', 'markers = "set.toml"\nextra = 1', "'extra' is not a key"),
+        (
+            'trial = "condyle_l.csv"',
+            'trial = "condyle_l.csv"\nwindow_s = [0.0, 3.0]',  # the approach and the lift too
+            "the tip is not still in condyle_l's hold",
+        ),
+        (
+            'trial = "condyle_l.csv"',
+            'trial = "condyle_l.csv"\nwindow_s = [-5.0, 1.5]',
+            "window_s [-5, 1.5] s reaches outside the trial",
+        ),
     ],
 )
 def test_a_bad_protocol_is_one_line_exit_1_nothing_written(

@@ -11,12 +11,12 @@ import pytest
 from masticate_cli.columns import POSE_COLUMNS, pose_to_si
 from masticate_cli.errors import BadDataError
 from masticate_cli.kinematics.rotation import euler_to_matrix
+from masticate_cli.motion.holds import still_window
 from masticate_cli.motion.ingest import track_to_poses
 from masticate_cli.motion.landmarks import (
     calibrate,
     landmark_paths,
     read_landmarks,
-    still_window,
     write_landmarks,
 )
 from masticate_cli.stages import ingest
