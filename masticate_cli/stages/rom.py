@@ -64,6 +64,18 @@ def landmarks_from_frame(df: pd.DataFrame, *, source: str):
     return time_s, points, valid_column(df, source=source)
 
 
+def _check_same_times(lm_time: np.ndarray, pose_time: np.ndarray, source, pose_path) -> None:
+    # Paths of another trial (or of this one cut or shifted) would be read against
+    # the wrong frames: the landmarks table must be the pose table's own.
+    same = len(lm_time) == len(pose_time) and np.allclose(lm_time, pose_time, rtol=0, atol=1e-6)
+    if not same:
+        raise BadDataError(
+            f"{source}: its times ({len(lm_time)} frames, {lm_time[0]:g}-{lm_time[-1]:g} s) are "
+            f"not those of {pose_path} ({len(pose_time)} frames, {pose_time[0]:g}-"
+            f"{pose_time[-1]:g} s): give the landmarks table ingest wrote with this pose table"
+        )
+
+
 def rom_row(result) -> dict:
     """Return the ROM table's one row (mm) from a ``RangeOfMotion``."""
     row = {
@@ -121,7 +133,8 @@ def run(
         landmarks_frame = read_table(opts.landmarks)
     if landmarks_frame is not None:
         source = str(opts.landmarks or "landmarks table")
-        _, points, lm_valid = landmarks_from_frame(landmarks_frame, source=source)
+        lm_time, points, lm_valid = landmarks_from_frame(landmarks_frame, source=source)
+        _check_same_times(lm_time, poses.time_s, source, pose_path)
     try:
         result = range_of_motion(poses.pose, poses.mask, landmarks=points, landmarks_valid=lm_valid)
     except BadDataError as exc:

@@ -93,6 +93,12 @@ def test_rom_reads_a_landmarks_table(run, tmp_path, chewing_pose):
     assert rom.condyle_l_path_mm[0] == pytest.approx(2 * reach, rel=1e-6)
     assert rom.condyle_l_max_displacement_mm[0] == pytest.approx(reach, rel=1e-6)
     assert rom.condyle_r_path_mm[0] == pytest.approx(reach, rel=1e-6)
+    # Another trial's table (cut short, or shifted in time) is refused, not read.
+    for other in (lm.iloc[: len(lm) // 2], lm.assign(time_s=lm.time_s + 10.0)):
+        other.to_parquet(tmp_path / "other.parquet")
+        args = ("rom", chewing_pose, "--landmarks", tmp_path / "other.parquet", "-o", out)
+        line = one_line_error(run(*args), 1)
+        assert "are not those of" in line
 
 
 @pytest.mark.parametrize("command", ["rom", "cycles", "helical"])
