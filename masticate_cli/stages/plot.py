@@ -239,7 +239,10 @@ def condyles(landmarks_path: str | Path, output: str | Path) -> Report:
 
     _check_figure(output, [landmarks_path])
     _, points, valid = landmarks_from_frame(read_table(landmarks_path), source=str(landmarks_path))
-    return Report([plot.condyles(landmarks_mm(points, valid), output)], {})
+    paths = landmarks_mm(points, valid)
+    if not any(np.isfinite(p).all(axis=1).any() for p in paths.values()):
+        raise BadDataError(f"{landmarks_path}: no valid frame of any landmark to draw")
+    return Report([plot.condyles(paths, output)], {})
 
 
 def landmarks_mm(points: dict, valid) -> dict:

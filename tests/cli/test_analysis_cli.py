@@ -208,3 +208,13 @@ def test_the_analysis_figures(run, tmp_path, chewing_pose):
     assert run("plot", "condyles", tmp_path / "lm.csv", "-o", tmp_path / "c.png").exit_code == 0
     for name in ("e.png", "f.png", "c.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_a_landmarks_table_without_valid_frames_draws_nothing(run, tmp_path, chewing_pose):
+    t = pd.read_csv(chewing_pose).time_s
+    lm = pd.DataFrame({"time_s": t, "condyle_l_x_mm": t, "condyle_l_y_mm": 50.0})
+    lm["condyle_l_z_mm"] = -t
+    lm["valid"] = False
+    lm.to_csv(tmp_path / "lm.csv", index=False)
+    line = one_line_error(run("plot", "condyles", tmp_path / "lm.csv", "-o", tmp_path / "c.png"), 1)
+    assert "no valid frame" in line and not (tmp_path / "c.png").exists()
