@@ -35,7 +35,7 @@ from .holds import MAX_HOLD_MAD_MM, check_window, still_window
 from .ingest import read_track
 from .markerset import MarkerSet, read_markerset, resolve_markers
 from .pivot import PivotFit, pivot_calibrate, pointer_shape, tip_positions
-from .rigid import MIN_CLUSTER, check_cluster_shape, rest_mean, rigid_fit
+from .rigid import MIN_CLUSTER, WARN_RMS_MM, check_cluster_shape, rest_mean, rigid_fit
 
 BODIES = ("mandible", "skull")
 INCISOR = "incisor"  # the landmark that is the IP
@@ -471,16 +471,42 @@ def landmarks_at_rest(lms: LandmarkSet, track: MarkerTrack, mset: MarkerSet) -> 
     for body, (names, shape) in lms.clusters.items():
         if not names:
             continue
+        _check_cluster_names(lms, body, names, mset)
         ref = rest_mean(_markers(track, names, lms.source, body)[rest])
         if not np.isfinite(ref).all():
             raise BadDataError(
                 f"{track.source}: the {body} markers of {lms.source} are not all seen at rest"
             )
+        check_cluster_shape(shape * MM_PER_M, names, source=f"landmarks {lms.source}")
         check_cluster_shape(ref * MM_PER_M, names, source=track.source)
-        R, t, _, _ = rigid_fit(shape, ref[None])
+        R, t, rms, _ = rigid_fit(shape, ref[None])
+        if not rms[0] * MM_PER_M <= WARN_RMS_MM:
+            raise BadDataError(
+                f"{track.source}: the {body} markers at rest are {rms[0] * MM_PER_M:.3g} mm RMS "
+                f"from their shape in {lms.source} (more than {WARN_RMS_MM:g} mm): swapped "
+                "labels, or markers moved since the calibration"
+            )
         moves[body] = (R[0], t[0])
+    for lm in lms.landmarks:
+        if lms.clusters and lm.body not in lms.clusters:
+            raise BadDataError(
+                f"landmarks {lms.source}: {lm.name!r} is on the {lm.body} but the file has no "
+                f"[clusters.{lm.body}]: its position would be read as lab coordinates"
+            )
     eye = (np.eye(3), np.zeros(3))
     return {lm.name: _apply(moves.get(lm.body, eye), lm.position) for lm in lms.landmarks}
+
+
+def _check_cluster_names(lms: LandmarkSet, body: str, names, mset: MarkerSet) -> None:
+    # The landmarks were digitised relative to these markers: they must be the marker
+    # set's markers of the same body, or the landmark rides on the wrong bone.
+    own = mset.mandible if body == "mandible" else mset.skull
+    other = [n for n in names if n not in own]
+    if other:
+        raise BadDataError(
+            f"landmarks {lms.source}: its {body} cluster names {', '.join(other)}, which the "
+            f"marker set {mset.source} does not list under {body}"
+        )
 
 
 def _apply(move, q):

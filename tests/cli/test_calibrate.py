@@ -145,3 +145,43 @@ def test_ingest_flags_a_placeholder_ip_and_a_rest_window_in_motion(run, folder, 
     args = ("ingest", track, "--markers", moving, "--landmarks", lm, "-o", tmp_path / "c.parquet")
     result = run(*args)
     assert result.exit_code == 0 and "the rest window 1.1-1.3 s is not still" in result.stderr
+
+
+def _landmarks(run, folder, tmp_path):
+    lm = tmp_path / "LANDMARKS.toml"
+    assert run("calibrate", folder / "protocol.toml", "-o", lm).exit_code == 0
+    return lm
+
+
+def test_landmarks_that_do_not_fit_the_recording_are_refused(run, folder, tmp_path):
+    lm = _landmarks(run, folder, tmp_path)
+    track, mset = folder / "chewing.csv", folder / "set.toml"
+    # Two jaw markers' labels swapped against the calibration: the cluster's shape at
+    # rest no longer matches the shape the landmarks were digitised in.
+    df = pd.read_csv(track)
+    swapped = df.rename(
+        columns={f"CH1_{a}": f"CH2_{a}" for a in "xyz"} | {f"CH2_{a}": f"CH1_{a}" for a in "xyz"}
+    )
+    swapped.to_csv(tmp_path / "swapped.csv", index=False)
+    cases = {
+        "swapped": (tmp_path / "swapped.csv", lm, "from their shape in"),
+        # A skull landmark in a file with only a mandible cluster: lab coordinates?
+        "no cluster": (track, _edit(lm, 'body = "mandible"', 'body = "skull"'), "no [clusters"),
+        # The mandible cluster named with the head's markers.
+        "other body": (track, _edit(lm, '"CH1", "CH2"', '"FH1", "FH2"'), "does not list under"),
+    }
+    for name, (rec, landmarks, fragment) in cases.items():
+        out = tmp_path / f"{name}.parquet"
+        line = one_line_error(
+            run("ingest", rec, "--markers", mset, "--landmarks", landmarks, "-o", out), 1
+        )
+        assert fragment in line, (name, line)
+        assert not out.exists()
+
+
+def _edit(path, old, new):
+    text = path.read_text()
+    assert old in text
+    edited = path.with_name(f"edited_{abs(hash((old, new)))}.toml")
+    edited.write_text(text.replace(old, new, 1))
+    return edited
