@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 from ..errors import UsageError
-from ..options import IngestOptions, PathLike, is_number, is_whole
+from ..options import IngestOptions, PathLike, check_fps, is_number, is_whole
 
 
 @dataclass(frozen=True)
@@ -147,6 +147,10 @@ class PrecisionOptions:
         The low-pass of the rest trial's poses, as ingest applies it.
     filter : bool
         Low-pass the rest trial (off: the raw poses).
+    landmarks : path or None
+        LANDMARKS.toml (``mastic calibrate``): the IP is its incisor landmark.
+    fps : float or None, Hz
+        Frame rate of tracks that have none (a ``frame`` column), or overriding theirs.
     """
 
     markers: PathLike | None = None
@@ -154,11 +158,14 @@ class PrecisionOptions:
     window_s: float = 0.4
     cutoff_hz: float = IngestOptions.cutoff_hz
     filter: bool = True
+    landmarks: PathLike | None = None
+    fps: float | None = None
 
     def validate(self) -> None:
-        """Refuse a window that is not a positive number of seconds."""
+        """Refuse a window that is not a positive number of seconds, and a bad --fps."""
         w = self.window_s
         if not (is_number(w) and math.isfinite(w) and w > 0):
             raise UsageError(
                 f"window_s must be a positive number of s, got {w!r}", param="window_s"
             )
+        check_fps(self.fps)

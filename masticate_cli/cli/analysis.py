@@ -10,7 +10,7 @@ import typer
 from ..analysis.options import HarmonicsOptions, HelicalOptions, PrecisionOptions
 from . import render
 from .app import MasticCommand, app, command
-from .types import Config, warn
+from .types import Config, Fps, warn
 
 PANEL = "Analysis"
 HARMONICS = HarmonicsOptions
@@ -127,6 +127,14 @@ def precision_cmd(
     filter: Annotated[
         bool, typer.Option("--filter/--no-filter", help="Low-pass the rest trial as ingest does.")
     ] = PrecisionOptions.filter,
+    landmarks: Annotated[
+        Path | None,
+        typer.Option(
+            "--landmarks",
+            help="LANDMARKS.toml from `mastic calibrate`: the IP is its incisor landmark.",
+        ),
+    ] = None,
+    fps: Fps = None,
 ):
     """Noise floor at rest (pose RMS per axis, marker jitter) and Winter's cutoff."""
     from ..stages import precision
@@ -140,6 +148,8 @@ def precision_cmd(
             window_s=window_s,
             cutoff_hz=cutoff_hz,
             filter=filter,
+            landmarks=landmarks,
+            fps=fps,
         ),
     )
     for _, r in report.table.iterrows():

@@ -81,7 +81,8 @@ def run(
     output_path : path
         Noise table (.csv or .parquet): one row per quantity.
     options : PrecisionOptions, optional
-        ``markers``, ``movement``, ``window_s``, ``cutoff_hz``, ``filter``.
+        ``markers``, ``movement``, ``window_s``, ``cutoff_hz``, ``filter``,
+        ``landmarks``, ``fps``.
     command : str
         The command recorded in the provenance.
 
@@ -93,11 +94,15 @@ def run(
     opts = resolve(PrecisionOptions, options, changes)
     check_outputs(
         {"-o": output_path},
-        inputs=[rest_path, opts.markers, opts.movement],
+        inputs=[rest_path, opts.markers, opts.movement, opts.landmarks],
         formats={"-o": TABLE_FORMATS},
     )
     mset = read_markerset(opts.markers)
-    track = read_track(rest_path)
+    track = read_track(rest_path, fps=opts.fps)
+    if opts.landmarks is not None:  # the IP from the incisor landmark, as ingest takes it
+        from ..motion.landmarks import read_landmarks, with_landmarks
+
+        mset, _ = with_landmarks(read_landmarks(opts.landmarks), track, mset)
     poses = markers_to_poses(track, mset, cutoff_hz=opts.cutoff_hz, filter=opts.filter).poses
     try:
         floor = noise_floor(poses.time_s, poses.pose, poses.valid, window_s=opts.window_s)
@@ -108,7 +113,7 @@ def run(
     rows = noise_rows(floor, names, jitter, floor.window)
     winter = None
     if opts.movement is not None:
-        moving = read_track(opts.movement)
+        moving = read_track(opts.movement, fps=opts.fps)
         _, mxyz = _marker_xyz(moving, mset)
         try:
             winter = winter_cutoff(mxyz.reshape(len(mxyz), -1), moving.rate_hz)

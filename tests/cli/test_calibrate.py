@@ -185,3 +185,25 @@ def _edit(path, old, new):
     edited = path.with_name(f"edited_{abs(hash((old, new)))}.toml")
     edited.write_text(text.replace(old, new, 1))
     return edited
+
+
+def test_precision_takes_the_ip_from_the_landmarks_and_a_rate_from_fps(run, folder, tmp_path):
+    lm = _landmarks(run, folder, tmp_path)
+    hold, mset = folder / "incisor.csv", folder / "set.toml"  # the jaw at rest throughout
+    # With the set's placeholder IP, 1.2 m away, every small head-fit rotation is levered
+    # into metres of "IP" motion; with the calibrated incisor the trial is still.
+    out = tmp_path / "noise.csv"
+    result = run("precision", hold, "--markers", mset, "--landmarks", lm, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    noise = pd.read_csv(out).set_index("quantity")
+    assert 0 < noise.loc["noise_x", "value"] < 0.5  # mm: camera noise, not a lever arm
+    # The same trial with a frame column instead of times: --fps gives its rate.
+    df = pd.read_csv(hold)
+    rate = 1.0 / np.median(np.diff(df.time_s))
+    df.insert(0, "frame", np.arange(len(df)))
+    df.drop(columns="time_s").to_csv(tmp_path / "frames.csv", index=False)
+    args = ("precision", tmp_path / "frames.csv", "--markers", mset, "--landmarks", lm)
+    result = run(*args, "--fps", f"{rate:g}", "-o", tmp_path / "noise2.csv")
+    assert result.exit_code == 0, result.stderr
+    again = pd.read_csv(tmp_path / "noise2.csv").set_index("quantity")
+    assert again.loc["noise_x", "value"] == pytest.approx(noise.loc["noise_x", "value"], rel=1e-6)
