@@ -154,8 +154,13 @@ def _as_poses(poses, rate_hz: float | None) -> PoseTable:
         raise UsageError(
             f"poses must be a PoseTable or a (T, 6) array, got shape {X.shape}", param="poses"
         )
-    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise UsageError(f"rate_hz must be a positive number of Hz, got {rate_hz}")
+    if rate_hz is not None and not (
+        isinstance(rate_hz, (int, float, np.number))
+        and not isinstance(rate_hz, bool)
+        and np.isfinite(rate_hz)
+        and rate_hz > 0
+    ):
+        raise UsageError(f"rate_hz must be a positive number of Hz, got {rate_hz!r}")
     t = np.arange(len(X)) / (rate_hz or 1.0)
     valid = np.isfinite(X).all(1)
     return PoseTable(t, X, None if valid.all() else valid, "<array>", {})
@@ -551,5 +556,9 @@ def noise_floor(
 
     if not isinstance(poses, PoseTable) and rate_hz is None:
         raise UsageError("noise_floor on an array of poses needs rate_hz (the sampling rate)")
+    if not (isinstance(window_s, (int, float)) and np.isfinite(window_s) and window_s > 0):
+        raise UsageError(
+            f"window_s must be a positive number of seconds, got {window_s!r}", param="window_s"
+        )
     p = _analysis_poses(poses, rate_hz)
     return _noise_floor(p.time_s, p.pose, p.mask, window_s=window_s)

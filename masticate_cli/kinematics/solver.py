@@ -23,6 +23,7 @@ Example
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -125,6 +126,10 @@ class FKSolver:
         order, max_iter = as_whole(order), as_whole(max_iter)
         check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
         self.geometry = geometry if geometry is not None else load_geometry()
+        if isinstance(model, (str, Path)):  # a model file, as forward_kinematics takes it
+            from .network import load_model
+
+            model = load_model(model, geometry=self.geometry)
         if model is None:
             from ..errors import ModelMismatchError
             from .network import load_model

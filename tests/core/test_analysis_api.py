@@ -79,3 +79,25 @@ def test_landmark_paths_must_be_metres_and_one_row_per_pose(motion):
         mc.range_of_motion(pose, landmarks={"c": path + 10000.0})
     with pytest.raises(UsageError, match=r"must be \(\d+, 3\), one row per pose"):
         mc.range_of_motion(pose, landmarks={"c": path[:-5]})
+
+
+@pytest.mark.parametrize(
+    ("call", "fragment"),
+    [
+        (lambda p: mc.noise_floor(p, rate_hz=RATE_HZ, window_s=float("nan")), "window_s"),
+        (lambda p: mc.noise_floor(p, rate_hz=RATE_HZ, window_s=-1.0), "window_s"),
+        (lambda p: mc.detect_cycles(p, rate_hz="250"), "rate_hz"),
+        (lambda p: mc.helical_axes(p, rate_hz=True), "rate_hz"),
+    ],
+)
+def test_bad_settings_are_usage_errors_naming_them(motion, call, fragment):
+    _, pose, _ = motion
+    with pytest.raises(UsageError, match=fragment):
+        call(pose)
+
+
+def test_fk_solver_takes_a_model_file_as_forward_kinematics_does():
+    from masticate_cli.resources import default_model_path
+
+    solver = mc.FKSolver(model=default_model_path())
+    assert type(solver.model).__name__ == "MLP"
