@@ -68,7 +68,7 @@ def cycles_cmd(
     s = report.summary
     typer.echo(
         f"mastic cycles: {s['cycles']} cycles ({s['flagged']} flagged), "
-        f"{s['frequency_hz']:.3f} Hz, duration CV {s['duration_cv']:.3f}, chewing "
+        f"{s['frequency_hz']:.3f} Hz, duration CV {render.cv_text(s['duration_cv'])}, chewing "
         f"{s['window_s'][0]:.3f}-{s['window_s'][1]:.3f} s"
     )
     _wrote("cycles", report)

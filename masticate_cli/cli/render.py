@@ -145,7 +145,7 @@ def analysis_summary(s: dict) -> list[str]:
         c = s["cycles"]
         lines.append(
             f"cycles: {c['cycles']} ({c['flagged']} flagged), {c['frequency_hz']:.3f} Hz, "
-            f"duration CV {c['duration_cv']:.3f}"
+            f"duration CV {cv_text(c['duration_cv'])}"
         )
     if "helical" in s:
         h = s["helical"]
@@ -198,3 +198,8 @@ def cohort_table(c) -> list[str]:
         )
         lines.append(f"{r['recording']:<{width}}{r['status']:<8}{numbers}")
     return lines
+
+
+def cv_text(cv: float) -> str:
+    """Render a coefficient of variation: "n/a" where one cycle gives none."""
+    return "n/a (one cycle)" if cv != cv else f"{cv:.3f}"
