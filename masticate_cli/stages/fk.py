@@ -63,6 +63,11 @@ def geometry_warnings(source, table: LengthsTable, geometry: Geometry) -> list[s
         Empty, or one line: a different fingerprint, or an unreadable one.
     """
     src_geometry = table.meta.get("geometry")
+    if not table.meta and Path(source).suffix.lower() == ".csv":
+        return [
+            f"{source}: no {Path(source).name}-metadata.json beside it (a CSV keeps its "
+            "provenance there), so the geometry its lengths came from is not checked"
+        ]
     src_fp = src_geometry.get("fingerprint") if isinstance(src_geometry, dict) else None
     if src_geometry is not None and not isinstance(src_fp, str):
         return [f"{source}: its metadata has no readable geometry fingerprint; not checked"]

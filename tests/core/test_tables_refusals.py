@@ -233,3 +233,12 @@ def test_a_time_of_1e300_in_a_lengths_table_is_refused(run, tmp_path, lengths, c
     line = one_line_error(run(command, src, "-o", out), 1)
     assert "'time_s' row 10" in line and "plausible" in line
     assert not out.exists()
+
+
+def test_fk_of_a_csv_without_its_sidecar_says_the_geometry_is_unchecked(run, tmp_path, lengths):
+    df = pd.read_parquet(lengths)
+    bare = tmp_path / "bare.csv"
+    df.to_csv(bare, index=False)  # a CSV written by hand: no .csv-metadata.json beside it
+    result = run("fk", bare, "-o", tmp_path / "fk.parquet", "--guess", "rest")
+    assert result.exit_code == 0, result.stderr
+    assert "bare.csv-metadata.json beside it" in result.stderr and "not checked" in result.stderr
