@@ -243,6 +243,7 @@ def run_recording(name: str, input_path: Path, output_dir: Path, options: dict) 
         report = run(input_path, out, **options)
         muscles = load_geometry(options.get("config")).muscles
         row = recording_row(name, input_path, out, report.summary, muscles)
+        row["warnings"] = len(report.warnings)  # "ok" with warnings: a recording to look at
         outcome = {"row": row, "warnings": report.warnings, "files": len(report.outputs)}
     except BaseException as exc:
         shutil.rmtree(out, ignore_errors=True)
@@ -423,6 +424,7 @@ def cohort_columns(muscles) -> list[str]:
         "input",
         "status",
         "reason",
+        "warnings",
         "frames",
         "valid_pct",
         "fk_converged_pct",
@@ -449,9 +451,10 @@ def cohort_frame(rows: list[dict], muscles) -> pd.DataFrame:
         df[c] = df[c].astype(object).fillna("").astype(str)
     df["frames"] = df["frames"].astype("Int64")
     df["cycles"] = df["cycles"].astype("Int64")
+    df["warnings"] = df["warnings"].astype("Int64")
     numeric = [c for c in df.columns if c not in text]
     for c in numeric:
-        if c not in ("frames", "cycles", "output_dir"):
+        if c not in ("frames", "cycles", "warnings", "output_dir"):
             df[c] = df[c].astype(float)
     # A rate from a time column is 1 / median interval: 249.99999999999977 for 250 Hz.
     # Twelve significant digits give the rate as people read it and keep any real one.

@@ -89,6 +89,7 @@ def test_batch_rows_match_each_recordings_own_tables(run, recordings, tmp_path, 
     bad = cohort.iloc[1]
     assert "CH1" in bad["reason"] and "\n" not in bad["reason"]
     assert pd.isna(bad["frames"]) and np.isnan(bad["f0_hz"]) and bad["output_dir"] == ""
+    assert pd.isna(bad["warnings"])
     assert not (out / "broken").exists()
     sidecar = "cohort.csv-metadata.json"  # the cohort CSV's CSVW sidecar
     assert sorted(p.name for p in out.iterdir()) == sorted(["open", "chew", *COHORT_FILES, sidecar])
@@ -97,6 +98,7 @@ def test_batch_rows_match_each_recordings_own_tables(run, recordings, tmp_path, 
         row = cohort.set_index("recording").loc[name]
         folder = out / name
         assert row["output_dir"] == str(folder) and row["reason"] == ""
+        assert row["warnings"] == 0  # the batch's stderr held the failure's line alone
         for f in RUN_FILES + ("muscle_summary.csv",) + (FIGURES if figures else ()):
             assert (folder / f).is_file(), (name, f)
         assert not [p for p in folder.iterdir() if p.name.startswith(".")]

@@ -207,3 +207,17 @@ def test_precision_takes_the_ip_from_the_landmarks_and_a_rate_from_fps(run, fold
     assert result.exit_code == 0, result.stderr
     again = pd.read_csv(tmp_path / "noise2.csv").set_index("quantity")
     assert again.loc["noise_x", "value"] == pytest.approx(noise.loc["noise_x", "value"], rel=1e-6)
+
+
+def test_the_cohort_counts_a_recordings_warnings(run, folder, tmp_path):
+    # The session's set without landmarks: the placeholder IP warns (and IK's band
+    # then warns of every muscle); the recording is "ok", its warnings counted.
+    rec = tmp_path / "data"
+    rec.mkdir()
+    (rec / "chewing.csv").write_bytes((folder / "chewing.csv").read_bytes())
+    args = ("run", rec, "--markers", folder / "set.toml", "-o", tmp_path / "out", "--no-figures")
+    result = run(*args)
+    assert result.exit_code == 0, result.stderr
+    cohort = pd.read_csv(tmp_path / "out" / "cohort.csv")
+    printed = [line for line in result.stderr.splitlines() if "warning" in line]
+    assert cohort.loc[0, "status"] == "ok" and cohort.loc[0, "warnings"] == len(printed) > 0
