@@ -13,7 +13,7 @@ import typer
 from ..options import MarkersOptions, TrainOptions
 from . import render
 from .app import MasticCommand, app, command
-from .types import Config
+from .types import Config, Fps
 
 TRAIN = TrainOptions
 
@@ -83,11 +83,12 @@ def calibrate_cmd(
             "--output", "-o", help="LANDMARKS.toml to write (mm, per landmark's cluster)."
         ),
     ] = Path("landmarks.toml"),
+    fps: Fps = None,
 ):
     """Pivot-calibrate the pointer, digitise the landmarks (incisor, condyles): LANDMARKS.toml."""
     from ..stages import calibrate
 
-    report = calibrate.run(protocol, output)
+    report = calibrate.run(protocol, output, fps=fps)
     s, p = report.summary, report.summary["pivot"]
     typer.echo(f"mastic calibrate: {s['protocol']} -> {output}")
     typer.echo(

@@ -208,13 +208,15 @@ def _existing(base: Path, value, source: str, key: str) -> Path:
 # ------------------------------------------------------------------ calibration
 
 
-def calibrate(protocol: str | Path | Protocol) -> LandmarkSet:
+def calibrate(protocol: str | Path | Protocol, *, fps: float | None = None) -> LandmarkSet:
     """Pivot-calibrate the pointer and digitise every landmark of a protocol.
 
     Parameters
     ----------
     protocol : path or Protocol
         The calibration protocol (TOML).
+    fps : float or None, Hz
+        Frame rate of trials without times (a ``frame`` column), or overriding theirs.
 
     Returns
     -------
@@ -222,11 +224,11 @@ def calibrate(protocol: str | Path | Protocol) -> LandmarkSet:
         Positions relative to each landmark's cluster, noise, and the pivot fit.
     """
     proto = protocol if isinstance(protocol, Protocol) else read_protocol(protocol)
-    pivot_track = read_track(proto.pivot)
+    pivot_track = read_track(proto.pivot, fps=fps)
     points = _markers(pivot_track, proto.pointer, proto.markerset.source, "pointer")
     fit = pivot_calibrate(points, proto.pointer, source=pivot_track.source)
     clusters: dict = {}
-    landmarks = [_digitise(entry, proto, fit, clusters) for entry in proto.landmarks]
+    landmarks = [_digitise(entry, proto, fit, clusters, fps) for entry in proto.landmarks]
     return LandmarkSet(landmarks, clusters, fit, proto.source)
 
 
@@ -236,9 +238,9 @@ def _markers(track: MarkerTrack, names: list[str], markerset: str, what: str) ->
     return track.xyz[:, [index[n] for n in names]]
 
 
-def _digitise(entry: dict, proto: Protocol, fit: PivotFit, clusters: dict) -> Landmark:
+def _digitise(entry: dict, proto: Protocol, fit: PivotFit, clusters: dict, fps) -> Landmark:
     """One hold: the tip in the cluster's frame over the still part, median and MAD."""
-    track = read_track(entry["trial"])
+    track = read_track(entry["trial"], fps=fps)
     source = track.source
     tip = tip_positions(_markers(track, proto.pointer, proto.markerset.source, "pointer"), fit)
     if not np.isfinite(tip).all(1).any():

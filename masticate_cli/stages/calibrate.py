@@ -6,11 +6,12 @@ from pathlib import Path
 
 from ..columns import MM_PER_M
 from ..motion.landmarks import calibrate, read_protocol, write_landmarks
+from ..options import check_fps
 from ..outputs import check_outputs
 from .report import Report
 
 
-def run(protocol_path: str | Path, output_path: str | Path) -> Report:
+def run(protocol_path: str | Path, output_path: str | Path, *, fps: float | None = None) -> Report:
     """Calibrate from a protocol (TOML) and write LANDMARKS.toml.
 
     Parameters
@@ -19,6 +20,8 @@ def run(protocol_path: str | Path, output_path: str | Path) -> Report:
         The protocol: marker set, pointer and pivot trial, one hold per landmark.
     output_path : path
         LANDMARKS.toml to write (.toml).
+    fps : float or None, Hz
+        Frame rate of trials without times, or overriding theirs.
 
     Returns
     -------
@@ -28,6 +31,7 @@ def run(protocol_path: str | Path, output_path: str | Path) -> Report:
         frames and noise (MAD, mm).
     """
     protocol_path = Path(protocol_path)
+    check_fps(fps)
     check_outputs({"-o": output_path}, inputs=[protocol_path], formats={"-o": (".toml",)})
     proto = read_protocol(protocol_path)
     check_outputs(
@@ -35,7 +39,7 @@ def run(protocol_path: str | Path, output_path: str | Path) -> Report:
         inputs=[protocol_path, proto.pivot, proto.markerset.source]
         + [lm["trial"] for lm in proto.landmarks],
     )
-    lms = calibrate(proto)
+    lms = calibrate(proto, fps=fps)
     path = write_landmarks(lms, output_path)
     p = lms.pivot
     summary = {

@@ -4,6 +4,7 @@ Each bad input: one line on stderr, exit 1, nothing written.
 """
 
 import re
+import tomllib
 
 import numpy as np
 import pandas as pd
@@ -221,3 +222,27 @@ def test_the_cohort_counts_a_recordings_warnings(run, folder, tmp_path):
     cohort = pd.read_csv(tmp_path / "out" / "cohort.csv")
     printed = [line for line in result.stderr.splitlines() if "warning" in line]
     assert cohort.loc[0, "status"] == "ok" and cohort.loc[0, "warnings"] == len(printed) > 0
+
+
+def test_calibrate_reads_trials_with_frame_numbers_at_fps(run, folder, tmp_path):
+    # Every trial of the session rewritten with a frame column instead of times.
+    rate = None
+    for f in folder.glob("*.csv"):
+        df = pd.read_csv(f)
+        rate = 1.0 / np.median(np.diff(df.time_s))
+        df.insert(0, "frame", np.arange(len(df)))
+        df.drop(columns="time_s").to_csv(tmp_path / f.name, index=False)
+    for name in ("protocol.toml", "set.toml"):
+        (tmp_path / name).write_bytes((folder / name).read_bytes())
+    without = run("calibrate", tmp_path / "protocol.toml", "-o", tmp_path / "a.toml")
+    assert "--fps" in one_line_error(without, 2)
+    result = run(
+        "calibrate", tmp_path / "protocol.toml", "-o", tmp_path / "b.toml", "--fps", f"{rate:g}"
+    )
+    assert result.exit_code == 0, result.stderr
+    reference = run("calibrate", folder / "protocol.toml", "-o", tmp_path / "c.toml")
+    assert reference.exit_code == 0
+    a = tomllib.loads((tmp_path / "b.toml").read_text())["landmark"]
+    b = tomllib.loads((tmp_path / "c.toml").read_text())["landmark"]
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x["position_mm"], y["position_mm"], atol=1e-6)

@@ -157,7 +157,9 @@ def test_every_flag_the_library_suggests_belongs_to_some_command():
                 assert flag in everything, f"{path.name}: {flag} ({literal})"
 
 
-@pytest.mark.parametrize("command", ["ingest", "ik", "markers", "osim", "run", "bench"])
+@pytest.mark.parametrize(
+    "command", ["ingest", "ik", "markers", "osim", "run", "bench", "calibrate", "precision"]
+)
 def test_every_command_that_reads_a_recording_has_fps(command):
     assert "--fps" in _options(typer.main.get_command(app).commands[command])
 
