@@ -213,3 +213,15 @@ def test_readme_command_table_lists_every_command():
             ln.startswith(f"| `mastic {name} ") or ln.startswith(f"| `mastic {name}`")
             for ln in table
         ), name
+
+
+def test_the_makefiles_python_snippets_import_what_exists():
+    # `make demo` runs Python one-liners; a module that moved must not break them.
+    import importlib
+
+    snippets = re.findall(
+        r"from (masticate_cli[\w.]*) import (\w+)", (REPO / "Makefile").read_text()
+    )
+    assert snippets
+    for module, name in snippets:
+        assert hasattr(importlib.import_module(module), name), f"Makefile: {module}.{name}"
