@@ -352,6 +352,7 @@ def fha(points_mm, angle_deg, path, *, summary=None, title="Finite helical axes"
     ax.set_ylabel("z superior (mm)")
     ax.set_title(title + " crossing y = 0")
     ax.set_aspect("equal", adjustable="datalim")
+    ax.xaxis.set_major_locator(plt.MaxNLocator(6))  # whole ticks that do not overlap
     ax.grid(alpha=0.3)
     fig.colorbar(sc, ax=ax, label="window", shrink=0.8)
     if summary:
