@@ -12,11 +12,10 @@ from ..analysis.cycles import detect_cycles
 from ..analysis.options import CyclesOptions
 from ..columns import MM_PER_M
 from ..errors import BadDataError
-from ..formats.tables import read_pose_table, write_table
+from ..formats.tables import write_table
 from ..options import resolve
-from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
-from ..resources import default_pose_path
+from .pose_input import read_pose_input
 from .report import Report
 
 
@@ -79,13 +78,8 @@ def run(
         ``cycles`` (the ``Cycles``, SI); ``table``: the cycles table.
     """
     opts = resolve(CyclesOptions, options, changes)
-    pose_path = default_pose_path() if pose_path is None else pose_path
-    check_outputs(
-        {"-o": output_path, "--summary": opts.summary_path},
-        inputs=[pose_path],
-        formats={"-o": TABLE_FORMATS, "--summary": TABLE_FORMATS},
-    )
-    poses = read_pose_table(pose_path)
+    tables = {"-o": output_path, "--summary": opts.summary_path}
+    pose_path, poses = read_pose_input(pose_path, tables)
     try:
         found = detect_cycles(poses.time_s, poses.pose, poses.mask)
     except BadDataError as exc:

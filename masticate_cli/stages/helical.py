@@ -12,11 +12,10 @@ from ..analysis.helical import helical_axes, hinge_fit, mean_axis
 from ..analysis.options import HelicalOptions
 from ..columns import MM_PER_M
 from ..errors import BadDataError
-from ..formats.tables import read_pose_table, write_table
+from ..formats.tables import write_table
 from ..options import resolve
-from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
-from ..resources import default_pose_path
+from .pose_input import read_pose_input
 from .report import Report
 
 AXIS_COLUMNS = ("n_x", "n_y", "n_z", "p_x_mm", "p_y_mm", "p_z_mm")
@@ -78,13 +77,8 @@ def run(
         (``Axis``, SI); ``table``: the FHA table.
     """
     opts = resolve(HelicalOptions, options, changes)
-    pose_path = default_pose_path() if pose_path is None else pose_path
-    check_outputs(
-        {"-o": output_path, "--summary": opts.summary_path},
-        inputs=[pose_path],
-        formats={"-o": TABLE_FORMATS, "--summary": TABLE_FORMATS},
-    )
-    poses = read_pose_table(pose_path)
+    tables = {"-o": output_path, "--summary": opts.summary_path}
+    pose_path, poses = read_pose_input(pose_path, tables)
     try:
         h = helical_axes(
             poses.time_s, poses.pose, poses.mask, min_angle=np.deg2rad(opts.min_angle_deg)

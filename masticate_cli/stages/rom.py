@@ -14,16 +14,14 @@ from ..columns import MM_PER_M
 from ..errors import BadDataError
 from ..formats.tables import (
     numeric_column,
-    read_pose_table,
     read_table,
     time_column,
     valid_column,
     write_table,
 )
 from ..options import resolve
-from ..outputs import TABLE_FORMATS, check_outputs
 from ..provenance import provenance
-from ..resources import default_pose_path
+from .pose_input import read_pose_input
 from .report import Report
 
 AXES = ("x", "y", "z")
@@ -123,11 +121,7 @@ def run(
         ``summary``: the row (mm); ``table``: the ROM table.
     """
     opts = resolve(RomOptions, options, changes)
-    pose_path = default_pose_path() if pose_path is None else pose_path
-    check_outputs(
-        {"-o": output_path}, inputs=[pose_path, opts.landmarks], formats={"-o": TABLE_FORMATS}
-    )
-    poses = read_pose_table(pose_path)
+    pose_path, poses = read_pose_input(pose_path, {"-o": output_path}, inputs=[opts.landmarks])
     points = lm_valid = None
     if opts.landmarks is not None:
         landmarks_frame = read_table(opts.landmarks)
