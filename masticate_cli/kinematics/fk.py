@@ -41,7 +41,7 @@ import pandas as pd
 from ..columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
 from ..errors import UsageError
 from ..options import STOP_RULES, FKOptions, check_solver_settings, check_threads
-from . import kernels
+from . import kernels, lanes
 
 KERNEL_STATUSES = (
     "converged",  # the stop rule was met
@@ -297,11 +297,16 @@ def solve_fk(
     import numba
 
     n_threads = numba.get_num_threads()
-    args = (L, start, skull, mandible, cfg, *net, model is not None, *out, hist)
-    if T >= kernels.PARALLEL_MIN_FRAMES and n_threads > 1:
-        kernels.solve_batch(*args, threads=n_threads)
+    args = (L, start, skull, mandible, cfg, *net, model is not None, *out)
+    threads_used = n_threads if T >= kernels.PARALLEL_MIN_FRAMES else 1
+    if not record and tol >= kernels.PRECISE_TOL:
+        # Frames side by side in SIMD lanes; the rest of the iteration (fallback,
+        # double-double residual, recorded iterates) on the scalar kernel.
+        lanes.solve_batch(*args, threads=threads_used)
+    elif threads_used > 1:
+        kernels.solve_batch(*args, hist, threads=threads_used)
     else:
-        kernels.solve_batch_serial(*args)
+        kernels.solve_batch_serial(*args, hist)
     history = []
     if record:
         n = int(out[1].max(initial=0)) + 1
@@ -474,6 +479,7 @@ def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> f
     net = kernels.net_arrays(_identity_net())
     out = _outputs(1)
     cfg = kernel_settings(3, 1e-10, "step", 10, True, 0.04, 2e-3)
+    lanes.solve_batch(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out)
     kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out,
                                np.empty((1, 1, 6)))  # fmt: skip
     if sequential:

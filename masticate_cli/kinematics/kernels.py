@@ -951,15 +951,20 @@ def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scale
     iteration (10.8 s of a first run, measured), for the same speed. Each thread
     takes runs of chunks from a shared queue, so slow frames do not idle the others.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
-    n = _chunks(lengths)
     args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
             pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+    run_chunks(solve_chunks, _chunks(lengths), args, (), threads)
+
+
+def run_chunks(kernel, n, args, tail, threads):
+    """Run ``kernel(c0, c1, *args, *tail)`` over chunks 0 .. n - 1 on ``threads`` threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
     per_task = max(1, n // (8 * threads))
     with ThreadPoolExecutor(max_workers=threads) as pool:
         tasks = [
-            pool.submit(solve_chunks, c, min(c + per_task, n), *args) for c in range(0, n, per_task)
+            pool.submit(kernel, c, min(c + per_task, n), *args, *tail)
+            for c in range(0, n, per_task)
         ]
         for task in tasks:
             task.result()
@@ -1171,8 +1176,10 @@ COMPILE_S = {"batch": 15.0, "sequential": 3.0, "step": 2.0}
 
 
 def _dispatchers(group: str):
+    from . import lanes  # the lane kernel builds on this module
+
     return {
-        "batch": (solve_chunks,),
+        "batch": (lanes.solve_lanes, solve_chunks),
         "sequential": (solve_sequential,),
         "step": (step_packed,),
     }[group]

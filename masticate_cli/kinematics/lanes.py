@@ -1,0 +1,572 @@
+"""The FK iteration with frames side by side in SIMD lanes (numba).
+
+The scalar kernel (``kernels._solve_frame``) solves one frame at a time, all in
+scalar instructions. Here ``nl`` frames are solved together: every quantity of the
+iteration (pose, lengths, residual, Jacobian, LU factors, ...) is a row of ``nl``
+numbers in one flat scratch array ``S``, and every step is a loop over the lanes
+innermost, which LLVM's loop vectoriser turns into 4-wide AVX2 instructions (8 with
+AVX-512). Rules that keep it so (each checked in the emitted code, docs/performance.md):
+
+- rows are addressed as ``S[(ROW + i) * nl + lane]`` with ROW a module constant and
+  ``nl`` a run-time number: a constant lane count made LLVM unroll the short loops
+  before the vectoriser saw them (numba leaves LLVM's SLP vectoriser off), and a row
+  offset that is a run-time argument hid the access pattern from it;
+- per-lane decisions are selects (``a if c else b``), never branches;
+- helpers take only ``S`` and numbers, and numba inlines them: no array views and no
+  array arguments in the iteration, so numba emits no reference counts in it.
+
+Each lane runs the scalar kernel's own expressions, in the same order, so a frame gets
+the same iterations, status and pose as ``_solve_frame`` gives it (tests compare them on
+10^5 frames). The lanes run the common path only: the higher-order (or Newton) steps with
+the double residual. A frame that needs anything else -- the undo and Levenberg-Marquardt
+fallback, a Jacobian whose pivots call for the exact condition number, a singular or
+non-finite one, divergence, round-off stagnation, the iteration limit, a huge angle --
+leaves its lane and is solved again from its starting guess by the scalar kernel, so its
+result is the scalar kernel's by construction. Tolerances below ``PRECISE_TOL`` (the
+double-double residual) and recorded iterates use the scalar kernel throughout.
+
+Lanes are refilled: when a frame converges its lane takes the next frame, so the lanes
+stay busy whatever the iteration counts. Converged frames wait in a finishing queue of
+``nl`` slots (their pose, lengths, Jacobian and factors), which gets the condition
+number and the final residual for ``nl`` frames at once.
+
+The warm start is sequential by nature (each frame starts from the last one's pose):
+it runs the same code with one lane, which is the lean scalar solve (no views, no
+reference counts, the same LU).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kernels import (
+    _COS_TAYLOR_D,
+    _PIO2_1,
+    _PIO2_2,
+    _PIO2_3,
+    _REDUCE_MAX,
+    _SIN_TAYLOR_D,
+    _TWO_OVER_PI,
+    CHUNK,
+    CONTRACT,
+    CONVERGED,
+    EPS,
+    N_MATS,
+    N_VECS,
+    PIVOT_SCREEN,
+    ROUNDOFF_ULPS,
+    STOP_RESIDUAL,
+    STOP_SCALED,
+    _finish,
+    _maxabs2,
+    _solve_frame,
+    _wrap,
+    net_chunk,
+    run_chunks,
+)
+
+# Lanes per batch group: 16 frames, four AVX2 vectors (two AVX-512 ones) per row.
+LANES = 16
+
+# Rows of S (each nl numbers). The iteration:
+_X, _L, _F, _J, _LU, _PIV, _STEP, _Y, _FY = 0, 6, 12, 18, 54, 90, 96, 102, 108
+_R, _ANG, _QV, _SV, _NRM, _B = 114, 123, 129, 147, 165, 171  # R 9, angles 6, q 18, s 18, |s| 6, b 6
+_MX, _PV, _INV, _FAC = 177, 178, 179, 180  # the LU's pivot search and elimination
+# Per lane: the residual, the last one, iterations, the condition placeholder (NaN before
+# the first LU, -1 after: the exact number is taken at the end), the residual's round-off
+# floor, the runaway bound, busy, the verdict, the frame, its starting guess (6).
+_RES, _PREV, _ITER, _COND, _FLOOR, _RUNAWAY, _BUSY, _VERDICT, _FRAME, _X0 = range(181, 191)
+# The finishing queue (slots): pose, lengths, J, LU, pivots, condition placeholder,
+# frame, iterations, final F, and the scratch of the condition number.
+_QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QCOL = (
+    196,
+    202,
+    208,
+    244,
+    280,
+    286,
+    287,
+    288,
+    289,
+    295,
+)
+_QFLAG = 301
+# The geometry, the same in every lane: per leg a_i then b_i (6 rows).
+_GEO = 302
+ROWS = 338
+
+# Verdicts of one iteration.
+_GO, _DONE, _SCALAR = 0.0, 1.0, 2.0
+
+_S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _SIN_TAYLOR_D[1:]
+_C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = _COS_TAYLOR_D[1:]
+
+
+def scratch(nl: int = LANES) -> np.ndarray:
+    """Return the scratch array of ``nl`` lanes (geometry filled by ``load_geometry``)."""
+    return np.zeros(ROWS * nl)
+
+
+@njit(cache=True, error_model="numpy")
+def load_geometry(S, nl, skull, mandible):
+    """Copy the attachment points (6, 3) m into every lane of S's geometry rows."""
+    for i in range(6):
+        for k in range(3):
+            for t in range(nl):
+                S[(_GEO + 6 * i + k) * nl + t] = skull[i, k]
+                S[(_GEO + 6 * i + 3 + k) * nl + t] = mandible[i, k]
+
+
+# ---------------------------------------------------------------- kinematics, per lane
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _trig(S, nl, src, flag):
+    # cos and sin of the three angles of the pose rows at src, as kernels._sincos; an
+    # angle beyond its reduction range (or NaN) sets the lane's flag row to _SCALAR.
+    for a in range(3):
+        for t in range(nl):
+            x = S[(src + 3 + a) * nl + t]
+            ok = abs(x) < _REDUCE_MAX
+            x = x if ok else 0.0
+            k = math.floor(x * _TWO_OVER_PI + 0.5)
+            r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+            z = r * r
+            s = (
+                (((((_S8 * z + _S7) * z + _S6) * z + _S5) * z + _S4) * z + _S3) * z + _S2
+            ) * z + _S1
+            c = (((((_C9 * z + _C8) * z + _C7) * z + _C6) * z + _C5) * z + _C4) * z + _C3
+            c = (c * z + _C2) * z
+            c, s = (c + _C1) * z + 1.0, (s * z) * r + r
+            q = np.int64(k) & 3
+            odd = (q & 1) != 0
+            c, s = (-s if odd else c), (c if odd else s)
+            neg = (q & 2) != 0
+            S[(_ANG + 2 * a) * nl + t] = -c if neg else c
+            S[(_ANG + 2 * a + 1) * nl + t] = -s if neg else s
+            v = S[flag * nl + t]
+            S[flag * nl + t] = v if ok else _SCALAR
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _residual(S, nl, src, lrow, frow, flag):
+    # F(X) of Eq. 7 at the pose rows src, lengths lrow, into frow; keeps q_i = R b_i,
+    # s_i and |s_i| for the Jacobian. The expressions of kernels._rotation and
+    # residual_frame, the legs inside the lane loop as there: R is formed in registers
+    # (through memory, LLVM fused other products into multiply-adds than in the scalar
+    # kernel, and residuals moved by an ulp), the geometry read from its lane rows.
+    _trig(S, nl, src, flag)
+    for t in range(nl):
+        cg, sg = S[_ANG * nl + t], S[(_ANG + 1) * nl + t]
+        cb, sb = S[(_ANG + 2) * nl + t], S[(_ANG + 3) * nl + t]
+        ca, sa = S[(_ANG + 4) * nl + t], S[(_ANG + 5) * nl + t]
+        r00 = cg * cb
+        r01 = cg * sb * sa - sg * ca
+        r02 = cg * sb * ca + sg * sa
+        r10 = sg * cb
+        r11 = sg * sb * sa + cg * ca
+        r12 = sg * sb * ca - cg * sa
+        r20 = -sb
+        r21 = cb * sa
+        r22 = cb * ca
+        x0, x1, x2 = S[src * nl + t], S[(src + 1) * nl + t], S[(src + 2) * nl + t]
+        for i in range(6):
+            a0, a1 = S[(_GEO + 6 * i) * nl + t], S[(_GEO + 6 * i + 1) * nl + t]
+            a2, b0 = S[(_GEO + 6 * i + 2) * nl + t], S[(_GEO + 6 * i + 3) * nl + t]
+            b1, b2 = S[(_GEO + 6 * i + 4) * nl + t], S[(_GEO + 6 * i + 5) * nl + t]
+            q0 = r00 * b0 + r01 * b1 + r02 * b2
+            q1 = r10 * b0 + r11 * b1 + r12 * b2
+            q2 = r20 * b0 + r21 * b1 + r22 * b2
+            s0 = x0 + q0 - a0
+            s1 = x1 + q1 - a1
+            s2 = x2 + q2 - a2
+            n = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            S[(frow + i) * nl + t] = n - S[(lrow + i) * nl + t]
+            S[(_QV + 3 * i) * nl + t], S[(_QV + 3 * i + 1) * nl + t] = q0, q1
+            S[(_QV + 3 * i + 2) * nl + t] = q2
+            S[(_SV + 3 * i) * nl + t], S[(_SV + 3 * i + 1) * nl + t] = s0, s1
+            S[(_SV + 3 * i + 2) * nl + t] = s2
+            S[(_NRM + i) * nl + t] = n
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _jacobian(S, nl):
+    # dF/dX (Eq. 8) from the last _residual, the expressions of residual_jacobian_frame.
+    for i in range(6):
+        for t in range(nl):
+            cg, sg = S[_ANG * nl + t], S[(_ANG + 1) * nl + t]
+            cb, sb = S[(_ANG + 2) * nl + t], S[(_ANG + 3) * nl + t]
+            q0, q1 = S[(_QV + 3 * i) * nl + t], S[(_QV + 3 * i + 1) * nl + t]
+            q2 = S[(_QV + 3 * i + 2) * nl + t]
+            s0, s1 = S[(_SV + 3 * i) * nl + t], S[(_SV + 3 * i + 1) * nl + t]
+            s2, n = S[(_SV + 3 * i + 2) * nl + t], S[(_NRM + i) * nl + t]
+            u0, u1, u2 = s0 / n, s1 / n, s2 / n
+            w0 = q1 * u2 - q2 * u1
+            w1 = q2 * u0 - q0 * u2
+            w2 = q0 * u1 - q1 * u0
+            row = _J + 6 * i
+            S[row * nl + t], S[(row + 1) * nl + t], S[(row + 2) * nl + t] = u0, u1, u2
+            S[(row + 3) * nl + t] = w2
+            S[(row + 4) * nl + t] = -sg * w0 + cg * w1
+            S[(row + 5) * nl + t] = cg * cb * w0 + sg * cb * w1 - sb * w2
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _maxabs(S, nl, v, n, out):
+    # max |row| over rows v .. v + n - 1 into row out, NaN if any is NaN (kernels._maxabs).
+    for t in range(nl):
+        S[out * nl + t] = 0.0
+        S[_MX * nl + t] = 0.0
+    for i in range(n):
+        for t in range(nl):
+            a = abs(S[(v + i) * nl + t])
+            m = S[out * nl + t]
+            S[out * nl + t] = a if a > m else m
+            S[_MX * nl + t] = 1.0 if a != a else S[_MX * nl + t]
+    for t in range(nl):
+        S[out * nl + t] = np.nan if S[_MX * nl + t] != 0.0 else S[out * nl + t]
+
+
+# ---------------------------------------------------------------- linear algebra, per lane
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _copy_rows(S, nl, src, dst, n):
+    for i in range(n):
+        for t in range(nl):
+            S[(dst + i) * nl + t] = S[(src + i) * nl + t]
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _lu_factor(S, nl, a, piv):  # noqa: C901 (every step a loop over the lanes)
+    # kernels.lu_factor on the 36 rows at a, pivots (as whole numbers) at piv. The row
+    # swap of each lane is a select over the candidate rows; a zero or non-finite pivot
+    # sends the lane to the scalar kernel (which reports it singular).
+    for k in range(6):
+        for t in range(nl):
+            S[_MX * nl + t] = abs(S[(a + 7 * k) * nl + t])
+            S[_PV * nl + t] = k
+        for i in range(k + 1, 6):
+            for t in range(nl):
+                v = abs(S[(a + 6 * i + k) * nl + t])
+                m = S[_MX * nl + t]
+                up = v > m
+                S[_MX * nl + t] = v if up else m
+                S[_PV * nl + t] = i if up else S[_PV * nl + t]
+        for t in range(nl):
+            m = S[_MX * nl + t]
+            S[(piv + k) * nl + t] = S[_PV * nl + t]
+            bad = (not (m > 0.0)) | (not math.isfinite(m))
+            S[_VERDICT * nl + t] = _SCALAR if bad else S[_VERDICT * nl + t]
+        for i in range(k + 1, 6):
+            for j in range(6):
+                for t in range(nl):
+                    swap = S[_PV * nl + t] == i
+                    u, w = S[(a + 6 * k + j) * nl + t], S[(a + 6 * i + j) * nl + t]
+                    S[(a + 6 * k + j) * nl + t] = w if swap else u
+                    S[(a + 6 * i + j) * nl + t] = u if swap else w
+        for t in range(nl):
+            S[_INV * nl + t] = 1.0 / S[(a + 7 * k) * nl + t]
+        for i in range(k + 1, 6):
+            for t in range(nl):
+                f = S[(a + 6 * i + k) * nl + t] * S[_INV * nl + t]
+                S[(a + 6 * i + k) * nl + t] = f
+                S[_FAC * nl + t] = f
+            for j in range(k + 1, 6):
+                for t in range(nl):
+                    S[(a + 6 * i + j) * nl + t] -= S[_FAC * nl + t] * S[(a + 6 * k + j) * nl + t]
+        for t in range(nl):
+            S[(a + 7 * k) * nl + t] = S[_INV * nl + t]
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _lu_solve(S, nl, a, piv, b):  # noqa: C901 (every step a loop over the lanes)
+    # kernels.lu_solve on the six rows at b, in place.
+    for k in range(6):
+        for i in range(k + 1, 6):
+            for t in range(nl):
+                swap = S[(piv + k) * nl + t] == i
+                u, w = S[(b + k) * nl + t], S[(b + i) * nl + t]
+                S[(b + k) * nl + t] = w if swap else u
+                S[(b + i) * nl + t] = u if swap else w
+    for i in range(6):
+        for j in range(i):
+            for t in range(nl):
+                S[(b + i) * nl + t] -= S[(a + 6 * i + j) * nl + t] * S[(b + j) * nl + t]
+    for i in range(5, -1, -1):
+        for j in range(i + 1, 6):
+            for t in range(nl):
+                S[(b + i) * nl + t] -= S[(a + 6 * i + j) * nl + t] * S[(b + j) * nl + t]
+        for t in range(nl):
+            S[(b + i) * nl + t] = S[(b + i) * nl + t] * S[(a + 7 * i) * nl + t]
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+def _cond1(S, nl, jac, a, piv, col, out):  # noqa: C901 (every step a loop over the lanes)
+    # kernels.cond1: ||J||_1 ||J^-1||_1 into row out, the inverse's columns in rows col.
+    for t in range(nl):
+        S[out * nl + t] = 0.0
+        S[_INV * nl + t] = 0.0
+    for j in range(6):
+        for t in range(nl):
+            S[_FAC * nl + t] = 0.0
+        for i in range(6):
+            for t in range(nl):
+                S[_FAC * nl + t] += abs(S[(jac + 6 * i + j) * nl + t])
+        for t in range(nl):
+            S[out * nl + t] = max(S[out * nl + t], S[_FAC * nl + t])
+    for j in range(6):
+        for i in range(6):
+            for t in range(nl):
+                S[(col + i) * nl + t] = 1.0 if i == j else 0.0
+        _lu_solve(S, nl, a, piv, col)
+        for t in range(nl):
+            S[_FAC * nl + t] = 0.0
+        for i in range(6):
+            for t in range(nl):
+                S[_FAC * nl + t] += abs(S[(col + i) * nl + t])
+        for t in range(nl):
+            S[_INV * nl + t] = max(S[_INV * nl + t], S[_FAC * nl + t])
+    for t in range(nl):
+        c = S[out * nl + t] * S[_INV * nl + t]
+        S[out * nl + t] = c if math.isfinite(c) else np.inf
+
+
+# ---------------------------------------------------------------- the iteration, per lane
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def iterate(S, nl, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
+    """One iteration of ``kernels._solve_frame`` (its higher-order path) on every lane.
+
+    Sets each busy lane's verdict row: _GO (iterate again), _DONE (converged) or
+    _SCALAR (leave the lane: the scalar kernel solves the frame). Lanes not busy
+    compute on whatever they hold and are ignored. One function, helpers inlined.
+    """
+    for t in range(nl):
+        S[_VERDICT * nl + t] = _GO
+    _residual(S, nl, _X, _L, _F, _VERDICT)
+    _jacobian(S, nl)
+    _maxabs(S, nl, _F, 6, _RES)
+    for t in range(nl):
+        res, prev = S[_RES * nl + t], S[_PREV * nl + t]
+        floor, runaway = S[_FLOOR * nl + t], S[_RUNAWAY * nl + t]
+        # (& and |, not and / or: selects, not branches, in every lane loop)
+        up = fallback & (not (res <= prev)) & (res > floor)  # the scalar undoes and damps
+        big = (
+            (abs(S[_X * nl + t]) > runaway)
+            | (abs(S[(_X + 1) * nl + t]) > runaway)
+            | (abs(S[(_X + 2) * nl + t]) > runaway)
+        )
+        leave = up | big | (not math.isfinite(res)) | (S[_VERDICT * nl + t] == _SCALAR)
+        done = (stop == STOP_RESIDUAL) & (res < tol)
+        S[_VERDICT * nl + t] = _SCALAR if leave else (_DONE if done else _GO)
+    _copy_rows(S, nl, _J, _LU, 36)
+    _lu_factor(S, nl, _LU, _PIV)
+    # The pivot ratio screen of the scalar kernel: above it, it takes the exact condition.
+    for t in range(nl):
+        lo, hi = np.inf, 0.0
+        for i in range(6):
+            a = abs(S[(_LU + 7 * i) * nl + t])
+            lo, hi = min(lo, a), max(hi, a)
+        v = S[_VERDICT * nl + t]
+        screen = (hi / lo > PIVOT_SCREEN) & (v == _GO)
+        S[_VERDICT * nl + t] = _SCALAR if screen else v
+    for i in range(6):
+        for t in range(nl):
+            S[(_B + i) * nl + t] = -S[(_F + i) * nl + t]
+    _lu_solve(S, nl, _LU, _PIV, _B)
+    for _sub in range(order - 2):
+        for i in range(6):
+            for t in range(nl):
+                S[(_Y + i) * nl + t] = S[(_X + i) * nl + t] + S[(_B + i) * nl + t]
+                S[(_STEP + i) * nl + t] = S[(_B + i) * nl + t]
+        _residual(S, nl, _Y, _L, _B, _VERDICT)
+        _lu_solve(S, nl, _LU, _PIV, _B)
+        for i in range(6):
+            for t in range(nl):
+                S[(_B + i) * nl + t] = S[(_STEP + i) * nl + t] - S[(_B + i) * nl + t]
+    # The update, the stop rule, and what the scalar kernel would do next.
+    for t in range(nl):
+        v = S[_VERDICT * nl + t]
+        go = v == _GO
+        n = S[_ITER * nl + t] + (1.0 if go else 0.0)
+        S[_ITER * nl + t] = n
+        S[_PREV * nl + t] = S[_RES * nl + t] if go else S[_PREV * nl + t]
+        S[_COND * nl + t] = -1.0 if go else S[_COND * nl + t]
+        finite = True
+        xmax = 0.0
+        for i in range(6):
+            s = S[(_B + i) * nl + t]
+            x = S[(_X + i) * nl + t] + s
+            S[(_X + i) * nl + t] = x if go else S[(_X + i) * nl + t]
+            finite = finite & math.isfinite(s) & math.isfinite(x)
+            xmax = max(xmax, abs(x))
+        s0, s1, s2 = abs(S[_B * nl + t]), abs(S[(_B + 1) * nl + t]), abs(S[(_B + 2) * nl + t])
+        s3, s4, s5 = abs(S[(_B + 3) * nl + t]), abs(S[(_B + 4) * nl + t]), abs(S[(_B + 5) * nl + t])
+        scaled = max(max(s0, s1, s2), radius * max(s3, s4, s5))
+        plain = max(max(s0, s1, s2), max(s3, s4, s5))  # finite here: NaN left above
+        snorm = scaled if stop == STOP_SCALED else plain
+        converged = (stop != STOP_RESIDUAL) & (snorm < tol)
+        roundoff = ROUNDOFF_ULPS * EPS * max(1.0, xmax)
+        leave = (not finite) | ((not converged) & ((snorm <= roundoff) | (n >= max_iter)))
+        verdict = _SCALAR if leave else (_DONE if converged else _GO)
+        S[_VERDICT * nl + t] = verdict if go else v
+
+
+# ---------------------------------------------------------------- batches
+
+
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond):
+    # The queued converged frames (slots 0 .. used - 1): condition number, final
+    # residual and wrapped pose, as kernels._finish and the end of _solve_frame.
+    _cond1(S, nl, _QJ, _QLU, _QPIV, _QCOL, _B)
+    _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # converged poses: never huge angles
+    _maxabs(S, nl, _QF, 6, _RES)
+    for q in range(used):
+        t = int(S[_QFRAME * nl + q])
+        for i in range(6):
+            x = S[(_QX + i) * nl + q]
+            pose[t, i] = x if i < 3 else _wrap(x)
+        iterations[t] = int(S[_QITER * nl + q])
+        residual[t] = S[_RES * nl + q]
+        code[t] = CONVERGED
+        fellback[t] = False
+        cond[t] = S[_B * nl + q] if S[_QCOND * nl + q] < 0.0 else np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths, skull, mandible,
+                  pose, iterations, residual, code, fellback, cond):  # fmt: skip
+    # A frame that left its lane: the scalar kernel from the frame's starting guess.
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    for i in range(6):
+        x[i] = S[(_X0 + i) * nl + lane]
+    L = lengths[t]
+    k, n, fb, cn, precise = _solve_frame(
+        L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
+        hist, t,
+    )  # fmt: skip
+    residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
+    code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _start_lane(S, nl, lane, t, guess_row, lengths, runaway_geo):
+    # Put frame t in the lane, from its guess; False when an input is not finite.
+    finite = True
+    lmax = 0.0
+    for i in range(6):
+        g, li = guess_row[i], lengths[t, i]
+        S[(_X0 + i) * nl + lane] = g
+        S[(_X + i) * nl + lane] = g
+        S[(_L + i) * nl + lane] = li
+        finite = finite and math.isfinite(li) and math.isfinite(g)
+        lmax = max(lmax, abs(li))
+    S[_FRAME * nl + lane] = t
+    S[_PREV * nl + lane] = np.inf
+    S[_ITER * nl + lane] = 0.0
+    S[_COND * nl + lane] = np.nan
+    S[_FLOOR * nl + lane] = ROUNDOFF_ULPS * EPS * lmax
+    S[_RUNAWAY * nl + lane] = 10.0 * (runaway_geo + lmax)
+    return finite
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _queue(S, nl, lane, slot):
+    # A converged lane's pose, lengths, Jacobian and factors into a finishing slot.
+    for i in range(6):
+        S[(_QX + i) * nl + slot] = S[(_X + i) * nl + lane]
+        S[(_QL + i) * nl + slot] = S[(_L + i) * nl + lane]
+        S[(_QPIV + i) * nl + slot] = S[(_PIV + i) * nl + lane]
+    for i in range(36):
+        S[(_QJ + i) * nl + slot] = S[(_J + i) * nl + lane]
+        S[(_QLU + i) * nl + slot] = S[(_LU + i) * nl + lane]
+    S[_QCOND * nl + slot] = S[_COND * nl + lane]
+    S[_QFRAME * nl + slot] = S[_FRAME * nl + lane]
+    S[_QITER * nl + slot] = S[_ITER * nl + lane]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,  # noqa: C901 (one loop: fill the lanes, iterate, empty them)
+                use_net, pose, iterations, residual, code, fellback, cond, nl):  # fmt: skip
+    """Chunks c0 .. c1 - 1 (of CHUNK frames) of a batch, ``nl`` frames side by side.
+
+    The arguments and outputs of ``kernels.solve_chunks`` (no recorded iterates).
+    The network guesses a chunk at a time; each lane takes the next frame when its
+    frame has converged (or left for the scalar kernel).
+    """
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    T = lengths.shape[0]
+    S = np.zeros(ROWS * nl)
+    load_geometry(S, nl, skull, mandible)
+    vecs, mats = np.empty((N_VECS, 6)), np.empty((N_MATS, 6, 6))
+    piv, x, hist = np.empty(6, dtype=np.int64), np.empty(6), np.empty((1, 1, 6))
+    guesses = np.empty((CHUNK, 6))
+    nbuf = np.empty((2 * max(6, sizes.max()) + 1, CHUNK))
+    nk = np.empty(CHUNK, dtype=np.int64)
+    runaway_geo = _maxabs2(skull) + _maxabs2(mandible)  # as in _solve_frame
+    t_next, t_end = c0 * CHUNK, min(T, c1 * CHUNK)
+    chunk_at = -1  # the first frame of the chunk whose guesses are in `guesses`
+    used = 0  # slots taken in the finishing queue
+    busy = 0
+    while True:
+        for lane in range(nl):  # fill the free lanes with the next frames
+            while S[_BUSY * nl + lane] == 0.0 and t_next < t_end:
+                t = t_next
+                t_next += 1
+                if use_net and (chunk_at < 0 or t >= chunk_at + CHUNK):
+                    chunk_at = t
+                    net_chunk(lengths, t, min(CHUNK, T - t), weights, sizes, scalers, nbuf, nk,
+                              guesses)  # fmt: skip
+                row = guesses[t - chunk_at] if use_net else guess[t if guess.shape[0] > 1 else 0]
+                if _start_lane(S, nl, lane, t, row, lengths, runaway_geo):
+                    S[_BUSY * nl + lane] = 1.0
+                    busy += 1
+                else:
+                    _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths,
+                                  skull, mandible, pose, iterations, residual, code, fellback,
+                                  cond)  # fmt: skip
+        if busy == 0:
+            break
+        iterate(S, nl, order, tol, stop, max_iter, fallback, radius)
+        for lane in range(nl):
+            v = S[_VERDICT * nl + lane]
+            if S[_BUSY * nl + lane] == 0.0 or v == _GO:
+                continue
+            S[_BUSY * nl + lane] = 0.0
+            busy -= 1
+            if v == _SCALAR:
+                _scalar_frame(int(S[_FRAME * nl + lane]), S, nl, lane, settings, vecs, mats, piv,
+                              hist, x, lengths, skull, mandible, pose, iterations, residual,
+                              code, fellback, cond)  # fmt: skip
+                continue
+            _queue(S, nl, lane, used)  # converged: condition number and final residual later
+            used += 1
+            if used == nl:
+                _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond)
+                used = 0
+    if used > 0:
+        _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond)
+
+
+def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
+                pose, iterations, residual, code, fellback, cond, *, threads=1,
+                nl=LANES):  # fmt: skip
+    """``kernels.solve_batch`` (without recorded iterates) on the lane kernel.
+
+    One thread runs on the calling thread; more run ``solve_lanes`` (nogil) side by side.
+    """
+    args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
+            pose, iterations, residual, code, fellback, cond)  # fmt: skip
+    n = (lengths.shape[0] + CHUNK - 1) // CHUNK
+    if threads <= 1:
+        solve_lanes(0, n, *args, nl)
+    else:
+        run_chunks(solve_lanes, n, args, (nl,), threads)

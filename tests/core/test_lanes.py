@@ -1,0 +1,103 @@
+"""The lane kernel (frames side by side) against the scalar kernel, frame by frame."""
+
+import numpy as np
+import pytest
+
+from masticate_cli.kinematics import kernels as K
+from masticate_cli.kinematics import lanes
+from masticate_cli.kinematics.fk import _outputs, kernel_settings
+from masticate_cli.kinematics.geometry import parse_geometry
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.kinematics.network import load_model
+from masticate_cli.kinematics.workspace import sample_poses
+
+
+def _frames(jaw, T, seed):
+    # Workspace samples; poses far outside it (large angles: near-singular Jacobians);
+    # unreachable lengths (scaled legs); NaN rows.
+    rng = np.random.default_rng(seed)
+    X = sample_poses(jaw, T, rng)
+    X[1::9, 3:] = rng.uniform(-1.4, 1.4, (len(X[1::9]), 3))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    L[::7] *= rng.choice([0.2, 0.9, 1.05, 3.0], (len(L[::7]), 1))
+    L[3::13, 2] = np.nan
+    return L
+
+
+def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, nl=lanes.LANES):
+    radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
+    cfg = kernel_settings(order, tol, stop, 50, True, radius)
+    scalar, lane = _outputs(len(L)), _outputs(len(L))
+    skull, mandible = np.ascontiguousarray(skull), np.ascontiguousarray(mandible)
+    n = K._chunks(L)
+    args = (L, guess, skull, mandible, cfg, *net, use_net)
+    K.solve_chunks(0, n, *args, *scalar, np.empty((1, 1, 6)))
+    lanes.solve_lanes(0, n, *args, *lane, nl)
+    return scalar, lane
+
+
+def _assert_same(scalar, lane):
+    pose_s, it_s, res_s, code_s, fb_s, cond_s = scalar
+    pose_l, it_l, res_l, code_l, fb_l, cond_l = lane
+    np.testing.assert_array_equal(code_l, code_s)
+    np.testing.assert_array_equal(it_l, it_s)
+    np.testing.assert_array_equal(fb_l, fb_s)
+    np.testing.assert_array_equal(np.isnan(pose_l), np.isnan(pose_s))
+    # Within 1e-14 (m, rad) where the Jacobian is well conditioned; beyond, within the
+    # last bit of a residual carried through J^-1 (docs/performance.md: LLVM fuses a few
+    # multiply-adds differently in the vector code, so 5 % of residuals differ by an ulp).
+    d = np.nanmax(np.abs(pose_l - pose_s), axis=1, initial=0.0)
+    bound = np.maximum(1e-14, np.nan_to_num(cond_s, nan=0.0, posinf=np.inf) * K.EPS / 10)
+    worst = np.argmax(d - bound)
+    assert (d <= bound).all(), (worst, d[worst], cond_s[worst])
+    assert (d[cond_s < 1e3] <= 1e-14).all()
+    np.testing.assert_allclose(res_l, res_s, rtol=0, atol=1e-16)
+    # The condition number moves with the pose: by up to cond x |dpose| relative.
+    np.testing.assert_allclose(cond_l, cond_s, rtol=1e-7)
+
+
+def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
+    L = _frames(jaw, 100_000, seed=5)
+    net = K.net_arrays(load_model(geometry=jaw))
+    scalar, lane = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3, 1e-10, "step")
+    codes = set(np.unique(scalar[3]))
+    assert {K.CONVERGED, K.NO_SOLUTION, K.INVALID_INPUT} <= codes
+    assert scalar[4].sum() > 1000  # frames that fell back to Levenberg-Marquardt
+    assert (scalar[5] < 1e3).mean() > 0.5  # most frames well conditioned: within 1e-14
+    _assert_same(scalar, lane)
+
+
+@pytest.mark.parametrize(
+    ("order", "stop", "use_net", "nl"),
+    [
+        (2, "step", True, 16),
+        (5, "scaled", True, 16),
+        (3, "residual", False, 16),
+        (3, "step", True, 1),
+        (3, "step", False, 5),
+    ],
+)
+def test_lanes_equal_the_scalar_kernel_for_every_setting(jaw, order, stop, use_net, nl):
+    L = _frames(jaw, 6000, seed=order)
+    net = K.net_arrays(load_model(geometry=jaw)) if use_net else K.no_net()
+    guess = np.zeros((1, 6)) if use_net else np.zeros((len(L), 6)) + 1e-3
+    tol = 1e-9 if stop != "residual" else 1e-11
+    _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop, nl))
+
+
+def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
+    # All mandible points at one spot: every Jacobian is singular.
+    text = 'units = "mm"\n' + "".join(
+        f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
+        for i, c in enumerate(
+            ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
+        )
+    )
+    g = parse_geometry(text)
+    rng = np.random.default_rng(3)
+    X = np.c_[rng.normal(0, 2e-3, (300, 3)), rng.normal(0, 0.2, (300, 3))]
+    L = leg_lengths(X, g.skull, g.mandible)
+    guess = X + 1e-3
+    scalar, lane = _both(L, g.skull, g.mandible, guess, K.no_net(), False, 3, 1e-10, "step")
+    assert K.SINGULAR in set(np.unique(scalar[3]))
+    _assert_same(scalar, lane)
