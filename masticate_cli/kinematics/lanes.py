@@ -67,6 +67,7 @@ from .kernels import (
     net_chunk,
     run_chunks,
 )
+from .lanes_lu import cond1, lu_factor, lu_solve
 
 # Lanes per batch group: 16 frames, four AVX2 vectors (two AVX-512 ones) per row.
 LANES = 16
@@ -233,119 +234,18 @@ def _maxabs(S, nl, v, n, out):
 # ---------------------------------------------------------------- linear algebra, per lane
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def _copy_rows(S, nl, src, dst, n):
-    for i in range(n):
-        for t in range(nl):
-            S[(dst + i) * nl + t] = S[(src + i) * nl + t]
-
-
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def _lu_factor(S, nl, a, piv):  # noqa: C901 (every step a loop over the lanes)
-    # kernels.lu_factor on the 36 rows at a, pivots (as whole numbers) at piv. The row
-    # swap of each lane is a select over the candidate rows; a zero or non-finite pivot
-    # sends the lane to the scalar kernel (which reports it singular).
-    for k in range(6):
-        for t in range(nl):
-            S[_MX * nl + t] = abs(S[(a + 7 * k) * nl + t])
-            S[_PV * nl + t] = k
-        for i in range(k + 1, 6):
-            for t in range(nl):
-                v = abs(S[(a + 6 * i + k) * nl + t])
-                m = S[_MX * nl + t]
-                up = v > m
-                S[_MX * nl + t] = v if up else m
-                S[_PV * nl + t] = i if up else S[_PV * nl + t]
-        for t in range(nl):
-            m = S[_MX * nl + t]
-            S[(piv + k) * nl + t] = S[_PV * nl + t]
-            bad = (not (m > 0.0)) | (not math.isfinite(m))
-            S[_VERDICT * nl + t] = _SCALAR if bad else S[_VERDICT * nl + t]
-        for i in range(k + 1, 6):
-            for j in range(6):
-                for t in range(nl):
-                    swap = S[_PV * nl + t] == i
-                    u, w = S[(a + 6 * k + j) * nl + t], S[(a + 6 * i + j) * nl + t]
-                    S[(a + 6 * k + j) * nl + t] = w if swap else u
-                    S[(a + 6 * i + j) * nl + t] = u if swap else w
-        for t in range(nl):
-            S[_INV * nl + t] = 1.0 / S[(a + 7 * k) * nl + t]
-        for i in range(k + 1, 6):
-            for t in range(nl):
-                f = S[(a + 6 * i + k) * nl + t] * S[_INV * nl + t]
-                S[(a + 6 * i + k) * nl + t] = f
-                S[_FAC * nl + t] = f
-            for j in range(k + 1, 6):
-                for t in range(nl):
-                    S[(a + 6 * i + j) * nl + t] -= S[_FAC * nl + t] * S[(a + 6 * k + j) * nl + t]
-        for t in range(nl):
-            S[(a + 7 * k) * nl + t] = S[_INV * nl + t]
-
-
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def _lu_solve(S, nl, a, piv, b):  # noqa: C901 (every step a loop over the lanes)
-    # kernels.lu_solve on the six rows at b, in place.
-    for k in range(6):
-        for i in range(k + 1, 6):
-            for t in range(nl):
-                swap = S[(piv + k) * nl + t] == i
-                u, w = S[(b + k) * nl + t], S[(b + i) * nl + t]
-                S[(b + k) * nl + t] = w if swap else u
-                S[(b + i) * nl + t] = u if swap else w
-    for i in range(6):
-        for j in range(i):
-            for t in range(nl):
-                S[(b + i) * nl + t] -= S[(a + 6 * i + j) * nl + t] * S[(b + j) * nl + t]
-    for i in range(5, -1, -1):
-        for j in range(i + 1, 6):
-            for t in range(nl):
-                S[(b + i) * nl + t] -= S[(a + 6 * i + j) * nl + t] * S[(b + j) * nl + t]
-        for t in range(nl):
-            S[(b + i) * nl + t] = S[(b + i) * nl + t] * S[(a + 7 * i) * nl + t]
-
-
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def _cond1(S, nl, jac, a, piv, col, out):  # noqa: C901 (every step a loop over the lanes)
-    # kernels.cond1: ||J||_1 ||J^-1||_1 into row out, the inverse's columns in rows col.
-    for t in range(nl):
-        S[out * nl + t] = 0.0
-        S[_INV * nl + t] = 0.0
-    for j in range(6):
-        for t in range(nl):
-            S[_FAC * nl + t] = 0.0
-        for i in range(6):
-            for t in range(nl):
-                S[_FAC * nl + t] += abs(S[(jac + 6 * i + j) * nl + t])
-        for t in range(nl):
-            S[out * nl + t] = max(S[out * nl + t], S[_FAC * nl + t])
-    for j in range(6):
-        for i in range(6):
-            for t in range(nl):
-                S[(col + i) * nl + t] = 1.0 if i == j else 0.0
-        _lu_solve(S, nl, a, piv, col)
-        for t in range(nl):
-            S[_FAC * nl + t] = 0.0
-        for i in range(6):
-            for t in range(nl):
-                S[_FAC * nl + t] += abs(S[(col + i) * nl + t])
-        for t in range(nl):
-            S[_INV * nl + t] = max(S[_INV * nl + t], S[_FAC * nl + t])
-    for t in range(nl):
-        c = S[out * nl + t] * S[_INV * nl + t]
-        S[out * nl + t] = c if math.isfinite(c) else np.inf
-
-
 # ---------------------------------------------------------------- the iteration, per lane
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def iterate(S, nl, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
+def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
     """One iteration of ``kernels._solve_frame`` (its higher-order path) on every lane.
 
     Sets each busy lane's verdict row: _GO (iterate again), _DONE (converged) or
     _SCALAR (leave the lane: the scalar kernel solves the frame). Lanes not busy
     compute on whatever they hold and are ignored. One function, helpers inlined.
     """
+    nl = LANES  # a compile-time constant: see the module's docstring
     for t in range(nl):
         S[_VERDICT * nl + t] = _GO
     _residual(S, nl, _X, _L, _F, _VERDICT)
@@ -364,8 +264,7 @@ def iterate(S, nl, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
         leave = up | big | (not math.isfinite(res)) | (S[_VERDICT * nl + t] == _SCALAR)
         done = (stop == STOP_RESIDUAL) & (res < tol)
         S[_VERDICT * nl + t] = _SCALAR if leave else (_DONE if done else _GO)
-    _copy_rows(S, nl, _J, _LU, 36)
-    _lu_factor(S, nl, _LU, _PIV)
+    lu_factor(S, nl, _J, _LU, _PIV, _VERDICT)
     # The pivot ratio screen of the scalar kernel: above it, it takes the exact condition.
     for t in range(nl):
         lo, hi = np.inf, 0.0
@@ -378,14 +277,14 @@ def iterate(S, nl, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
     for i in range(6):
         for t in range(nl):
             S[(_B + i) * nl + t] = -S[(_F + i) * nl + t]
-    _lu_solve(S, nl, _LU, _PIV, _B)
+    lu_solve(S, nl, _LU, _PIV, _B)
     for _sub in range(order - 2):
         for i in range(6):
             for t in range(nl):
                 S[(_Y + i) * nl + t] = S[(_X + i) * nl + t] + S[(_B + i) * nl + t]
                 S[(_STEP + i) * nl + t] = S[(_B + i) * nl + t]
         _residual(S, nl, _Y, _L, _B, _VERDICT)
-        _lu_solve(S, nl, _LU, _PIV, _B)
+        lu_solve(S, nl, _LU, _PIV, _B)
         for i in range(6):
             for t in range(nl):
                 S[(_B + i) * nl + t] = S[(_STEP + i) * nl + t] - S[(_B + i) * nl + t]
@@ -421,10 +320,11 @@ def iterate(S, nl, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond):
+def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
     # The queued converged frames (slots 0 .. used - 1): condition number, final
     # residual and wrapped pose, as kernels._finish and the end of _solve_frame.
-    _cond1(S, nl, _QJ, _QLU, _QPIV, _QCOL, _B)
+    nl = LANES
+    cond1(S, nl, _QJ, _QLU, _QPIV, _B)
     _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # converged poses: never huge angles
     _maxabs(S, nl, _QF, 6, _RES)
     for q in range(used):
@@ -494,7 +394,7 @@ def _queue(S, nl, lane, slot):
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,  # noqa: C901 (one loop: fill the lanes, iterate, empty them)
-                use_net, pose, iterations, residual, code, fellback, cond, nl):  # fmt: skip
+                use_net, pose, iterations, residual, code, fellback, cond):  # fmt: skip
     """Chunks c0 .. c1 - 1 (of CHUNK frames) of a batch, ``nl`` frames side by side.
 
     The arguments and outputs of ``kernels.solve_chunks`` (no recorded iterates).
@@ -504,6 +404,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
     order, tol, stop = int(settings[0]), settings[1], int(settings[2])
     max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
     T = lengths.shape[0]
+    nl = LANES  # a compile-time constant: see the module's docstring
     S = np.zeros(ROWS * nl)
     load_geometry(S, nl, skull, mandible)
     vecs, mats = np.empty((N_VECS, 6)), np.empty((N_MATS, 6, 6))
@@ -535,7 +436,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
                                   cond)  # fmt: skip
         if busy == 0:
             break
-        iterate(S, nl, order, tol, stop, max_iter, fallback, radius)
+        iterate(S, order, tol, stop, max_iter, fallback, radius)
         for lane in range(nl):
             v = S[_VERDICT * nl + lane]
             if S[_BUSY * nl + lane] == 0.0 or v == _GO:
@@ -550,15 +451,14 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
             _queue(S, nl, lane, used)  # converged: condition number and final residual later
             used += 1
             if used == nl:
-                _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond)
+                _finish_queue(S, used, pose, iterations, residual, code, fellback, cond)
                 used = 0
     if used > 0:
-        _finish_queue(S, nl, used, pose, iterations, residual, code, fellback, cond)
+        _finish_queue(S, used, pose, iterations, residual, code, fellback, cond)
 
 
 def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
-                pose, iterations, residual, code, fellback, cond, *, threads=1,
-                nl=LANES):  # fmt: skip
+                pose, iterations, residual, code, fellback, cond, *, threads=1):  # fmt: skip
     """``kernels.solve_batch`` (without recorded iterates) on the lane kernel.
 
     One thread runs on the calling thread; more run ``solve_lanes`` (nogil) side by side.
@@ -567,6 +467,6 @@ def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scale
             pose, iterations, residual, code, fellback, cond)  # fmt: skip
     n = (lengths.shape[0] + CHUNK - 1) // CHUNK
     if threads <= 1:
-        solve_lanes(0, n, *args, nl)
+        solve_lanes(0, n, *args)
     else:
-        run_chunks(solve_lanes, n, args, (nl,), threads)
+        run_chunks(solve_lanes, n, args, (), threads)

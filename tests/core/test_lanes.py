@@ -24,7 +24,7 @@ def _frames(jaw, T, seed):
     return L
 
 
-def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, nl=lanes.LANES):
+def _both(L, skull, mandible, guess, net, use_net, order, tol, stop):
     radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
     cfg = kernel_settings(order, tol, stop, 50, True, radius)
     scalar, lane = _outputs(len(L)), _outputs(len(L))
@@ -32,7 +32,7 @@ def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, nl=lanes.LA
     n = K._chunks(L)
     args = (L, guess, skull, mandible, cfg, *net, use_net)
     K.solve_chunks(0, n, *args, *scalar, np.empty((1, 1, 6)))
-    lanes.solve_lanes(0, n, *args, *lane, nl)
+    lanes.solve_lanes(0, n, *args, *lane)
     return scalar, lane
 
 
@@ -68,21 +68,15 @@ def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
 
 
 @pytest.mark.parametrize(
-    ("order", "stop", "use_net", "nl"),
-    [
-        (2, "step", True, 16),
-        (5, "scaled", True, 16),
-        (3, "residual", False, 16),
-        (3, "step", True, 1),
-        (3, "step", False, 5),
-    ],
+    ("order", "stop", "use_net"),
+    [(2, "step", True), (5, "scaled", True), (3, "residual", False), (3, "step", False)],
 )
-def test_lanes_equal_the_scalar_kernel_for_every_setting(jaw, order, stop, use_net, nl):
+def test_lanes_equal_the_scalar_kernel_for_every_setting(jaw, order, stop, use_net):
     L = _frames(jaw, 6000, seed=order)
     net = K.net_arrays(load_model(geometry=jaw)) if use_net else K.no_net()
     guess = np.zeros((1, 6)) if use_net else np.zeros((len(L), 6)) + 1e-3
     tol = 1e-9 if stop != "residual" else 1e-11
-    _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop, nl))
+    _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop))
 
 
 def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
