@@ -528,6 +528,7 @@ def no_net() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14))
 _LOG2E = 1.4426950408889634
 _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10  # fdlibm's split
+_ROUND_MAGIC = 6755399441055744.0  # 1.5 * 2^52
 
 
 def net_scratch(sizes: np.ndarray, frames: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -555,7 +556,7 @@ def _sigmoid_rows(Z, n, m, P, K):
                 x = 709.0
             if x < -708.0:
                 x = -708.0  # exp underflows to ~3e-308: the sigmoid is 1 either way
-            k = math.floor(x * _LOG2E + 0.5)
+            k = np.floor(x * _LOG2E + 0.5)  # a double: math.floor's int64 kept the loop scalar
             r = (x - k * _LN2_HI) - k * _LN2_LO
             p = c13
             p = p * r + c12
@@ -571,7 +572,12 @@ def _sigmoid_rows(Z, n, m, P, K):
             p = p * r + c2
             p = p * r + c1
             P[t] = p * r + c0
-            K[t] = (np.int64(k) + 1023) << 52  # NaN: garbage bits, but P is NaN
+            # k + 1.5 * 2^52 holds the whole number k in its low bits: AVX2 has no
+            # vector conversion of doubles to int64 (np.int64(k) kept this loop scalar:
+            # 220 of the network's 330 ns per frame), but it adds and shifts int64s.
+            S[t] = k + _ROUND_MAGIC
+        for t in range(m):
+            K[t] = (K[t] + 1023) << 52  # 2^k: NaN gives garbage bits, but P is NaN
         for t in range(m):
             Z[j, t] = 1.0 / (1.0 + P[t] * S[t])
 
@@ -584,7 +590,23 @@ def _dense(A, B, weights, off, n_in, n_out, m):
         bj = weights[bias + j]
         for t in range(m):
             B[j, t] = bj
-    for i in range(n_in):
+    # Four inputs per pass over B: B <- B + a_i w_i, one multiply-add each and in the
+    # order of i, as one input per pass would round them, with a quarter of the loads
+    # and stores of B (which bound the loop: measured 480 -> 300 ns per frame).
+    i = 0
+    while i + 4 <= n_in:
+        for j in range(n_out):
+            w0 = weights[off + i * n_out + j]
+            w1 = weights[off + (i + 1) * n_out + j]
+            w2 = weights[off + (i + 2) * n_out + j]
+            w3 = weights[off + (i + 3) * n_out + j]
+            for t in range(m):
+                acc = B[j, t] + A[i, t] * w0
+                acc = acc + A[i + 1, t] * w1
+                acc = acc + A[i + 2, t] * w2
+                B[j, t] = acc + A[i + 3, t] * w3
+        i += 4
+    for i in range(i, n_in):
         for j in range(n_out):
             w = weights[off + i * n_out + j]
             for t in range(m):

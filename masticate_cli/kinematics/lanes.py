@@ -133,7 +133,9 @@ def _trig(S, nl, src, flag):
             x = S[(src + 3 + a) * nl + t]
             ok = abs(x) < _REDUCE_MAX
             x = x if ok else 0.0
-            k = math.floor(x * _TWO_OVER_PI + 0.5)
+            # Doubles throughout (np.floor, not math.floor's int64; the quadrant as k mod 4
+            # in exact double arithmetic): AVX2 converts no vector of doubles to int64.
+            k = np.floor(x * _TWO_OVER_PI + 0.5)
             r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
             z = r * r
             s = (
@@ -142,10 +144,10 @@ def _trig(S, nl, src, flag):
             c = (((((_C9 * z + _C8) * z + _C7) * z + _C6) * z + _C5) * z + _C4) * z + _C3
             c = (c * z + _C2) * z
             c, s = (c + _C1) * z + 1.0, (s * z) * r + r
-            q = np.int64(k) & 3
-            odd = (q & 1) != 0
+            q = k - 4.0 * np.floor(k * 0.25)
+            odd = (q == 1.0) | (q == 3.0)
             c, s = (-s if odd else c), (c if odd else s)
-            neg = (q & 2) != 0
+            neg = q >= 2.0
             S[(_ANG + 2 * a) * nl + t] = -c if neg else c
             S[(_ANG + 2 * a + 1) * nl + t] = -s if neg else s
             v = S[flag * nl + t]
