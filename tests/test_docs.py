@@ -21,7 +21,8 @@ MAX_MODULE_LINES = 600
 # fk branch (which owns kernels.py now) is merged: "This module is longer than the
 # package's 600-line limit by design: it is one compiled FK iteration whose helpers are
 # inlined into ``_solve_frame``, so they are read and checked together."
-LONG_BY_DESIGN = {"kernels.py"}
+# lanes_lu.py is generated (tools/lanes_lu.py): the LU of the lane kernel written out.
+LONG_BY_DESIGN = {"kernels.py", "lanes_lu.py"}
 
 
 def _blank(match: re.Match) -> str:

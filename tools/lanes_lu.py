@@ -31,116 +31,166 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
+from .lanes_layout import _B, _J, _LU, _PIV, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
 _SCALAR = 2.0  # lanes._SCALAR
 '''
 
 
-def a(i: int, j: int) -> str:
-    return f"a{i}{j}"
+class Names:
+    """Single-assignment names: each new value of a quantity gets a name of its own.
+
+    (numba's SSA pass over a function that reassigns a few names thousands of times
+    cost seconds of the first compile.)
+    """
+
+    def __init__(self):
+        self.version: dict[str, int] = {}
+
+    def __getitem__(self, key: str) -> str:
+        """Return the current name of ``key``."""
+        return f"{key}_{self.version[key]}"
+
+    def new(self, key: str) -> str:
+        """Return a fresh name for the next value of ``key``."""
+        self.version[key] = self.version.get(key, -1) + 1
+        return self[key]
 
 
-def load_matrix(base: str, indent: str) -> list[str]:
+def _load_matrix(n: Names, base: str, ind: str) -> list[str]:
     return [
-        f"{indent}{a(i, j)} = S[({base} + {N * i + j}) * nl + t]" for i in range(N) for j in range(N)
+        f"{ind}{n.new(f'a{i}{j}')} = S[({base} + {N * i + j}) * nl + t]"
+        for i in range(N)
+        for j in range(N)
     ]
 
 
-def factor_body(indent: str) -> list[str]:
+def _factor_body(n: Names, ind: str) -> list[str]:
     out = []
     for k in range(N):
-        out.append(f"{indent}# column {k}: pivot search, row swap, elimination")
-        out.append(f"{indent}m = abs({a(k, k)})")
-        out.append(f"{indent}p = {k}")
+        out.append(f"{ind}# column {k}: pivot search, row swap, elimination")
+        out.append(f"{ind}{n.new('m')} = abs({n[f'a{k}{k}']})")
+        out.append(f"{ind}{n.new('p')} = {k}")
         for i in range(k + 1, N):
-            out.append(f"{indent}v = abs({a(i, k)})")
-            out.append(f"{indent}up = v > m")
-            out.append(f"{indent}m = v if up else m")
-            out.append(f"{indent}p = {i} if up else p")
-        out.append(f"{indent}S[(piv + {k}) * nl + t] = p")
-        out.append(f"{indent}bad = bad | (not (m > 0.0)) | (not math.isfinite(m))")
+            v, m, p = n.new("v"), n["m"], n["p"]
+            out.append(f"{ind}{v} = abs({n[f'a{i}{k}']})")
+            out.append(f"{ind}{n.new('up')} = {v} > {m}")
+            out.append(f"{ind}{n.new('m')} = {v} if {n['up']} else {m}")
+            out.append(f"{ind}{n.new('p')} = {i} if {n['up']} else {p}")
+        out.append(f"{ind}S[(piv + {k}) * nl + t] = {n['p']}")
+        m, bad = n["m"], n["bad"]
+        out.append(f"{ind}{n.new('bad')} = {bad} | (not ({m} > 0.0)) | (not math.isfinite({m}))")
         for i in range(k + 1, N):
-            out.append(f"{indent}sw = p == {i}")
+            sw = n.new("sw")
+            out.append(f"{ind}{sw} = {n['p']} == {i}")
             for j in range(N):
-                kj, ij = a(k, j), a(i, j)
-                out.append(f"{indent}{kj}, {ij} = ({ij} if sw else {kj}), ({kj} if sw else {ij})")
-        out.append(f"{indent}inv = 1.0 / {a(k, k)}")
+                kj, ij = n[f"a{k}{j}"], n[f"a{i}{j}"]
+                out.append(f"{ind}{n.new(f'a{k}{j}')} = {ij} if {sw} else {kj}")
+                out.append(f"{ind}{n.new(f'a{i}{j}')} = {kj} if {sw} else {ij}")
+        out.append(f"{ind}{n.new('inv')} = 1.0 / {n[f'a{k}{k}']}")
         for i in range(k + 1, N):
-            out.append(f"{indent}f = {a(i, k)} * inv")
-            out.append(f"{indent}{a(i, k)} = f")
+            f = n.new("f")
+            out.append(f"{ind}{f} = {n[f'a{i}{k}']} * {n['inv']}")
+            out.append(f"{ind}{n.new(f'a{i}{k}')} = {f}")
             for j in range(k + 1, N):
-                out.append(f"{indent}{a(i, j)} -= f * {a(k, j)}")
-        out.append(f"{indent}{a(k, k)} = inv")
+                old = n[f"a{i}{j}"]
+                out.append(f"{ind}{n.new(f'a{i}{j}')} = {old} - {f} * {n[f'a{k}{j}']}")
+        out.append(f"{ind}{n.new(f'a{k}{k}')} = {n['inv']}")
     return out
 
 
-def solve_body(b: str, indent: str) -> list[str]:
-    # b0 .. b5 hold the right-hand side; pivots in p0 .. p5.
+def _solve_body(n: Names, b: str, ind: str) -> list[str]:
+    # n[b{i}] hold the right-hand side; pivots in p0 .. p4 (p5 is 5).
     out = []
     for k in range(N):
         for i in range(k + 1, N):
-            out.append(f"{indent}sw = p{k} == {i}")
-            out.append(
-                f"{indent}{b}{k}, {b}{i} = ({b}{i} if sw else {b}{k}), ({b}{k} if sw else {b}{i})"
-            )
+            sw, bk, bi = n.new("sw"), n[f"{b}{k}"], n[f"{b}{i}"]
+            out.append(f"{ind}{sw} = p{k} == {i}")
+            out.append(f"{ind}{n.new(f'{b}{k}')} = {bi} if {sw} else {bk}")
+            out.append(f"{ind}{n.new(f'{b}{i}')} = {bk} if {sw} else {bi}")
     for i in range(N):
         for j in range(i):
-            out.append(f"{indent}{b}{i} -= {a(i, j)} * {b}{j}")
+            old = n[f"{b}{i}"]
+            out.append(f"{ind}{n.new(f'{b}{i}')} = {old} - {n[f'a{i}{j}']} * {n[f'{b}{j}']}")
     for i in range(N - 1, -1, -1):
         for j in range(i + 1, N):
-            out.append(f"{indent}{b}{i} -= {a(i, j)} * {b}{j}")
-        out.append(f"{indent}{b}{i} = {b}{i} * {a(i, i)}")
+            old = n[f"{b}{i}"]
+            out.append(f"{ind}{n.new(f'{b}{i}')} = {old} - {n[f'a{i}{j}']} * {n[f'{b}{j}']}")
+        old = n[f"{b}{i}"]
+        out.append(f"{ind}{n.new(f'{b}{i}')} = {old} * {n[f'a{i}{i}']}")
     return out
 
 
 def source() -> str:
+    """Return the text of lanes_lu.py."""
     ind = " " * 8
-    deco = '@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")'
-    lines = [HEADER, "", deco, "def lu_factor(S, nl, src, base, piv, flag):  # noqa: C901"]
-    lines.append('    """kernels.lu_factor of the 36 rows at src into those at base, pivots at piv.')
+    # Compiled functions, not inlined: numba's inlining copies the callee's IR at each
+    # call site, and for these long bodies that copy was most of the first run's
+    # compile time (profiled: 130 of 225 s). The rows are the layout's constants.
+    deco = '@njit(cache=True, error_model="numpy", fastmath=CONTRACT)'
+    lines = [HEADER, "", deco, "def factor(S):"]
+    lines.append('    """kernels.lu_factor of the Jacobian rows _J into _LU, pivots into _PIV.')
     lines.append("")
-    lines.append("    A zero or non-finite pivot sets the lane's flag row to _SCALAR.")
+    lines.append("    A zero or non-finite pivot sets the lane's verdict to _SCALAR.")
     lines.append('    """')
+    lines.append("    nl, src, base, piv, flag = LANES, _J, _LU, _PIV, _VERDICT")
     lines.append("    for t in range(nl):")
-    lines += load_matrix("src", ind)
-    lines.append(f"{ind}bad = False")
-    lines += factor_body(ind)
-    lines += [f"{ind}S[(base + {N * i + j}) * nl + t] = {a(i, j)}" for i in range(N) for j in range(N)]
-    lines.append(f"{ind}S[flag * nl + t] = _SCALAR if bad else S[flag * nl + t]")
+    n = Names()
+    lines += _load_matrix(n, "src", ind)
+    lines.append(f"{ind}{n.new('bad')} = False")
+    lines += _factor_body(n, ind)
+    lines += [
+        f"{ind}S[(base + {N * i + j}) * nl + t] = {n[f'a{i}{j}']}"
+        for i in range(N)
+        for j in range(N)
+    ]
+    lines.append(f"{ind}S[flag * nl + t] = _SCALAR if {n['bad']} else S[flag * nl + t]")
 
-    lines += ["", "", deco, "def lu_solve(S, nl, base, piv, rhs):"]
-    lines.append('    """kernels.lu_solve: the six rows at rhs, in place, with the factors at base."""')
+    lines += ["", "", deco, "def solve(S):"]
+    lines.append(
+        '    """kernels.lu_solve: the six rows _B, in place, with the factors _LU, _PIV."""'
+    )
+    lines.append("    nl, base, piv, rhs = LANES, _LU, _PIV, _B")
     lines.append("    for t in range(nl):")
-    lines += load_matrix("base", ind)
+    n = Names()
+    lines += _load_matrix(n, "base", ind)
     lines += [f"{ind}p{k} = S[(piv + {k}) * nl + t]" for k in range(N - 1)]
-    lines += [f"{ind}b{i} = S[(rhs + {i}) * nl + t]" for i in range(N)]
-    lines += solve_body("b", ind)
-    lines += [f"{ind}S[(rhs + {i}) * nl + t] = b{i}" for i in range(N)]
+    lines += [f"{ind}{n.new(f'b{i}')} = S[(rhs + {i}) * nl + t]" for i in range(N)]
+    lines += _solve_body(n, "b", ind)
+    lines += [f"{ind}S[(rhs + {i}) * nl + t] = {n[f'b{i}']}" for i in range(N)]
 
-    lines += ["", "", deco, "def cond1(S, nl, jac, base, piv, out):"]
-    lines.append('    """kernels.cond1: ||J||_1 ||J^-1||_1 into row out, J at jac, factors at base."""')
+    lines += ["", "", deco, "def condition(S):"]
+    lines.append('    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B."""')
+    lines.append("    nl, jac, base, piv, out = LANES, _QJ, _QLU, _QPIV, _B")
     lines.append("    for t in range(nl):")
-    lines.append(f"{ind}nj = 0.0")
+    n = Names()
+    lines.append(f"{ind}{n.new('nj')} = 0.0")
     for j in range(N):
-        lines.append(f"{ind}c = 0.0")
+        lines.append(f"{ind}{n.new('c')} = 0.0")
         for i in range(N):
-            lines.append(f"{ind}c += abs(S[(jac + {N * i + j}) * nl + t])")
-        lines.append(f"{ind}nj = max(nj, c)")
-    lines += load_matrix("base", ind)
+            c = n["c"]
+            lines.append(f"{ind}{n.new('c')} = {c} + abs(S[(jac + {N * i + j}) * nl + t])")
+        nj = n["nj"]
+        lines.append(f"{ind}{n.new('nj')} = max({nj}, {n['c']})")
+    lines += _load_matrix(n, "base", ind)
     lines += [f"{ind}p{k} = S[(piv + {k}) * nl + t]" for k in range(N - 1)]
-    lines.append(f"{ind}ni = 0.0")
+    lines.append(f"{ind}{n.new('ni')} = 0.0")
     for j in range(N):
-        lines += [f"{ind}e{i} = {1.0 if i == j else 0.0}" for i in range(N)]
-        lines += solve_body("e", ind)
-        lines.append(f"{ind}c = 0.0")
-        lines += [f"{ind}c += abs(e{i})" for i in range(N)]
-        lines.append(f"{ind}ni = max(ni, c)")
-    lines.append(f"{ind}c = nj * ni")
+        lines += [f"{ind}{n.new(f'e{i}')} = {1.0 if i == j else 0.0}" for i in range(N)]
+        lines += _solve_body(n, "e", ind)
+        lines.append(f"{ind}{n.new('c')} = 0.0")
+        for i in range(N):
+            c = n["c"]
+            lines.append(f"{ind}{n.new('c')} = {c} + abs({n[f'e{i}']})")
+        ni = n["ni"]
+        lines.append(f"{ind}{n.new('ni')} = max({ni}, {n['c']})")
+    lines.append(f"{ind}c = {n['nj']} * {n['ni']}")
     lines.append(f"{ind}S[out * nl + t] = c if math.isfinite(c) else math.inf")
     return "\n".join(lines) + "\n"
 
 
 def main() -> int:
+    """Write the module."""
     OUT.write_text(source(), encoding="utf-8")
     print(f"wrote {OUT}", file=sys.stderr)
     return 0

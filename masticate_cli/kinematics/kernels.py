@@ -606,11 +606,11 @@ def _dense(A, B, weights, off, n_in, n_out, m):
                 acc = acc + A[i + 2, t] * w2
                 B[j, t] = acc + A[i + 3, t] * w3
         i += 4
-    for i in range(i, n_in):
+    for r in range(i, n_in):
         for j in range(n_out):
-            w = weights[off + i * n_out + j]
+            w = weights[off + r * n_out + j]
             for t in range(m):
-                B[j, t] += A[i, t] * w
+                B[j, t] += A[r, t] * w
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)

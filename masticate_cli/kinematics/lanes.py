@@ -67,37 +67,52 @@ from .kernels import (
     net_chunk,
     run_chunks,
 )
-from .lanes_lu import cond1, lu_factor, lu_solve
-
-# Lanes per batch group: 16 frames, four AVX2 vectors (two AVX-512 ones) per row.
-LANES = 16
-
-# Rows of S (each nl numbers). The iteration:
-_X, _L, _F, _J, _LU, _PIV, _STEP, _Y, _FY = 0, 6, 12, 18, 54, 90, 96, 102, 108
-_R, _ANG, _QV, _SV, _NRM, _B = 114, 123, 129, 147, 165, 171  # R 9, angles 6, q 18, s 18, |s| 6, b 6
-_MX, _PV, _INV, _FAC = 177, 178, 179, 180  # the LU's pivot search and elimination
-# Per lane: the residual, the last one, iterations, the condition placeholder (NaN before
-# the first LU, -1 after: the exact number is taken at the end), the residual's round-off
-# floor, the runaway bound, busy, the verdict, the frame, its starting guess (6).
-_RES, _PREV, _ITER, _COND, _FLOOR, _RUNAWAY, _BUSY, _VERDICT, _FRAME, _X0 = range(181, 191)
-# The finishing queue (slots): pose, lengths, J, LU, pivots, condition placeholder,
-# frame, iterations, final F, and the scratch of the condition number.
-_QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QCOL = (
-    196,
-    202,
-    208,
-    244,
-    280,
-    286,
-    287,
-    288,
-    289,
-    295,
+from .lanes_layout import (  # noqa: F401 (the layout, for readers and tests)
+    _ANG,
+    _B,
+    _BUSY,
+    _COND,
+    _F,
+    _FAC,
+    _FLOOR,
+    _FRAME,
+    _FY,
+    _GEO,
+    _INV,
+    _ITER,
+    _J,
+    _L,
+    _LU,
+    _MX,
+    _NRM,
+    _PIV,
+    _PREV,
+    _PV,
+    _QCOL,
+    _QCOND,
+    _QF,
+    _QFLAG,
+    _QFRAME,
+    _QITER,
+    _QJ,
+    _QL,
+    _QLU,
+    _QPIV,
+    _QV,
+    _QX,
+    _R,
+    _RES,
+    _RUNAWAY,
+    _STEP,
+    _SV,
+    _VERDICT,
+    _X,
+    _X0,
+    _Y,
+    LANES,
+    ROWS,
 )
-_QFLAG = 301
-# The geometry, the same in every lane: per leg a_i then b_i (6 rows).
-_GEO = 302
-ROWS = 338
+from .lanes_lu import condition, factor, solve
 
 # Verdicts of one iteration.
 _GO, _DONE, _SCALAR = 0.0, 1.0, 2.0
@@ -266,7 +281,7 @@ def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
         leave = up | big | (not math.isfinite(res)) | (S[_VERDICT * nl + t] == _SCALAR)
         done = (stop == STOP_RESIDUAL) & (res < tol)
         S[_VERDICT * nl + t] = _SCALAR if leave else (_DONE if done else _GO)
-    lu_factor(S, nl, _J, _LU, _PIV, _VERDICT)
+    factor(S)  # rows _J into _LU, _PIV; a bad pivot: _VERDICT
     # The pivot ratio screen of the scalar kernel: above it, it takes the exact condition.
     for t in range(nl):
         lo, hi = np.inf, 0.0
@@ -279,14 +294,14 @@ def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
     for i in range(6):
         for t in range(nl):
             S[(_B + i) * nl + t] = -S[(_F + i) * nl + t]
-    lu_solve(S, nl, _LU, _PIV, _B)
+    solve(S)
     for _sub in range(order - 2):
         for i in range(6):
             for t in range(nl):
                 S[(_Y + i) * nl + t] = S[(_X + i) * nl + t] + S[(_B + i) * nl + t]
                 S[(_STEP + i) * nl + t] = S[(_B + i) * nl + t]
         _residual(S, nl, _Y, _L, _B, _VERDICT)
-        lu_solve(S, nl, _LU, _PIV, _B)
+        solve(S)
         for i in range(6):
             for t in range(nl):
                 S[(_B + i) * nl + t] = S[(_STEP + i) * nl + t] - S[(_B + i) * nl + t]
@@ -326,7 +341,7 @@ def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
     # The queued converged frames (slots 0 .. used - 1): condition number, final
     # residual and wrapped pose, as kernels._finish and the end of _solve_frame.
     nl = LANES
-    cond1(S, nl, _QJ, _QLU, _QPIV, _B)
+    condition(S)  # of the queue's _QJ, _QLU, _QPIV into _B
     _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # converged poses: never huge angles
     _maxabs(S, nl, _QF, 6, _RES)
     for q in range(used):

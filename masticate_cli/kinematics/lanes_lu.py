@@ -11,1084 +11,1283 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
+from .lanes_layout import _B, _J, _LU, _PIV, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
 _SCALAR = 2.0  # lanes._SCALAR
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def lu_factor(S, nl, src, base, piv, flag):  # noqa: C901
-    """kernels.lu_factor of the 36 rows at src into those at base, pivots at piv.
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def factor(S):
+    """kernels.lu_factor of the Jacobian rows _J into _LU, pivots into _PIV.
 
-    A zero or non-finite pivot sets the lane's flag row to _SCALAR.
+    A zero or non-finite pivot sets the lane's verdict to _SCALAR.
     """
+    nl, src, base, piv, flag = LANES, _J, _LU, _PIV, _VERDICT
     for t in range(nl):
-        a00 = S[(src + 0) * nl + t]
-        a01 = S[(src + 1) * nl + t]
-        a02 = S[(src + 2) * nl + t]
-        a03 = S[(src + 3) * nl + t]
-        a04 = S[(src + 4) * nl + t]
-        a05 = S[(src + 5) * nl + t]
-        a10 = S[(src + 6) * nl + t]
-        a11 = S[(src + 7) * nl + t]
-        a12 = S[(src + 8) * nl + t]
-        a13 = S[(src + 9) * nl + t]
-        a14 = S[(src + 10) * nl + t]
-        a15 = S[(src + 11) * nl + t]
-        a20 = S[(src + 12) * nl + t]
-        a21 = S[(src + 13) * nl + t]
-        a22 = S[(src + 14) * nl + t]
-        a23 = S[(src + 15) * nl + t]
-        a24 = S[(src + 16) * nl + t]
-        a25 = S[(src + 17) * nl + t]
-        a30 = S[(src + 18) * nl + t]
-        a31 = S[(src + 19) * nl + t]
-        a32 = S[(src + 20) * nl + t]
-        a33 = S[(src + 21) * nl + t]
-        a34 = S[(src + 22) * nl + t]
-        a35 = S[(src + 23) * nl + t]
-        a40 = S[(src + 24) * nl + t]
-        a41 = S[(src + 25) * nl + t]
-        a42 = S[(src + 26) * nl + t]
-        a43 = S[(src + 27) * nl + t]
-        a44 = S[(src + 28) * nl + t]
-        a45 = S[(src + 29) * nl + t]
-        a50 = S[(src + 30) * nl + t]
-        a51 = S[(src + 31) * nl + t]
-        a52 = S[(src + 32) * nl + t]
-        a53 = S[(src + 33) * nl + t]
-        a54 = S[(src + 34) * nl + t]
-        a55 = S[(src + 35) * nl + t]
-        bad = False
+        a00_0 = S[(src + 0) * nl + t]
+        a01_0 = S[(src + 1) * nl + t]
+        a02_0 = S[(src + 2) * nl + t]
+        a03_0 = S[(src + 3) * nl + t]
+        a04_0 = S[(src + 4) * nl + t]
+        a05_0 = S[(src + 5) * nl + t]
+        a10_0 = S[(src + 6) * nl + t]
+        a11_0 = S[(src + 7) * nl + t]
+        a12_0 = S[(src + 8) * nl + t]
+        a13_0 = S[(src + 9) * nl + t]
+        a14_0 = S[(src + 10) * nl + t]
+        a15_0 = S[(src + 11) * nl + t]
+        a20_0 = S[(src + 12) * nl + t]
+        a21_0 = S[(src + 13) * nl + t]
+        a22_0 = S[(src + 14) * nl + t]
+        a23_0 = S[(src + 15) * nl + t]
+        a24_0 = S[(src + 16) * nl + t]
+        a25_0 = S[(src + 17) * nl + t]
+        a30_0 = S[(src + 18) * nl + t]
+        a31_0 = S[(src + 19) * nl + t]
+        a32_0 = S[(src + 20) * nl + t]
+        a33_0 = S[(src + 21) * nl + t]
+        a34_0 = S[(src + 22) * nl + t]
+        a35_0 = S[(src + 23) * nl + t]
+        a40_0 = S[(src + 24) * nl + t]
+        a41_0 = S[(src + 25) * nl + t]
+        a42_0 = S[(src + 26) * nl + t]
+        a43_0 = S[(src + 27) * nl + t]
+        a44_0 = S[(src + 28) * nl + t]
+        a45_0 = S[(src + 29) * nl + t]
+        a50_0 = S[(src + 30) * nl + t]
+        a51_0 = S[(src + 31) * nl + t]
+        a52_0 = S[(src + 32) * nl + t]
+        a53_0 = S[(src + 33) * nl + t]
+        a54_0 = S[(src + 34) * nl + t]
+        a55_0 = S[(src + 35) * nl + t]
+        bad_0 = False
         # column 0: pivot search, row swap, elimination
-        m = abs(a00)
-        p = 0
-        v = abs(a10)
-        up = v > m
-        m = v if up else m
-        p = 1 if up else p
-        v = abs(a20)
-        up = v > m
-        m = v if up else m
-        p = 2 if up else p
-        v = abs(a30)
-        up = v > m
-        m = v if up else m
-        p = 3 if up else p
-        v = abs(a40)
-        up = v > m
-        m = v if up else m
-        p = 4 if up else p
-        v = abs(a50)
-        up = v > m
-        m = v if up else m
-        p = 5 if up else p
-        S[(piv + 0) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        sw = p == 1
-        a00, a10 = (a10 if sw else a00), (a00 if sw else a10)
-        a01, a11 = (a11 if sw else a01), (a01 if sw else a11)
-        a02, a12 = (a12 if sw else a02), (a02 if sw else a12)
-        a03, a13 = (a13 if sw else a03), (a03 if sw else a13)
-        a04, a14 = (a14 if sw else a04), (a04 if sw else a14)
-        a05, a15 = (a15 if sw else a05), (a05 if sw else a15)
-        sw = p == 2
-        a00, a20 = (a20 if sw else a00), (a00 if sw else a20)
-        a01, a21 = (a21 if sw else a01), (a01 if sw else a21)
-        a02, a22 = (a22 if sw else a02), (a02 if sw else a22)
-        a03, a23 = (a23 if sw else a03), (a03 if sw else a23)
-        a04, a24 = (a24 if sw else a04), (a04 if sw else a24)
-        a05, a25 = (a25 if sw else a05), (a05 if sw else a25)
-        sw = p == 3
-        a00, a30 = (a30 if sw else a00), (a00 if sw else a30)
-        a01, a31 = (a31 if sw else a01), (a01 if sw else a31)
-        a02, a32 = (a32 if sw else a02), (a02 if sw else a32)
-        a03, a33 = (a33 if sw else a03), (a03 if sw else a33)
-        a04, a34 = (a34 if sw else a04), (a04 if sw else a34)
-        a05, a35 = (a35 if sw else a05), (a05 if sw else a35)
-        sw = p == 4
-        a00, a40 = (a40 if sw else a00), (a00 if sw else a40)
-        a01, a41 = (a41 if sw else a01), (a01 if sw else a41)
-        a02, a42 = (a42 if sw else a02), (a02 if sw else a42)
-        a03, a43 = (a43 if sw else a03), (a03 if sw else a43)
-        a04, a44 = (a44 if sw else a04), (a04 if sw else a44)
-        a05, a45 = (a45 if sw else a05), (a05 if sw else a45)
-        sw = p == 5
-        a00, a50 = (a50 if sw else a00), (a00 if sw else a50)
-        a01, a51 = (a51 if sw else a01), (a01 if sw else a51)
-        a02, a52 = (a52 if sw else a02), (a02 if sw else a52)
-        a03, a53 = (a53 if sw else a03), (a03 if sw else a53)
-        a04, a54 = (a54 if sw else a04), (a04 if sw else a54)
-        a05, a55 = (a55 if sw else a05), (a05 if sw else a55)
-        inv = 1.0 / a00
-        f = a10 * inv
-        a10 = f
-        a11 -= f * a01
-        a12 -= f * a02
-        a13 -= f * a03
-        a14 -= f * a04
-        a15 -= f * a05
-        f = a20 * inv
-        a20 = f
-        a21 -= f * a01
-        a22 -= f * a02
-        a23 -= f * a03
-        a24 -= f * a04
-        a25 -= f * a05
-        f = a30 * inv
-        a30 = f
-        a31 -= f * a01
-        a32 -= f * a02
-        a33 -= f * a03
-        a34 -= f * a04
-        a35 -= f * a05
-        f = a40 * inv
-        a40 = f
-        a41 -= f * a01
-        a42 -= f * a02
-        a43 -= f * a03
-        a44 -= f * a04
-        a45 -= f * a05
-        f = a50 * inv
-        a50 = f
-        a51 -= f * a01
-        a52 -= f * a02
-        a53 -= f * a03
-        a54 -= f * a04
-        a55 -= f * a05
-        a00 = inv
+        m_0 = abs(a00_0)
+        p_0 = 0
+        v_0 = abs(a10_0)
+        up_0 = v_0 > m_0
+        m_1 = v_0 if up_0 else m_0
+        p_1 = 1 if up_0 else p_0
+        v_1 = abs(a20_0)
+        up_1 = v_1 > m_1
+        m_2 = v_1 if up_1 else m_1
+        p_2 = 2 if up_1 else p_1
+        v_2 = abs(a30_0)
+        up_2 = v_2 > m_2
+        m_3 = v_2 if up_2 else m_2
+        p_3 = 3 if up_2 else p_2
+        v_3 = abs(a40_0)
+        up_3 = v_3 > m_3
+        m_4 = v_3 if up_3 else m_3
+        p_4 = 4 if up_3 else p_3
+        v_4 = abs(a50_0)
+        up_4 = v_4 > m_4
+        m_5 = v_4 if up_4 else m_4
+        p_5 = 5 if up_4 else p_4
+        S[(piv + 0) * nl + t] = p_5
+        bad_1 = bad_0 | (not (m_5 > 0.0)) | (not math.isfinite(m_5))
+        sw_0 = p_5 == 1
+        a00_1 = a10_0 if sw_0 else a00_0
+        a10_1 = a00_0 if sw_0 else a10_0
+        a01_1 = a11_0 if sw_0 else a01_0
+        a11_1 = a01_0 if sw_0 else a11_0
+        a02_1 = a12_0 if sw_0 else a02_0
+        a12_1 = a02_0 if sw_0 else a12_0
+        a03_1 = a13_0 if sw_0 else a03_0
+        a13_1 = a03_0 if sw_0 else a13_0
+        a04_1 = a14_0 if sw_0 else a04_0
+        a14_1 = a04_0 if sw_0 else a14_0
+        a05_1 = a15_0 if sw_0 else a05_0
+        a15_1 = a05_0 if sw_0 else a15_0
+        sw_1 = p_5 == 2
+        a00_2 = a20_0 if sw_1 else a00_1
+        a20_1 = a00_1 if sw_1 else a20_0
+        a01_2 = a21_0 if sw_1 else a01_1
+        a21_1 = a01_1 if sw_1 else a21_0
+        a02_2 = a22_0 if sw_1 else a02_1
+        a22_1 = a02_1 if sw_1 else a22_0
+        a03_2 = a23_0 if sw_1 else a03_1
+        a23_1 = a03_1 if sw_1 else a23_0
+        a04_2 = a24_0 if sw_1 else a04_1
+        a24_1 = a04_1 if sw_1 else a24_0
+        a05_2 = a25_0 if sw_1 else a05_1
+        a25_1 = a05_1 if sw_1 else a25_0
+        sw_2 = p_5 == 3
+        a00_3 = a30_0 if sw_2 else a00_2
+        a30_1 = a00_2 if sw_2 else a30_0
+        a01_3 = a31_0 if sw_2 else a01_2
+        a31_1 = a01_2 if sw_2 else a31_0
+        a02_3 = a32_0 if sw_2 else a02_2
+        a32_1 = a02_2 if sw_2 else a32_0
+        a03_3 = a33_0 if sw_2 else a03_2
+        a33_1 = a03_2 if sw_2 else a33_0
+        a04_3 = a34_0 if sw_2 else a04_2
+        a34_1 = a04_2 if sw_2 else a34_0
+        a05_3 = a35_0 if sw_2 else a05_2
+        a35_1 = a05_2 if sw_2 else a35_0
+        sw_3 = p_5 == 4
+        a00_4 = a40_0 if sw_3 else a00_3
+        a40_1 = a00_3 if sw_3 else a40_0
+        a01_4 = a41_0 if sw_3 else a01_3
+        a41_1 = a01_3 if sw_3 else a41_0
+        a02_4 = a42_0 if sw_3 else a02_3
+        a42_1 = a02_3 if sw_3 else a42_0
+        a03_4 = a43_0 if sw_3 else a03_3
+        a43_1 = a03_3 if sw_3 else a43_0
+        a04_4 = a44_0 if sw_3 else a04_3
+        a44_1 = a04_3 if sw_3 else a44_0
+        a05_4 = a45_0 if sw_3 else a05_3
+        a45_1 = a05_3 if sw_3 else a45_0
+        sw_4 = p_5 == 5
+        a00_5 = a50_0 if sw_4 else a00_4
+        a50_1 = a00_4 if sw_4 else a50_0
+        a01_5 = a51_0 if sw_4 else a01_4
+        a51_1 = a01_4 if sw_4 else a51_0
+        a02_5 = a52_0 if sw_4 else a02_4
+        a52_1 = a02_4 if sw_4 else a52_0
+        a03_5 = a53_0 if sw_4 else a03_4
+        a53_1 = a03_4 if sw_4 else a53_0
+        a04_5 = a54_0 if sw_4 else a04_4
+        a54_1 = a04_4 if sw_4 else a54_0
+        a05_5 = a55_0 if sw_4 else a05_4
+        a55_1 = a05_4 if sw_4 else a55_0
+        inv_0 = 1.0 / a00_5
+        f_0 = a10_1 * inv_0
+        a10_2 = f_0
+        a11_2 = a11_1 - f_0 * a01_5
+        a12_2 = a12_1 - f_0 * a02_5
+        a13_2 = a13_1 - f_0 * a03_5
+        a14_2 = a14_1 - f_0 * a04_5
+        a15_2 = a15_1 - f_0 * a05_5
+        f_1 = a20_1 * inv_0
+        a20_2 = f_1
+        a21_2 = a21_1 - f_1 * a01_5
+        a22_2 = a22_1 - f_1 * a02_5
+        a23_2 = a23_1 - f_1 * a03_5
+        a24_2 = a24_1 - f_1 * a04_5
+        a25_2 = a25_1 - f_1 * a05_5
+        f_2 = a30_1 * inv_0
+        a30_2 = f_2
+        a31_2 = a31_1 - f_2 * a01_5
+        a32_2 = a32_1 - f_2 * a02_5
+        a33_2 = a33_1 - f_2 * a03_5
+        a34_2 = a34_1 - f_2 * a04_5
+        a35_2 = a35_1 - f_2 * a05_5
+        f_3 = a40_1 * inv_0
+        a40_2 = f_3
+        a41_2 = a41_1 - f_3 * a01_5
+        a42_2 = a42_1 - f_3 * a02_5
+        a43_2 = a43_1 - f_3 * a03_5
+        a44_2 = a44_1 - f_3 * a04_5
+        a45_2 = a45_1 - f_3 * a05_5
+        f_4 = a50_1 * inv_0
+        a50_2 = f_4
+        a51_2 = a51_1 - f_4 * a01_5
+        a52_2 = a52_1 - f_4 * a02_5
+        a53_2 = a53_1 - f_4 * a03_5
+        a54_2 = a54_1 - f_4 * a04_5
+        a55_2 = a55_1 - f_4 * a05_5
+        a00_6 = inv_0
         # column 1: pivot search, row swap, elimination
-        m = abs(a11)
-        p = 1
-        v = abs(a21)
-        up = v > m
-        m = v if up else m
-        p = 2 if up else p
-        v = abs(a31)
-        up = v > m
-        m = v if up else m
-        p = 3 if up else p
-        v = abs(a41)
-        up = v > m
-        m = v if up else m
-        p = 4 if up else p
-        v = abs(a51)
-        up = v > m
-        m = v if up else m
-        p = 5 if up else p
-        S[(piv + 1) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        sw = p == 2
-        a10, a20 = (a20 if sw else a10), (a10 if sw else a20)
-        a11, a21 = (a21 if sw else a11), (a11 if sw else a21)
-        a12, a22 = (a22 if sw else a12), (a12 if sw else a22)
-        a13, a23 = (a23 if sw else a13), (a13 if sw else a23)
-        a14, a24 = (a24 if sw else a14), (a14 if sw else a24)
-        a15, a25 = (a25 if sw else a15), (a15 if sw else a25)
-        sw = p == 3
-        a10, a30 = (a30 if sw else a10), (a10 if sw else a30)
-        a11, a31 = (a31 if sw else a11), (a11 if sw else a31)
-        a12, a32 = (a32 if sw else a12), (a12 if sw else a32)
-        a13, a33 = (a33 if sw else a13), (a13 if sw else a33)
-        a14, a34 = (a34 if sw else a14), (a14 if sw else a34)
-        a15, a35 = (a35 if sw else a15), (a15 if sw else a35)
-        sw = p == 4
-        a10, a40 = (a40 if sw else a10), (a10 if sw else a40)
-        a11, a41 = (a41 if sw else a11), (a11 if sw else a41)
-        a12, a42 = (a42 if sw else a12), (a12 if sw else a42)
-        a13, a43 = (a43 if sw else a13), (a13 if sw else a43)
-        a14, a44 = (a44 if sw else a14), (a14 if sw else a44)
-        a15, a45 = (a45 if sw else a15), (a15 if sw else a45)
-        sw = p == 5
-        a10, a50 = (a50 if sw else a10), (a10 if sw else a50)
-        a11, a51 = (a51 if sw else a11), (a11 if sw else a51)
-        a12, a52 = (a52 if sw else a12), (a12 if sw else a52)
-        a13, a53 = (a53 if sw else a13), (a13 if sw else a53)
-        a14, a54 = (a54 if sw else a14), (a14 if sw else a54)
-        a15, a55 = (a55 if sw else a15), (a15 if sw else a55)
-        inv = 1.0 / a11
-        f = a21 * inv
-        a21 = f
-        a22 -= f * a12
-        a23 -= f * a13
-        a24 -= f * a14
-        a25 -= f * a15
-        f = a31 * inv
-        a31 = f
-        a32 -= f * a12
-        a33 -= f * a13
-        a34 -= f * a14
-        a35 -= f * a15
-        f = a41 * inv
-        a41 = f
-        a42 -= f * a12
-        a43 -= f * a13
-        a44 -= f * a14
-        a45 -= f * a15
-        f = a51 * inv
-        a51 = f
-        a52 -= f * a12
-        a53 -= f * a13
-        a54 -= f * a14
-        a55 -= f * a15
-        a11 = inv
+        m_6 = abs(a11_2)
+        p_6 = 1
+        v_5 = abs(a21_2)
+        up_5 = v_5 > m_6
+        m_7 = v_5 if up_5 else m_6
+        p_7 = 2 if up_5 else p_6
+        v_6 = abs(a31_2)
+        up_6 = v_6 > m_7
+        m_8 = v_6 if up_6 else m_7
+        p_8 = 3 if up_6 else p_7
+        v_7 = abs(a41_2)
+        up_7 = v_7 > m_8
+        m_9 = v_7 if up_7 else m_8
+        p_9 = 4 if up_7 else p_8
+        v_8 = abs(a51_2)
+        up_8 = v_8 > m_9
+        m_10 = v_8 if up_8 else m_9
+        p_10 = 5 if up_8 else p_9
+        S[(piv + 1) * nl + t] = p_10
+        bad_2 = bad_1 | (not (m_10 > 0.0)) | (not math.isfinite(m_10))
+        sw_5 = p_10 == 2
+        a10_3 = a20_2 if sw_5 else a10_2
+        a20_3 = a10_2 if sw_5 else a20_2
+        a11_3 = a21_2 if sw_5 else a11_2
+        a21_3 = a11_2 if sw_5 else a21_2
+        a12_3 = a22_2 if sw_5 else a12_2
+        a22_3 = a12_2 if sw_5 else a22_2
+        a13_3 = a23_2 if sw_5 else a13_2
+        a23_3 = a13_2 if sw_5 else a23_2
+        a14_3 = a24_2 if sw_5 else a14_2
+        a24_3 = a14_2 if sw_5 else a24_2
+        a15_3 = a25_2 if sw_5 else a15_2
+        a25_3 = a15_2 if sw_5 else a25_2
+        sw_6 = p_10 == 3
+        a10_4 = a30_2 if sw_6 else a10_3
+        a30_3 = a10_3 if sw_6 else a30_2
+        a11_4 = a31_2 if sw_6 else a11_3
+        a31_3 = a11_3 if sw_6 else a31_2
+        a12_4 = a32_2 if sw_6 else a12_3
+        a32_3 = a12_3 if sw_6 else a32_2
+        a13_4 = a33_2 if sw_6 else a13_3
+        a33_3 = a13_3 if sw_6 else a33_2
+        a14_4 = a34_2 if sw_6 else a14_3
+        a34_3 = a14_3 if sw_6 else a34_2
+        a15_4 = a35_2 if sw_6 else a15_3
+        a35_3 = a15_3 if sw_6 else a35_2
+        sw_7 = p_10 == 4
+        a10_5 = a40_2 if sw_7 else a10_4
+        a40_3 = a10_4 if sw_7 else a40_2
+        a11_5 = a41_2 if sw_7 else a11_4
+        a41_3 = a11_4 if sw_7 else a41_2
+        a12_5 = a42_2 if sw_7 else a12_4
+        a42_3 = a12_4 if sw_7 else a42_2
+        a13_5 = a43_2 if sw_7 else a13_4
+        a43_3 = a13_4 if sw_7 else a43_2
+        a14_5 = a44_2 if sw_7 else a14_4
+        a44_3 = a14_4 if sw_7 else a44_2
+        a15_5 = a45_2 if sw_7 else a15_4
+        a45_3 = a15_4 if sw_7 else a45_2
+        sw_8 = p_10 == 5
+        a10_6 = a50_2 if sw_8 else a10_5
+        a50_3 = a10_5 if sw_8 else a50_2
+        a11_6 = a51_2 if sw_8 else a11_5
+        a51_3 = a11_5 if sw_8 else a51_2
+        a12_6 = a52_2 if sw_8 else a12_5
+        a52_3 = a12_5 if sw_8 else a52_2
+        a13_6 = a53_2 if sw_8 else a13_5
+        a53_3 = a13_5 if sw_8 else a53_2
+        a14_6 = a54_2 if sw_8 else a14_5
+        a54_3 = a14_5 if sw_8 else a54_2
+        a15_6 = a55_2 if sw_8 else a15_5
+        a55_3 = a15_5 if sw_8 else a55_2
+        inv_1 = 1.0 / a11_6
+        f_5 = a21_3 * inv_1
+        a21_4 = f_5
+        a22_4 = a22_3 - f_5 * a12_6
+        a23_4 = a23_3 - f_5 * a13_6
+        a24_4 = a24_3 - f_5 * a14_6
+        a25_4 = a25_3 - f_5 * a15_6
+        f_6 = a31_3 * inv_1
+        a31_4 = f_6
+        a32_4 = a32_3 - f_6 * a12_6
+        a33_4 = a33_3 - f_6 * a13_6
+        a34_4 = a34_3 - f_6 * a14_6
+        a35_4 = a35_3 - f_6 * a15_6
+        f_7 = a41_3 * inv_1
+        a41_4 = f_7
+        a42_4 = a42_3 - f_7 * a12_6
+        a43_4 = a43_3 - f_7 * a13_6
+        a44_4 = a44_3 - f_7 * a14_6
+        a45_4 = a45_3 - f_7 * a15_6
+        f_8 = a51_3 * inv_1
+        a51_4 = f_8
+        a52_4 = a52_3 - f_8 * a12_6
+        a53_4 = a53_3 - f_8 * a13_6
+        a54_4 = a54_3 - f_8 * a14_6
+        a55_4 = a55_3 - f_8 * a15_6
+        a11_7 = inv_1
         # column 2: pivot search, row swap, elimination
-        m = abs(a22)
-        p = 2
-        v = abs(a32)
-        up = v > m
-        m = v if up else m
-        p = 3 if up else p
-        v = abs(a42)
-        up = v > m
-        m = v if up else m
-        p = 4 if up else p
-        v = abs(a52)
-        up = v > m
-        m = v if up else m
-        p = 5 if up else p
-        S[(piv + 2) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        sw = p == 3
-        a20, a30 = (a30 if sw else a20), (a20 if sw else a30)
-        a21, a31 = (a31 if sw else a21), (a21 if sw else a31)
-        a22, a32 = (a32 if sw else a22), (a22 if sw else a32)
-        a23, a33 = (a33 if sw else a23), (a23 if sw else a33)
-        a24, a34 = (a34 if sw else a24), (a24 if sw else a34)
-        a25, a35 = (a35 if sw else a25), (a25 if sw else a35)
-        sw = p == 4
-        a20, a40 = (a40 if sw else a20), (a20 if sw else a40)
-        a21, a41 = (a41 if sw else a21), (a21 if sw else a41)
-        a22, a42 = (a42 if sw else a22), (a22 if sw else a42)
-        a23, a43 = (a43 if sw else a23), (a23 if sw else a43)
-        a24, a44 = (a44 if sw else a24), (a24 if sw else a44)
-        a25, a45 = (a45 if sw else a25), (a25 if sw else a45)
-        sw = p == 5
-        a20, a50 = (a50 if sw else a20), (a20 if sw else a50)
-        a21, a51 = (a51 if sw else a21), (a21 if sw else a51)
-        a22, a52 = (a52 if sw else a22), (a22 if sw else a52)
-        a23, a53 = (a53 if sw else a23), (a23 if sw else a53)
-        a24, a54 = (a54 if sw else a24), (a24 if sw else a54)
-        a25, a55 = (a55 if sw else a25), (a25 if sw else a55)
-        inv = 1.0 / a22
-        f = a32 * inv
-        a32 = f
-        a33 -= f * a23
-        a34 -= f * a24
-        a35 -= f * a25
-        f = a42 * inv
-        a42 = f
-        a43 -= f * a23
-        a44 -= f * a24
-        a45 -= f * a25
-        f = a52 * inv
-        a52 = f
-        a53 -= f * a23
-        a54 -= f * a24
-        a55 -= f * a25
-        a22 = inv
+        m_11 = abs(a22_4)
+        p_11 = 2
+        v_9 = abs(a32_4)
+        up_9 = v_9 > m_11
+        m_12 = v_9 if up_9 else m_11
+        p_12 = 3 if up_9 else p_11
+        v_10 = abs(a42_4)
+        up_10 = v_10 > m_12
+        m_13 = v_10 if up_10 else m_12
+        p_13 = 4 if up_10 else p_12
+        v_11 = abs(a52_4)
+        up_11 = v_11 > m_13
+        m_14 = v_11 if up_11 else m_13
+        p_14 = 5 if up_11 else p_13
+        S[(piv + 2) * nl + t] = p_14
+        bad_3 = bad_2 | (not (m_14 > 0.0)) | (not math.isfinite(m_14))
+        sw_9 = p_14 == 3
+        a20_4 = a30_3 if sw_9 else a20_3
+        a30_4 = a20_3 if sw_9 else a30_3
+        a21_5 = a31_4 if sw_9 else a21_4
+        a31_5 = a21_4 if sw_9 else a31_4
+        a22_5 = a32_4 if sw_9 else a22_4
+        a32_5 = a22_4 if sw_9 else a32_4
+        a23_5 = a33_4 if sw_9 else a23_4
+        a33_5 = a23_4 if sw_9 else a33_4
+        a24_5 = a34_4 if sw_9 else a24_4
+        a34_5 = a24_4 if sw_9 else a34_4
+        a25_5 = a35_4 if sw_9 else a25_4
+        a35_5 = a25_4 if sw_9 else a35_4
+        sw_10 = p_14 == 4
+        a20_5 = a40_3 if sw_10 else a20_4
+        a40_4 = a20_4 if sw_10 else a40_3
+        a21_6 = a41_4 if sw_10 else a21_5
+        a41_5 = a21_5 if sw_10 else a41_4
+        a22_6 = a42_4 if sw_10 else a22_5
+        a42_5 = a22_5 if sw_10 else a42_4
+        a23_6 = a43_4 if sw_10 else a23_5
+        a43_5 = a23_5 if sw_10 else a43_4
+        a24_6 = a44_4 if sw_10 else a24_5
+        a44_5 = a24_5 if sw_10 else a44_4
+        a25_6 = a45_4 if sw_10 else a25_5
+        a45_5 = a25_5 if sw_10 else a45_4
+        sw_11 = p_14 == 5
+        a20_6 = a50_3 if sw_11 else a20_5
+        a50_4 = a20_5 if sw_11 else a50_3
+        a21_7 = a51_4 if sw_11 else a21_6
+        a51_5 = a21_6 if sw_11 else a51_4
+        a22_7 = a52_4 if sw_11 else a22_6
+        a52_5 = a22_6 if sw_11 else a52_4
+        a23_7 = a53_4 if sw_11 else a23_6
+        a53_5 = a23_6 if sw_11 else a53_4
+        a24_7 = a54_4 if sw_11 else a24_6
+        a54_5 = a24_6 if sw_11 else a54_4
+        a25_7 = a55_4 if sw_11 else a25_6
+        a55_5 = a25_6 if sw_11 else a55_4
+        inv_2 = 1.0 / a22_7
+        f_9 = a32_5 * inv_2
+        a32_6 = f_9
+        a33_6 = a33_5 - f_9 * a23_7
+        a34_6 = a34_5 - f_9 * a24_7
+        a35_6 = a35_5 - f_9 * a25_7
+        f_10 = a42_5 * inv_2
+        a42_6 = f_10
+        a43_6 = a43_5 - f_10 * a23_7
+        a44_6 = a44_5 - f_10 * a24_7
+        a45_6 = a45_5 - f_10 * a25_7
+        f_11 = a52_5 * inv_2
+        a52_6 = f_11
+        a53_6 = a53_5 - f_11 * a23_7
+        a54_6 = a54_5 - f_11 * a24_7
+        a55_6 = a55_5 - f_11 * a25_7
+        a22_8 = inv_2
         # column 3: pivot search, row swap, elimination
-        m = abs(a33)
-        p = 3
-        v = abs(a43)
-        up = v > m
-        m = v if up else m
-        p = 4 if up else p
-        v = abs(a53)
-        up = v > m
-        m = v if up else m
-        p = 5 if up else p
-        S[(piv + 3) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        sw = p == 4
-        a30, a40 = (a40 if sw else a30), (a30 if sw else a40)
-        a31, a41 = (a41 if sw else a31), (a31 if sw else a41)
-        a32, a42 = (a42 if sw else a32), (a32 if sw else a42)
-        a33, a43 = (a43 if sw else a33), (a33 if sw else a43)
-        a34, a44 = (a44 if sw else a34), (a34 if sw else a44)
-        a35, a45 = (a45 if sw else a35), (a35 if sw else a45)
-        sw = p == 5
-        a30, a50 = (a50 if sw else a30), (a30 if sw else a50)
-        a31, a51 = (a51 if sw else a31), (a31 if sw else a51)
-        a32, a52 = (a52 if sw else a32), (a32 if sw else a52)
-        a33, a53 = (a53 if sw else a33), (a33 if sw else a53)
-        a34, a54 = (a54 if sw else a34), (a34 if sw else a54)
-        a35, a55 = (a55 if sw else a35), (a35 if sw else a55)
-        inv = 1.0 / a33
-        f = a43 * inv
-        a43 = f
-        a44 -= f * a34
-        a45 -= f * a35
-        f = a53 * inv
-        a53 = f
-        a54 -= f * a34
-        a55 -= f * a35
-        a33 = inv
+        m_15 = abs(a33_6)
+        p_15 = 3
+        v_12 = abs(a43_6)
+        up_12 = v_12 > m_15
+        m_16 = v_12 if up_12 else m_15
+        p_16 = 4 if up_12 else p_15
+        v_13 = abs(a53_6)
+        up_13 = v_13 > m_16
+        m_17 = v_13 if up_13 else m_16
+        p_17 = 5 if up_13 else p_16
+        S[(piv + 3) * nl + t] = p_17
+        bad_4 = bad_3 | (not (m_17 > 0.0)) | (not math.isfinite(m_17))
+        sw_12 = p_17 == 4
+        a30_5 = a40_4 if sw_12 else a30_4
+        a40_5 = a30_4 if sw_12 else a40_4
+        a31_6 = a41_5 if sw_12 else a31_5
+        a41_6 = a31_5 if sw_12 else a41_5
+        a32_7 = a42_6 if sw_12 else a32_6
+        a42_7 = a32_6 if sw_12 else a42_6
+        a33_7 = a43_6 if sw_12 else a33_6
+        a43_7 = a33_6 if sw_12 else a43_6
+        a34_7 = a44_6 if sw_12 else a34_6
+        a44_7 = a34_6 if sw_12 else a44_6
+        a35_7 = a45_6 if sw_12 else a35_6
+        a45_7 = a35_6 if sw_12 else a45_6
+        sw_13 = p_17 == 5
+        a30_6 = a50_4 if sw_13 else a30_5
+        a50_5 = a30_5 if sw_13 else a50_4
+        a31_7 = a51_5 if sw_13 else a31_6
+        a51_6 = a31_6 if sw_13 else a51_5
+        a32_8 = a52_6 if sw_13 else a32_7
+        a52_7 = a32_7 if sw_13 else a52_6
+        a33_8 = a53_6 if sw_13 else a33_7
+        a53_7 = a33_7 if sw_13 else a53_6
+        a34_8 = a54_6 if sw_13 else a34_7
+        a54_7 = a34_7 if sw_13 else a54_6
+        a35_8 = a55_6 if sw_13 else a35_7
+        a55_7 = a35_7 if sw_13 else a55_6
+        inv_3 = 1.0 / a33_8
+        f_12 = a43_7 * inv_3
+        a43_8 = f_12
+        a44_8 = a44_7 - f_12 * a34_8
+        a45_8 = a45_7 - f_12 * a35_8
+        f_13 = a53_7 * inv_3
+        a53_8 = f_13
+        a54_8 = a54_7 - f_13 * a34_8
+        a55_8 = a55_7 - f_13 * a35_8
+        a33_9 = inv_3
         # column 4: pivot search, row swap, elimination
-        m = abs(a44)
-        p = 4
-        v = abs(a54)
-        up = v > m
-        m = v if up else m
-        p = 5 if up else p
-        S[(piv + 4) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        sw = p == 5
-        a40, a50 = (a50 if sw else a40), (a40 if sw else a50)
-        a41, a51 = (a51 if sw else a41), (a41 if sw else a51)
-        a42, a52 = (a52 if sw else a42), (a42 if sw else a52)
-        a43, a53 = (a53 if sw else a43), (a43 if sw else a53)
-        a44, a54 = (a54 if sw else a44), (a44 if sw else a54)
-        a45, a55 = (a55 if sw else a45), (a45 if sw else a55)
-        inv = 1.0 / a44
-        f = a54 * inv
-        a54 = f
-        a55 -= f * a45
-        a44 = inv
+        m_18 = abs(a44_8)
+        p_18 = 4
+        v_14 = abs(a54_8)
+        up_14 = v_14 > m_18
+        m_19 = v_14 if up_14 else m_18
+        p_19 = 5 if up_14 else p_18
+        S[(piv + 4) * nl + t] = p_19
+        bad_5 = bad_4 | (not (m_19 > 0.0)) | (not math.isfinite(m_19))
+        sw_14 = p_19 == 5
+        a40_6 = a50_5 if sw_14 else a40_5
+        a50_6 = a40_5 if sw_14 else a50_5
+        a41_7 = a51_6 if sw_14 else a41_6
+        a51_7 = a41_6 if sw_14 else a51_6
+        a42_8 = a52_7 if sw_14 else a42_7
+        a52_8 = a42_7 if sw_14 else a52_7
+        a43_9 = a53_8 if sw_14 else a43_8
+        a53_9 = a43_8 if sw_14 else a53_8
+        a44_9 = a54_8 if sw_14 else a44_8
+        a54_9 = a44_8 if sw_14 else a54_8
+        a45_9 = a55_8 if sw_14 else a45_8
+        a55_9 = a45_8 if sw_14 else a55_8
+        inv_4 = 1.0 / a44_9
+        f_14 = a54_9 * inv_4
+        a54_10 = f_14
+        a55_10 = a55_9 - f_14 * a45_9
+        a44_10 = inv_4
         # column 5: pivot search, row swap, elimination
-        m = abs(a55)
-        p = 5
-        S[(piv + 5) * nl + t] = p
-        bad = bad | (not (m > 0.0)) | (not math.isfinite(m))
-        inv = 1.0 / a55
-        a55 = inv
-        S[(base + 0) * nl + t] = a00
-        S[(base + 1) * nl + t] = a01
-        S[(base + 2) * nl + t] = a02
-        S[(base + 3) * nl + t] = a03
-        S[(base + 4) * nl + t] = a04
-        S[(base + 5) * nl + t] = a05
-        S[(base + 6) * nl + t] = a10
-        S[(base + 7) * nl + t] = a11
-        S[(base + 8) * nl + t] = a12
-        S[(base + 9) * nl + t] = a13
-        S[(base + 10) * nl + t] = a14
-        S[(base + 11) * nl + t] = a15
-        S[(base + 12) * nl + t] = a20
-        S[(base + 13) * nl + t] = a21
-        S[(base + 14) * nl + t] = a22
-        S[(base + 15) * nl + t] = a23
-        S[(base + 16) * nl + t] = a24
-        S[(base + 17) * nl + t] = a25
-        S[(base + 18) * nl + t] = a30
-        S[(base + 19) * nl + t] = a31
-        S[(base + 20) * nl + t] = a32
-        S[(base + 21) * nl + t] = a33
-        S[(base + 22) * nl + t] = a34
-        S[(base + 23) * nl + t] = a35
-        S[(base + 24) * nl + t] = a40
-        S[(base + 25) * nl + t] = a41
-        S[(base + 26) * nl + t] = a42
-        S[(base + 27) * nl + t] = a43
-        S[(base + 28) * nl + t] = a44
-        S[(base + 29) * nl + t] = a45
-        S[(base + 30) * nl + t] = a50
-        S[(base + 31) * nl + t] = a51
-        S[(base + 32) * nl + t] = a52
-        S[(base + 33) * nl + t] = a53
-        S[(base + 34) * nl + t] = a54
-        S[(base + 35) * nl + t] = a55
-        S[flag * nl + t] = _SCALAR if bad else S[flag * nl + t]
+        m_20 = abs(a55_10)
+        p_20 = 5
+        S[(piv + 5) * nl + t] = p_20
+        bad_6 = bad_5 | (not (m_20 > 0.0)) | (not math.isfinite(m_20))
+        inv_5 = 1.0 / a55_10
+        a55_11 = inv_5
+        S[(base + 0) * nl + t] = a00_6
+        S[(base + 1) * nl + t] = a01_5
+        S[(base + 2) * nl + t] = a02_5
+        S[(base + 3) * nl + t] = a03_5
+        S[(base + 4) * nl + t] = a04_5
+        S[(base + 5) * nl + t] = a05_5
+        S[(base + 6) * nl + t] = a10_6
+        S[(base + 7) * nl + t] = a11_7
+        S[(base + 8) * nl + t] = a12_6
+        S[(base + 9) * nl + t] = a13_6
+        S[(base + 10) * nl + t] = a14_6
+        S[(base + 11) * nl + t] = a15_6
+        S[(base + 12) * nl + t] = a20_6
+        S[(base + 13) * nl + t] = a21_7
+        S[(base + 14) * nl + t] = a22_8
+        S[(base + 15) * nl + t] = a23_7
+        S[(base + 16) * nl + t] = a24_7
+        S[(base + 17) * nl + t] = a25_7
+        S[(base + 18) * nl + t] = a30_6
+        S[(base + 19) * nl + t] = a31_7
+        S[(base + 20) * nl + t] = a32_8
+        S[(base + 21) * nl + t] = a33_9
+        S[(base + 22) * nl + t] = a34_8
+        S[(base + 23) * nl + t] = a35_8
+        S[(base + 24) * nl + t] = a40_6
+        S[(base + 25) * nl + t] = a41_7
+        S[(base + 26) * nl + t] = a42_8
+        S[(base + 27) * nl + t] = a43_9
+        S[(base + 28) * nl + t] = a44_10
+        S[(base + 29) * nl + t] = a45_9
+        S[(base + 30) * nl + t] = a50_6
+        S[(base + 31) * nl + t] = a51_7
+        S[(base + 32) * nl + t] = a52_8
+        S[(base + 33) * nl + t] = a53_9
+        S[(base + 34) * nl + t] = a54_10
+        S[(base + 35) * nl + t] = a55_11
+        S[flag * nl + t] = _SCALAR if bad_6 else S[flag * nl + t]
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def lu_solve(S, nl, base, piv, rhs):
-    """kernels.lu_solve: the six rows at rhs, in place, with the factors at base."""
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def solve(S):
+    """kernels.lu_solve: the six rows _B, in place, with the factors _LU, _PIV."""
+    nl, base, piv, rhs = LANES, _LU, _PIV, _B
     for t in range(nl):
-        a00 = S[(base + 0) * nl + t]
-        a01 = S[(base + 1) * nl + t]
-        a02 = S[(base + 2) * nl + t]
-        a03 = S[(base + 3) * nl + t]
-        a04 = S[(base + 4) * nl + t]
-        a05 = S[(base + 5) * nl + t]
-        a10 = S[(base + 6) * nl + t]
-        a11 = S[(base + 7) * nl + t]
-        a12 = S[(base + 8) * nl + t]
-        a13 = S[(base + 9) * nl + t]
-        a14 = S[(base + 10) * nl + t]
-        a15 = S[(base + 11) * nl + t]
-        a20 = S[(base + 12) * nl + t]
-        a21 = S[(base + 13) * nl + t]
-        a22 = S[(base + 14) * nl + t]
-        a23 = S[(base + 15) * nl + t]
-        a24 = S[(base + 16) * nl + t]
-        a25 = S[(base + 17) * nl + t]
-        a30 = S[(base + 18) * nl + t]
-        a31 = S[(base + 19) * nl + t]
-        a32 = S[(base + 20) * nl + t]
-        a33 = S[(base + 21) * nl + t]
-        a34 = S[(base + 22) * nl + t]
-        a35 = S[(base + 23) * nl + t]
-        a40 = S[(base + 24) * nl + t]
-        a41 = S[(base + 25) * nl + t]
-        a42 = S[(base + 26) * nl + t]
-        a43 = S[(base + 27) * nl + t]
-        a44 = S[(base + 28) * nl + t]
-        a45 = S[(base + 29) * nl + t]
-        a50 = S[(base + 30) * nl + t]
-        a51 = S[(base + 31) * nl + t]
-        a52 = S[(base + 32) * nl + t]
-        a53 = S[(base + 33) * nl + t]
-        a54 = S[(base + 34) * nl + t]
-        a55 = S[(base + 35) * nl + t]
+        a00_0 = S[(base + 0) * nl + t]
+        a01_0 = S[(base + 1) * nl + t]
+        a02_0 = S[(base + 2) * nl + t]
+        a03_0 = S[(base + 3) * nl + t]
+        a04_0 = S[(base + 4) * nl + t]
+        a05_0 = S[(base + 5) * nl + t]
+        a10_0 = S[(base + 6) * nl + t]
+        a11_0 = S[(base + 7) * nl + t]
+        a12_0 = S[(base + 8) * nl + t]
+        a13_0 = S[(base + 9) * nl + t]
+        a14_0 = S[(base + 10) * nl + t]
+        a15_0 = S[(base + 11) * nl + t]
+        a20_0 = S[(base + 12) * nl + t]
+        a21_0 = S[(base + 13) * nl + t]
+        a22_0 = S[(base + 14) * nl + t]
+        a23_0 = S[(base + 15) * nl + t]
+        a24_0 = S[(base + 16) * nl + t]
+        a25_0 = S[(base + 17) * nl + t]
+        a30_0 = S[(base + 18) * nl + t]
+        a31_0 = S[(base + 19) * nl + t]
+        a32_0 = S[(base + 20) * nl + t]
+        a33_0 = S[(base + 21) * nl + t]
+        a34_0 = S[(base + 22) * nl + t]
+        a35_0 = S[(base + 23) * nl + t]
+        a40_0 = S[(base + 24) * nl + t]
+        a41_0 = S[(base + 25) * nl + t]
+        a42_0 = S[(base + 26) * nl + t]
+        a43_0 = S[(base + 27) * nl + t]
+        a44_0 = S[(base + 28) * nl + t]
+        a45_0 = S[(base + 29) * nl + t]
+        a50_0 = S[(base + 30) * nl + t]
+        a51_0 = S[(base + 31) * nl + t]
+        a52_0 = S[(base + 32) * nl + t]
+        a53_0 = S[(base + 33) * nl + t]
+        a54_0 = S[(base + 34) * nl + t]
+        a55_0 = S[(base + 35) * nl + t]
         p0 = S[(piv + 0) * nl + t]
         p1 = S[(piv + 1) * nl + t]
         p2 = S[(piv + 2) * nl + t]
         p3 = S[(piv + 3) * nl + t]
         p4 = S[(piv + 4) * nl + t]
-        b0 = S[(rhs + 0) * nl + t]
-        b1 = S[(rhs + 1) * nl + t]
-        b2 = S[(rhs + 2) * nl + t]
-        b3 = S[(rhs + 3) * nl + t]
-        b4 = S[(rhs + 4) * nl + t]
-        b5 = S[(rhs + 5) * nl + t]
-        sw = p0 == 1
-        b0, b1 = (b1 if sw else b0), (b0 if sw else b1)
-        sw = p0 == 2
-        b0, b2 = (b2 if sw else b0), (b0 if sw else b2)
-        sw = p0 == 3
-        b0, b3 = (b3 if sw else b0), (b0 if sw else b3)
-        sw = p0 == 4
-        b0, b4 = (b4 if sw else b0), (b0 if sw else b4)
-        sw = p0 == 5
-        b0, b5 = (b5 if sw else b0), (b0 if sw else b5)
-        sw = p1 == 2
-        b1, b2 = (b2 if sw else b1), (b1 if sw else b2)
-        sw = p1 == 3
-        b1, b3 = (b3 if sw else b1), (b1 if sw else b3)
-        sw = p1 == 4
-        b1, b4 = (b4 if sw else b1), (b1 if sw else b4)
-        sw = p1 == 5
-        b1, b5 = (b5 if sw else b1), (b1 if sw else b5)
-        sw = p2 == 3
-        b2, b3 = (b3 if sw else b2), (b2 if sw else b3)
-        sw = p2 == 4
-        b2, b4 = (b4 if sw else b2), (b2 if sw else b4)
-        sw = p2 == 5
-        b2, b5 = (b5 if sw else b2), (b2 if sw else b5)
-        sw = p3 == 4
-        b3, b4 = (b4 if sw else b3), (b3 if sw else b4)
-        sw = p3 == 5
-        b3, b5 = (b5 if sw else b3), (b3 if sw else b5)
-        sw = p4 == 5
-        b4, b5 = (b5 if sw else b4), (b4 if sw else b5)
-        b1 -= a10 * b0
-        b2 -= a20 * b0
-        b2 -= a21 * b1
-        b3 -= a30 * b0
-        b3 -= a31 * b1
-        b3 -= a32 * b2
-        b4 -= a40 * b0
-        b4 -= a41 * b1
-        b4 -= a42 * b2
-        b4 -= a43 * b3
-        b5 -= a50 * b0
-        b5 -= a51 * b1
-        b5 -= a52 * b2
-        b5 -= a53 * b3
-        b5 -= a54 * b4
-        b5 = b5 * a55
-        b4 -= a45 * b5
-        b4 = b4 * a44
-        b3 -= a34 * b4
-        b3 -= a35 * b5
-        b3 = b3 * a33
-        b2 -= a23 * b3
-        b2 -= a24 * b4
-        b2 -= a25 * b5
-        b2 = b2 * a22
-        b1 -= a12 * b2
-        b1 -= a13 * b3
-        b1 -= a14 * b4
-        b1 -= a15 * b5
-        b1 = b1 * a11
-        b0 -= a01 * b1
-        b0 -= a02 * b2
-        b0 -= a03 * b3
-        b0 -= a04 * b4
-        b0 -= a05 * b5
-        b0 = b0 * a00
-        S[(rhs + 0) * nl + t] = b0
-        S[(rhs + 1) * nl + t] = b1
-        S[(rhs + 2) * nl + t] = b2
-        S[(rhs + 3) * nl + t] = b3
-        S[(rhs + 4) * nl + t] = b4
-        S[(rhs + 5) * nl + t] = b5
+        b0_0 = S[(rhs + 0) * nl + t]
+        b1_0 = S[(rhs + 1) * nl + t]
+        b2_0 = S[(rhs + 2) * nl + t]
+        b3_0 = S[(rhs + 3) * nl + t]
+        b4_0 = S[(rhs + 4) * nl + t]
+        b5_0 = S[(rhs + 5) * nl + t]
+        sw_0 = p0 == 1
+        b0_1 = b1_0 if sw_0 else b0_0
+        b1_1 = b0_0 if sw_0 else b1_0
+        sw_1 = p0 == 2
+        b0_2 = b2_0 if sw_1 else b0_1
+        b2_1 = b0_1 if sw_1 else b2_0
+        sw_2 = p0 == 3
+        b0_3 = b3_0 if sw_2 else b0_2
+        b3_1 = b0_2 if sw_2 else b3_0
+        sw_3 = p0 == 4
+        b0_4 = b4_0 if sw_3 else b0_3
+        b4_1 = b0_3 if sw_3 else b4_0
+        sw_4 = p0 == 5
+        b0_5 = b5_0 if sw_4 else b0_4
+        b5_1 = b0_4 if sw_4 else b5_0
+        sw_5 = p1 == 2
+        b1_2 = b2_1 if sw_5 else b1_1
+        b2_2 = b1_1 if sw_5 else b2_1
+        sw_6 = p1 == 3
+        b1_3 = b3_1 if sw_6 else b1_2
+        b3_2 = b1_2 if sw_6 else b3_1
+        sw_7 = p1 == 4
+        b1_4 = b4_1 if sw_7 else b1_3
+        b4_2 = b1_3 if sw_7 else b4_1
+        sw_8 = p1 == 5
+        b1_5 = b5_1 if sw_8 else b1_4
+        b5_2 = b1_4 if sw_8 else b5_1
+        sw_9 = p2 == 3
+        b2_3 = b3_2 if sw_9 else b2_2
+        b3_3 = b2_2 if sw_9 else b3_2
+        sw_10 = p2 == 4
+        b2_4 = b4_2 if sw_10 else b2_3
+        b4_3 = b2_3 if sw_10 else b4_2
+        sw_11 = p2 == 5
+        b2_5 = b5_2 if sw_11 else b2_4
+        b5_3 = b2_4 if sw_11 else b5_2
+        sw_12 = p3 == 4
+        b3_4 = b4_3 if sw_12 else b3_3
+        b4_4 = b3_3 if sw_12 else b4_3
+        sw_13 = p3 == 5
+        b3_5 = b5_3 if sw_13 else b3_4
+        b5_4 = b3_4 if sw_13 else b5_3
+        sw_14 = p4 == 5
+        b4_5 = b5_4 if sw_14 else b4_4
+        b5_5 = b4_4 if sw_14 else b5_4
+        b1_6 = b1_5 - a10_0 * b0_5
+        b2_6 = b2_5 - a20_0 * b0_5
+        b2_7 = b2_6 - a21_0 * b1_6
+        b3_6 = b3_5 - a30_0 * b0_5
+        b3_7 = b3_6 - a31_0 * b1_6
+        b3_8 = b3_7 - a32_0 * b2_7
+        b4_6 = b4_5 - a40_0 * b0_5
+        b4_7 = b4_6 - a41_0 * b1_6
+        b4_8 = b4_7 - a42_0 * b2_7
+        b4_9 = b4_8 - a43_0 * b3_8
+        b5_6 = b5_5 - a50_0 * b0_5
+        b5_7 = b5_6 - a51_0 * b1_6
+        b5_8 = b5_7 - a52_0 * b2_7
+        b5_9 = b5_8 - a53_0 * b3_8
+        b5_10 = b5_9 - a54_0 * b4_9
+        b5_11 = b5_10 * a55_0
+        b4_10 = b4_9 - a45_0 * b5_11
+        b4_11 = b4_10 * a44_0
+        b3_9 = b3_8 - a34_0 * b4_11
+        b3_10 = b3_9 - a35_0 * b5_11
+        b3_11 = b3_10 * a33_0
+        b2_8 = b2_7 - a23_0 * b3_11
+        b2_9 = b2_8 - a24_0 * b4_11
+        b2_10 = b2_9 - a25_0 * b5_11
+        b2_11 = b2_10 * a22_0
+        b1_7 = b1_6 - a12_0 * b2_11
+        b1_8 = b1_7 - a13_0 * b3_11
+        b1_9 = b1_8 - a14_0 * b4_11
+        b1_10 = b1_9 - a15_0 * b5_11
+        b1_11 = b1_10 * a11_0
+        b0_6 = b0_5 - a01_0 * b1_11
+        b0_7 = b0_6 - a02_0 * b2_11
+        b0_8 = b0_7 - a03_0 * b3_11
+        b0_9 = b0_8 - a04_0 * b4_11
+        b0_10 = b0_9 - a05_0 * b5_11
+        b0_11 = b0_10 * a00_0
+        S[(rhs + 0) * nl + t] = b0_11
+        S[(rhs + 1) * nl + t] = b1_11
+        S[(rhs + 2) * nl + t] = b2_11
+        S[(rhs + 3) * nl + t] = b3_11
+        S[(rhs + 4) * nl + t] = b4_11
+        S[(rhs + 5) * nl + t] = b5_11
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
-def cond1(S, nl, jac, base, piv, out):
-    """kernels.cond1: ||J||_1 ||J^-1||_1 into row out, J at jac, factors at base."""
+@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+def condition(S):
+    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B."""
+    nl, jac, base, piv, out = LANES, _QJ, _QLU, _QPIV, _B
     for t in range(nl):
-        nj = 0.0
-        c = 0.0
-        c += abs(S[(jac + 0) * nl + t])
-        c += abs(S[(jac + 6) * nl + t])
-        c += abs(S[(jac + 12) * nl + t])
-        c += abs(S[(jac + 18) * nl + t])
-        c += abs(S[(jac + 24) * nl + t])
-        c += abs(S[(jac + 30) * nl + t])
-        nj = max(nj, c)
-        c = 0.0
-        c += abs(S[(jac + 1) * nl + t])
-        c += abs(S[(jac + 7) * nl + t])
-        c += abs(S[(jac + 13) * nl + t])
-        c += abs(S[(jac + 19) * nl + t])
-        c += abs(S[(jac + 25) * nl + t])
-        c += abs(S[(jac + 31) * nl + t])
-        nj = max(nj, c)
-        c = 0.0
-        c += abs(S[(jac + 2) * nl + t])
-        c += abs(S[(jac + 8) * nl + t])
-        c += abs(S[(jac + 14) * nl + t])
-        c += abs(S[(jac + 20) * nl + t])
-        c += abs(S[(jac + 26) * nl + t])
-        c += abs(S[(jac + 32) * nl + t])
-        nj = max(nj, c)
-        c = 0.0
-        c += abs(S[(jac + 3) * nl + t])
-        c += abs(S[(jac + 9) * nl + t])
-        c += abs(S[(jac + 15) * nl + t])
-        c += abs(S[(jac + 21) * nl + t])
-        c += abs(S[(jac + 27) * nl + t])
-        c += abs(S[(jac + 33) * nl + t])
-        nj = max(nj, c)
-        c = 0.0
-        c += abs(S[(jac + 4) * nl + t])
-        c += abs(S[(jac + 10) * nl + t])
-        c += abs(S[(jac + 16) * nl + t])
-        c += abs(S[(jac + 22) * nl + t])
-        c += abs(S[(jac + 28) * nl + t])
-        c += abs(S[(jac + 34) * nl + t])
-        nj = max(nj, c)
-        c = 0.0
-        c += abs(S[(jac + 5) * nl + t])
-        c += abs(S[(jac + 11) * nl + t])
-        c += abs(S[(jac + 17) * nl + t])
-        c += abs(S[(jac + 23) * nl + t])
-        c += abs(S[(jac + 29) * nl + t])
-        c += abs(S[(jac + 35) * nl + t])
-        nj = max(nj, c)
-        a00 = S[(base + 0) * nl + t]
-        a01 = S[(base + 1) * nl + t]
-        a02 = S[(base + 2) * nl + t]
-        a03 = S[(base + 3) * nl + t]
-        a04 = S[(base + 4) * nl + t]
-        a05 = S[(base + 5) * nl + t]
-        a10 = S[(base + 6) * nl + t]
-        a11 = S[(base + 7) * nl + t]
-        a12 = S[(base + 8) * nl + t]
-        a13 = S[(base + 9) * nl + t]
-        a14 = S[(base + 10) * nl + t]
-        a15 = S[(base + 11) * nl + t]
-        a20 = S[(base + 12) * nl + t]
-        a21 = S[(base + 13) * nl + t]
-        a22 = S[(base + 14) * nl + t]
-        a23 = S[(base + 15) * nl + t]
-        a24 = S[(base + 16) * nl + t]
-        a25 = S[(base + 17) * nl + t]
-        a30 = S[(base + 18) * nl + t]
-        a31 = S[(base + 19) * nl + t]
-        a32 = S[(base + 20) * nl + t]
-        a33 = S[(base + 21) * nl + t]
-        a34 = S[(base + 22) * nl + t]
-        a35 = S[(base + 23) * nl + t]
-        a40 = S[(base + 24) * nl + t]
-        a41 = S[(base + 25) * nl + t]
-        a42 = S[(base + 26) * nl + t]
-        a43 = S[(base + 27) * nl + t]
-        a44 = S[(base + 28) * nl + t]
-        a45 = S[(base + 29) * nl + t]
-        a50 = S[(base + 30) * nl + t]
-        a51 = S[(base + 31) * nl + t]
-        a52 = S[(base + 32) * nl + t]
-        a53 = S[(base + 33) * nl + t]
-        a54 = S[(base + 34) * nl + t]
-        a55 = S[(base + 35) * nl + t]
+        nj_0 = 0.0
+        c_0 = 0.0
+        c_1 = c_0 + abs(S[(jac + 0) * nl + t])
+        c_2 = c_1 + abs(S[(jac + 6) * nl + t])
+        c_3 = c_2 + abs(S[(jac + 12) * nl + t])
+        c_4 = c_3 + abs(S[(jac + 18) * nl + t])
+        c_5 = c_4 + abs(S[(jac + 24) * nl + t])
+        c_6 = c_5 + abs(S[(jac + 30) * nl + t])
+        nj_1 = max(nj_0, c_6)
+        c_7 = 0.0
+        c_8 = c_7 + abs(S[(jac + 1) * nl + t])
+        c_9 = c_8 + abs(S[(jac + 7) * nl + t])
+        c_10 = c_9 + abs(S[(jac + 13) * nl + t])
+        c_11 = c_10 + abs(S[(jac + 19) * nl + t])
+        c_12 = c_11 + abs(S[(jac + 25) * nl + t])
+        c_13 = c_12 + abs(S[(jac + 31) * nl + t])
+        nj_2 = max(nj_1, c_13)
+        c_14 = 0.0
+        c_15 = c_14 + abs(S[(jac + 2) * nl + t])
+        c_16 = c_15 + abs(S[(jac + 8) * nl + t])
+        c_17 = c_16 + abs(S[(jac + 14) * nl + t])
+        c_18 = c_17 + abs(S[(jac + 20) * nl + t])
+        c_19 = c_18 + abs(S[(jac + 26) * nl + t])
+        c_20 = c_19 + abs(S[(jac + 32) * nl + t])
+        nj_3 = max(nj_2, c_20)
+        c_21 = 0.0
+        c_22 = c_21 + abs(S[(jac + 3) * nl + t])
+        c_23 = c_22 + abs(S[(jac + 9) * nl + t])
+        c_24 = c_23 + abs(S[(jac + 15) * nl + t])
+        c_25 = c_24 + abs(S[(jac + 21) * nl + t])
+        c_26 = c_25 + abs(S[(jac + 27) * nl + t])
+        c_27 = c_26 + abs(S[(jac + 33) * nl + t])
+        nj_4 = max(nj_3, c_27)
+        c_28 = 0.0
+        c_29 = c_28 + abs(S[(jac + 4) * nl + t])
+        c_30 = c_29 + abs(S[(jac + 10) * nl + t])
+        c_31 = c_30 + abs(S[(jac + 16) * nl + t])
+        c_32 = c_31 + abs(S[(jac + 22) * nl + t])
+        c_33 = c_32 + abs(S[(jac + 28) * nl + t])
+        c_34 = c_33 + abs(S[(jac + 34) * nl + t])
+        nj_5 = max(nj_4, c_34)
+        c_35 = 0.0
+        c_36 = c_35 + abs(S[(jac + 5) * nl + t])
+        c_37 = c_36 + abs(S[(jac + 11) * nl + t])
+        c_38 = c_37 + abs(S[(jac + 17) * nl + t])
+        c_39 = c_38 + abs(S[(jac + 23) * nl + t])
+        c_40 = c_39 + abs(S[(jac + 29) * nl + t])
+        c_41 = c_40 + abs(S[(jac + 35) * nl + t])
+        nj_6 = max(nj_5, c_41)
+        a00_0 = S[(base + 0) * nl + t]
+        a01_0 = S[(base + 1) * nl + t]
+        a02_0 = S[(base + 2) * nl + t]
+        a03_0 = S[(base + 3) * nl + t]
+        a04_0 = S[(base + 4) * nl + t]
+        a05_0 = S[(base + 5) * nl + t]
+        a10_0 = S[(base + 6) * nl + t]
+        a11_0 = S[(base + 7) * nl + t]
+        a12_0 = S[(base + 8) * nl + t]
+        a13_0 = S[(base + 9) * nl + t]
+        a14_0 = S[(base + 10) * nl + t]
+        a15_0 = S[(base + 11) * nl + t]
+        a20_0 = S[(base + 12) * nl + t]
+        a21_0 = S[(base + 13) * nl + t]
+        a22_0 = S[(base + 14) * nl + t]
+        a23_0 = S[(base + 15) * nl + t]
+        a24_0 = S[(base + 16) * nl + t]
+        a25_0 = S[(base + 17) * nl + t]
+        a30_0 = S[(base + 18) * nl + t]
+        a31_0 = S[(base + 19) * nl + t]
+        a32_0 = S[(base + 20) * nl + t]
+        a33_0 = S[(base + 21) * nl + t]
+        a34_0 = S[(base + 22) * nl + t]
+        a35_0 = S[(base + 23) * nl + t]
+        a40_0 = S[(base + 24) * nl + t]
+        a41_0 = S[(base + 25) * nl + t]
+        a42_0 = S[(base + 26) * nl + t]
+        a43_0 = S[(base + 27) * nl + t]
+        a44_0 = S[(base + 28) * nl + t]
+        a45_0 = S[(base + 29) * nl + t]
+        a50_0 = S[(base + 30) * nl + t]
+        a51_0 = S[(base + 31) * nl + t]
+        a52_0 = S[(base + 32) * nl + t]
+        a53_0 = S[(base + 33) * nl + t]
+        a54_0 = S[(base + 34) * nl + t]
+        a55_0 = S[(base + 35) * nl + t]
         p0 = S[(piv + 0) * nl + t]
         p1 = S[(piv + 1) * nl + t]
         p2 = S[(piv + 2) * nl + t]
         p3 = S[(piv + 3) * nl + t]
         p4 = S[(piv + 4) * nl + t]
-        ni = 0.0
-        e0 = 1.0
-        e1 = 0.0
-        e2 = 0.0
-        e3 = 0.0
-        e4 = 0.0
-        e5 = 0.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        e0 = 0.0
-        e1 = 1.0
-        e2 = 0.0
-        e3 = 0.0
-        e4 = 0.0
-        e5 = 0.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        e0 = 0.0
-        e1 = 0.0
-        e2 = 1.0
-        e3 = 0.0
-        e4 = 0.0
-        e5 = 0.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        e0 = 0.0
-        e1 = 0.0
-        e2 = 0.0
-        e3 = 1.0
-        e4 = 0.0
-        e5 = 0.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        e0 = 0.0
-        e1 = 0.0
-        e2 = 0.0
-        e3 = 0.0
-        e4 = 1.0
-        e5 = 0.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        e0 = 0.0
-        e1 = 0.0
-        e2 = 0.0
-        e3 = 0.0
-        e4 = 0.0
-        e5 = 1.0
-        sw = p0 == 1
-        e0, e1 = (e1 if sw else e0), (e0 if sw else e1)
-        sw = p0 == 2
-        e0, e2 = (e2 if sw else e0), (e0 if sw else e2)
-        sw = p0 == 3
-        e0, e3 = (e3 if sw else e0), (e0 if sw else e3)
-        sw = p0 == 4
-        e0, e4 = (e4 if sw else e0), (e0 if sw else e4)
-        sw = p0 == 5
-        e0, e5 = (e5 if sw else e0), (e0 if sw else e5)
-        sw = p1 == 2
-        e1, e2 = (e2 if sw else e1), (e1 if sw else e2)
-        sw = p1 == 3
-        e1, e3 = (e3 if sw else e1), (e1 if sw else e3)
-        sw = p1 == 4
-        e1, e4 = (e4 if sw else e1), (e1 if sw else e4)
-        sw = p1 == 5
-        e1, e5 = (e5 if sw else e1), (e1 if sw else e5)
-        sw = p2 == 3
-        e2, e3 = (e3 if sw else e2), (e2 if sw else e3)
-        sw = p2 == 4
-        e2, e4 = (e4 if sw else e2), (e2 if sw else e4)
-        sw = p2 == 5
-        e2, e5 = (e5 if sw else e2), (e2 if sw else e5)
-        sw = p3 == 4
-        e3, e4 = (e4 if sw else e3), (e3 if sw else e4)
-        sw = p3 == 5
-        e3, e5 = (e5 if sw else e3), (e3 if sw else e5)
-        sw = p4 == 5
-        e4, e5 = (e5 if sw else e4), (e4 if sw else e5)
-        e1 -= a10 * e0
-        e2 -= a20 * e0
-        e2 -= a21 * e1
-        e3 -= a30 * e0
-        e3 -= a31 * e1
-        e3 -= a32 * e2
-        e4 -= a40 * e0
-        e4 -= a41 * e1
-        e4 -= a42 * e2
-        e4 -= a43 * e3
-        e5 -= a50 * e0
-        e5 -= a51 * e1
-        e5 -= a52 * e2
-        e5 -= a53 * e3
-        e5 -= a54 * e4
-        e5 = e5 * a55
-        e4 -= a45 * e5
-        e4 = e4 * a44
-        e3 -= a34 * e4
-        e3 -= a35 * e5
-        e3 = e3 * a33
-        e2 -= a23 * e3
-        e2 -= a24 * e4
-        e2 -= a25 * e5
-        e2 = e2 * a22
-        e1 -= a12 * e2
-        e1 -= a13 * e3
-        e1 -= a14 * e4
-        e1 -= a15 * e5
-        e1 = e1 * a11
-        e0 -= a01 * e1
-        e0 -= a02 * e2
-        e0 -= a03 * e3
-        e0 -= a04 * e4
-        e0 -= a05 * e5
-        e0 = e0 * a00
-        c = 0.0
-        c += abs(e0)
-        c += abs(e1)
-        c += abs(e2)
-        c += abs(e3)
-        c += abs(e4)
-        c += abs(e5)
-        ni = max(ni, c)
-        c = nj * ni
+        ni_0 = 0.0
+        e0_0 = 1.0
+        e1_0 = 0.0
+        e2_0 = 0.0
+        e3_0 = 0.0
+        e4_0 = 0.0
+        e5_0 = 0.0
+        sw_0 = p0 == 1
+        e0_1 = e1_0 if sw_0 else e0_0
+        e1_1 = e0_0 if sw_0 else e1_0
+        sw_1 = p0 == 2
+        e0_2 = e2_0 if sw_1 else e0_1
+        e2_1 = e0_1 if sw_1 else e2_0
+        sw_2 = p0 == 3
+        e0_3 = e3_0 if sw_2 else e0_2
+        e3_1 = e0_2 if sw_2 else e3_0
+        sw_3 = p0 == 4
+        e0_4 = e4_0 if sw_3 else e0_3
+        e4_1 = e0_3 if sw_3 else e4_0
+        sw_4 = p0 == 5
+        e0_5 = e5_0 if sw_4 else e0_4
+        e5_1 = e0_4 if sw_4 else e5_0
+        sw_5 = p1 == 2
+        e1_2 = e2_1 if sw_5 else e1_1
+        e2_2 = e1_1 if sw_5 else e2_1
+        sw_6 = p1 == 3
+        e1_3 = e3_1 if sw_6 else e1_2
+        e3_2 = e1_2 if sw_6 else e3_1
+        sw_7 = p1 == 4
+        e1_4 = e4_1 if sw_7 else e1_3
+        e4_2 = e1_3 if sw_7 else e4_1
+        sw_8 = p1 == 5
+        e1_5 = e5_1 if sw_8 else e1_4
+        e5_2 = e1_4 if sw_8 else e5_1
+        sw_9 = p2 == 3
+        e2_3 = e3_2 if sw_9 else e2_2
+        e3_3 = e2_2 if sw_9 else e3_2
+        sw_10 = p2 == 4
+        e2_4 = e4_2 if sw_10 else e2_3
+        e4_3 = e2_3 if sw_10 else e4_2
+        sw_11 = p2 == 5
+        e2_5 = e5_2 if sw_11 else e2_4
+        e5_3 = e2_4 if sw_11 else e5_2
+        sw_12 = p3 == 4
+        e3_4 = e4_3 if sw_12 else e3_3
+        e4_4 = e3_3 if sw_12 else e4_3
+        sw_13 = p3 == 5
+        e3_5 = e5_3 if sw_13 else e3_4
+        e5_4 = e3_4 if sw_13 else e5_3
+        sw_14 = p4 == 5
+        e4_5 = e5_4 if sw_14 else e4_4
+        e5_5 = e4_4 if sw_14 else e5_4
+        e1_6 = e1_5 - a10_0 * e0_5
+        e2_6 = e2_5 - a20_0 * e0_5
+        e2_7 = e2_6 - a21_0 * e1_6
+        e3_6 = e3_5 - a30_0 * e0_5
+        e3_7 = e3_6 - a31_0 * e1_6
+        e3_8 = e3_7 - a32_0 * e2_7
+        e4_6 = e4_5 - a40_0 * e0_5
+        e4_7 = e4_6 - a41_0 * e1_6
+        e4_8 = e4_7 - a42_0 * e2_7
+        e4_9 = e4_8 - a43_0 * e3_8
+        e5_6 = e5_5 - a50_0 * e0_5
+        e5_7 = e5_6 - a51_0 * e1_6
+        e5_8 = e5_7 - a52_0 * e2_7
+        e5_9 = e5_8 - a53_0 * e3_8
+        e5_10 = e5_9 - a54_0 * e4_9
+        e5_11 = e5_10 * a55_0
+        e4_10 = e4_9 - a45_0 * e5_11
+        e4_11 = e4_10 * a44_0
+        e3_9 = e3_8 - a34_0 * e4_11
+        e3_10 = e3_9 - a35_0 * e5_11
+        e3_11 = e3_10 * a33_0
+        e2_8 = e2_7 - a23_0 * e3_11
+        e2_9 = e2_8 - a24_0 * e4_11
+        e2_10 = e2_9 - a25_0 * e5_11
+        e2_11 = e2_10 * a22_0
+        e1_7 = e1_6 - a12_0 * e2_11
+        e1_8 = e1_7 - a13_0 * e3_11
+        e1_9 = e1_8 - a14_0 * e4_11
+        e1_10 = e1_9 - a15_0 * e5_11
+        e1_11 = e1_10 * a11_0
+        e0_6 = e0_5 - a01_0 * e1_11
+        e0_7 = e0_6 - a02_0 * e2_11
+        e0_8 = e0_7 - a03_0 * e3_11
+        e0_9 = e0_8 - a04_0 * e4_11
+        e0_10 = e0_9 - a05_0 * e5_11
+        e0_11 = e0_10 * a00_0
+        c_42 = 0.0
+        c_43 = c_42 + abs(e0_11)
+        c_44 = c_43 + abs(e1_11)
+        c_45 = c_44 + abs(e2_11)
+        c_46 = c_45 + abs(e3_11)
+        c_47 = c_46 + abs(e4_11)
+        c_48 = c_47 + abs(e5_11)
+        ni_1 = max(ni_0, c_48)
+        e0_12 = 0.0
+        e1_12 = 1.0
+        e2_12 = 0.0
+        e3_12 = 0.0
+        e4_12 = 0.0
+        e5_12 = 0.0
+        sw_15 = p0 == 1
+        e0_13 = e1_12 if sw_15 else e0_12
+        e1_13 = e0_12 if sw_15 else e1_12
+        sw_16 = p0 == 2
+        e0_14 = e2_12 if sw_16 else e0_13
+        e2_13 = e0_13 if sw_16 else e2_12
+        sw_17 = p0 == 3
+        e0_15 = e3_12 if sw_17 else e0_14
+        e3_13 = e0_14 if sw_17 else e3_12
+        sw_18 = p0 == 4
+        e0_16 = e4_12 if sw_18 else e0_15
+        e4_13 = e0_15 if sw_18 else e4_12
+        sw_19 = p0 == 5
+        e0_17 = e5_12 if sw_19 else e0_16
+        e5_13 = e0_16 if sw_19 else e5_12
+        sw_20 = p1 == 2
+        e1_14 = e2_13 if sw_20 else e1_13
+        e2_14 = e1_13 if sw_20 else e2_13
+        sw_21 = p1 == 3
+        e1_15 = e3_13 if sw_21 else e1_14
+        e3_14 = e1_14 if sw_21 else e3_13
+        sw_22 = p1 == 4
+        e1_16 = e4_13 if sw_22 else e1_15
+        e4_14 = e1_15 if sw_22 else e4_13
+        sw_23 = p1 == 5
+        e1_17 = e5_13 if sw_23 else e1_16
+        e5_14 = e1_16 if sw_23 else e5_13
+        sw_24 = p2 == 3
+        e2_15 = e3_14 if sw_24 else e2_14
+        e3_15 = e2_14 if sw_24 else e3_14
+        sw_25 = p2 == 4
+        e2_16 = e4_14 if sw_25 else e2_15
+        e4_15 = e2_15 if sw_25 else e4_14
+        sw_26 = p2 == 5
+        e2_17 = e5_14 if sw_26 else e2_16
+        e5_15 = e2_16 if sw_26 else e5_14
+        sw_27 = p3 == 4
+        e3_16 = e4_15 if sw_27 else e3_15
+        e4_16 = e3_15 if sw_27 else e4_15
+        sw_28 = p3 == 5
+        e3_17 = e5_15 if sw_28 else e3_16
+        e5_16 = e3_16 if sw_28 else e5_15
+        sw_29 = p4 == 5
+        e4_17 = e5_16 if sw_29 else e4_16
+        e5_17 = e4_16 if sw_29 else e5_16
+        e1_18 = e1_17 - a10_0 * e0_17
+        e2_18 = e2_17 - a20_0 * e0_17
+        e2_19 = e2_18 - a21_0 * e1_18
+        e3_18 = e3_17 - a30_0 * e0_17
+        e3_19 = e3_18 - a31_0 * e1_18
+        e3_20 = e3_19 - a32_0 * e2_19
+        e4_18 = e4_17 - a40_0 * e0_17
+        e4_19 = e4_18 - a41_0 * e1_18
+        e4_20 = e4_19 - a42_0 * e2_19
+        e4_21 = e4_20 - a43_0 * e3_20
+        e5_18 = e5_17 - a50_0 * e0_17
+        e5_19 = e5_18 - a51_0 * e1_18
+        e5_20 = e5_19 - a52_0 * e2_19
+        e5_21 = e5_20 - a53_0 * e3_20
+        e5_22 = e5_21 - a54_0 * e4_21
+        e5_23 = e5_22 * a55_0
+        e4_22 = e4_21 - a45_0 * e5_23
+        e4_23 = e4_22 * a44_0
+        e3_21 = e3_20 - a34_0 * e4_23
+        e3_22 = e3_21 - a35_0 * e5_23
+        e3_23 = e3_22 * a33_0
+        e2_20 = e2_19 - a23_0 * e3_23
+        e2_21 = e2_20 - a24_0 * e4_23
+        e2_22 = e2_21 - a25_0 * e5_23
+        e2_23 = e2_22 * a22_0
+        e1_19 = e1_18 - a12_0 * e2_23
+        e1_20 = e1_19 - a13_0 * e3_23
+        e1_21 = e1_20 - a14_0 * e4_23
+        e1_22 = e1_21 - a15_0 * e5_23
+        e1_23 = e1_22 * a11_0
+        e0_18 = e0_17 - a01_0 * e1_23
+        e0_19 = e0_18 - a02_0 * e2_23
+        e0_20 = e0_19 - a03_0 * e3_23
+        e0_21 = e0_20 - a04_0 * e4_23
+        e0_22 = e0_21 - a05_0 * e5_23
+        e0_23 = e0_22 * a00_0
+        c_49 = 0.0
+        c_50 = c_49 + abs(e0_23)
+        c_51 = c_50 + abs(e1_23)
+        c_52 = c_51 + abs(e2_23)
+        c_53 = c_52 + abs(e3_23)
+        c_54 = c_53 + abs(e4_23)
+        c_55 = c_54 + abs(e5_23)
+        ni_2 = max(ni_1, c_55)
+        e0_24 = 0.0
+        e1_24 = 0.0
+        e2_24 = 1.0
+        e3_24 = 0.0
+        e4_24 = 0.0
+        e5_24 = 0.0
+        sw_30 = p0 == 1
+        e0_25 = e1_24 if sw_30 else e0_24
+        e1_25 = e0_24 if sw_30 else e1_24
+        sw_31 = p0 == 2
+        e0_26 = e2_24 if sw_31 else e0_25
+        e2_25 = e0_25 if sw_31 else e2_24
+        sw_32 = p0 == 3
+        e0_27 = e3_24 if sw_32 else e0_26
+        e3_25 = e0_26 if sw_32 else e3_24
+        sw_33 = p0 == 4
+        e0_28 = e4_24 if sw_33 else e0_27
+        e4_25 = e0_27 if sw_33 else e4_24
+        sw_34 = p0 == 5
+        e0_29 = e5_24 if sw_34 else e0_28
+        e5_25 = e0_28 if sw_34 else e5_24
+        sw_35 = p1 == 2
+        e1_26 = e2_25 if sw_35 else e1_25
+        e2_26 = e1_25 if sw_35 else e2_25
+        sw_36 = p1 == 3
+        e1_27 = e3_25 if sw_36 else e1_26
+        e3_26 = e1_26 if sw_36 else e3_25
+        sw_37 = p1 == 4
+        e1_28 = e4_25 if sw_37 else e1_27
+        e4_26 = e1_27 if sw_37 else e4_25
+        sw_38 = p1 == 5
+        e1_29 = e5_25 if sw_38 else e1_28
+        e5_26 = e1_28 if sw_38 else e5_25
+        sw_39 = p2 == 3
+        e2_27 = e3_26 if sw_39 else e2_26
+        e3_27 = e2_26 if sw_39 else e3_26
+        sw_40 = p2 == 4
+        e2_28 = e4_26 if sw_40 else e2_27
+        e4_27 = e2_27 if sw_40 else e4_26
+        sw_41 = p2 == 5
+        e2_29 = e5_26 if sw_41 else e2_28
+        e5_27 = e2_28 if sw_41 else e5_26
+        sw_42 = p3 == 4
+        e3_28 = e4_27 if sw_42 else e3_27
+        e4_28 = e3_27 if sw_42 else e4_27
+        sw_43 = p3 == 5
+        e3_29 = e5_27 if sw_43 else e3_28
+        e5_28 = e3_28 if sw_43 else e5_27
+        sw_44 = p4 == 5
+        e4_29 = e5_28 if sw_44 else e4_28
+        e5_29 = e4_28 if sw_44 else e5_28
+        e1_30 = e1_29 - a10_0 * e0_29
+        e2_30 = e2_29 - a20_0 * e0_29
+        e2_31 = e2_30 - a21_0 * e1_30
+        e3_30 = e3_29 - a30_0 * e0_29
+        e3_31 = e3_30 - a31_0 * e1_30
+        e3_32 = e3_31 - a32_0 * e2_31
+        e4_30 = e4_29 - a40_0 * e0_29
+        e4_31 = e4_30 - a41_0 * e1_30
+        e4_32 = e4_31 - a42_0 * e2_31
+        e4_33 = e4_32 - a43_0 * e3_32
+        e5_30 = e5_29 - a50_0 * e0_29
+        e5_31 = e5_30 - a51_0 * e1_30
+        e5_32 = e5_31 - a52_0 * e2_31
+        e5_33 = e5_32 - a53_0 * e3_32
+        e5_34 = e5_33 - a54_0 * e4_33
+        e5_35 = e5_34 * a55_0
+        e4_34 = e4_33 - a45_0 * e5_35
+        e4_35 = e4_34 * a44_0
+        e3_33 = e3_32 - a34_0 * e4_35
+        e3_34 = e3_33 - a35_0 * e5_35
+        e3_35 = e3_34 * a33_0
+        e2_32 = e2_31 - a23_0 * e3_35
+        e2_33 = e2_32 - a24_0 * e4_35
+        e2_34 = e2_33 - a25_0 * e5_35
+        e2_35 = e2_34 * a22_0
+        e1_31 = e1_30 - a12_0 * e2_35
+        e1_32 = e1_31 - a13_0 * e3_35
+        e1_33 = e1_32 - a14_0 * e4_35
+        e1_34 = e1_33 - a15_0 * e5_35
+        e1_35 = e1_34 * a11_0
+        e0_30 = e0_29 - a01_0 * e1_35
+        e0_31 = e0_30 - a02_0 * e2_35
+        e0_32 = e0_31 - a03_0 * e3_35
+        e0_33 = e0_32 - a04_0 * e4_35
+        e0_34 = e0_33 - a05_0 * e5_35
+        e0_35 = e0_34 * a00_0
+        c_56 = 0.0
+        c_57 = c_56 + abs(e0_35)
+        c_58 = c_57 + abs(e1_35)
+        c_59 = c_58 + abs(e2_35)
+        c_60 = c_59 + abs(e3_35)
+        c_61 = c_60 + abs(e4_35)
+        c_62 = c_61 + abs(e5_35)
+        ni_3 = max(ni_2, c_62)
+        e0_36 = 0.0
+        e1_36 = 0.0
+        e2_36 = 0.0
+        e3_36 = 1.0
+        e4_36 = 0.0
+        e5_36 = 0.0
+        sw_45 = p0 == 1
+        e0_37 = e1_36 if sw_45 else e0_36
+        e1_37 = e0_36 if sw_45 else e1_36
+        sw_46 = p0 == 2
+        e0_38 = e2_36 if sw_46 else e0_37
+        e2_37 = e0_37 if sw_46 else e2_36
+        sw_47 = p0 == 3
+        e0_39 = e3_36 if sw_47 else e0_38
+        e3_37 = e0_38 if sw_47 else e3_36
+        sw_48 = p0 == 4
+        e0_40 = e4_36 if sw_48 else e0_39
+        e4_37 = e0_39 if sw_48 else e4_36
+        sw_49 = p0 == 5
+        e0_41 = e5_36 if sw_49 else e0_40
+        e5_37 = e0_40 if sw_49 else e5_36
+        sw_50 = p1 == 2
+        e1_38 = e2_37 if sw_50 else e1_37
+        e2_38 = e1_37 if sw_50 else e2_37
+        sw_51 = p1 == 3
+        e1_39 = e3_37 if sw_51 else e1_38
+        e3_38 = e1_38 if sw_51 else e3_37
+        sw_52 = p1 == 4
+        e1_40 = e4_37 if sw_52 else e1_39
+        e4_38 = e1_39 if sw_52 else e4_37
+        sw_53 = p1 == 5
+        e1_41 = e5_37 if sw_53 else e1_40
+        e5_38 = e1_40 if sw_53 else e5_37
+        sw_54 = p2 == 3
+        e2_39 = e3_38 if sw_54 else e2_38
+        e3_39 = e2_38 if sw_54 else e3_38
+        sw_55 = p2 == 4
+        e2_40 = e4_38 if sw_55 else e2_39
+        e4_39 = e2_39 if sw_55 else e4_38
+        sw_56 = p2 == 5
+        e2_41 = e5_38 if sw_56 else e2_40
+        e5_39 = e2_40 if sw_56 else e5_38
+        sw_57 = p3 == 4
+        e3_40 = e4_39 if sw_57 else e3_39
+        e4_40 = e3_39 if sw_57 else e4_39
+        sw_58 = p3 == 5
+        e3_41 = e5_39 if sw_58 else e3_40
+        e5_40 = e3_40 if sw_58 else e5_39
+        sw_59 = p4 == 5
+        e4_41 = e5_40 if sw_59 else e4_40
+        e5_41 = e4_40 if sw_59 else e5_40
+        e1_42 = e1_41 - a10_0 * e0_41
+        e2_42 = e2_41 - a20_0 * e0_41
+        e2_43 = e2_42 - a21_0 * e1_42
+        e3_42 = e3_41 - a30_0 * e0_41
+        e3_43 = e3_42 - a31_0 * e1_42
+        e3_44 = e3_43 - a32_0 * e2_43
+        e4_42 = e4_41 - a40_0 * e0_41
+        e4_43 = e4_42 - a41_0 * e1_42
+        e4_44 = e4_43 - a42_0 * e2_43
+        e4_45 = e4_44 - a43_0 * e3_44
+        e5_42 = e5_41 - a50_0 * e0_41
+        e5_43 = e5_42 - a51_0 * e1_42
+        e5_44 = e5_43 - a52_0 * e2_43
+        e5_45 = e5_44 - a53_0 * e3_44
+        e5_46 = e5_45 - a54_0 * e4_45
+        e5_47 = e5_46 * a55_0
+        e4_46 = e4_45 - a45_0 * e5_47
+        e4_47 = e4_46 * a44_0
+        e3_45 = e3_44 - a34_0 * e4_47
+        e3_46 = e3_45 - a35_0 * e5_47
+        e3_47 = e3_46 * a33_0
+        e2_44 = e2_43 - a23_0 * e3_47
+        e2_45 = e2_44 - a24_0 * e4_47
+        e2_46 = e2_45 - a25_0 * e5_47
+        e2_47 = e2_46 * a22_0
+        e1_43 = e1_42 - a12_0 * e2_47
+        e1_44 = e1_43 - a13_0 * e3_47
+        e1_45 = e1_44 - a14_0 * e4_47
+        e1_46 = e1_45 - a15_0 * e5_47
+        e1_47 = e1_46 * a11_0
+        e0_42 = e0_41 - a01_0 * e1_47
+        e0_43 = e0_42 - a02_0 * e2_47
+        e0_44 = e0_43 - a03_0 * e3_47
+        e0_45 = e0_44 - a04_0 * e4_47
+        e0_46 = e0_45 - a05_0 * e5_47
+        e0_47 = e0_46 * a00_0
+        c_63 = 0.0
+        c_64 = c_63 + abs(e0_47)
+        c_65 = c_64 + abs(e1_47)
+        c_66 = c_65 + abs(e2_47)
+        c_67 = c_66 + abs(e3_47)
+        c_68 = c_67 + abs(e4_47)
+        c_69 = c_68 + abs(e5_47)
+        ni_4 = max(ni_3, c_69)
+        e0_48 = 0.0
+        e1_48 = 0.0
+        e2_48 = 0.0
+        e3_48 = 0.0
+        e4_48 = 1.0
+        e5_48 = 0.0
+        sw_60 = p0 == 1
+        e0_49 = e1_48 if sw_60 else e0_48
+        e1_49 = e0_48 if sw_60 else e1_48
+        sw_61 = p0 == 2
+        e0_50 = e2_48 if sw_61 else e0_49
+        e2_49 = e0_49 if sw_61 else e2_48
+        sw_62 = p0 == 3
+        e0_51 = e3_48 if sw_62 else e0_50
+        e3_49 = e0_50 if sw_62 else e3_48
+        sw_63 = p0 == 4
+        e0_52 = e4_48 if sw_63 else e0_51
+        e4_49 = e0_51 if sw_63 else e4_48
+        sw_64 = p0 == 5
+        e0_53 = e5_48 if sw_64 else e0_52
+        e5_49 = e0_52 if sw_64 else e5_48
+        sw_65 = p1 == 2
+        e1_50 = e2_49 if sw_65 else e1_49
+        e2_50 = e1_49 if sw_65 else e2_49
+        sw_66 = p1 == 3
+        e1_51 = e3_49 if sw_66 else e1_50
+        e3_50 = e1_50 if sw_66 else e3_49
+        sw_67 = p1 == 4
+        e1_52 = e4_49 if sw_67 else e1_51
+        e4_50 = e1_51 if sw_67 else e4_49
+        sw_68 = p1 == 5
+        e1_53 = e5_49 if sw_68 else e1_52
+        e5_50 = e1_52 if sw_68 else e5_49
+        sw_69 = p2 == 3
+        e2_51 = e3_50 if sw_69 else e2_50
+        e3_51 = e2_50 if sw_69 else e3_50
+        sw_70 = p2 == 4
+        e2_52 = e4_50 if sw_70 else e2_51
+        e4_51 = e2_51 if sw_70 else e4_50
+        sw_71 = p2 == 5
+        e2_53 = e5_50 if sw_71 else e2_52
+        e5_51 = e2_52 if sw_71 else e5_50
+        sw_72 = p3 == 4
+        e3_52 = e4_51 if sw_72 else e3_51
+        e4_52 = e3_51 if sw_72 else e4_51
+        sw_73 = p3 == 5
+        e3_53 = e5_51 if sw_73 else e3_52
+        e5_52 = e3_52 if sw_73 else e5_51
+        sw_74 = p4 == 5
+        e4_53 = e5_52 if sw_74 else e4_52
+        e5_53 = e4_52 if sw_74 else e5_52
+        e1_54 = e1_53 - a10_0 * e0_53
+        e2_54 = e2_53 - a20_0 * e0_53
+        e2_55 = e2_54 - a21_0 * e1_54
+        e3_54 = e3_53 - a30_0 * e0_53
+        e3_55 = e3_54 - a31_0 * e1_54
+        e3_56 = e3_55 - a32_0 * e2_55
+        e4_54 = e4_53 - a40_0 * e0_53
+        e4_55 = e4_54 - a41_0 * e1_54
+        e4_56 = e4_55 - a42_0 * e2_55
+        e4_57 = e4_56 - a43_0 * e3_56
+        e5_54 = e5_53 - a50_0 * e0_53
+        e5_55 = e5_54 - a51_0 * e1_54
+        e5_56 = e5_55 - a52_0 * e2_55
+        e5_57 = e5_56 - a53_0 * e3_56
+        e5_58 = e5_57 - a54_0 * e4_57
+        e5_59 = e5_58 * a55_0
+        e4_58 = e4_57 - a45_0 * e5_59
+        e4_59 = e4_58 * a44_0
+        e3_57 = e3_56 - a34_0 * e4_59
+        e3_58 = e3_57 - a35_0 * e5_59
+        e3_59 = e3_58 * a33_0
+        e2_56 = e2_55 - a23_0 * e3_59
+        e2_57 = e2_56 - a24_0 * e4_59
+        e2_58 = e2_57 - a25_0 * e5_59
+        e2_59 = e2_58 * a22_0
+        e1_55 = e1_54 - a12_0 * e2_59
+        e1_56 = e1_55 - a13_0 * e3_59
+        e1_57 = e1_56 - a14_0 * e4_59
+        e1_58 = e1_57 - a15_0 * e5_59
+        e1_59 = e1_58 * a11_0
+        e0_54 = e0_53 - a01_0 * e1_59
+        e0_55 = e0_54 - a02_0 * e2_59
+        e0_56 = e0_55 - a03_0 * e3_59
+        e0_57 = e0_56 - a04_0 * e4_59
+        e0_58 = e0_57 - a05_0 * e5_59
+        e0_59 = e0_58 * a00_0
+        c_70 = 0.0
+        c_71 = c_70 + abs(e0_59)
+        c_72 = c_71 + abs(e1_59)
+        c_73 = c_72 + abs(e2_59)
+        c_74 = c_73 + abs(e3_59)
+        c_75 = c_74 + abs(e4_59)
+        c_76 = c_75 + abs(e5_59)
+        ni_5 = max(ni_4, c_76)
+        e0_60 = 0.0
+        e1_60 = 0.0
+        e2_60 = 0.0
+        e3_60 = 0.0
+        e4_60 = 0.0
+        e5_60 = 1.0
+        sw_75 = p0 == 1
+        e0_61 = e1_60 if sw_75 else e0_60
+        e1_61 = e0_60 if sw_75 else e1_60
+        sw_76 = p0 == 2
+        e0_62 = e2_60 if sw_76 else e0_61
+        e2_61 = e0_61 if sw_76 else e2_60
+        sw_77 = p0 == 3
+        e0_63 = e3_60 if sw_77 else e0_62
+        e3_61 = e0_62 if sw_77 else e3_60
+        sw_78 = p0 == 4
+        e0_64 = e4_60 if sw_78 else e0_63
+        e4_61 = e0_63 if sw_78 else e4_60
+        sw_79 = p0 == 5
+        e0_65 = e5_60 if sw_79 else e0_64
+        e5_61 = e0_64 if sw_79 else e5_60
+        sw_80 = p1 == 2
+        e1_62 = e2_61 if sw_80 else e1_61
+        e2_62 = e1_61 if sw_80 else e2_61
+        sw_81 = p1 == 3
+        e1_63 = e3_61 if sw_81 else e1_62
+        e3_62 = e1_62 if sw_81 else e3_61
+        sw_82 = p1 == 4
+        e1_64 = e4_61 if sw_82 else e1_63
+        e4_62 = e1_63 if sw_82 else e4_61
+        sw_83 = p1 == 5
+        e1_65 = e5_61 if sw_83 else e1_64
+        e5_62 = e1_64 if sw_83 else e5_61
+        sw_84 = p2 == 3
+        e2_63 = e3_62 if sw_84 else e2_62
+        e3_63 = e2_62 if sw_84 else e3_62
+        sw_85 = p2 == 4
+        e2_64 = e4_62 if sw_85 else e2_63
+        e4_63 = e2_63 if sw_85 else e4_62
+        sw_86 = p2 == 5
+        e2_65 = e5_62 if sw_86 else e2_64
+        e5_63 = e2_64 if sw_86 else e5_62
+        sw_87 = p3 == 4
+        e3_64 = e4_63 if sw_87 else e3_63
+        e4_64 = e3_63 if sw_87 else e4_63
+        sw_88 = p3 == 5
+        e3_65 = e5_63 if sw_88 else e3_64
+        e5_64 = e3_64 if sw_88 else e5_63
+        sw_89 = p4 == 5
+        e4_65 = e5_64 if sw_89 else e4_64
+        e5_65 = e4_64 if sw_89 else e5_64
+        e1_66 = e1_65 - a10_0 * e0_65
+        e2_66 = e2_65 - a20_0 * e0_65
+        e2_67 = e2_66 - a21_0 * e1_66
+        e3_66 = e3_65 - a30_0 * e0_65
+        e3_67 = e3_66 - a31_0 * e1_66
+        e3_68 = e3_67 - a32_0 * e2_67
+        e4_66 = e4_65 - a40_0 * e0_65
+        e4_67 = e4_66 - a41_0 * e1_66
+        e4_68 = e4_67 - a42_0 * e2_67
+        e4_69 = e4_68 - a43_0 * e3_68
+        e5_66 = e5_65 - a50_0 * e0_65
+        e5_67 = e5_66 - a51_0 * e1_66
+        e5_68 = e5_67 - a52_0 * e2_67
+        e5_69 = e5_68 - a53_0 * e3_68
+        e5_70 = e5_69 - a54_0 * e4_69
+        e5_71 = e5_70 * a55_0
+        e4_70 = e4_69 - a45_0 * e5_71
+        e4_71 = e4_70 * a44_0
+        e3_69 = e3_68 - a34_0 * e4_71
+        e3_70 = e3_69 - a35_0 * e5_71
+        e3_71 = e3_70 * a33_0
+        e2_68 = e2_67 - a23_0 * e3_71
+        e2_69 = e2_68 - a24_0 * e4_71
+        e2_70 = e2_69 - a25_0 * e5_71
+        e2_71 = e2_70 * a22_0
+        e1_67 = e1_66 - a12_0 * e2_71
+        e1_68 = e1_67 - a13_0 * e3_71
+        e1_69 = e1_68 - a14_0 * e4_71
+        e1_70 = e1_69 - a15_0 * e5_71
+        e1_71 = e1_70 * a11_0
+        e0_66 = e0_65 - a01_0 * e1_71
+        e0_67 = e0_66 - a02_0 * e2_71
+        e0_68 = e0_67 - a03_0 * e3_71
+        e0_69 = e0_68 - a04_0 * e4_71
+        e0_70 = e0_69 - a05_0 * e5_71
+        e0_71 = e0_70 * a00_0
+        c_77 = 0.0
+        c_78 = c_77 + abs(e0_71)
+        c_79 = c_78 + abs(e1_71)
+        c_80 = c_79 + abs(e2_71)
+        c_81 = c_80 + abs(e3_71)
+        c_82 = c_81 + abs(e4_71)
+        c_83 = c_82 + abs(e5_71)
+        ni_6 = max(ni_5, c_83)
+        c = nj_6 * ni_6
         S[out * nl + t] = c if math.isfinite(c) else math.inf

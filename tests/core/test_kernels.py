@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from masticate_cli.kinematics import kernels as K
+from masticate_cli.kinematics import lanes
 from masticate_cli.kinematics.fk import solve_fk
 from masticate_cli.kinematics.legs import jacobian_pose, leg_lengths, residual_and_jacobian
 from masticate_cli.kinematics.network import load_model
@@ -228,7 +229,7 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
     # Threads share the one batch kernel; the iteration and the network are compiled
     # once for the batch, the warm start and step alike (a literal 0 once made two).
-    for kernel in (K.solve_chunks, K.solve_sequential, K.step_packed):
+    for kernel in (K.solve_chunks, lanes.solve_lanes, K.solve_sequential, K.step_packed):
         assert len(kernel.signatures) == 1, kernel
     for callee in (K.step_frame, K._solve_frame, K.net_chunk):
         # Compiled in this process, or loaded with its caller: then only the cache's

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from numba import njit
 
 from masticate_cli.kinematics import kernels as K
 from masticate_cli.kinematics import lanes
@@ -10,6 +11,8 @@ from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.network import load_model
 from masticate_cli.kinematics.workspace import sample_poses
+
+from ..helpers import REPO
 
 
 def _frames(jaw, T, seed):
@@ -95,3 +98,57 @@ def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
     scalar, lane = _both(L, g.skull, g.mandible, guess, K.no_net(), False, 3, 1e-10, "step")
     assert K.SINGULAR in set(np.unique(scalar[3]))
     _assert_same(scalar, lane)
+
+
+def test_the_written_out_lu_is_current():
+    # lanes_lu.py is generated; a change to the generator must be run.
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gen", REPO / "tools" / "lanes_lu.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert gen.OUT.read_text(encoding="utf-8") == gen.source(), "run python tools/lanes_lu.py"
+
+
+@njit(error_model="numpy", fastmath=K.CONTRACT)
+def _scalar_lu(A, piv, b):
+    # The scalar kernel's LU and solve, compiled as _solve_frame compiles them (fused).
+    ok = K.lu_factor(A, piv)
+    K.lu_solve(A, piv, b)
+    return ok
+
+
+def test_the_written_out_lu_equals_the_scalar_lu(jaw):
+    # factor, solve and condition against kernels.lu_factor / lu_solve / cond1, bit for bit,
+    # on Jacobians of workspace poses and on random matrices that need row swaps.
+    from masticate_cli.kinematics import lanes_lu
+    from masticate_cli.kinematics.legs import residual_and_jacobian
+
+    rng = np.random.default_rng(11)
+    nl = lanes.LANES
+    X = sample_poses(jaw, nl // 2, rng)
+    L = leg_lengths(X + 1e-3, jaw.skull, jaw.mandible)
+    _, J = residual_and_jacobian(X, L, jaw.skull, jaw.mandible)
+    mats = np.concatenate([J, rng.normal(size=(nl - len(J), 6, 6))])
+    rhs = rng.normal(size=(nl, 6))
+    S = lanes.scratch(nl)
+    rows = S.reshape(lanes.ROWS, nl)
+    rows[lanes._J : lanes._J + 36] = mats.reshape(nl, 36).T
+    rows[lanes._B : lanes._B + 6] = rhs.T
+    lanes_lu.factor(S)
+    lanes_lu.solve(S)
+    rows[lanes._QJ : lanes._QJ + 36] = rows[lanes._J : lanes._J + 36]
+    rows[lanes._QLU : lanes._QLU + 36] = rows[lanes._LU : lanes._LU + 36]
+    rows[lanes._QPIV : lanes._QPIV + 6] = rows[lanes._PIV : lanes._PIV + 6]
+    solved = rows[lanes._B : lanes._B + 6].T.copy()
+    lanes_lu.condition(S)
+    swaps = 0
+    for t in range(nl):
+        A, piv, b = mats[t].copy(), np.empty(6, dtype=np.int64), rhs[t].copy()
+        assert _scalar_lu(A, piv, b)
+        swaps += int((piv != np.arange(6)).any())
+        np.testing.assert_array_equal(rows[lanes._LU : lanes._LU + 36, t], A.ravel())
+        np.testing.assert_array_equal(rows[lanes._PIV : lanes._PIV + 6, t], piv)
+        np.testing.assert_array_equal(solved[t], b)
+        assert rows[lanes._B, t] == K.cond1(mats[t], A, piv, np.empty(6))
+    assert swaps > nl // 2
