@@ -38,8 +38,11 @@ import numpy as np
 from scipy.optimize import root
 
 from masticate_cli.formats.tables import read_pose_table
+from masticate_cli.kinematics import kernels
 from masticate_cli.kinematics.fk import (
+    _outputs,
     available_threads,
+    kernel_settings,
     set_threads,
     solve_fk,
     solve_fk_sequential,
@@ -49,6 +52,7 @@ from masticate_cli.kinematics.geometry import load_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.network import load_model
 from masticate_cli.kinematics.solver import FKSolver
+from masticate_cli.options import FKOptions
 from masticate_cli.provenance import machine_info
 from masticate_cli.resources import data_path
 
@@ -182,6 +186,18 @@ def step_rows(g, net, L, m, tol):
     return rows
 
 
+def scalar_kernel(L, a, b, net, tol):
+    """TOH with the network on kernels.solve_batch_serial: the kernel before the lanes."""
+    radius = float(np.mean(np.linalg.norm(b, axis=1)))
+    cfg = kernel_settings(3, tol, "step", FKOptions.max_iter, True, radius)
+    out = _outputs(len(L))
+    kernels.solve_batch_serial(np.ascontiguousarray(L), np.zeros((1, 6)), np.ascontiguousarray(a),
+                               np.ascontiguousarray(b), cfg, *kernels.net_arrays(net), True,
+                               *out, np.empty((1, 1, 6)))  # fmt: skip
+    assert (out[3] == kernels.CONVERGED).all()
+    return out
+
+
 def batch_rows(g, net, X, L, reps, tol):
     a, b = g.skull, g.mandible
     n, rows = len(L), {}
@@ -191,6 +207,8 @@ def batch_rows(g, net, X, L, reps, tol):
     t, r, at = repeat(lambda: solve_fk(L, a, b, model=net, order=3, tol=tol), reps)
     assert r.converged.all()
     rows["TOH + network, batched, 1 thread"] = batch_row(t, n, at)
+    t, _, at = repeat(lambda: scalar_kernel(L, a, b, net, tol), reps)
+    rows["the same on the scalar kernel (one frame at a time), 1 thread"] = batch_row(t, n, at)
     t, r, at = repeat(
         lambda: solve_fk_sequential(L, a, b, model=net, order=3, tol=tol, jump_m=2e-3), reps
     )

@@ -1,0 +1,69 @@
+"""What numba emits for the FK kernels: vector or scalar arithmetic, reference counts.
+
+Not part of `make test`. Run: `python benchmarks/emitted.py` (compiles into an empty
+numba cache of its own, since code loaded from the cache cannot be inspected). Prints,
+per kernel, the instructions, the packed double arithmetic (`v...pd`: 4 doubles in a
+ymm register with AVX2), the scalar double arithmetic (`v...sd`) and the call sites of
+numba's reference counting (NRT_incref / NRT_decref); docs/performance.md quotes it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import tempfile
+
+
+def counts(asm: str) -> dict:
+    """Count instructions, packed and scalar double arithmetic and refcount calls."""
+    ops = re.findall(r"^\s+(v\w+)\s", asm, re.M)
+    moves = ("vmov", "vbroadcast", "vunpck", "vshuf", "vperm", "vinsert", "vextract", "vmask")
+    arith = [o for o in ops if not o.startswith(moves)]
+    return {
+        "instructions": len(re.findall(r"^\s+[a-z]", asm, re.M)),
+        "packed arithmetic": sum(o.endswith("pd") for o in arith),
+        "scalar arithmetic": sum(o.endswith("sd") for o in arith),
+        "ymm registers used": len(set(re.findall(r"%ymm\d+", asm))),
+        "refcount call sites": len(re.findall(r"NRT_(?:incref|decref)", asm)),
+    }
+
+
+def main() -> int:
+    """Compile the kernels afresh and print what they emit."""
+    os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="mastic-emitted-")
+    import numpy as np
+
+    from masticate_cli.kinematics import kernels, lanes, lanes_lu
+    from masticate_cli.kinematics.fk import _identity_net, _outputs, kernel_settings
+
+    angle = np.deg2rad([0, 100, 120, 220, 240, 340])
+    skull = np.c_[0.06 * np.cos(angle), 0.06 * np.sin(angle), np.full(6, 0.05)]
+    mandible = np.c_[0.04 * np.cos(angle + 0.3), 0.04 * np.sin(angle + 0.3), np.zeros(6)]
+    L = np.linalg.norm(mandible - skull, axis=1)[None]
+    net = kernels.net_arrays(_identity_net())
+    cfg = kernel_settings(3, 1e-10, "step", 10, True, 0.04, 2e-3)
+    lanes.solve_batch(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *_outputs(1))
+    kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True,
+                               *_outputs(1), np.empty((1, 1, 6)))  # fmt: skip
+    rows = {
+        "lanes.iterate (one iteration, 16 frames)": lanes.iterate,
+        "lanes_lu.factor (LU, 16 frames)": lanes_lu.factor,
+        "lanes_lu.solve (16 frames)": lanes_lu.solve,
+        "lanes_lu.condition (16 frames)": lanes_lu.condition,
+        "kernels._solve_frame (the scalar iteration, one frame)": kernels._solve_frame,
+        "kernels.net_chunk (the network, a chunk of frames)": kernels.net_chunk,
+    }
+    print(f"{'kernel':56} {'instr':>6} {'packed':>7} {'scalar':>7} {'ymm':>4} {'NRT':>4}")
+    for name, kernel in rows.items():
+        c = counts(kernel.inspect_asm(kernel.signatures[0]))
+        print(
+            f"{name:56} {c['instructions']:6d} {c['packed arithmetic']:7d} "
+            f"{c['scalar arithmetic']:7d} {c['ymm registers used']:4d} "
+            f"{c['refcount call sites']:4d}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
