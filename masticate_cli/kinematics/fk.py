@@ -6,10 +6,13 @@ general takes k-1 substeps that reuse the same factorisation, which raises the
 order by one per substep (Li et al., the paper's ref. 41); the paper goes to
 the fifth order.
 
-The iteration itself is one compiled per-frame kernel (``kernels.py``, numba):
-this module checks arguments, allocates the outputs, calls it (frames in
-parallel over ``threads``) and names the statuses. A frame stops being updated
-(and counted) once it has a status.
+The iteration itself is compiled (numba): batches run 16 frames side by side in
+SIMD lanes (``lanes.py``), and the frames that need the fallback below, the
+double-double residual or recorded iterates run on the per-frame kernel
+(``kernels.py``), as does the warm start. This module checks arguments,
+allocates the outputs, calls them (frames in parallel over ``threads``) and
+names the statuses. A frame stops being updated (and counted) once it has a
+status.
 
 Safeguards the paper lacks:
 - stop rules in consistent units beside Eq. 16 (``STOP_RULES``);

@@ -24,8 +24,10 @@ compiled FK iteration whose helpers numba inlines into ``_solve_frame`` (an
 array passed to a helper costs a reference count per call), so they are read
 and checked together.
 
-Batches run in parallel over frames (threads over chunks of frames, one set of
-scratch buffers per chunk). The warm start (``solve_sequential``,
+Batches at tolerances of ``PRECISE_TOL`` and above run on ``lanes.py`` (16 frames
+side by side), which hands the frames that need the fallback or the limits here;
+this kernel runs every frame of the rest (recorded iterates, lower tolerances), in
+parallel over chunks of frames. The warm start (``solve_sequential``,
 ``step_frame``) is sequential by nature: each frame starts from the last one.
 Status codes are indices into ``fk.STATUSES``.
 """
@@ -1193,8 +1195,9 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
-# x86-64 machine under load (CPU 21.7, 3.5 and 1.9 s at load 2.8), less for idle.
-COMPILE_S = {"batch": 15.0, "sequential": 3.0, "step": 2.0}
+# x86-64 machine, idle (CPU 44.4, 2.8 and 1.6 s; the batch group is the lane kernel,
+# about 27 s, and this module's, about 18 s).
+COMPILE_S = {"batch": 45.0, "sequential": 3.0, "step": 2.0}
 
 
 def _dispatchers(group: str):
