@@ -1200,14 +1200,13 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
 COMPILE_S = {"batch": 45.0, "sequential": 3.0, "step": 2.0}
 
 
-def _dispatchers(group: str):
-    from . import lanes  # the lane kernel builds on this module
+# The kernels of each group; lanes.py adds its batch kernel to "batch" (it imports this
+# module, so this one cannot import it).
+GROUPS = {"batch": [solve_chunks], "sequential": [solve_sequential], "step": [step_packed]}
 
-    return {
-        "batch": (lanes.solve_lanes, solve_chunks),
-        "sequential": (solve_sequential,),
-        "step": (step_packed,),
-    }[group]
+
+def _dispatchers(group: str):
+    return GROUPS[group]
 
 
 def in_cache(dispatcher) -> bool:

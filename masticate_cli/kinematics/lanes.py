@@ -54,6 +54,7 @@ from .kernels import (
     CONTRACT,
     CONVERGED,
     EPS,
+    GROUPS,
     N_MATS,
     N_VECS,
     PIVOT_SCREEN,
@@ -472,6 +473,9 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
                 used = 0
     if used > 0:
         _finish_queue(S, used, pose, iterations, residual, code, fellback, cond)
+
+
+GROUPS["batch"].insert(0, solve_lanes)  # compiled with the batch kernels (first-run line)
 
 
 def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
