@@ -31,7 +31,7 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
-from .lanes_layout import _B, _J, _LU, _PIV, _QJ, _QLU, _QPIV, _VERDICT, LANES
+from .lanes_layout import _B, _J, _LU, _PIV, _QCOL, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
 _SCALAR = 2.0  # lanes._SCALAR
 '''
@@ -160,8 +160,12 @@ def source() -> str:
     lines += [f"{ind}S[(rhs + {i}) * nl + t] = {n[f'b{i}']}" for i in range(N)]
 
     lines += ["", "", deco, "def condition(S):"]
-    lines.append('    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B."""')
-    lines.append("    nl, jac, base, piv, out = LANES, _QJ, _QLU, _QPIV, _B")
+    lines.append('    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B.')
+    lines.append("")
+    lines.append("    One column of the inverse per pass over the lanes (a loop outside them):")
+    lines.append("    all six written out in one body took 5.6 s of the first compile.")
+    lines.append('    """')
+    lines.append("    nl, jac, base, piv, out, acc = LANES, _QJ, _QLU, _QPIV, _B, _QCOL")
     lines.append("    for t in range(nl):")
     n = Names()
     lines.append(f"{ind}{n.new('nj')} = 0.0")
@@ -172,19 +176,24 @@ def source() -> str:
             lines.append(f"{ind}{n.new('c')} = {c} + abs(S[(jac + {N * i + j}) * nl + t])")
         nj = n["nj"]
         lines.append(f"{ind}{n.new('nj')} = max({nj}, {n['c']})")
-    lines += _load_matrix(n, "base", ind)
-    lines += [f"{ind}p{k} = S[(piv + {k}) * nl + t]" for k in range(N - 1)]
-    lines.append(f"{ind}{n.new('ni')} = 0.0")
-    for j in range(N):
-        lines += [f"{ind}{n.new(f'e{i}')} = {1.0 if i == j else 0.0}" for i in range(N)]
-        lines += _solve_body(n, "e", ind)
-        lines.append(f"{ind}{n.new('c')} = 0.0")
-        for i in range(N):
-            c = n["c"]
-            lines.append(f"{ind}{n.new('c')} = {c} + abs({n[f'e{i}']})")
-        ni = n["ni"]
-        lines.append(f"{ind}{n.new('ni')} = max({ni}, {n['c']})")
-    lines.append(f"{ind}c = {n['nj']} * {n['ni']}")
+    lines.append(f"{ind}S[out * nl + t] = {n['nj']}")
+    lines.append(f"{ind}S[acc * nl + t] = 0.0")
+    lines.append("    for j in range(6):")
+    ind2 = " " * 8
+    ind3 = " " * 12
+    lines.append(f"{ind2}for t in range(nl):")
+    n = Names()
+    lines += _load_matrix(n, "base", ind3)
+    lines += [f"{ind3}p{k} = S[(piv + {k}) * nl + t]" for k in range(N - 1)]
+    lines += [f"{ind3}{n.new(f'e{i}')} = 1.0 if j == {i} else 0.0" for i in range(N)]
+    lines += _solve_body(n, "e", ind3)
+    lines.append(f"{ind3}{n.new('c')} = 0.0")
+    for i in range(N):
+        c = n["c"]
+        lines.append(f"{ind3}{n.new('c')} = {c} + abs({n[f'e{i}']})")
+    lines.append(f"{ind3}S[acc * nl + t] = max(S[acc * nl + t], {n['c']})")
+    lines.append("    for t in range(nl):")
+    lines.append(f"{ind}c = S[out * nl + t] * S[acc * nl + t]")
     lines.append(f"{ind}S[out * nl + t] = c if math.isfinite(c) else math.inf")
     return "\n".join(lines) + "\n"
 

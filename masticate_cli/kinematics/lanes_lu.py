@@ -11,7 +11,7 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
-from .lanes_layout import _B, _J, _LU, _PIV, _QJ, _QLU, _QPIV, _VERDICT, LANES
+from .lanes_layout import _B, _J, _LU, _PIV, _QCOL, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
 _SCALAR = 2.0  # lanes._SCALAR
 
@@ -625,8 +625,12 @@ def solve(S):
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
 def condition(S):
-    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B."""
-    nl, jac, base, piv, out = LANES, _QJ, _QLU, _QPIV, _B
+    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B.
+
+    One column of the inverse per pass over the lanes (a loop outside them):
+    all six written out in one body took 5.6 s of the first compile.
+    """
+    nl, jac, base, piv, out, acc = LANES, _QJ, _QLU, _QPIV, _B, _QCOL
     for t in range(nl):
         nj_0 = 0.0
         c_0 = 0.0
@@ -677,617 +681,146 @@ def condition(S):
         c_40 = c_39 + abs(S[(jac + 29) * nl + t])
         c_41 = c_40 + abs(S[(jac + 35) * nl + t])
         nj_6 = max(nj_5, c_41)
-        a00_0 = S[(base + 0) * nl + t]
-        a01_0 = S[(base + 1) * nl + t]
-        a02_0 = S[(base + 2) * nl + t]
-        a03_0 = S[(base + 3) * nl + t]
-        a04_0 = S[(base + 4) * nl + t]
-        a05_0 = S[(base + 5) * nl + t]
-        a10_0 = S[(base + 6) * nl + t]
-        a11_0 = S[(base + 7) * nl + t]
-        a12_0 = S[(base + 8) * nl + t]
-        a13_0 = S[(base + 9) * nl + t]
-        a14_0 = S[(base + 10) * nl + t]
-        a15_0 = S[(base + 11) * nl + t]
-        a20_0 = S[(base + 12) * nl + t]
-        a21_0 = S[(base + 13) * nl + t]
-        a22_0 = S[(base + 14) * nl + t]
-        a23_0 = S[(base + 15) * nl + t]
-        a24_0 = S[(base + 16) * nl + t]
-        a25_0 = S[(base + 17) * nl + t]
-        a30_0 = S[(base + 18) * nl + t]
-        a31_0 = S[(base + 19) * nl + t]
-        a32_0 = S[(base + 20) * nl + t]
-        a33_0 = S[(base + 21) * nl + t]
-        a34_0 = S[(base + 22) * nl + t]
-        a35_0 = S[(base + 23) * nl + t]
-        a40_0 = S[(base + 24) * nl + t]
-        a41_0 = S[(base + 25) * nl + t]
-        a42_0 = S[(base + 26) * nl + t]
-        a43_0 = S[(base + 27) * nl + t]
-        a44_0 = S[(base + 28) * nl + t]
-        a45_0 = S[(base + 29) * nl + t]
-        a50_0 = S[(base + 30) * nl + t]
-        a51_0 = S[(base + 31) * nl + t]
-        a52_0 = S[(base + 32) * nl + t]
-        a53_0 = S[(base + 33) * nl + t]
-        a54_0 = S[(base + 34) * nl + t]
-        a55_0 = S[(base + 35) * nl + t]
-        p0 = S[(piv + 0) * nl + t]
-        p1 = S[(piv + 1) * nl + t]
-        p2 = S[(piv + 2) * nl + t]
-        p3 = S[(piv + 3) * nl + t]
-        p4 = S[(piv + 4) * nl + t]
-        ni_0 = 0.0
-        e0_0 = 1.0
-        e1_0 = 0.0
-        e2_0 = 0.0
-        e3_0 = 0.0
-        e4_0 = 0.0
-        e5_0 = 0.0
-        sw_0 = p0 == 1
-        e0_1 = e1_0 if sw_0 else e0_0
-        e1_1 = e0_0 if sw_0 else e1_0
-        sw_1 = p0 == 2
-        e0_2 = e2_0 if sw_1 else e0_1
-        e2_1 = e0_1 if sw_1 else e2_0
-        sw_2 = p0 == 3
-        e0_3 = e3_0 if sw_2 else e0_2
-        e3_1 = e0_2 if sw_2 else e3_0
-        sw_3 = p0 == 4
-        e0_4 = e4_0 if sw_3 else e0_3
-        e4_1 = e0_3 if sw_3 else e4_0
-        sw_4 = p0 == 5
-        e0_5 = e5_0 if sw_4 else e0_4
-        e5_1 = e0_4 if sw_4 else e5_0
-        sw_5 = p1 == 2
-        e1_2 = e2_1 if sw_5 else e1_1
-        e2_2 = e1_1 if sw_5 else e2_1
-        sw_6 = p1 == 3
-        e1_3 = e3_1 if sw_6 else e1_2
-        e3_2 = e1_2 if sw_6 else e3_1
-        sw_7 = p1 == 4
-        e1_4 = e4_1 if sw_7 else e1_3
-        e4_2 = e1_3 if sw_7 else e4_1
-        sw_8 = p1 == 5
-        e1_5 = e5_1 if sw_8 else e1_4
-        e5_2 = e1_4 if sw_8 else e5_1
-        sw_9 = p2 == 3
-        e2_3 = e3_2 if sw_9 else e2_2
-        e3_3 = e2_2 if sw_9 else e3_2
-        sw_10 = p2 == 4
-        e2_4 = e4_2 if sw_10 else e2_3
-        e4_3 = e2_3 if sw_10 else e4_2
-        sw_11 = p2 == 5
-        e2_5 = e5_2 if sw_11 else e2_4
-        e5_3 = e2_4 if sw_11 else e5_2
-        sw_12 = p3 == 4
-        e3_4 = e4_3 if sw_12 else e3_3
-        e4_4 = e3_3 if sw_12 else e4_3
-        sw_13 = p3 == 5
-        e3_5 = e5_3 if sw_13 else e3_4
-        e5_4 = e3_4 if sw_13 else e5_3
-        sw_14 = p4 == 5
-        e4_5 = e5_4 if sw_14 else e4_4
-        e5_5 = e4_4 if sw_14 else e5_4
-        e1_6 = e1_5 - a10_0 * e0_5
-        e2_6 = e2_5 - a20_0 * e0_5
-        e2_7 = e2_6 - a21_0 * e1_6
-        e3_6 = e3_5 - a30_0 * e0_5
-        e3_7 = e3_6 - a31_0 * e1_6
-        e3_8 = e3_7 - a32_0 * e2_7
-        e4_6 = e4_5 - a40_0 * e0_5
-        e4_7 = e4_6 - a41_0 * e1_6
-        e4_8 = e4_7 - a42_0 * e2_7
-        e4_9 = e4_8 - a43_0 * e3_8
-        e5_6 = e5_5 - a50_0 * e0_5
-        e5_7 = e5_6 - a51_0 * e1_6
-        e5_8 = e5_7 - a52_0 * e2_7
-        e5_9 = e5_8 - a53_0 * e3_8
-        e5_10 = e5_9 - a54_0 * e4_9
-        e5_11 = e5_10 * a55_0
-        e4_10 = e4_9 - a45_0 * e5_11
-        e4_11 = e4_10 * a44_0
-        e3_9 = e3_8 - a34_0 * e4_11
-        e3_10 = e3_9 - a35_0 * e5_11
-        e3_11 = e3_10 * a33_0
-        e2_8 = e2_7 - a23_0 * e3_11
-        e2_9 = e2_8 - a24_0 * e4_11
-        e2_10 = e2_9 - a25_0 * e5_11
-        e2_11 = e2_10 * a22_0
-        e1_7 = e1_6 - a12_0 * e2_11
-        e1_8 = e1_7 - a13_0 * e3_11
-        e1_9 = e1_8 - a14_0 * e4_11
-        e1_10 = e1_9 - a15_0 * e5_11
-        e1_11 = e1_10 * a11_0
-        e0_6 = e0_5 - a01_0 * e1_11
-        e0_7 = e0_6 - a02_0 * e2_11
-        e0_8 = e0_7 - a03_0 * e3_11
-        e0_9 = e0_8 - a04_0 * e4_11
-        e0_10 = e0_9 - a05_0 * e5_11
-        e0_11 = e0_10 * a00_0
-        c_42 = 0.0
-        c_43 = c_42 + abs(e0_11)
-        c_44 = c_43 + abs(e1_11)
-        c_45 = c_44 + abs(e2_11)
-        c_46 = c_45 + abs(e3_11)
-        c_47 = c_46 + abs(e4_11)
-        c_48 = c_47 + abs(e5_11)
-        ni_1 = max(ni_0, c_48)
-        e0_12 = 0.0
-        e1_12 = 1.0
-        e2_12 = 0.0
-        e3_12 = 0.0
-        e4_12 = 0.0
-        e5_12 = 0.0
-        sw_15 = p0 == 1
-        e0_13 = e1_12 if sw_15 else e0_12
-        e1_13 = e0_12 if sw_15 else e1_12
-        sw_16 = p0 == 2
-        e0_14 = e2_12 if sw_16 else e0_13
-        e2_13 = e0_13 if sw_16 else e2_12
-        sw_17 = p0 == 3
-        e0_15 = e3_12 if sw_17 else e0_14
-        e3_13 = e0_14 if sw_17 else e3_12
-        sw_18 = p0 == 4
-        e0_16 = e4_12 if sw_18 else e0_15
-        e4_13 = e0_15 if sw_18 else e4_12
-        sw_19 = p0 == 5
-        e0_17 = e5_12 if sw_19 else e0_16
-        e5_13 = e0_16 if sw_19 else e5_12
-        sw_20 = p1 == 2
-        e1_14 = e2_13 if sw_20 else e1_13
-        e2_14 = e1_13 if sw_20 else e2_13
-        sw_21 = p1 == 3
-        e1_15 = e3_13 if sw_21 else e1_14
-        e3_14 = e1_14 if sw_21 else e3_13
-        sw_22 = p1 == 4
-        e1_16 = e4_13 if sw_22 else e1_15
-        e4_14 = e1_15 if sw_22 else e4_13
-        sw_23 = p1 == 5
-        e1_17 = e5_13 if sw_23 else e1_16
-        e5_14 = e1_16 if sw_23 else e5_13
-        sw_24 = p2 == 3
-        e2_15 = e3_14 if sw_24 else e2_14
-        e3_15 = e2_14 if sw_24 else e3_14
-        sw_25 = p2 == 4
-        e2_16 = e4_14 if sw_25 else e2_15
-        e4_15 = e2_15 if sw_25 else e4_14
-        sw_26 = p2 == 5
-        e2_17 = e5_14 if sw_26 else e2_16
-        e5_15 = e2_16 if sw_26 else e5_14
-        sw_27 = p3 == 4
-        e3_16 = e4_15 if sw_27 else e3_15
-        e4_16 = e3_15 if sw_27 else e4_15
-        sw_28 = p3 == 5
-        e3_17 = e5_15 if sw_28 else e3_16
-        e5_16 = e3_16 if sw_28 else e5_15
-        sw_29 = p4 == 5
-        e4_17 = e5_16 if sw_29 else e4_16
-        e5_17 = e4_16 if sw_29 else e5_16
-        e1_18 = e1_17 - a10_0 * e0_17
-        e2_18 = e2_17 - a20_0 * e0_17
-        e2_19 = e2_18 - a21_0 * e1_18
-        e3_18 = e3_17 - a30_0 * e0_17
-        e3_19 = e3_18 - a31_0 * e1_18
-        e3_20 = e3_19 - a32_0 * e2_19
-        e4_18 = e4_17 - a40_0 * e0_17
-        e4_19 = e4_18 - a41_0 * e1_18
-        e4_20 = e4_19 - a42_0 * e2_19
-        e4_21 = e4_20 - a43_0 * e3_20
-        e5_18 = e5_17 - a50_0 * e0_17
-        e5_19 = e5_18 - a51_0 * e1_18
-        e5_20 = e5_19 - a52_0 * e2_19
-        e5_21 = e5_20 - a53_0 * e3_20
-        e5_22 = e5_21 - a54_0 * e4_21
-        e5_23 = e5_22 * a55_0
-        e4_22 = e4_21 - a45_0 * e5_23
-        e4_23 = e4_22 * a44_0
-        e3_21 = e3_20 - a34_0 * e4_23
-        e3_22 = e3_21 - a35_0 * e5_23
-        e3_23 = e3_22 * a33_0
-        e2_20 = e2_19 - a23_0 * e3_23
-        e2_21 = e2_20 - a24_0 * e4_23
-        e2_22 = e2_21 - a25_0 * e5_23
-        e2_23 = e2_22 * a22_0
-        e1_19 = e1_18 - a12_0 * e2_23
-        e1_20 = e1_19 - a13_0 * e3_23
-        e1_21 = e1_20 - a14_0 * e4_23
-        e1_22 = e1_21 - a15_0 * e5_23
-        e1_23 = e1_22 * a11_0
-        e0_18 = e0_17 - a01_0 * e1_23
-        e0_19 = e0_18 - a02_0 * e2_23
-        e0_20 = e0_19 - a03_0 * e3_23
-        e0_21 = e0_20 - a04_0 * e4_23
-        e0_22 = e0_21 - a05_0 * e5_23
-        e0_23 = e0_22 * a00_0
-        c_49 = 0.0
-        c_50 = c_49 + abs(e0_23)
-        c_51 = c_50 + abs(e1_23)
-        c_52 = c_51 + abs(e2_23)
-        c_53 = c_52 + abs(e3_23)
-        c_54 = c_53 + abs(e4_23)
-        c_55 = c_54 + abs(e5_23)
-        ni_2 = max(ni_1, c_55)
-        e0_24 = 0.0
-        e1_24 = 0.0
-        e2_24 = 1.0
-        e3_24 = 0.0
-        e4_24 = 0.0
-        e5_24 = 0.0
-        sw_30 = p0 == 1
-        e0_25 = e1_24 if sw_30 else e0_24
-        e1_25 = e0_24 if sw_30 else e1_24
-        sw_31 = p0 == 2
-        e0_26 = e2_24 if sw_31 else e0_25
-        e2_25 = e0_25 if sw_31 else e2_24
-        sw_32 = p0 == 3
-        e0_27 = e3_24 if sw_32 else e0_26
-        e3_25 = e0_26 if sw_32 else e3_24
-        sw_33 = p0 == 4
-        e0_28 = e4_24 if sw_33 else e0_27
-        e4_25 = e0_27 if sw_33 else e4_24
-        sw_34 = p0 == 5
-        e0_29 = e5_24 if sw_34 else e0_28
-        e5_25 = e0_28 if sw_34 else e5_24
-        sw_35 = p1 == 2
-        e1_26 = e2_25 if sw_35 else e1_25
-        e2_26 = e1_25 if sw_35 else e2_25
-        sw_36 = p1 == 3
-        e1_27 = e3_25 if sw_36 else e1_26
-        e3_26 = e1_26 if sw_36 else e3_25
-        sw_37 = p1 == 4
-        e1_28 = e4_25 if sw_37 else e1_27
-        e4_26 = e1_27 if sw_37 else e4_25
-        sw_38 = p1 == 5
-        e1_29 = e5_25 if sw_38 else e1_28
-        e5_26 = e1_28 if sw_38 else e5_25
-        sw_39 = p2 == 3
-        e2_27 = e3_26 if sw_39 else e2_26
-        e3_27 = e2_26 if sw_39 else e3_26
-        sw_40 = p2 == 4
-        e2_28 = e4_26 if sw_40 else e2_27
-        e4_27 = e2_27 if sw_40 else e4_26
-        sw_41 = p2 == 5
-        e2_29 = e5_26 if sw_41 else e2_28
-        e5_27 = e2_28 if sw_41 else e5_26
-        sw_42 = p3 == 4
-        e3_28 = e4_27 if sw_42 else e3_27
-        e4_28 = e3_27 if sw_42 else e4_27
-        sw_43 = p3 == 5
-        e3_29 = e5_27 if sw_43 else e3_28
-        e5_28 = e3_28 if sw_43 else e5_27
-        sw_44 = p4 == 5
-        e4_29 = e5_28 if sw_44 else e4_28
-        e5_29 = e4_28 if sw_44 else e5_28
-        e1_30 = e1_29 - a10_0 * e0_29
-        e2_30 = e2_29 - a20_0 * e0_29
-        e2_31 = e2_30 - a21_0 * e1_30
-        e3_30 = e3_29 - a30_0 * e0_29
-        e3_31 = e3_30 - a31_0 * e1_30
-        e3_32 = e3_31 - a32_0 * e2_31
-        e4_30 = e4_29 - a40_0 * e0_29
-        e4_31 = e4_30 - a41_0 * e1_30
-        e4_32 = e4_31 - a42_0 * e2_31
-        e4_33 = e4_32 - a43_0 * e3_32
-        e5_30 = e5_29 - a50_0 * e0_29
-        e5_31 = e5_30 - a51_0 * e1_30
-        e5_32 = e5_31 - a52_0 * e2_31
-        e5_33 = e5_32 - a53_0 * e3_32
-        e5_34 = e5_33 - a54_0 * e4_33
-        e5_35 = e5_34 * a55_0
-        e4_34 = e4_33 - a45_0 * e5_35
-        e4_35 = e4_34 * a44_0
-        e3_33 = e3_32 - a34_0 * e4_35
-        e3_34 = e3_33 - a35_0 * e5_35
-        e3_35 = e3_34 * a33_0
-        e2_32 = e2_31 - a23_0 * e3_35
-        e2_33 = e2_32 - a24_0 * e4_35
-        e2_34 = e2_33 - a25_0 * e5_35
-        e2_35 = e2_34 * a22_0
-        e1_31 = e1_30 - a12_0 * e2_35
-        e1_32 = e1_31 - a13_0 * e3_35
-        e1_33 = e1_32 - a14_0 * e4_35
-        e1_34 = e1_33 - a15_0 * e5_35
-        e1_35 = e1_34 * a11_0
-        e0_30 = e0_29 - a01_0 * e1_35
-        e0_31 = e0_30 - a02_0 * e2_35
-        e0_32 = e0_31 - a03_0 * e3_35
-        e0_33 = e0_32 - a04_0 * e4_35
-        e0_34 = e0_33 - a05_0 * e5_35
-        e0_35 = e0_34 * a00_0
-        c_56 = 0.0
-        c_57 = c_56 + abs(e0_35)
-        c_58 = c_57 + abs(e1_35)
-        c_59 = c_58 + abs(e2_35)
-        c_60 = c_59 + abs(e3_35)
-        c_61 = c_60 + abs(e4_35)
-        c_62 = c_61 + abs(e5_35)
-        ni_3 = max(ni_2, c_62)
-        e0_36 = 0.0
-        e1_36 = 0.0
-        e2_36 = 0.0
-        e3_36 = 1.0
-        e4_36 = 0.0
-        e5_36 = 0.0
-        sw_45 = p0 == 1
-        e0_37 = e1_36 if sw_45 else e0_36
-        e1_37 = e0_36 if sw_45 else e1_36
-        sw_46 = p0 == 2
-        e0_38 = e2_36 if sw_46 else e0_37
-        e2_37 = e0_37 if sw_46 else e2_36
-        sw_47 = p0 == 3
-        e0_39 = e3_36 if sw_47 else e0_38
-        e3_37 = e0_38 if sw_47 else e3_36
-        sw_48 = p0 == 4
-        e0_40 = e4_36 if sw_48 else e0_39
-        e4_37 = e0_39 if sw_48 else e4_36
-        sw_49 = p0 == 5
-        e0_41 = e5_36 if sw_49 else e0_40
-        e5_37 = e0_40 if sw_49 else e5_36
-        sw_50 = p1 == 2
-        e1_38 = e2_37 if sw_50 else e1_37
-        e2_38 = e1_37 if sw_50 else e2_37
-        sw_51 = p1 == 3
-        e1_39 = e3_37 if sw_51 else e1_38
-        e3_38 = e1_38 if sw_51 else e3_37
-        sw_52 = p1 == 4
-        e1_40 = e4_37 if sw_52 else e1_39
-        e4_38 = e1_39 if sw_52 else e4_37
-        sw_53 = p1 == 5
-        e1_41 = e5_37 if sw_53 else e1_40
-        e5_38 = e1_40 if sw_53 else e5_37
-        sw_54 = p2 == 3
-        e2_39 = e3_38 if sw_54 else e2_38
-        e3_39 = e2_38 if sw_54 else e3_38
-        sw_55 = p2 == 4
-        e2_40 = e4_38 if sw_55 else e2_39
-        e4_39 = e2_39 if sw_55 else e4_38
-        sw_56 = p2 == 5
-        e2_41 = e5_38 if sw_56 else e2_40
-        e5_39 = e2_40 if sw_56 else e5_38
-        sw_57 = p3 == 4
-        e3_40 = e4_39 if sw_57 else e3_39
-        e4_40 = e3_39 if sw_57 else e4_39
-        sw_58 = p3 == 5
-        e3_41 = e5_39 if sw_58 else e3_40
-        e5_40 = e3_40 if sw_58 else e5_39
-        sw_59 = p4 == 5
-        e4_41 = e5_40 if sw_59 else e4_40
-        e5_41 = e4_40 if sw_59 else e5_40
-        e1_42 = e1_41 - a10_0 * e0_41
-        e2_42 = e2_41 - a20_0 * e0_41
-        e2_43 = e2_42 - a21_0 * e1_42
-        e3_42 = e3_41 - a30_0 * e0_41
-        e3_43 = e3_42 - a31_0 * e1_42
-        e3_44 = e3_43 - a32_0 * e2_43
-        e4_42 = e4_41 - a40_0 * e0_41
-        e4_43 = e4_42 - a41_0 * e1_42
-        e4_44 = e4_43 - a42_0 * e2_43
-        e4_45 = e4_44 - a43_0 * e3_44
-        e5_42 = e5_41 - a50_0 * e0_41
-        e5_43 = e5_42 - a51_0 * e1_42
-        e5_44 = e5_43 - a52_0 * e2_43
-        e5_45 = e5_44 - a53_0 * e3_44
-        e5_46 = e5_45 - a54_0 * e4_45
-        e5_47 = e5_46 * a55_0
-        e4_46 = e4_45 - a45_0 * e5_47
-        e4_47 = e4_46 * a44_0
-        e3_45 = e3_44 - a34_0 * e4_47
-        e3_46 = e3_45 - a35_0 * e5_47
-        e3_47 = e3_46 * a33_0
-        e2_44 = e2_43 - a23_0 * e3_47
-        e2_45 = e2_44 - a24_0 * e4_47
-        e2_46 = e2_45 - a25_0 * e5_47
-        e2_47 = e2_46 * a22_0
-        e1_43 = e1_42 - a12_0 * e2_47
-        e1_44 = e1_43 - a13_0 * e3_47
-        e1_45 = e1_44 - a14_0 * e4_47
-        e1_46 = e1_45 - a15_0 * e5_47
-        e1_47 = e1_46 * a11_0
-        e0_42 = e0_41 - a01_0 * e1_47
-        e0_43 = e0_42 - a02_0 * e2_47
-        e0_44 = e0_43 - a03_0 * e3_47
-        e0_45 = e0_44 - a04_0 * e4_47
-        e0_46 = e0_45 - a05_0 * e5_47
-        e0_47 = e0_46 * a00_0
-        c_63 = 0.0
-        c_64 = c_63 + abs(e0_47)
-        c_65 = c_64 + abs(e1_47)
-        c_66 = c_65 + abs(e2_47)
-        c_67 = c_66 + abs(e3_47)
-        c_68 = c_67 + abs(e4_47)
-        c_69 = c_68 + abs(e5_47)
-        ni_4 = max(ni_3, c_69)
-        e0_48 = 0.0
-        e1_48 = 0.0
-        e2_48 = 0.0
-        e3_48 = 0.0
-        e4_48 = 1.0
-        e5_48 = 0.0
-        sw_60 = p0 == 1
-        e0_49 = e1_48 if sw_60 else e0_48
-        e1_49 = e0_48 if sw_60 else e1_48
-        sw_61 = p0 == 2
-        e0_50 = e2_48 if sw_61 else e0_49
-        e2_49 = e0_49 if sw_61 else e2_48
-        sw_62 = p0 == 3
-        e0_51 = e3_48 if sw_62 else e0_50
-        e3_49 = e0_50 if sw_62 else e3_48
-        sw_63 = p0 == 4
-        e0_52 = e4_48 if sw_63 else e0_51
-        e4_49 = e0_51 if sw_63 else e4_48
-        sw_64 = p0 == 5
-        e0_53 = e5_48 if sw_64 else e0_52
-        e5_49 = e0_52 if sw_64 else e5_48
-        sw_65 = p1 == 2
-        e1_50 = e2_49 if sw_65 else e1_49
-        e2_50 = e1_49 if sw_65 else e2_49
-        sw_66 = p1 == 3
-        e1_51 = e3_49 if sw_66 else e1_50
-        e3_50 = e1_50 if sw_66 else e3_49
-        sw_67 = p1 == 4
-        e1_52 = e4_49 if sw_67 else e1_51
-        e4_50 = e1_51 if sw_67 else e4_49
-        sw_68 = p1 == 5
-        e1_53 = e5_49 if sw_68 else e1_52
-        e5_50 = e1_52 if sw_68 else e5_49
-        sw_69 = p2 == 3
-        e2_51 = e3_50 if sw_69 else e2_50
-        e3_51 = e2_50 if sw_69 else e3_50
-        sw_70 = p2 == 4
-        e2_52 = e4_50 if sw_70 else e2_51
-        e4_51 = e2_51 if sw_70 else e4_50
-        sw_71 = p2 == 5
-        e2_53 = e5_50 if sw_71 else e2_52
-        e5_51 = e2_52 if sw_71 else e5_50
-        sw_72 = p3 == 4
-        e3_52 = e4_51 if sw_72 else e3_51
-        e4_52 = e3_51 if sw_72 else e4_51
-        sw_73 = p3 == 5
-        e3_53 = e5_51 if sw_73 else e3_52
-        e5_52 = e3_52 if sw_73 else e5_51
-        sw_74 = p4 == 5
-        e4_53 = e5_52 if sw_74 else e4_52
-        e5_53 = e4_52 if sw_74 else e5_52
-        e1_54 = e1_53 - a10_0 * e0_53
-        e2_54 = e2_53 - a20_0 * e0_53
-        e2_55 = e2_54 - a21_0 * e1_54
-        e3_54 = e3_53 - a30_0 * e0_53
-        e3_55 = e3_54 - a31_0 * e1_54
-        e3_56 = e3_55 - a32_0 * e2_55
-        e4_54 = e4_53 - a40_0 * e0_53
-        e4_55 = e4_54 - a41_0 * e1_54
-        e4_56 = e4_55 - a42_0 * e2_55
-        e4_57 = e4_56 - a43_0 * e3_56
-        e5_54 = e5_53 - a50_0 * e0_53
-        e5_55 = e5_54 - a51_0 * e1_54
-        e5_56 = e5_55 - a52_0 * e2_55
-        e5_57 = e5_56 - a53_0 * e3_56
-        e5_58 = e5_57 - a54_0 * e4_57
-        e5_59 = e5_58 * a55_0
-        e4_58 = e4_57 - a45_0 * e5_59
-        e4_59 = e4_58 * a44_0
-        e3_57 = e3_56 - a34_0 * e4_59
-        e3_58 = e3_57 - a35_0 * e5_59
-        e3_59 = e3_58 * a33_0
-        e2_56 = e2_55 - a23_0 * e3_59
-        e2_57 = e2_56 - a24_0 * e4_59
-        e2_58 = e2_57 - a25_0 * e5_59
-        e2_59 = e2_58 * a22_0
-        e1_55 = e1_54 - a12_0 * e2_59
-        e1_56 = e1_55 - a13_0 * e3_59
-        e1_57 = e1_56 - a14_0 * e4_59
-        e1_58 = e1_57 - a15_0 * e5_59
-        e1_59 = e1_58 * a11_0
-        e0_54 = e0_53 - a01_0 * e1_59
-        e0_55 = e0_54 - a02_0 * e2_59
-        e0_56 = e0_55 - a03_0 * e3_59
-        e0_57 = e0_56 - a04_0 * e4_59
-        e0_58 = e0_57 - a05_0 * e5_59
-        e0_59 = e0_58 * a00_0
-        c_70 = 0.0
-        c_71 = c_70 + abs(e0_59)
-        c_72 = c_71 + abs(e1_59)
-        c_73 = c_72 + abs(e2_59)
-        c_74 = c_73 + abs(e3_59)
-        c_75 = c_74 + abs(e4_59)
-        c_76 = c_75 + abs(e5_59)
-        ni_5 = max(ni_4, c_76)
-        e0_60 = 0.0
-        e1_60 = 0.0
-        e2_60 = 0.0
-        e3_60 = 0.0
-        e4_60 = 0.0
-        e5_60 = 1.0
-        sw_75 = p0 == 1
-        e0_61 = e1_60 if sw_75 else e0_60
-        e1_61 = e0_60 if sw_75 else e1_60
-        sw_76 = p0 == 2
-        e0_62 = e2_60 if sw_76 else e0_61
-        e2_61 = e0_61 if sw_76 else e2_60
-        sw_77 = p0 == 3
-        e0_63 = e3_60 if sw_77 else e0_62
-        e3_61 = e0_62 if sw_77 else e3_60
-        sw_78 = p0 == 4
-        e0_64 = e4_60 if sw_78 else e0_63
-        e4_61 = e0_63 if sw_78 else e4_60
-        sw_79 = p0 == 5
-        e0_65 = e5_60 if sw_79 else e0_64
-        e5_61 = e0_64 if sw_79 else e5_60
-        sw_80 = p1 == 2
-        e1_62 = e2_61 if sw_80 else e1_61
-        e2_62 = e1_61 if sw_80 else e2_61
-        sw_81 = p1 == 3
-        e1_63 = e3_61 if sw_81 else e1_62
-        e3_62 = e1_62 if sw_81 else e3_61
-        sw_82 = p1 == 4
-        e1_64 = e4_61 if sw_82 else e1_63
-        e4_62 = e1_63 if sw_82 else e4_61
-        sw_83 = p1 == 5
-        e1_65 = e5_61 if sw_83 else e1_64
-        e5_62 = e1_64 if sw_83 else e5_61
-        sw_84 = p2 == 3
-        e2_63 = e3_62 if sw_84 else e2_62
-        e3_63 = e2_62 if sw_84 else e3_62
-        sw_85 = p2 == 4
-        e2_64 = e4_62 if sw_85 else e2_63
-        e4_63 = e2_63 if sw_85 else e4_62
-        sw_86 = p2 == 5
-        e2_65 = e5_62 if sw_86 else e2_64
-        e5_63 = e2_64 if sw_86 else e5_62
-        sw_87 = p3 == 4
-        e3_64 = e4_63 if sw_87 else e3_63
-        e4_64 = e3_63 if sw_87 else e4_63
-        sw_88 = p3 == 5
-        e3_65 = e5_63 if sw_88 else e3_64
-        e5_64 = e3_64 if sw_88 else e5_63
-        sw_89 = p4 == 5
-        e4_65 = e5_64 if sw_89 else e4_64
-        e5_65 = e4_64 if sw_89 else e5_64
-        e1_66 = e1_65 - a10_0 * e0_65
-        e2_66 = e2_65 - a20_0 * e0_65
-        e2_67 = e2_66 - a21_0 * e1_66
-        e3_66 = e3_65 - a30_0 * e0_65
-        e3_67 = e3_66 - a31_0 * e1_66
-        e3_68 = e3_67 - a32_0 * e2_67
-        e4_66 = e4_65 - a40_0 * e0_65
-        e4_67 = e4_66 - a41_0 * e1_66
-        e4_68 = e4_67 - a42_0 * e2_67
-        e4_69 = e4_68 - a43_0 * e3_68
-        e5_66 = e5_65 - a50_0 * e0_65
-        e5_67 = e5_66 - a51_0 * e1_66
-        e5_68 = e5_67 - a52_0 * e2_67
-        e5_69 = e5_68 - a53_0 * e3_68
-        e5_70 = e5_69 - a54_0 * e4_69
-        e5_71 = e5_70 * a55_0
-        e4_70 = e4_69 - a45_0 * e5_71
-        e4_71 = e4_70 * a44_0
-        e3_69 = e3_68 - a34_0 * e4_71
-        e3_70 = e3_69 - a35_0 * e5_71
-        e3_71 = e3_70 * a33_0
-        e2_68 = e2_67 - a23_0 * e3_71
-        e2_69 = e2_68 - a24_0 * e4_71
-        e2_70 = e2_69 - a25_0 * e5_71
-        e2_71 = e2_70 * a22_0
-        e1_67 = e1_66 - a12_0 * e2_71
-        e1_68 = e1_67 - a13_0 * e3_71
-        e1_69 = e1_68 - a14_0 * e4_71
-        e1_70 = e1_69 - a15_0 * e5_71
-        e1_71 = e1_70 * a11_0
-        e0_66 = e0_65 - a01_0 * e1_71
-        e0_67 = e0_66 - a02_0 * e2_71
-        e0_68 = e0_67 - a03_0 * e3_71
-        e0_69 = e0_68 - a04_0 * e4_71
-        e0_70 = e0_69 - a05_0 * e5_71
-        e0_71 = e0_70 * a00_0
-        c_77 = 0.0
-        c_78 = c_77 + abs(e0_71)
-        c_79 = c_78 + abs(e1_71)
-        c_80 = c_79 + abs(e2_71)
-        c_81 = c_80 + abs(e3_71)
-        c_82 = c_81 + abs(e4_71)
-        c_83 = c_82 + abs(e5_71)
-        ni_6 = max(ni_5, c_83)
-        c = nj_6 * ni_6
+        S[out * nl + t] = nj_6
+        S[acc * nl + t] = 0.0
+    for j in range(6):
+        for t in range(nl):
+            a00_0 = S[(base + 0) * nl + t]
+            a01_0 = S[(base + 1) * nl + t]
+            a02_0 = S[(base + 2) * nl + t]
+            a03_0 = S[(base + 3) * nl + t]
+            a04_0 = S[(base + 4) * nl + t]
+            a05_0 = S[(base + 5) * nl + t]
+            a10_0 = S[(base + 6) * nl + t]
+            a11_0 = S[(base + 7) * nl + t]
+            a12_0 = S[(base + 8) * nl + t]
+            a13_0 = S[(base + 9) * nl + t]
+            a14_0 = S[(base + 10) * nl + t]
+            a15_0 = S[(base + 11) * nl + t]
+            a20_0 = S[(base + 12) * nl + t]
+            a21_0 = S[(base + 13) * nl + t]
+            a22_0 = S[(base + 14) * nl + t]
+            a23_0 = S[(base + 15) * nl + t]
+            a24_0 = S[(base + 16) * nl + t]
+            a25_0 = S[(base + 17) * nl + t]
+            a30_0 = S[(base + 18) * nl + t]
+            a31_0 = S[(base + 19) * nl + t]
+            a32_0 = S[(base + 20) * nl + t]
+            a33_0 = S[(base + 21) * nl + t]
+            a34_0 = S[(base + 22) * nl + t]
+            a35_0 = S[(base + 23) * nl + t]
+            a40_0 = S[(base + 24) * nl + t]
+            a41_0 = S[(base + 25) * nl + t]
+            a42_0 = S[(base + 26) * nl + t]
+            a43_0 = S[(base + 27) * nl + t]
+            a44_0 = S[(base + 28) * nl + t]
+            a45_0 = S[(base + 29) * nl + t]
+            a50_0 = S[(base + 30) * nl + t]
+            a51_0 = S[(base + 31) * nl + t]
+            a52_0 = S[(base + 32) * nl + t]
+            a53_0 = S[(base + 33) * nl + t]
+            a54_0 = S[(base + 34) * nl + t]
+            a55_0 = S[(base + 35) * nl + t]
+            p0 = S[(piv + 0) * nl + t]
+            p1 = S[(piv + 1) * nl + t]
+            p2 = S[(piv + 2) * nl + t]
+            p3 = S[(piv + 3) * nl + t]
+            p4 = S[(piv + 4) * nl + t]
+            e0_0 = 1.0 if j == 0 else 0.0
+            e1_0 = 1.0 if j == 1 else 0.0
+            e2_0 = 1.0 if j == 2 else 0.0
+            e3_0 = 1.0 if j == 3 else 0.0
+            e4_0 = 1.0 if j == 4 else 0.0
+            e5_0 = 1.0 if j == 5 else 0.0
+            sw_0 = p0 == 1
+            e0_1 = e1_0 if sw_0 else e0_0
+            e1_1 = e0_0 if sw_0 else e1_0
+            sw_1 = p0 == 2
+            e0_2 = e2_0 if sw_1 else e0_1
+            e2_1 = e0_1 if sw_1 else e2_0
+            sw_2 = p0 == 3
+            e0_3 = e3_0 if sw_2 else e0_2
+            e3_1 = e0_2 if sw_2 else e3_0
+            sw_3 = p0 == 4
+            e0_4 = e4_0 if sw_3 else e0_3
+            e4_1 = e0_3 if sw_3 else e4_0
+            sw_4 = p0 == 5
+            e0_5 = e5_0 if sw_4 else e0_4
+            e5_1 = e0_4 if sw_4 else e5_0
+            sw_5 = p1 == 2
+            e1_2 = e2_1 if sw_5 else e1_1
+            e2_2 = e1_1 if sw_5 else e2_1
+            sw_6 = p1 == 3
+            e1_3 = e3_1 if sw_6 else e1_2
+            e3_2 = e1_2 if sw_6 else e3_1
+            sw_7 = p1 == 4
+            e1_4 = e4_1 if sw_7 else e1_3
+            e4_2 = e1_3 if sw_7 else e4_1
+            sw_8 = p1 == 5
+            e1_5 = e5_1 if sw_8 else e1_4
+            e5_2 = e1_4 if sw_8 else e5_1
+            sw_9 = p2 == 3
+            e2_3 = e3_2 if sw_9 else e2_2
+            e3_3 = e2_2 if sw_9 else e3_2
+            sw_10 = p2 == 4
+            e2_4 = e4_2 if sw_10 else e2_3
+            e4_3 = e2_3 if sw_10 else e4_2
+            sw_11 = p2 == 5
+            e2_5 = e5_2 if sw_11 else e2_4
+            e5_3 = e2_4 if sw_11 else e5_2
+            sw_12 = p3 == 4
+            e3_4 = e4_3 if sw_12 else e3_3
+            e4_4 = e3_3 if sw_12 else e4_3
+            sw_13 = p3 == 5
+            e3_5 = e5_3 if sw_13 else e3_4
+            e5_4 = e3_4 if sw_13 else e5_3
+            sw_14 = p4 == 5
+            e4_5 = e5_4 if sw_14 else e4_4
+            e5_5 = e4_4 if sw_14 else e5_4
+            e1_6 = e1_5 - a10_0 * e0_5
+            e2_6 = e2_5 - a20_0 * e0_5
+            e2_7 = e2_6 - a21_0 * e1_6
+            e3_6 = e3_5 - a30_0 * e0_5
+            e3_7 = e3_6 - a31_0 * e1_6
+            e3_8 = e3_7 - a32_0 * e2_7
+            e4_6 = e4_5 - a40_0 * e0_5
+            e4_7 = e4_6 - a41_0 * e1_6
+            e4_8 = e4_7 - a42_0 * e2_7
+            e4_9 = e4_8 - a43_0 * e3_8
+            e5_6 = e5_5 - a50_0 * e0_5
+            e5_7 = e5_6 - a51_0 * e1_6
+            e5_8 = e5_7 - a52_0 * e2_7
+            e5_9 = e5_8 - a53_0 * e3_8
+            e5_10 = e5_9 - a54_0 * e4_9
+            e5_11 = e5_10 * a55_0
+            e4_10 = e4_9 - a45_0 * e5_11
+            e4_11 = e4_10 * a44_0
+            e3_9 = e3_8 - a34_0 * e4_11
+            e3_10 = e3_9 - a35_0 * e5_11
+            e3_11 = e3_10 * a33_0
+            e2_8 = e2_7 - a23_0 * e3_11
+            e2_9 = e2_8 - a24_0 * e4_11
+            e2_10 = e2_9 - a25_0 * e5_11
+            e2_11 = e2_10 * a22_0
+            e1_7 = e1_6 - a12_0 * e2_11
+            e1_8 = e1_7 - a13_0 * e3_11
+            e1_9 = e1_8 - a14_0 * e4_11
+            e1_10 = e1_9 - a15_0 * e5_11
+            e1_11 = e1_10 * a11_0
+            e0_6 = e0_5 - a01_0 * e1_11
+            e0_7 = e0_6 - a02_0 * e2_11
+            e0_8 = e0_7 - a03_0 * e3_11
+            e0_9 = e0_8 - a04_0 * e4_11
+            e0_10 = e0_9 - a05_0 * e5_11
+            e0_11 = e0_10 * a00_0
+            c_0 = 0.0
+            c_1 = c_0 + abs(e0_11)
+            c_2 = c_1 + abs(e1_11)
+            c_3 = c_2 + abs(e2_11)
+            c_4 = c_3 + abs(e3_11)
+            c_5 = c_4 + abs(e4_11)
+            c_6 = c_5 + abs(e5_11)
+            S[acc * nl + t] = max(S[acc * nl + t], c_6)
+    for t in range(nl):
+        c = S[out * nl + t] * S[acc * nl + t]
         S[out * nl + t] = c if math.isfinite(c) else math.inf
