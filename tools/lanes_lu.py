@@ -31,9 +31,10 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
-from .lanes_layout import _B, _J, _LU, _PIV, _QCOL, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
-_SCALAR = 2.0  # lanes._SCALAR
+# lanes.py's layout, copied here by the generator (numba's cache knows a function's own
+# file, not the modules its constants come from; the test that this file is current
+# catches a layout that changed).
 '''
 
 
@@ -121,6 +122,20 @@ def _solve_body(n: Names, b: str, ind: str) -> list[str]:
     return out
 
 
+LAYOUT = ("LANES", "_B", "_J", "_LU", "_PIV", "_QCOL", "_QJ", "_QLU", "_QPIV", "_VERDICT")
+LAYOUT += ("_SCALAR",)
+
+
+def _layout() -> list[str]:
+    # The constants the generated functions use, with lanes.py's values: its layout
+    # block run on its own (importing lanes.py would import the file being written).
+    text = (OUT.parent / "lanes.py").read_text(encoding="utf-8")
+    block = text[text.index("# --- layout") : text.index("# --- end of layout")]
+    names: dict = {}
+    exec(block, names)  # our own source: module constants and one helper
+    return [f"{name} = {names[name]!r}" for name in LAYOUT]
+
+
 def source() -> str:
     """Return the text of lanes_lu.py."""
     ind = " " * 8
@@ -128,7 +143,7 @@ def source() -> str:
     # call site, and for these long bodies that copy was most of the first run's
     # compile time (profiled: 130 of 225 s). The rows are the layout's constants.
     deco = '@njit(cache=True, error_model="numpy", fastmath=CONTRACT)'
-    lines = [HEADER, "", deco, "def factor(S):"]
+    lines = [HEADER, *_layout(), "", "", deco, "def factor(S):"]
     lines.append('    """kernels.lu_factor of the Jacobian rows _J into _LU, pivots into _PIV.')
     lines.append("")
     lines.append("    A zero or non-finite pivot sets the lane's verdict to _SCALAR.")

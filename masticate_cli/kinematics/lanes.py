@@ -68,55 +68,53 @@ from .kernels import (
     net_chunk,
     run_chunks,
 )
-from .lanes_layout import (  # noqa: F401 (the layout, for readers and tests)
-    _ANG,
-    _B,
-    _BUSY,
-    _COND,
-    _F,
-    _FAC,
-    _FLOOR,
-    _FRAME,
-    _FY,
-    _GEO,
-    _INV,
-    _ITER,
-    _J,
-    _L,
-    _LU,
-    _MX,
-    _NRM,
-    _PIV,
-    _PREV,
-    _PV,
-    _QCOL,
-    _QCOND,
-    _QF,
-    _QFLAG,
-    _QFRAME,
-    _QITER,
-    _QJ,
-    _QL,
-    _QLU,
-    _QPIV,
-    _QV,
-    _QX,
-    _R,
-    _RES,
-    _RUNAWAY,
-    _STEP,
-    _SV,
-    _VERDICT,
-    _X,
-    _X0,
-    _Y,
-    LANES,
-    ROWS,
-)
 from .lanes_lu import condition, factor, solve
 
+# --- layout (tools/lanes_lu.py reads from here to the end marker)
+# The scratch layout: rows of LANES numbers in one flat array, row r, lane t at
+# S[r * LANES + t]. Here, in the file of the functions that use it: numba's cache
+# knows a function's own file, not the modules its constants come from
+# (tools/lanes_lu.py copies these numbers into lanes_lu.py).
+
+# Lanes per batch group: 16 frames, four AVX2 vectors (two AVX-512 ones) per row.
+# (8 and 32 lanes measured the same per frame, within 1 %.)
+LANES = 16
+
+
+def _offsets(*sizes: int) -> tuple[int, ...]:
+    # The first row of each block of rows, and then the total.
+    out, at = [], 0
+    for n in sizes:
+        out.append(at)
+        at += n
+    return (*out, at)
+
+
+# The iteration: pose, lengths, F, J (row-major 6x6), its LU, the pivots, the step kept
+# over a substep, the substep's point, cos and sin of the three angles, per leg q = R b
+# (3), s (3) and |s|, the right-hand side of the solves, a scratch row (the NaN flag of
+# max |F|).
+# Per lane: the residual, the last one, iterations, the condition placeholder (NaN before
+# the first LU, -1 after: the exact number is taken at the end), the residual's round-off
+# floor, the runaway bound, busy, the verdict, the frame, its starting guess (6).
+# The finishing queue (slots): pose, lengths, J, LU, pivots, condition placeholder,
+# frame, iterations, final F, the condition number's running max, the flag row of its
+# residual. Then the geometry, the same in every lane: per leg a_i then b_i (6 rows).
+(
+    _X, _L, _F, _J, _LU, _PIV, _STEP, _Y, _ANG, _QV, _SV, _NRM, _B, _MX,
+    _RES, _PREV, _ITER, _COND, _FLOOR, _RUNAWAY, _BUSY, _VERDICT, _FRAME, _X0,
+    _QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QCOL, _QFLAG,
+    _GEO, ROWS,
+) = _offsets(
+    6, 6, 6, 36, 36, 6, 6, 6, 6, 18, 18, 6, 6, 1,
+    1, 1, 1, 1, 1, 1, 1, 1, 1, 6,
+    6, 6, 36, 36, 6, 1, 1, 1, 6, 1, 1,
+    36,
+)  # fmt: skip
 # Verdicts of one iteration.
 _GO, _DONE, _SCALAR = 0.0, 1.0, 2.0
+# --- end of layout
+
 
 _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _SIN_TAYLOR_D[1:]
 _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = _COS_TAYLOR_D[1:]

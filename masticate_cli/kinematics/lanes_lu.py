@@ -11,9 +11,22 @@ import math
 from numba import njit
 
 from .kernels import CONTRACT
-from .lanes_layout import _B, _J, _LU, _PIV, _QCOL, _QJ, _QLU, _QPIV, _VERDICT, LANES
 
-_SCALAR = 2.0  # lanes._SCALAR
+# lanes.py's layout, copied here by the generator (numba's cache knows a function's own
+# file, not the modules its constants come from; the test that this file is current
+# catches a layout that changed).
+
+LANES = 16
+_B = 156
+_J = 18
+_LU = 54
+_PIV = 90
+_QCOL = 277
+_QJ = 190
+_QLU = 226
+_QPIV = 262
+_VERDICT = 170
+_SCALAR = 2.0
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
