@@ -187,7 +187,14 @@ def step_rows(g, net, L, m, tol):
 
 
 def scalar_kernel(L, a, b, net, tol):
-    """TOH with the network on kernels.solve_batch_serial: the kernel before the lanes."""
+    """TOH with the network on kernels.solve_batch_serial: today's scalar kernel.
+
+    The per-frame kernel the lanes hand their hard frames to, with today's network.
+    It skips solve_fk's checks and result table. (docs/performance.md's "Before" gives
+    1.77 us for the first compiled kernels, measured idle on this machine in an earlier
+    session; this row, idle too, read 1.97: not explained, and not the lanes' doing,
+    since this row does not run them.)
+    """
     radius = float(np.mean(np.linalg.norm(b, axis=1)))
     cfg = kernel_settings(3, tol, "step", FKOptions.max_iter, True, radius)
     out = _outputs(len(L))

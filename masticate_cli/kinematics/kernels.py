@@ -977,21 +977,20 @@ def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scale
     """
     args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
             pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
-    run_chunks(solve_chunks, _chunks(lengths), args, (), threads)
+    run_chunks(solve_chunks, _chunks(lengths), args, threads=threads)
 
 
-def run_chunks(kernel, n, args, tail, threads):
-    """Run ``kernel(c0, c1, *args, *tail)`` over chunks 0 .. n - 1 on ``threads`` threads."""
+def run_chunks(kernel, n, args, *, threads):
+    """Run ``kernel(c0, c1, *args)`` over chunks 0 .. n - 1 on ``threads`` threads.
+
+    Returns the kernel's results, one per run of chunks.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
     per_task = max(1, n // (8 * threads))
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        tasks = [
-            pool.submit(kernel, c, min(c + per_task, n), *args, *tail)
-            for c in range(0, n, per_task)
-        ]
-        for task in tasks:
-            task.result()
+        tasks = [pool.submit(kernel, c, min(c + per_task, n), *args) for c in range(0, n, per_task)]
+        return [task.result() for task in tasks]
 
 
 def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes, scalers,

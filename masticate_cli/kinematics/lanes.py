@@ -1,38 +1,39 @@
-"""The FK iteration with frames side by side in SIMD lanes (numba).
+"""The FK iteration with frames side by side in SIMD lanes (numba): the batch kernel.
 
-The scalar kernel (``kernels._solve_frame``) solves one frame at a time, all in
-scalar instructions. Here ``nl`` frames are solved together: every quantity of the
-iteration (pose, lengths, residual, Jacobian, LU factors, ...) is a row of ``nl``
-numbers in one flat scratch array ``S``, and every step is a loop over the lanes
-innermost, which LLVM's loop vectoriser turns into 4-wide AVX2 instructions (8 with
-AVX-512). Rules that keep it so (each checked in the emitted code, docs/performance.md):
+The scalar kernel (``kernels._solve_frame``) solves one frame at a time, in scalar
+instructions. Here ``LANES`` (16) frames are solved together: every quantity of the
+iteration (pose, lengths, residual, Jacobian, LU factors, ...) is a row of 16 numbers
+in one flat scratch array ``S``, and every step is a loop over the lanes, which LLVM's
+loop vectoriser turns into 4-wide AVX2 instructions. What keeps it so (each measured;
+docs/performance.md):
 
-- rows are addressed as ``S[(ROW + i) * nl + lane]`` with ROW a module constant and
-  ``nl`` a run-time number: a constant lane count made LLVM unroll the short loops
-  before the vectoriser saw them (numba leaves LLVM's SLP vectoriser off), and a row
-  offset that is a run-time argument hid the access pattern from it;
-- per-lane decisions are selects (``a if c else b``), never branches;
-- helpers take only ``S`` and numbers, and numba inlines them: no array views and no
-  array arguments in the iteration, so numba emits no reference counts in it.
+- rows are addressed as ``S[(ROW + i) * LANES + lane]`` with ROW and LANES module
+  constants, so every address is known to the compiler and the vectoriser needs no
+  run-time overlap checks (with a run-time lane count, an iteration took 413 ns per
+  frame, 162 with the constant);
+- per-lane decisions are selects (``a if c else b``, ``&`` and ``|``), never branches;
+- the iteration's helpers take only ``S`` and numbers; the short ones are inlined,
+  the written-out LU, solve and condition number (``lanes_lu.py``, generated) are
+  called, once per 16 frames. No array view and no array argument sits inside a loop
+  over the lanes, so reference counts are paid per call, never per frame.
 
-Each lane runs the scalar kernel's own expressions, in the same order, so a frame gets
-the same iterations, status and pose as ``_solve_frame`` gives it (tests compare them on
-10^5 frames). The lanes run the common path only: the higher-order (or Newton) steps with
-the double residual. A frame that needs anything else -- the undo and Levenberg-Marquardt
-fallback, a Jacobian whose pivots call for the exact condition number, a singular or
-non-finite one, divergence, round-off stagnation, the iteration limit, a huge angle --
-leaves its lane and is solved again from its starting guess by the scalar kernel, so its
-result is the scalar kernel's by construction. Tolerances below ``PRECISE_TOL`` (the
-double-double residual) and recorded iterates use the scalar kernel throughout.
+Each lane runs the scalar kernel's expressions in the same order, and a frame gets the
+scalar kernel's status and iteration count (tested on 10^5 frames); poses agree within
+1e-14 where the Jacobian is well conditioned and within cond x eps / 10 elsewhere,
+because LLVM fuses a few multiply-adds differently in vector code. The lanes run the
+common path only: the order-k (or Newton) steps with the double residual. A frame that
+needs anything else -- the undo and Levenberg-Marquardt fallback, a Jacobian whose
+pivots call for the exact condition number, a singular or non-finite one, divergence,
+round-off stagnation, the iteration limit, an angle beyond the sine's reduction range --
+leaves its lane and is solved again from its starting guess by the scalar kernel, so
+its result is the scalar kernel's by construction. Tolerances below ``PRECISE_TOL``
+(the double-double residual) and recorded iterates use the scalar kernel throughout,
+as does the warm start (sequential by nature).
 
 Lanes are refilled: when a frame converges its lane takes the next frame, so the lanes
 stay busy whatever the iteration counts. Converged frames wait in a finishing queue of
-``nl`` slots (their pose, lengths, Jacobian and factors), which gets the condition
-number and the final residual for ``nl`` frames at once.
-
-The warm start is sequential by nature (each frame starts from the last one's pose):
-it runs the same code with one lane, which is the lean scalar solve (no views, no
-reference counts, the same LU).
+16 slots (their pose, lengths, Jacobian and factors), which gets the condition number
+and the final residual for 16 frames at once.
 """
 
 from __future__ import annotations
@@ -120,14 +121,15 @@ _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8 = _SIN_TAYLOR_D[1:]
 _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = _COS_TAYLOR_D[1:]
 
 
-def scratch(nl: int = LANES) -> np.ndarray:
-    """Return the scratch array of ``nl`` lanes (geometry filled by ``load_geometry``)."""
-    return np.zeros(ROWS * nl)
+def scratch() -> np.ndarray:
+    """Return the scratch array of the lanes (geometry filled by ``_fill_geometry``)."""
+    return np.zeros(ROWS * LANES)
 
 
 @njit(cache=True, error_model="numpy")
-def load_geometry(S, nl, skull, mandible):
+def _fill_geometry(S, skull, mandible):
     """Copy the attachment points (6, 3) m into every lane of S's geometry rows."""
+    nl = LANES
     for i in range(6):
         for k in range(3):
             for t in range(nl):
@@ -247,9 +249,6 @@ def _maxabs(S, nl, v, n, out):
         S[out * nl + t] = np.nan if S[_MX * nl + t] != 0.0 else S[out * nl + t]
 
 
-# ---------------------------------------------------------------- linear algebra, per lane
-
-
 # ---------------------------------------------------------------- the iteration, per lane
 
 
@@ -327,7 +326,14 @@ def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
         snorm = scaled if stop == STOP_SCALED else plain
         converged = (stop != STOP_RESIDUAL) & (snorm < tol)
         roundoff = ROUNDOFF_ULPS * EPS * max(1.0, xmax)
-        leave = (not finite) | ((not converged) & ((snorm <= roundoff) | (n >= max_iter)))
+        # An angle beyond the sine's reduction range would reach the final residual
+        # unchecked: the scalar kernel takes the frame (libm's sine there).
+        huge = (
+            (abs(S[(_X + 3) * nl + t]) >= _REDUCE_MAX)
+            | (abs(S[(_X + 4) * nl + t]) >= _REDUCE_MAX)
+            | (abs(S[(_X + 5) * nl + t]) >= _REDUCE_MAX)
+        )
+        leave = (not finite) | huge | ((not converged) & ((snorm <= roundoff) | (n >= max_iter)))
         verdict = _SCALAR if leave else (_DONE if converged else _GO)
         S[_VERDICT * nl + t] = verdict if go else v
 
@@ -341,7 +347,7 @@ def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
     # residual and wrapped pose, as kernels._finish and the end of _solve_frame.
     nl = LANES
     condition(S)  # of the queue's _QJ, _QLU, _QPIV into _B
-    _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # converged poses: never huge angles
+    _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # never set: huge angles left the lanes
     _maxabs(S, nl, _QF, 6, _RES)
     for q in range(used):
         t = int(S[_QFRAME * nl + q])
@@ -411,18 +417,19 @@ def _queue(S, nl, lane, slot):
 @njit(cache=True, error_model="numpy", nogil=True)
 def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,  # noqa: C901 (one loop: fill the lanes, iterate, empty them)
                 use_net, pose, iterations, residual, code, fellback, cond):  # fmt: skip
-    """Chunks c0 .. c1 - 1 (of CHUNK frames) of a batch, ``nl`` frames side by side.
+    """Chunks c0 .. c1 - 1 (of CHUNK frames) of a batch, 16 frames side by side.
 
     The arguments and outputs of ``kernels.solve_chunks`` (no recorded iterates).
     The network guesses a chunk at a time; each lane takes the next frame when its
-    frame has converged (or left for the scalar kernel).
+    frame has converged (or left for the scalar kernel). Returns the number of frames
+    the scalar kernel solved (handed over, or not finite).
     """
     order, tol, stop = int(settings[0]), settings[1], int(settings[2])
     max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
     T = lengths.shape[0]
     nl = LANES  # a compile-time constant: see the module's docstring
     S = np.zeros(ROWS * nl)
-    load_geometry(S, nl, skull, mandible)
+    _fill_geometry(S, skull, mandible)
     vecs, mats = np.empty((N_VECS, 6)), np.empty((N_MATS, 6, 6))
     piv, x, hist = np.empty(6, dtype=np.int64), np.empty(6), np.empty((1, 1, 6))
     guesses = np.empty((CHUNK, 6))
@@ -433,6 +440,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
     chunk_at = -1  # the first frame of the chunk whose guesses are in `guesses`
     used = 0  # slots taken in the finishing queue
     busy = 0
+    handed = 0
     while True:
         for lane in range(nl):  # fill the free lanes with the next frames
             while S[_BUSY * nl + lane] == 0.0 and t_next < t_end:
@@ -447,6 +455,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
                     S[_BUSY * nl + lane] = 1.0
                     busy += 1
                 else:
+                    handed += 1
                     _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths,
                                   skull, mandible, pose, iterations, residual, code, fellback,
                                   cond)  # fmt: skip
@@ -460,6 +469,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
             S[_BUSY * nl + lane] = 0.0
             busy -= 1
             if v == _SCALAR:
+                handed += 1
                 _scalar_frame(int(S[_FRAME * nl + lane]), S, nl, lane, settings, vecs, mats, piv,
                               hist, x, lengths, skull, mandible, pose, iterations, residual,
                               code, fellback, cond)  # fmt: skip
@@ -471,21 +481,23 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
                 used = 0
     if used > 0:
         _finish_queue(S, used, pose, iterations, residual, code, fellback, cond)
+    return handed
 
 
-GROUPS["batch"].insert(0, solve_lanes)  # compiled with the batch kernels (first-run line)
+if solve_lanes not in GROUPS["batch"]:  # compiled with the batch kernels (first-run line)
+    GROUPS["batch"].insert(0, solve_lanes)
 
 
 def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
                 pose, iterations, residual, code, fellback, cond, *, threads=1):  # fmt: skip
     """``kernels.solve_batch`` (without recorded iterates) on the lane kernel.
 
-    One thread runs on the calling thread; more run ``solve_lanes`` (nogil) side by side.
+    One thread runs on the calling thread; more run ``solve_lanes`` (nogil) side by
+    side. Returns the number of frames the scalar kernel solved.
     """
     args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
             pose, iterations, residual, code, fellback, cond)  # fmt: skip
     n = (lengths.shape[0] + CHUNK - 1) // CHUNK
     if threads <= 1:
-        solve_lanes(0, n, *args)
-    else:
-        run_chunks(solve_lanes, n, args, (), threads)
+        return solve_lanes(0, n, *args)
+    return sum(run_chunks(solve_lanes, n, args, threads=threads))

@@ -9,6 +9,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from numba import njit
 
 from masticate_cli.kinematics import kernels as K
 from masticate_cli.kinematics import lanes
@@ -63,6 +64,39 @@ def test_lu_solve_and_condition_number_equal_numpy():
         assert K.cond1(A, LU, piv, col) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
     singular = np.ones((6, 6))
     assert not K.lu_factor(singular.copy(), np.empty(6, dtype=np.int64))
+
+
+@njit(error_model="numpy", fastmath=K.CONTRACT)
+def _dense_one_input_per_pass(A, B, weights, off, n_in, n_out, m):
+    # The dense layer as it was: B <- B + a_i w_i, one input per pass over B.
+    bias = off + n_in * n_out
+    for j in range(n_out):
+        for t in range(m):
+            B[j, t] = weights[bias + j]
+    for i in range(n_in):
+        for j in range(n_out):
+            w = weights[off + i * n_out + j]
+            for t in range(m):
+                B[j, t] += A[i, t] * w
+
+
+def test_four_inputs_per_pass_round_as_one_input_per_pass():
+    # The dense layer blocks four inputs per pass for speed; every output must keep the
+    # bits of one multiply-add per input, in order (the guesses, and so the iteration
+    # counts, must not move). 30 inputs: seven blocks of four and a remainder of two.
+    rng = np.random.default_rng(4)
+    n_in, n_out, m = 30, 30, 200
+    A = rng.normal(size=(n_in, m))
+    weights = rng.normal(size=n_in * n_out + n_out)
+    B4, B1 = np.empty((n_out, m)), np.empty((n_out, m))
+    _dense_blocked(A, B4, weights, 0, n_in, n_out, m)
+    _dense_one_input_per_pass(A, B1, weights, 0, n_in, n_out, m)
+    np.testing.assert_array_equal(B4, B1)
+
+
+@njit(error_model="numpy", fastmath=K.CONTRACT)
+def _dense_blocked(A, B, weights, off, n_in, n_out, m):
+    K._dense(A, B, weights, off, n_in, n_out, m)  # compiled as net_chunk compiles it
 
 
 def test_kernel_network_equals_the_numpy_forward_pass(jaw):

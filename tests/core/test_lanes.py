@@ -27,16 +27,17 @@ def _frames(jaw, T, seed):
     return L
 
 
-def _both(L, skull, mandible, guess, net, use_net, order, tol, stop):
+def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, max_iter=50, threads=1):
+    # The scalar kernel's outputs, the lanes' outputs, and how many frames left the lanes.
     radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
-    cfg = kernel_settings(order, tol, stop, 50, True, radius)
+    cfg = kernel_settings(order, tol, stop, max_iter, True, radius)
     scalar, lane = _outputs(len(L)), _outputs(len(L))
     skull, mandible = np.ascontiguousarray(skull), np.ascontiguousarray(mandible)
     n = K._chunks(L)
     args = (L, guess, skull, mandible, cfg, *net, use_net)
     K.solve_chunks(0, n, *args, *scalar, np.empty((1, 1, 6)))
-    lanes.solve_lanes(0, n, *args, *lane)
-    return scalar, lane
+    handed = lanes.solve_batch(*args, *lane, threads=threads)
+    return scalar, lane, handed
 
 
 def _assert_same(scalar, lane):
@@ -62,12 +63,52 @@ def _assert_same(scalar, lane):
 def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
     L = _frames(jaw, 100_000, seed=5)
     net = K.net_arrays(load_model(geometry=jaw))
-    scalar, lane = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3, 1e-10, "step")
+    scalar, lane, handed = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3,
+                                 1e-10, "step")  # fmt: skip
     codes = set(np.unique(scalar[3]))
     assert {K.CONVERGED, K.NO_SOLUTION, K.INVALID_INPUT} <= codes
     assert scalar[4].sum() > 1000  # frames that fell back to Levenberg-Marquardt
     assert (scalar[5] < 1e3).mean() > 0.5  # most frames well conditioned: within 1e-14
     _assert_same(scalar, lane)
+    # The lanes solve the frames the scalar kernel converges without its fallback; the
+    # rest (and a few more, at the pivot screen or a huge angle) go to the scalar kernel.
+    must_leave = int(((scalar[3] != K.CONVERGED) | scalar[4]).sum())
+    assert must_leave <= handed <= must_leave + len(L) // 100, (handed, must_leave)
+
+
+def test_workspace_frames_all_stay_in_the_lanes(jaw):
+    # Chewing-like frames from the network's guess: none needs the scalar kernel, so a
+    # lane kernel that handed everything over would fail here.
+    X = sample_poses(jaw, 5000, np.random.default_rng(7))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    net = K.net_arrays(load_model(geometry=jaw))
+    scalar, lane, handed = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3,
+                                 1e-10, "step")  # fmt: skip
+    assert (scalar[3] == K.CONVERGED).all() and not scalar[4].any()
+    assert handed == 0
+    _assert_same(scalar, lane)
+
+
+@pytest.mark.parametrize("max_iter", [1, 2, 3])
+def test_lanes_stop_at_the_iteration_cap_as_the_scalar_kernel(jaw, max_iter):
+    L = _frames(jaw, 4000, seed=max_iter)
+    net = K.net_arrays(load_model(geometry=jaw))
+    scalar, lane, _ = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3, 1e-10,
+                            "step", max_iter=max_iter)  # fmt: skip
+    assert K.MAX_ITERATIONS in set(np.unique(scalar[3]))
+    _assert_same(scalar, lane)
+
+
+def test_lanes_on_two_threads_equal_one(jaw):
+    L = _frames(jaw, 3 * K.PARALLEL_MIN_FRAMES, seed=12)
+    net = K.net_arrays(load_model(geometry=jaw))
+    args = (L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3, 1e-10, "step")
+    scalar, one, handed_one = _both(*args)
+    _, two, handed_two = _both(*args, threads=2)
+    _assert_same(scalar, two)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert handed_one == handed_two
 
 
 @pytest.mark.parametrize(
@@ -79,7 +120,7 @@ def test_lanes_equal_the_scalar_kernel_for_every_setting(jaw, order, stop, use_n
     net = K.net_arrays(load_model(geometry=jaw)) if use_net else K.no_net()
     guess = np.zeros((1, 6)) if use_net else np.zeros((len(L), 6)) + 1e-3
     tol = 1e-9 if stop != "residual" else 1e-11
-    _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop))
+    _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop)[:2])
 
 
 def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
@@ -95,7 +136,7 @@ def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
     X = np.c_[rng.normal(0, 2e-3, (300, 3)), rng.normal(0, 0.2, (300, 3))]
     L = leg_lengths(X, g.skull, g.mandible)
     guess = X + 1e-3
-    scalar, lane = _both(L, g.skull, g.mandible, guess, K.no_net(), False, 3, 1e-10, "step")
+    scalar, lane, _ = _both(L, g.skull, g.mandible, guess, K.no_net(), False, 3, 1e-10, "step")
     assert K.SINGULAR in set(np.unique(scalar[3]))
     _assert_same(scalar, lane)
 
@@ -131,7 +172,7 @@ def test_the_written_out_lu_equals_the_scalar_lu(jaw):
     _, J = residual_and_jacobian(X, L, jaw.skull, jaw.mandible)
     mats = np.concatenate([J, rng.normal(size=(nl - len(J), 6, 6))])
     rhs = rng.normal(size=(nl, 6))
-    S = lanes.scratch(nl)
+    S = lanes.scratch()
     rows = S.reshape(lanes.ROWS, nl)
     rows[lanes._J : lanes._J + 36] = mats.reshape(nl, 36).T
     rows[lanes._B : lanes._B + 6] = rhs.T
