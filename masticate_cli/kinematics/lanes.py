@@ -99,17 +99,17 @@ def _offsets(*sizes: int) -> tuple[int, ...]:
 # the first LU, -1 after: the exact number is taken at the end), the residual's round-off
 # floor, the runaway bound, busy, the verdict, the frame, its starting guess (6).
 # The finishing queue (slots): pose, lengths, J, LU, pivots, condition placeholder,
-# frame, iterations, final F, the condition number's running max, the flag row of its
-# residual. Then the geometry, the same in every lane: per leg a_i then b_i (6 rows).
+# frame, iterations, final F, the flag row of its residual. Then the geometry, the same
+# in every lane: per leg a_i then b_i (6 rows).
 (
     _X, _L, _F, _J, _LU, _PIV, _STEP, _Y, _ANG, _QV, _SV, _NRM, _B, _MX,
     _RES, _PREV, _ITER, _COND, _FLOOR, _RUNAWAY, _BUSY, _VERDICT, _FRAME, _X0,
-    _QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QCOL, _QFLAG,
+    _QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QFLAG,
     _GEO, ROWS,
 ) = _offsets(
     6, 6, 6, 36, 36, 6, 6, 6, 6, 18, 18, 6, 6, 1,
     1, 1, 1, 1, 1, 1, 1, 1, 1, 6,
-    6, 6, 36, 36, 6, 1, 1, 1, 6, 1, 1,
+    6, 6, 36, 36, 6, 1, 1, 1, 6, 1,
     36,
 )  # fmt: skip
 # Verdicts of one iteration.
