@@ -1194,9 +1194,9 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
-# x86-64 machine, idle (CPU 37.7, 3.1 and 1.8 s; the batch group is the lane kernel,
-# about 19 s, and this module's, about 17 s).
-COMPILE_S = {"batch": 38.0, "sequential": 3.0, "step": 2.0}
+# x86-64 machine, idle (CPU 40.3, 2.7 and 1.6 s; the batch group is the lane kernel,
+# about 22 s, and this module's, about 17 s).
+COMPILE_S = {"batch": 40.0, "sequential": 3.0, "step": 2.0}
 
 
 # The kernels of each group; lanes.py adds its batch kernel to "batch" (it imports this

@@ -9,8 +9,8 @@ docs/performance.md):
 
 - rows are addressed as ``S[(ROW + i) * LANES + lane]`` with ROW and LANES module
   constants, so every address is known to the compiler and the vectoriser needs no
-  run-time overlap checks (with a run-time lane count, an iteration took 413 ns per
-  frame, 162 with the constant);
+  run-time overlap checks (an iteration took 364 ns per frame with a run-time lane
+  count, 162 with the constant);
 - per-lane decisions are selects (``a if c else b``, ``&`` and ``|``), never branches;
 - the iteration's helpers take only ``S`` and numbers; the short ones are inlined,
   the written-out LU, solve and condition number (``lanes_lu.py``, generated) are
