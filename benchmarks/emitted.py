@@ -32,20 +32,10 @@ def counts(asm: str) -> dict:
 def main() -> int:
     """Compile the kernels afresh and print what they emit."""
     os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="mastic-emitted-")
-    import numpy as np
-
     from masticate_cli.kinematics import kernels, lanes, lanes_lu
-    from masticate_cli.kinematics.fk import _identity_net, _outputs, kernel_settings
+    from masticate_cli.kinematics.fk import warm_up
 
-    angle = np.deg2rad([0, 100, 120, 220, 240, 340])
-    skull = np.c_[0.06 * np.cos(angle), 0.06 * np.sin(angle), np.full(6, 0.05)]
-    mandible = np.c_[0.04 * np.cos(angle + 0.3), 0.04 * np.sin(angle + 0.3), np.zeros(6)]
-    L = np.linalg.norm(mandible - skull, axis=1)[None]
-    net = kernels.net_arrays(_identity_net())
-    cfg = kernel_settings(3, 1e-10, "step", 10, True, 0.04, 2e-3)
-    lanes.solve_batch(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *_outputs(1))
-    kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True,
-                               *_outputs(1), np.empty((1, 1, 6)))  # fmt: skip
+    warm_up()  # compiles the lane kernel and the scalar one, into the empty cache
     rows = {
         "lanes.iterate (one iteration, 16 frames)": lanes.iterate,
         "lanes_lu.factor (LU, 16 frames)": lanes_lu.factor,

@@ -912,12 +912,18 @@ def _finish(x, L, skull, mandible, code, precise, F, zero, pose_out):
     return _maxabs(F)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def unpack_settings(settings):
+    """Return (order, tol, stop, max_iter, fallback, radius) from ``fk.kernel_settings``."""
+    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
+    return order, tol, stop, int(settings[3]), settings[4] != 0.0, settings[5]
+
+
 @njit(cache=True, error_model="numpy")
 def _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
                  use_net, pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
     # Frames c*CHUNK .. (c+1)*CHUNK - 1, with one set of scratch buffers.
-    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
-    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
     T = lengths.shape[0]
     vecs = np.empty((N_VECS, 6))
     mats = np.empty((N_MATS, 6, 6))
@@ -1034,13 +1040,8 @@ def step_frame(
     hist : (1, 1, 6) scratch (no history here); out (11,): pose (6), iterations,
     residual (m), code, fell back, cond.
     """
-    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
-    max_iter, fallback, radius, jump = (
-        int(settings[3]),
-        settings[4] != 0.0,
-        settings[5],
-        settings[6],
-    )
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
+    jump = settings[6]
     # Literal 0 and 1 would be typed Literal[int] and compile a second _solve_frame and
     # net_chunk (20 s of a first run, measured): np.int64 makes them plain int64.
     zero, one = np.int64(0), np.int64(1)

@@ -68,6 +68,7 @@ from .kernels import (
     _wrap,
     net_chunk,
     run_chunks,
+    unpack_settings,
 )
 from .lanes_lu import condition, factor, solve
 
@@ -365,8 +366,7 @@ def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
 def _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths, skull, mandible,
                   pose, iterations, residual, code, fellback, cond):  # fmt: skip
     # A frame that left its lane: the scalar kernel from the frame's starting guess.
-    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
-    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
     for i in range(6):
         x[i] = S[(_X0 + i) * nl + lane]
     L = lengths[t]
@@ -424,8 +424,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
     frame has converged (or left for the scalar kernel). Returns the number of frames
     the scalar kernel solved (handed over, or not finite).
     """
-    order, tol, stop = int(settings[0]), settings[1], int(settings[2])
-    max_iter, fallback, radius = int(settings[3]), settings[4] != 0.0, settings[5]
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
     T = lengths.shape[0]
     nl = LANES  # a compile-time constant: see the module's docstring
     S = np.zeros(ROWS * nl)
