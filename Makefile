@@ -28,7 +28,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed-plot
 	@mkdir -p $(DEMO)
 	@# Compile the FK kernels once, up front (says so on a first run; cached after).
-	@$(BIN)/python -c "from masticate_cli.kinematics.fk import warm_up; from masticate_cli.progress import notice; warm_up(sequential=True, step=True, announce=notice)"
+	@$(BIN)/python -c "from masticate_cli.kinematics.fk import warm_up; from masticate_cli.progress import notice; warm_up(scalar=True, sequential=True, step=True, announce=notice)"
 	$(BIN)/mastic run sample_tracks/chewing.csv -o $(DEMO)
 	$(BIN)/mastic run sample_tracks/chewing.csv sample_tracks/opening.csv -o $(DEMO)/batch
 	$(BIN)/mastic bench --quick -o $(DEMO)/bench

@@ -35,7 +35,7 @@ def main() -> int:
     from masticate_cli.kinematics import kernels, lanes, lanes_lu
     from masticate_cli.kinematics.fk import warm_up
 
-    warm_up()  # compiles the lane kernel and the scalar one, into the empty cache
+    warm_up(scalar=True)  # compiles the lane kernel and the scalar one, into the empty cache
     rows = {
         "lanes.iterate (one iteration, 16 frames)": lanes.iterate,
         "lanes_lu.factor (LU, 16 frames)": lanes_lu.factor,

@@ -14,8 +14,9 @@ slow drift, tol 1e-10, step rule of Eq. 16):
   and on all threads, guess="previous" (sequential), NR from the rest pose;
   per frame, the minimum (and median) over the repeats;
 - IK (numpy, Eq. 4) for scale;
-- the cold start: a fresh process with an empty numba cache compiles the batch
-  kernels, then the warm start's, then step's (CPU and wall seconds of each).
+- the cold start: a fresh process with an empty numba cache compiles the lane
+  kernel (all a batch whose frames stay in the lanes needs), then the scalar one,
+  then the warm start's, then step's (CPU and wall seconds of each).
 
 The machine's load average is recorded with every row: on a shared machine the
 minimum over repeats is the figure that load disturbs least, and per-call medians
@@ -142,7 +143,8 @@ import json, sys, time
 t0, c0 = time.perf_counter(), time.process_time()
 from masticate_cli.kinematics.fk import warm_up
 out = {}
-for name, kw in (("batch", {}), ("sequential", {"sequential": True}), ("step", {"step": True})):
+for name, kw in (("batch", {}), ("scalar", {"scalar": True}), ("sequential", {"sequential": True}),
+                 ("step", {"step": True})):
     t, c = time.perf_counter(), time.process_time()
     warm_up(**kw)
     out[name] = {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c}
@@ -247,12 +249,16 @@ def goals_met(rows, cold):
 def report(rows, cold, goals, header):
     print(header)
     cores = available_threads()
-    print(
-        f"cold start (empty cache), CPU / wall s: batch {cold['batch']['cpu_s']:.1f} / "
-        f"{cold['batch']['wall_s']:.1f}, + warm start {cold['sequential']['cpu_s']:.1f} / "
-        f"{cold['sequential']['wall_s']:.1f}, + step {cold['step']['cpu_s']:.1f} / "
-        f"{cold['step']['wall_s']:.1f}; load {cold['load']:.1f}"
+    parts = ", + ".join(
+        f"{name} {cold[key]['cpu_s']:.1f} / {cold[key]['wall_s']:.1f}"
+        for key, name in (
+            ("batch", "lane batch"),
+            ("scalar", "scalar kernel"),
+            ("sequential", "warm start"),
+            ("step", "step"),
+        )
     )
+    print(f"cold start (empty cache), CPU / wall s: {parts}; load {cold['load']:.1f}")
     print(
         f"{'stage':<66}{'min us':>9}{'median us':>10}{'p99 us':>9}{'CPU us':>8}"
         f"{'x scipy':>9}{'load':>6}"
@@ -286,7 +292,7 @@ def main():
     X = X + 1e-4 * np.sin(np.arange(len(X)) / 5000.0)[:, None]
     L = leg_lengths(X, g.skull, g.mandible)
     tol = 1e-10
-    warm_s = warm_up(sequential=True, step=True)  # outside every timing below
+    warm_s = warm_up(scalar=True, sequential=True, step=True)  # outside every timing below
     m, k = min(args.step_frames, len(L)), min(args.scipy_frames, len(L))
     rows = step_rows(g, net, L, m, tol)
     at = load()

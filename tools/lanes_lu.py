@@ -123,8 +123,46 @@ def _solve_body(n: Names, b: str, ind: str) -> list[str]:
     return out
 
 
+def _unit_solve(n: Names, k: int, ind: str) -> list[str]:
+    # (LU)^-1 e_k and its column sum into n["c"], as ``_solve_body`` without the row
+    # swaps and without the terms the zeros of e_k make exact: b - a * 0 is b and
+    # 0 - a * b is -(a * b) rounded once, fused or not, so every nonzero entry is the
+    # scalar kernel's, bit for bit (a zero may differ in sign; its abs does not). No
+    # swaps: the scalar kernel solves for the permuted e_piv(j), and the inverse's
+    # columns are the same set, so their largest sum is the same number.
+    out = []
+    val: list[str | float] = [1.0 if i == k else 0.0 for i in range(N)]
+
+    def minus(i: int, a: str, j: int) -> None:
+        # val[i] - a * val[j], where val[j] is a name or exactly 0.0 or 1.0
+        if val[j] == 0.0:
+            return
+        b = "" if val[j] == 1.0 else f" * {val[j]}"
+        old = "0.0" if val[i] == 0.0 else val[i]
+        out.append(f"{ind}{n.new(f'e{i}')} = {old} - {a}{b}")
+        val[i] = n[f"e{i}"]
+
+    for i in range(N):
+        for j in range(i):
+            minus(i, n[f"a{i}{j}"], j)
+    for i in range(N - 1, -1, -1):
+        for j in range(i + 1, N):
+            minus(i, n[f"a{i}{j}"], j)
+        if val[i] != 0.0:
+            d = n[f"a{i}{i}"]
+            value = d if val[i] == 1.0 else f"{val[i]} * {d}"  # 1 * d is d
+            out.append(f"{ind}{n.new(f'e{i}')} = {value}")
+            val[i] = n[f"e{i}"]
+    terms = [f"abs({v})" for v in val if v != 0.0]
+    out.append(f"{ind}{n.new('c')} = {terms[0]}")
+    for term in terms[1:]:
+        c = n["c"]
+        out.append(f"{ind}{n.new('c')} = {c} + {term}")
+    return out
+
+
 LAYOUT = (
-    *("LANES", "_B", "_J", "_LU", "_PIV", "_QJ", "_QLU", "_QPIV", "_VERDICT"),
+    *("LANES", "_B", "_J", "_LU", "_PIV", "_QJ", "_QLU", "_VERDICT"),
     "_SCALAR",
 )
 
@@ -178,12 +216,12 @@ def source() -> str:
     lines += [f"{ind}S[(rhs + {i}) * nl + t] = {n[f'b{i}']}" for i in range(N)]
 
     lines += ["", "", deco, "def condition(S):"]
-    lines.append('    """kernels.cond1 of the finishing queue (_QJ, _QLU, _QPIV) into row _B.')
+    lines.append('    """kernels.cond1 of the finishing queue (_QJ, _QLU) into row _B.')
     lines.append("")
-    lines.append("    The six solves in one body: one column of the inverse per pass over the")
-    lines.append("    lanes compiled in 1.5 s instead of 5.6, but ran in 76 ns per frame, not 36.")
+    lines.append("    The six solves in one body (one column of the inverse per pass over the")
+    lines.append("    lanes ran in 76 ns per frame, not 36), on the unit vectors themselves.")
     lines.append('    """')
-    lines.append("    nl, jac, base, piv, out = LANES, _QJ, _QLU, _QPIV, _B")
+    lines.append("    nl, jac, base, out = LANES, _QJ, _QLU, _B")
     lines.append("    for t in range(nl):")
     n = Names()
     lines.append(f"{ind}{n.new('nj')} = 0.0")
@@ -195,15 +233,9 @@ def source() -> str:
         nj = n["nj"]
         lines.append(f"{ind}{n.new('nj')} = max({nj}, {n['c']})")
     lines += _load_matrix(n, "base", ind)
-    lines += [f"{ind}p{k} = S[(piv + {k}) * nl + t]" for k in range(N - 1)]
     lines.append(f"{ind}{n.new('ni')} = 0.0")
-    for j in range(N):
-        lines += [f"{ind}{n.new(f'e{i}')} = {1.0 if i == j else 0.0}" for i in range(N)]
-        lines += _solve_body(n, "e", ind)
-        lines.append(f"{ind}{n.new('c')} = 0.0")
-        for i in range(N):
-            c = n["c"]
-            lines.append(f"{ind}{n.new('c')} = {c} + abs({n[f'e{i}']})")
+    for k in range(N):
+        lines += _unit_solve(n, k, ind)
         ni = n["ni"]
         lines.append(f"{ind}{n.new('ni')} = max({ni}, {n['c']})")
     lines.append(f"{ind}c = {n['nj']} * {n['ni']}")

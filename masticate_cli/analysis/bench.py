@@ -250,7 +250,7 @@ def run_bench(
     frames : DataFrame, one row per (track, method, tol, frame)
     """
     methods = [m for m in methods if m.network != "paper" or paper_net is not None]
-    warm_up(sequential=True)  # no timing below includes a compilation
+    warm_up(scalar=True, sequential=True)  # no timing below includes a compilation
     nets = {"default": net, "paper": paper_net}
     rows, per_frame = [], []
     runs = len(tracks) * len(methods) * len(tolerances)

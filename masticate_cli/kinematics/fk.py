@@ -82,6 +82,7 @@ class FKResult:
     flags : dict of str to (T,) arrays -- extra FK-table columns in table units
         (``restart``, ``in_workspace``, ``pose_jump``, ``guess_moved_mm``,
         ``guess_moved_deg``; see ``kinematics.plausibility``), when assessed
+    compile_s : float, s -- time the solve spent compiling a kernel (a first run)
     """
 
     pose: np.ndarray
@@ -94,6 +95,7 @@ class FKResult:
     history: list = field(default_factory=list)
     time_s: np.ndarray | None = None  # the frames' times (s), when the input had them
     flags: dict = field(default_factory=dict)
+    compile_s: float = 0.0
 
     @property
     def converged(self) -> np.ndarray:
@@ -250,6 +252,7 @@ def solve_fk(
     record: bool = False,
     model=None,
     threads: int | None = None,
+    announce=None,
 ) -> FKResult:
     """Solve F(X) = 0 (Eq. 7) for every frame, frames in parallel.
 
@@ -269,6 +272,9 @@ def solve_fk(
         (max_iter + 1) x T x 6 floats, so for short tracks)
     model : network.MLP or None -- the initial-guess network, run inside the kernel
     threads : int or None -- threads for the batch (None: leave as set; see set_threads)
+    announce : callable(str) or None -- given ``COMPILING`` before the scalar kernel
+        compiles (a first run whose batch needs it); the result's ``compile_s`` says
+        how long that took
     """
     # tol = 0 runs every iteration up to max_iter (convergence measurements); the API,
     # FKSolver, the stages and the CLI refuse it.
@@ -302,20 +308,39 @@ def solve_fk(
     n_threads = numba.get_num_threads()
     args = (L, start, skull, mandible, cfg, *net, model is not None, *out)
     threads_used = n_threads if T >= kernels.PARALLEL_MIN_FRAMES else 1
-    if not record and tol >= kernels.PRECISE_TOL:
-        # Frames side by side in SIMD lanes; the rest of the iteration (fallback,
-        # double-double residual, recorded iterates) on the scalar kernel.
-        lanes.solve_batch(*args, threads=threads_used)
-    elif threads_used > 1:
-        kernels.solve_batch(*args, hist, threads=threads_used)
-    else:
-        kernels.solve_batch_serial(*args, hist)
+    compile_s = _run_batch(args, hist, record=record, tol=tol, threads=threads_used,
+                           announce=announce)  # fmt: skip
     history = []
     if record:
         n = int(out[1].max(initial=0)) + 1
         history = [hist[k] for k in range(min(n, max_iter + 1))]
     settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
-    return _result(*out, settings, history)
+    result = _result(*out, settings, history)
+    result.compile_s = compile_s
+    return result
+
+
+def _run_batch(args, hist, *, record, tol, threads, announce) -> float:
+    # The lanes, or the scalar kernel where they cannot go; returns the seconds spent
+    # compiling the scalar kernel, which is compiled here on a first run that needs it.
+    compile_s = 0.0
+
+    def scalar_kernel():
+        nonlocal compile_s
+        if not kernels.is_cached("scalar"):
+            compile_s = _compile(["scalar"], announce)
+
+    if not record and tol >= kernels.PRECISE_TOL:
+        # Frames side by side in SIMD lanes; the frames that leave them (fallback,
+        # limits) on the scalar kernel.
+        lanes.solve_batch(*args, threads=threads, before_scalar=scalar_kernel)
+    else:
+        scalar_kernel()  # the double-double residual, or recorded iterates
+        if threads > 1:
+            kernels.solve_batch(*args, hist, threads=threads)
+        else:
+            kernels.solve_batch_serial(*args, hist)
+    return compile_s
 
 
 def solve_fk_sequential(
@@ -449,11 +474,18 @@ def _take(result: FKResult, frames, other: FKResult, rows, status) -> None:
 COMPILING = "compiling FK kernels (first run only, about {seconds:.0f} s)"
 
 
-def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> float:
+def warm_up(
+    *, scalar: bool = False, sequential: bool = False, step: bool = False, announce=None
+) -> float:
     """Compile the FK kernels now (or load them from the cache), before any timing.
+
+    The lane kernel always; the others when asked. ``solve_fk`` compiles the scalar
+    kernel itself when a batch first needs it (and says so through its ``announce``).
 
     Parameters
     ----------
+    scalar : bool -- also the scalar batch kernel (frames that leave the lanes,
+        recorded iterates, tolerances below 1e-12)
     sequential : bool -- also the warm start's kernel (``guess="previous"``)
     step : bool -- also ``FKSolver.step``'s kernel
     announce : callable(str) or None -- called with one line, ``COMPILING``, before
@@ -464,30 +496,40 @@ def warm_up(*, sequential: bool = False, step: bool = False, announce=None) -> f
     float
         Seconds spent (compiling, or loading from the cache).
     """
-    import time
-
     import numba
 
     numba.get_num_threads()  # starts numba's threading layer: 13 ms on a first call
-    groups = ["batch"] + ["sequential"] * sequential + ["step"] * step
+    groups = ["batch"] + ["scalar"] * scalar + ["sequential"] * sequential + ["step"] * step
+    return _compile(groups, announce)
+
+
+def _compile(groups, announce) -> float:
+    # Call the groups' kernels once on a tiny problem (compiling them, or loading them
+    # from numba's cache); announce first when something must compile. Returns seconds.
+    import time
+
     seconds = kernels.compile_estimate_s(groups)
     if seconds and announce is not None:
         announce(COMPILING.format(seconds=seconds))
     t0 = time.perf_counter()
-    # A small regular hexapod at its rest pose: every argument of the real calls' type.
-    angle = np.deg2rad([0, 100, 120, 220, 240, 340])
-    skull = np.c_[0.06 * np.cos(angle), 0.06 * np.sin(angle), np.full(6, 0.05)]
-    mandible = np.c_[0.04 * np.cos(angle + 0.3), 0.04 * np.sin(angle + 0.3), np.zeros(6)]
+    # A small hexapod at its rest pose, legs in a zigzag (well conditioned, cond 130: the
+    # frame stays in the lanes, so "batch" compiles the lane kernel alone), with every
+    # argument of the real calls' type.
+    a, b = np.deg2rad([0, 100, 120, 220, 240, 340]), np.deg2rad([40, 80, 160, 200, 280, 320])
+    skull = np.c_[0.06 * np.cos(a), 0.06 * np.sin(a), np.full(6, 0.05)]
+    mandible = np.c_[0.04 * np.cos(b), 0.04 * np.sin(b), np.zeros(6)]
     L = np.linalg.norm(mandible - skull, axis=1)[None]
     net = kernels.net_arrays(_identity_net())
     out = _outputs(1)
     cfg = kernel_settings(3, 1e-10, "step", 10, True, 0.04, 2e-3)
-    lanes.solve_batch(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out)
-    kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out,
-                               np.empty((1, 1, 6)))  # fmt: skip
-    if sequential:
+    if "batch" in groups:
+        lanes.solve_batch(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True, *out)
+    if "scalar" in groups:
+        kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True,
+                                   *out, np.empty((1, 1, 6)))  # fmt: skip
+    if "sequential" in groups:
         kernels.solve_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
-    if step:
+    if "step" in groups:
         floats, ints, _views = kernels.step_workspace(np.zeros(6), skull, mandible, cfg, *net, 1)
         kernels.step_packed(L[0], floats, ints)
     return time.perf_counter() - t0

@@ -919,47 +919,45 @@ def unpack_settings(settings):
     return order, tol, stop, int(settings[3]), settings[4] != 0.0, settings[5]
 
 
-@njit(cache=True, error_model="numpy")
-def _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
+@njit(cache=True, error_model="numpy", nogil=True)
+def solve_chunks(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
                  use_net, pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
-    # Frames c*CHUNK .. (c+1)*CHUNK - 1, with one set of scratch buffers.
+    """Chunks c0 .. c1 - 1 of ``solve_batch``, without the GIL (threads run it side by side).
+
+    One function with the chunk loop inside: each compiled caller of _solve_frame
+    optimises the whole linked iteration again (1.5 s of a first run per level, measured).
+    """
     order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
     T = lengths.shape[0]
     vecs = np.empty((N_VECS, 6))
     mats = np.empty((N_MATS, 6, 6))
     piv = np.empty(6, dtype=np.int64)
     x = np.empty(6)
-    t0 = c * CHUNK
-    m = min(T, t0 + CHUNK) - t0
     if use_net:
-        guesses = np.empty((m, 6))
-        nbuf = np.empty((2 * max(6, sizes.max()) + 1, m))
-        nk = np.empty(m, dtype=np.int64)
-        net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, guesses)
-    for t in range(t0, t0 + m):
-        L = lengths[t]
-        if use_net:
-            for i in range(6):
-                x[i] = guesses[t - t0, i]
-        else:
-            g = guess[t] if guess.shape[0] > 1 else guess[0]
-            for i in range(6):
-                x[i] = g[i]
-        k, n, fb, cn, precise = _solve_frame(
-            L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats,
-            piv, hist, t,
-        )  # fmt: skip
-        residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
-        code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def solve_chunks(c0, c1, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
-                 use_net, pose, iterations, residual, code, fellback, cond, hist):  # fmt: skip
-    """Chunks c0 .. c1 - 1 of ``solve_batch``, without the GIL (threads run it side by side)."""
+        guesses = np.empty((CHUNK, 6))
+        nbuf = np.empty((2 * max(6, sizes.max()) + 1, CHUNK))
+        nk = np.empty(CHUNK, dtype=np.int64)
     for c in range(c0, c1):
-        _solve_chunk(c, lengths, guess, skull, mandible, settings, weights, sizes, scalers,
-                     use_net, pose, iterations, residual, code, fellback, cond, hist)  # fmt: skip
+        # Frames c*CHUNK .. (c+1)*CHUNK - 1, with the one set of scratch buffers.
+        t0 = c * CHUNK
+        m = min(T, t0 + CHUNK) - t0
+        if use_net:
+            net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, guesses)
+        for t in range(t0, t0 + m):
+            L = lengths[t]
+            if use_net:
+                for i in range(6):
+                    x[i] = guesses[t - t0, i]
+            else:
+                g = guess[t] if guess.shape[0] > 1 else guess[0]
+                for i in range(6):
+                    x[i] = g[i]
+            k, n, fb, cn, precise = _solve_frame(
+                L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs,
+                mats, piv, hist, t,
+            )  # fmt: skip
+            residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
+            code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
 
 
 def _chunks(lengths) -> int:
@@ -1026,7 +1024,10 @@ def _warm(state, L, use_net, jump):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+# Inlined into its two callers: a compiled step_frame between them and _solve_frame
+# would be one more level at which the linked iteration is optimised again (1.2 s of
+# a first run, measured).
+@njit(cache=True, error_model="numpy", inline="always")
 def step_frame(
     L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
     mats, piv, nbuf, nk, x, hist, out,
@@ -1195,14 +1196,23 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
-# x86-64 machine, idle (CPU 40.3, 2.7 and 1.6 s; the batch group is the lane kernel,
-# about 22 s, and this module's, about 17 s).
-COMPILE_S = {"batch": 40.0, "sequential": 3.0, "step": 2.0}
+# x86-64 machine, idle. "batch" is the lane kernel (lanes.py); "frame" the per-frame
+# scalar kernel (_solve_frame), which the other three groups call: compiled once, with
+# the first of them that a run needs; "scalar" the batch on it (the frames that leave
+# the lanes, recorded iterates, tolerances below PRECISE_TOL).
+COMPILE_S = {"batch": 20.0, "frame": 14.0, "scalar": 3.0, "sequential": 3.0, "step": 2.0}
+_NEED_FRAME = ("scalar", "sequential", "step")
 
 
-# The kernels of each group; lanes.py adds its batch kernel to "batch" (it imports this
+# The kernels of each group; lanes.py puts its kernel in "batch" (it imports this
 # module, so this one cannot import it).
-GROUPS = {"batch": [solve_chunks], "sequential": [solve_sequential], "step": [step_packed]}
+GROUPS = {
+    "batch": [],
+    "frame": [_solve_frame],
+    "scalar": [solve_chunks],
+    "sequential": [solve_sequential],
+    "step": [step_packed],
+}
 
 
 def _dispatchers(group: str):
@@ -1225,10 +1235,13 @@ def in_cache(dispatcher) -> bool:
 
 
 def is_cached(group: str) -> bool:
-    """Tell whether a group of kernels ("batch", "sequential", "step") needs no compile."""
+    """Tell whether a group of kernels (a key of ``GROUPS``) needs no compile."""
     return all(in_cache(d) for d in _dispatchers(group))
 
 
 def compile_estimate_s(groups) -> float:
     """Return the estimated compile time (s) of the groups not cached, 0 when all are."""
-    return sum(COMPILE_S[g] for g in groups if not is_cached(g))
+    groups = list(groups)
+    if any(g in _NEED_FRAME for g in groups):
+        groups.append("frame")
+    return sum(COMPILE_S[g] for g in dict.fromkeys(groups) if not is_cached(g))

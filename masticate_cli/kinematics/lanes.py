@@ -26,7 +26,11 @@ needs anything else -- the undo and Levenberg-Marquardt fallback, a Jacobian who
 pivots call for the exact condition number, a singular or non-finite one, divergence,
 round-off stagnation, the iteration limit, an angle beyond the sine's reduction range --
 leaves its lane and is solved again from its starting guess by the scalar kernel, so
-its result is the scalar kernel's by construction. Tolerances below ``PRECISE_TOL``
+its result is the scalar kernel's by construction. The lanes only mark such frames;
+``solve_batch`` hands them over after the lanes are done, so that the scalar kernel
+(a first-run compile of its own, about as long as the lanes') is compiled only for a
+batch that needs it. A frame whose lengths or guess are not finite gets invalid_input
+in the lanes, as the scalar kernel would give it. Tolerances below ``PRECISE_TOL``
 (the double-double residual) and recorded iterates use the scalar kernel throughout,
 as does the warm start (sequential by nature).
 
@@ -56,20 +60,22 @@ from .kernels import (
     CONVERGED,
     EPS,
     GROUPS,
-    N_MATS,
-    N_VECS,
+    INVALID_INPUT,
+    PARALLEL_MIN_FRAMES,
     PIVOT_SCREEN,
     ROUNDOFF_ULPS,
+    RUNNING,
     STOP_RESIDUAL,
     STOP_SCALED,
-    _finish,
     _maxabs2,
-    _solve_frame,
     _wrap,
     net_chunk,
+    no_net,
     run_chunks,
+    solve_batch_serial,
     unpack_settings,
 )
+from .kernels import solve_batch as solve_batch_scalar
 from .lanes_lu import condition, factor, solve
 
 # --- layout (tools/lanes_lu.py reads from here to the end marker)
@@ -99,18 +105,18 @@ def _offsets(*sizes: int) -> tuple[int, ...]:
 # Per lane: the residual, the last one, iterations, the condition placeholder (NaN before
 # the first LU, -1 after: the exact number is taken at the end), the residual's round-off
 # floor, the runaway bound, busy, the verdict, the frame, its starting guess (6).
-# The finishing queue (slots): pose, lengths, J, LU, pivots, condition placeholder,
+# The finishing queue (slots): pose, lengths, J, LU, condition placeholder,
 # frame, iterations, final F, the flag row of its residual. Then the geometry, the same
 # in every lane: per leg a_i then b_i (6 rows).
 (
     _X, _L, _F, _J, _LU, _PIV, _STEP, _Y, _ANG, _QV, _SV, _NRM, _B, _MX,
     _RES, _PREV, _ITER, _COND, _FLOOR, _RUNAWAY, _BUSY, _VERDICT, _FRAME, _X0,
-    _QX, _QL, _QJ, _QLU, _QPIV, _QCOND, _QFRAME, _QITER, _QF, _QFLAG,
+    _QX, _QL, _QJ, _QLU, _QCOND, _QFRAME, _QITER, _QF, _QFLAG,
     _GEO, ROWS,
 ) = _offsets(
     6, 6, 6, 36, 36, 6, 6, 6, 6, 18, 18, 6, 6, 1,
     1, 1, 1, 1, 1, 1, 1, 1, 1, 6,
-    6, 6, 36, 36, 6, 1, 1, 1, 6, 1,
+    6, 6, 36, 36, 1, 1, 1, 6, 1,
     36,
 )  # fmt: skip
 # Verdicts of one iteration.
@@ -347,7 +353,7 @@ def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
     # The queued converged frames (slots 0 .. used - 1): condition number, final
     # residual and wrapped pose, as kernels._finish and the end of _solve_frame.
     nl = LANES
-    condition(S)  # of the queue's _QJ, _QLU, _QPIV into _B
+    condition(S)  # of the queue's _QJ, _QLU into _B
     _residual(S, nl, _QX, _QL, _QF, _QFLAG)  # never set: huge angles left the lanes
     _maxabs(S, nl, _QF, 6, _RES)
     for q in range(used):
@@ -362,20 +368,22 @@ def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
         cond[t] = S[_B * nl + q] if S[_QCOND * nl + q] < 0.0 else np.nan
 
 
-@njit(cache=True, error_model="numpy")
-def _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths, skull, mandible,
-                  pose, iterations, residual, code, fellback, cond):  # fmt: skip
-    # A frame that left its lane: the scalar kernel from the frame's starting guess.
-    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
+@njit(cache=True, error_model="numpy", inline="always")
+def _leave(S, nl, lane, t, pose, code):
+    # The frame leaves its lane for the scalar kernel: its starting guess waits in its
+    # pose row, RUNNING in its status (solve_batch hands these frames over).
     for i in range(6):
-        x[i] = S[(_X0 + i) * nl + lane]
-    L = lengths[t]
-    k, n, fb, cn, precise = _solve_frame(
-        L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
-        hist, t,
-    )  # fmt: skip
-    residual[t] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], pose[t])
-    code[t], iterations[t], fellback[t], cond[t] = k, n, fb, cn
+        pose[t, i] = S[(_X0 + i) * nl + lane]
+    code[t] = RUNNING
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _invalid(t, pose, iterations, residual, code, fellback, cond):
+    # A length or guess that is not finite: kernels._solve_frame's invalid_input result.
+    for i in range(6):
+        pose[t, i] = np.nan
+    iterations[t], residual[t], code[t] = 0, np.nan, INVALID_INPUT
+    fellback[t], cond[t] = False, np.nan
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -401,11 +409,11 @@ def _start_lane(S, nl, lane, t, guess_row, lengths, runaway_geo):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _queue(S, nl, lane, slot):
-    # A converged lane's pose, lengths, Jacobian and factors into a finishing slot.
+    # A converged lane's pose, lengths, Jacobian and LU into a finishing slot (the
+    # condition number needs no pivots: lanes_lu.condition).
     for i in range(6):
         S[(_QX + i) * nl + slot] = S[(_X + i) * nl + lane]
         S[(_QL + i) * nl + slot] = S[(_L + i) * nl + lane]
-        S[(_QPIV + i) * nl + slot] = S[(_PIV + i) * nl + lane]
     for i in range(36):
         S[(_QJ + i) * nl + slot] = S[(_J + i) * nl + lane]
         S[(_QLU + i) * nl + slot] = S[(_LU + i) * nl + lane]
@@ -421,23 +429,23 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
 
     The arguments and outputs of ``kernels.solve_chunks`` (no recorded iterates).
     The network guesses a chunk at a time; each lane takes the next frame when its
-    frame has converged (or left for the scalar kernel). Returns the number of frames
-    the scalar kernel solved (handed over, or not finite).
+    frame has converged or left. A frame that leaves gets status RUNNING and its
+    starting guess in its pose row, for ``solve_batch`` to hand to the scalar kernel.
+    Returns the number of frames that left.
     """
     order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
     T = lengths.shape[0]
     nl = LANES  # a compile-time constant: see the module's docstring
     S = np.zeros(ROWS * nl)
     _fill_geometry(S, skull, mandible)
-    vecs, mats = np.empty((N_VECS, 6)), np.empty((N_MATS, 6, 6))
-    piv, x, hist = np.empty(6, dtype=np.int64), np.empty(6), np.empty((1, 1, 6))
     guesses = np.empty((CHUNK, 6))
     nbuf = np.empty((2 * max(6, sizes.max()) + 1, CHUNK))
     nk = np.empty(CHUNK, dtype=np.int64)
     runaway_geo = _maxabs2(skull) + _maxabs2(mandible)  # as in _solve_frame
     t_next, t_end = c0 * CHUNK, min(T, c1 * CHUNK)
     chunk_at = -1  # the first frame of the chunk whose guesses are in `guesses`
-    used = 0  # slots taken in the finishing queue
+    # np.int64, not the literal 0: a Literal[int] would compile _finish_queue twice.
+    used = np.int64(0)  # slots taken in the finishing queue
     busy = 0
     handed = 0
     while True:
@@ -454,10 +462,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
                     S[_BUSY * nl + lane] = 1.0
                     busy += 1
                 else:
-                    handed += 1
-                    _scalar_frame(t, S, nl, lane, settings, vecs, mats, piv, hist, x, lengths,
-                                  skull, mandible, pose, iterations, residual, code, fellback,
-                                  cond)  # fmt: skip
+                    _invalid(t, pose, iterations, residual, code, fellback, cond)
         if busy == 0:
             break
         iterate(S, order, tol, stop, max_iter, fallback, radius)
@@ -469,9 +474,7 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
             busy -= 1
             if v == _SCALAR:
                 handed += 1
-                _scalar_frame(int(S[_FRAME * nl + lane]), S, nl, lane, settings, vecs, mats, piv,
-                              hist, x, lengths, skull, mandible, pose, iterations, residual,
-                              code, fellback, cond)  # fmt: skip
+                _leave(S, nl, lane, int(S[_FRAME * nl + lane]), pose, code)
                 continue
             _queue(S, nl, lane, used)  # converged: condition number and final residual later
             used += 1
@@ -483,20 +486,40 @@ def solve_lanes(c0, c1, lengths, guess, skull, mandible, settings, weights, size
     return handed
 
 
-if solve_lanes not in GROUPS["batch"]:  # compiled with the batch kernels (first-run line)
-    GROUPS["batch"].insert(0, solve_lanes)
+GROUPS["batch"] = [solve_lanes]  # the first-run line's group
 
 
 def solve_batch(lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
-                pose, iterations, residual, code, fellback, cond, *, threads=1):  # fmt: skip
+                pose, iterations, residual, code, fellback, cond, *, threads=1,
+                before_scalar=None):  # fmt: skip
     """``kernels.solve_batch`` (without recorded iterates) on the lane kernel.
 
     One thread runs on the calling thread; more run ``solve_lanes`` (nogil) side by
-    side. Returns the number of frames the scalar kernel solved.
+    side. The frames that left the lanes are then solved by the scalar kernel from
+    their starting guesses; ``before_scalar()``, when given, is called first (the
+    scalar kernel may still have to be compiled: it is a separate first-run compile,
+    which batches that never need it never pay). Returns the number of those frames.
     """
     args = (lengths, guess, skull, mandible, settings, weights, sizes, scalers, use_net,
             pose, iterations, residual, code, fellback, cond)  # fmt: skip
     n = (lengths.shape[0] + CHUNK - 1) // CHUNK
     if threads <= 1:
-        return solve_lanes(0, n, *args)
-    return sum(run_chunks(solve_lanes, n, args, threads=threads))
+        handed = solve_lanes(0, n, *args)
+    else:
+        handed = sum(run_chunks(solve_lanes, n, args, threads=threads))
+    if handed:
+        if before_scalar is not None:
+            before_scalar()
+        left = np.flatnonzero(code == RUNNING)
+        outputs = (pose, iterations, residual, code, fellback, cond)
+        sub = tuple(np.empty((len(left), *a.shape[1:]), dtype=a.dtype) for a in outputs)
+        scalar_args = (np.ascontiguousarray(lengths[left]), np.ascontiguousarray(pose[left]),
+                       skull, mandible, settings, *no_net(), False, *sub,
+                       np.empty((1, 1, 6)))  # fmt: skip
+        if threads > 1 and len(left) >= PARALLEL_MIN_FRAMES:
+            solve_batch_scalar(*scalar_args, threads=threads)
+        else:
+            solve_batch_serial(*scalar_args)
+        for out, part in zip(outputs, sub, strict=True):
+            out[left] = part
+    return handed

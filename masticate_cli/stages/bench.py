@@ -122,7 +122,8 @@ def run(
     paper_net, paper_note = paper_network(geometry)
     inputs = bench_inputs(tracks, geometry, quick=opts.quick, fps=opts.fps)
     repeats = 1 if opts.quick else opts.repeats
-    warm_up(sequential=True, announce=notice)  # the first run's compile, said before it
+    # The first run's compile, said before it.
+    warm_up(scalar=True, sequential=True, announce=notice)
     summary, frames = bench.run_bench(
         inputs,
         geometry,

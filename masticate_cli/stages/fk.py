@@ -114,10 +114,10 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     g = geometry
     if opts.guess == "nn":
         net = load_model(opts.model, geometry=g)
-        result = solve_fk(lengths, g.skull, g.mandible, model=net, **kw)
+        result = solve_fk(lengths, g.skull, g.mandible, model=net, announce=notice, **kw)
         return trusted_fk(result, lengths, g, guess="nn", model=net, solver=kw), net
     if opts.guess == "rest":
-        result = solve_fk(lengths, g.skull, g.mandible, g.rest_pose, **kw)
+        result = solve_fk(lengths, g.skull, g.mandible, g.rest_pose, announce=notice, **kw)
         return trusted_fk(result, lengths, g, guess="rest", model=None, solver=kw), None
     # The kernel of FKSolver.step: the network restarts it where it has one for this
     # geometry; without one, the rest pose starts it.
@@ -192,7 +192,7 @@ def run(
     warm_up(sequential=opts.guess == "previous", announce=notice)
     t0 = time.perf_counter()
     result, net = _solve(lengths, geometry, opts)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0 - result.compile_s
     model_info = net.describe() if net is not None else None
     del lengths
     table.lengths = None  # long tables: free the input before the output is built

@@ -265,7 +265,7 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     # once for the batch, the warm start and step alike (a literal 0 once made two).
     for kernel in (K.solve_chunks, lanes.solve_lanes, K.solve_sequential, K.step_packed):
         assert len(kernel.signatures) == 1, kernel
-    for callee in (K.step_frame, K._solve_frame, K.net_chunk):
+    for callee in (K._solve_frame, K.net_chunk, lanes._finish_queue):
         # Compiled in this process, or loaded with its caller: then only the cache's
         # index knows its variants (a callee loaded from the cache registers none).
         variants = callee.signatures or callee._cache._cache_file._load_index()

@@ -70,23 +70,48 @@ def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
     assert scalar[4].sum() > 1000  # frames that fell back to Levenberg-Marquardt
     assert (scalar[5] < 1e3).mean() > 0.5  # most frames well conditioned: within 1e-14
     _assert_same(scalar, lane)
-    # The lanes solve the frames the scalar kernel converges without its fallback; the
-    # rest (and a few more, at the pivot screen or a huge angle) go to the scalar kernel.
-    must_leave = int(((scalar[3] != K.CONVERGED) | scalar[4]).sum())
+    # The lanes solve the frames the scalar kernel converges without its fallback, and
+    # mark the invalid ones; the rest (and a few more, at the pivot screen or a huge
+    # angle) go to the scalar kernel.
+    failed = (scalar[3] != K.CONVERGED) & (scalar[3] != K.INVALID_INPUT)
+    must_leave = int((failed | scalar[4]).sum())
     assert must_leave <= handed <= must_leave + len(L) // 100, (handed, must_leave)
 
 
 def test_workspace_frames_all_stay_in_the_lanes(jaw):
-    # Chewing-like frames from the network's guess: none needs the scalar kernel, so a
-    # lane kernel that handed everything over would fail here.
+    # Chewing-like frames from the network's guess, and gaps (NaN rows): none needs the
+    # scalar kernel, so a lane kernel that handed everything over would fail here, and
+    # such a batch never compiles the scalar kernel on a first run.
     X = sample_poses(jaw, 5000, np.random.default_rng(7))
     L = leg_lengths(X, jaw.skull, jaw.mandible)
+    L[100:130] = np.nan
     net = K.net_arrays(load_model(geometry=jaw))
     scalar, lane, handed = _both(L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3,
                                  1e-10, "step")  # fmt: skip
-    assert (scalar[3] == K.CONVERGED).all() and not scalar[4].any()
+    assert (scalar[3][100:130] == K.INVALID_INPUT).all()
+    solved = scalar[3] != K.INVALID_INPUT
+    assert (scalar[3][solved] == K.CONVERGED).all() and not scalar[4].any()
     assert handed == 0
     _assert_same(scalar, lane)
+
+
+def test_a_batch_compiles_the_scalar_kernel_only_when_a_frame_needs_it(jaw, monkeypatch):
+    # solve_fk asks for the scalar kernel (announced, timed apart) only for frames that
+    # leave the lanes: here, from "not cached", announce is called only with them.
+    from masticate_cli.kinematics import fk
+
+    monkeypatch.setattr(K, "is_cached", lambda group: group != "scalar")
+    said = []
+    net = load_model(geometry=jaw)
+    X = sample_poses(jaw, 200, np.random.default_rng(8))
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    clean = fk.solve_fk(L, jaw.skull, jaw.mandible, model=net, announce=said.append)
+    assert clean.converged.all() and said == [] and clean.compile_s == 0.0
+    L[5] *= 3.0  # unreachable: the scalar kernel's fallback decides it
+    hard = fk.solve_fk(L, jaw.skull, jaw.mandible, model=net, announce=said.append)
+    assert hard.status[5] != "converged" and hard.converged.sum() == 199
+    assert said == [fk.COMPILING.format(seconds=K.COMPILE_S["scalar"])]
+    assert hard.compile_s > 0.0
 
 
 @pytest.mark.parametrize("max_iter", [1, 2, 3])
@@ -180,7 +205,6 @@ def test_the_written_out_lu_equals_the_scalar_lu(jaw):
     lanes_lu.solve(S)
     rows[lanes._QJ : lanes._QJ + 36] = rows[lanes._J : lanes._J + 36]
     rows[lanes._QLU : lanes._QLU + 36] = rows[lanes._LU : lanes._LU + 36]
-    rows[lanes._QPIV : lanes._QPIV + 6] = rows[lanes._PIV : lanes._PIV + 6]
     solved = rows[lanes._B : lanes._B + 6].T.copy()
     lanes_lu.condition(S)
     swaps = 0
