@@ -336,7 +336,8 @@ def main():
     )
 
 
-_NO_COLD = {k: {"cpu_s": np.nan, "wall_s": np.nan} for k in ("batch", "sequential", "step")}
+_GROUPS = ("batch", "scalar", "sequential", "step")
+_NO_COLD = {k: {"cpu_s": np.nan, "wall_s": np.nan} for k in _GROUPS}
 
 
 if __name__ == "__main__":

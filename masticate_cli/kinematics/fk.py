@@ -531,7 +531,7 @@ def _compile(groups, announce) -> float:
         kernels.solve_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
     if "step" in groups:
         floats, ints, _views = kernels.step_workspace(np.zeros(6), skull, mandible, cfg, *net, 1)
-        kernels.step_packed(L[0], floats, ints)
+        kernels.step_kernel()(L[0], floats, ints, np.empty(6))
     return time.perf_counter() - t0
 
 

@@ -415,26 +415,54 @@ def _pivot_ratio(LU):
     return hi / lo
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _norm1(A):
+    # max column sum of |A| (6, 6), each column summed from row 0 down.
+    n = 0.0
+    for j in range(6):
+        c = 0.0
+        for i in range(6):
+            c += abs(A[i, j])
+        n = max(n, c)
+    return n
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _lu_inverse(LU, X):
+    # (LU)^-1 into X: lu_solve's substitutions for the six unit vectors, as row
+    # operations on all six columns at once (no row swaps).
+    for i in range(6):
+        for k in range(6):
+            X[i, k] = 1.0 if i == k else 0.0
+    for i in range(6):
+        for j in range(i):
+            a = LU[i, j]
+            for k in range(6):
+                X[i, k] -= a * X[j, k]
+    for i in range(5, -1, -1):
+        for j in range(i + 1, 6):
+            a = LU[i, j]
+            for k in range(6):
+                X[i, k] -= a * X[j, k]
+        d = LU[i, i]
+        for k in range(6):
+            X[i, k] *= d
+
+
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def cond1(J, LU, piv, col):
-    """1-norm condition number ||J||_1 ||J^-1||_1, the inverse's norm from six solves."""
-    nJ = 0.0
-    for j in range(6):
-        c = 0.0
-        for i in range(6):
-            c += abs(J[i, j])
-        nJ = max(nJ, c)
-    nI = 0.0
-    for j in range(6):
-        for i in range(6):
-            col[i] = 0.0
-        col[j] = 1.0
-        lu_solve(LU, piv, col)
-        c = 0.0
-        for i in range(6):
-            c += abs(col[i])
-        nI = max(nI, c)
-    out = nJ * nI
+def cond1(J, LU, X):
+    """1-norm condition number ||J||_1 ||J^-1||_1 from the factors of ``lu_factor``.
+
+    X (6, 6) is scratch: it receives (LU)^-1, the six solves for the unit vectors
+    done as row operations on all six columns at once, each entry's products in the
+    order of ``lu_solve``. No row swaps: J^-1 = (LU)^-1 P has the same columns in
+    another order, so the same largest column sum; and a product with a zero of the
+    unit vector leaves a nonzero entry as it is. So every nonzero entry is the one
+    ``lu_solve`` gives the swapped unit vector, bit for bit (a zero may differ in
+    sign, not its abs; tests/core/test_kernels.py checks the number bit for bit).
+    """
+    _lu_inverse(LU, X)
+    out = _norm1(J) * _norm1(X)
     return out if math.isfinite(out) else np.inf
 
 
@@ -754,7 +782,7 @@ def _solve_frame(  # noqa: C901
                     hist[k, t, i] = np.nan
         return INVALID_INPUT, 0, False, np.nan, False
     xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
-    col, zero, ylo = vecs[5], vecs[10], vecs[11]
+    zero, ylo = vecs[10], vecs[11]
     J, LU = mats[0], mats[1]
     for i in range(6):
         zero[i] = 0.0
@@ -808,7 +836,7 @@ def _solve_frame(  # noqa: C901
         if lu_ok:
             # The exact condition number (six solves) only where the pivots say it may
             # be large; the last Jacobian's is computed once at the end, for the output.
-            cond = cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
+            cond = cond1(J, LU, mats[2]) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
         else:
             cond = np.inf
         if cond > COND_MAX:
@@ -891,7 +919,7 @@ def _solve_frame(  # noqa: C901
                 for j in range(6):
                     LU[i, j] = J[i, j]
             lu_ok = lu_factor(LU, piv)
-        cond = cond1(J, LU, piv, col) if lu_ok else np.inf
+        cond = cond1(J, LU, mats[2]) if lu_ok else np.inf
     if record:
         for k in range(iterations + 1, hist.shape[0]):
             for i in range(6):
@@ -1024,10 +1052,10 @@ def _warm(state, L, use_net, jump):
     return True
 
 
-# Inlined into its two callers: a compiled step_frame between them and _solve_frame
-# would be one more level at which the linked iteration is optimised again (1.2 s of
-# a first run, measured).
-@njit(cache=True, error_model="numpy", inline="always")
+# Compiled, not inlined into its two callers: inlined, it saved 1.2 s of a first run
+# (one level fewer at which the linked iteration is optimised again), but the warm
+# start took 1.93 us per frame instead of 1.70 (measured).
+@njit(cache=True, error_model="numpy")
 def step_frame(
     L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
     mats, piv, nbuf, nk, x, hist, out,
@@ -1159,13 +1187,21 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     return F, I, views
 
 
+# step_packed's status for lengths or a pose buffer of the wrong size (nothing solved).
+BAD_SHAPE = -2
+STEP_SIGNATURE = "(float64[::1], float64[::1], int64[::1], float64[::1])"
+
+
 @njit(cache=True, error_model="numpy")
-def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
+def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     """``step_frame`` of lengths L (6,) m on the buffers of ``step_workspace``.
 
-    Returns (status code, iterations, residual m); the pose and the rest of the
-    result are in F's ``out`` view (see ``step_frame``).
+    Writes the pose (m/rad) into pose[:6]. Returns (status code, iterations,
+    residual m), or BAD_SHAPE when L does not hold 6 numbers or pose fewer than 6;
+    the rest of the result is in F's ``out`` view (see ``step_frame``).
     """
+    if L.shape[0] != 6 or pose.shape[0] < 6:
+        return BAD_SHAPE, 0, np.nan
     nw, nl, rows, use_net = I[0], I[1], I[2], I[3] != 0
     o_w = F_WEIGHTS
     out = F[_FO : _FO + 11]
@@ -1189,7 +1225,23 @@ def step_packed(L, F, I):  # noqa: E741 (F floats, I ints)
         F[_FH : _FH + 6].reshape((1, 1, 6)),
         out,
     )
+    for i in range(6):
+        pose[i] = out[i]
     return int(out[8]), int(out[6]), out[7]
+
+
+def step_kernel():
+    """Return ``step_packed`` compiled (or loaded from the cache) for its one signature.
+
+    Compiling for any other argument types is then switched off, so a call with
+    lengths of another type (a list, float32, a strided or read-only array) raises
+    TypeError at once instead of compiling a second kernel for seconds: the caller
+    checks and copies such lengths then, and the common call pays for no check.
+    """
+    if not step_packed.signatures:
+        step_packed.compile(STEP_SIGNATURE)
+    step_packed.disable_compile()
+    return step_packed
 
 
 # ---------------------------------------------------------------- first run

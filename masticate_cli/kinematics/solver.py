@@ -40,8 +40,6 @@ from .fk import (
 )
 from .geometry import Geometry, load_geometry
 
-_F64 = np.dtype(np.float64)
-
 
 class StepResult:
     """One frame of ``FKSolver.step``.
@@ -153,6 +151,7 @@ class FKSolver:
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
         self._lock = threading.Lock()
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
+        self._kernel = None
 
     @property
     def model(self):
@@ -226,24 +225,18 @@ class FKSolver:
         # Everything step() touches, allocated once, in the two flat arrays of one
         # kernel call (kernels.step_workspace). Built by the first step, since it holds
         # the network: a solver without one still solves with guess="rest".
-        if self._F is not None:
-            return
         if self._net is None:
             self._net = kernels.net_arrays(self.model)  # ModelMismatchError when none is bundled
         self._F, self._I, views = kernels.step_workspace(
             self._rest, self._skull, self._mandible, self._cfg, *self._net, True
         )
         self._L, self._state, self._out = views["L"], views["state"], views["out"]
-        self._pose = self._out[:6]
+        self._pose = np.empty(6)
+        self._kernel = kernels.step_kernel()
 
     def _lengths(self, lengths) -> np.ndarray:
-        # A writeable C-contiguous float64 (6,) array goes to the kernel as it is (the
-        # one type it is compiled for; copying it cost 0.6 us); anything else is checked
-        # and copied into the solver's own buffer. The caller holds the lock.
-        if type(lengths) is np.ndarray and lengths.shape == (6,) and lengths.dtype == _F64:
-            flags = lengths.flags
-            if flags.c_contiguous and flags.writeable:
-                return lengths
+        # Lengths the kernel's one type does not take (step_kernel): checked, and copied
+        # into the solver's own buffer. The caller holds the lock.
         if np.iscomplexobj(lengths) or np.asarray(lengths).dtype == bool:
             raise UsageError("lengths must be six real numbers in metres", param="lengths")
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
@@ -257,24 +250,50 @@ class FKSolver:
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
         return self._L
 
+    def _step(self, lengths, pose) -> tuple:
+        # One kernel call: straight when lengths and pose have the kernel's type (a
+        # C-contiguous float64 array), else through the checked copies. Holds the lock.
+        if self._F is None:
+            self._workspace()
+        try:
+            result = self._kernel(lengths, self._F, self._I, pose)
+        except TypeError:  # another type: compiling is off (step_kernel), nothing ran
+            result = self._kernel(self._lengths(lengths), self._F, self._I, self._pose)
+            self._copy_out(pose)
+        if result[0] == kernels.BAD_SHAPE:
+            self._lengths(lengths)  # raises for lengths of another shape
+            self._copy_out(pose)  # raises for a pose buffer of fewer than 6
+        return result
+
+    def _copy_out(self, pose) -> None:
+        # The pose into a buffer the kernel does not write itself (a list, float32, ...).
+        bad = UsageError(f"out must be an array of 6 floats, got shape {np.shape(pose)}",
+                         param="out")  # fmt: skip
+        if np.ndim(pose) != 1 or len(pose) < 6:
+            raise bad
+        try:
+            pose[:6] = self._pose
+        except (TypeError, ValueError):
+            raise bad from None
+
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
+        pose = np.empty(6)
         with self._lock:
-            self._workspace()
-            L = self._lengths(lengths)
-            code, iterations, residual = kernels.step_packed(L, self._F, self._I)
-            return StepResult(self._pose.copy(), STATUSES[code], iterations, residual)
+            code, iterations, residual = self._step(lengths, pose)
+        return StepResult(pose, STATUSES[code], iterations, residual)
 
     def step_into(self, lengths, out: np.ndarray) -> int:
         """Solve one frame into ``out``; return its status code (an index into fk.STATUSES).
 
         The lower-level ``step`` for a control loop that must allocate nothing:
-        the same solve, the pose written into the caller's array.
+        the same solve, the pose written into the caller's array (by the kernel
+        itself when ``out`` is a C-contiguous float64 array).
 
         Parameters
         ----------
         lengths : (6,) float, metres
-        out : (6,) float64 array -- receives the pose, m/rad (NaN for invalid_input)
+        out : (6,) float array -- receives the pose, m/rad (NaN for invalid_input)
 
         Returns
         -------
@@ -282,10 +301,7 @@ class FKSolver:
             The status code: 0 is converged (``fk.STATUSES[code]`` names it).
         """
         with self._lock:
-            self._workspace()
-            code = kernels.step_packed(self._lengths(lengths), self._F, self._I)[0]
-            out[:6] = self._pose
-            return code
+            return self._step(lengths, out)[0]
 
     def reset(self) -> None:
         """Forget the warm start: the next ``step`` starts from the network."""

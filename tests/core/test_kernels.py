@@ -57,13 +57,63 @@ def test_lu_solve_and_condition_number_equal_numpy():
     for _ in range(20):
         A = rng.standard_normal((6, 6))
         b = rng.standard_normal(6)
-        LU, piv, x, col = A.copy(), np.empty(6, dtype=np.int64), b.copy(), np.empty(6)
+        LU, piv, x = A.copy(), np.empty(6, dtype=np.int64), b.copy()
         assert K.lu_factor(LU, piv)
         K.lu_solve(LU, piv, x)
         np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10)
-        assert K.cond1(A, LU, piv, col) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
+        X = np.empty((6, 6))
+        assert K.cond1(A, LU, X) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
+        np.testing.assert_allclose(X[:, piv_columns(piv)], np.linalg.inv(A), rtol=1e-9, atol=1e-12)
     singular = np.ones((6, 6))
     assert not K.lu_factor(singular.copy(), np.empty(6, dtype=np.int64))
+
+
+def piv_columns(piv):
+    # Column j of J^-1 = (LU)^-1 P is column pos of (LU)^-1, where the row swaps take
+    # the 1 of the unit vector e_j.
+    order = []
+    for j in range(6):
+        pos = j
+        for k, p in enumerate(piv):
+            pos = p if pos == k else (k if pos == p else pos)
+        order.append(pos)
+    return order
+
+
+@njit(error_model="numpy", fastmath=K.CONTRACT)
+def _cond_by_solves(J, LU, piv):
+    # ||J||_1 ||J^-1||_1 from six lu_solve calls on the unit vectors (swaps included).
+    nJ, nI, col = 0.0, 0.0, np.empty(6)
+    for j in range(6):
+        nJ = max(nJ, np.abs(J[:, j]).sum())
+        col[:] = 0.0
+        col[j] = 1.0
+        K.lu_solve(LU, piv, col)
+        c = 0.0
+        for i in range(6):
+            c += abs(col[i])
+        nI = max(nI, c)
+    return nJ * nI
+
+
+def test_condition_number_equals_six_solves_bit_for_bit(jaw):
+    # cond1's row operations on all columns, without swaps, against lu_solve per unit
+    # vector: Jacobians of workspace poses, random and badly scaled matrices.
+    from masticate_cli.kinematics.legs import residual_and_jacobian
+    from masticate_cli.kinematics.workspace import sample_poses
+
+    rng = np.random.default_rng(4)
+    X = sample_poses(jaw, 200, rng)
+    _, Js = residual_and_jacobian(X, leg_lengths(X + 1e-3, jaw.skull, jaw.mandible),
+                                  jaw.skull, jaw.mandible)  # fmt: skip
+    scaled = rng.standard_normal((300, 6, 6)) * 10.0 ** rng.uniform(-6, 6, (300, 6, 1))
+    swaps = 0
+    for J in [*Js, *rng.standard_normal((300, 6, 6)), *scaled]:
+        LU, piv = J.copy(), np.empty(6, dtype=np.int64)
+        assert K.lu_factor(LU, piv)
+        swaps += int((piv != np.arange(6)).any())
+        assert K.cond1(J, LU, np.empty((6, 6))) == _cond_by_solves(J, LU, piv)
+    assert swaps > 500
 
 
 @njit(error_model="numpy", fastmath=K.CONTRACT)
@@ -265,7 +315,7 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     # once for the batch, the warm start and step alike (a literal 0 once made two).
     for kernel in (K.solve_chunks, lanes.solve_lanes, K.solve_sequential, K.step_packed):
         assert len(kernel.signatures) == 1, kernel
-    for callee in (K._solve_frame, K.net_chunk, lanes._finish_queue):
+    for callee in (K.step_frame, K._solve_frame, K.net_chunk, lanes._finish_queue):
         # Compiled in this process, or loaded with its caller: then only the cache's
         # index knows its variants (a callee loaded from the cache registers none).
         variants = callee.signatures or callee._cache._cache_file._load_index()

@@ -131,6 +131,40 @@ def test_step_into_writes_the_pose_step_returns(jaw, track):
     assert np.isnan(out).all()
 
 
+def test_step_takes_lengths_and_out_of_any_real_type_and_compiles_nothing_more(jaw, track):
+    # The kernel takes C-contiguous float64 arrays as they are; anything else is
+    # checked and copied, and never compiles a second kernel for its type.
+    from masticate_cli.errors import UsageError
+    from masticate_cli.kinematics import kernels
+
+    X, L = track
+    read_only = L[3].copy()
+    read_only.setflags(write=False)
+    kinds = {
+        "list": list(L[3]),
+        "read-only": read_only,
+        "strided": np.repeat(L[3], 2)[::2],
+        "tuple": tuple(L[3]),
+    }
+    ref = mc.FKSolver(geometry=jaw).step(L[3])
+    for name, lengths in kinds.items():
+        r = mc.FKSolver(geometry=jaw).step(lengths)
+        assert r.status == "converged", name
+        np.testing.assert_array_equal(r.pose, ref.pose, err_msg=name)
+    single = L[3].astype(np.float32)  # its own numbers, as float64
+    r = mc.FKSolver(geometry=jaw).step(single)
+    np.testing.assert_array_equal(r.pose, mc.FKSolver(geometry=jaw).step(single.astype(float)).pose)
+    solver = mc.FKSolver(geometry=jaw)
+    for out in (np.empty(6, dtype=np.float32), [0.0] * 6, np.empty(12)[::2], np.empty(8)):
+        solver.reset()  # each from the network, as ref
+        assert solver.step_into(L[3], out) == 0
+        np.testing.assert_array_equal(np.asarray(out)[:6], ref.pose.astype(np.asarray(out).dtype))
+    for bad in (np.empty(5), [0.0] * 5, np.empty((6, 1))):
+        with pytest.raises(UsageError, match=r"^out must be an array of 6"):
+            solver.step_into(L[3], bad)
+    assert len(kernels.step_packed.signatures) == 1
+
+
 def test_one_solver_shared_by_two_threads_gives_each_call_its_own_frame(jaw, track):
     # Before the lock, 9-11 of 6000 such calls returned another frame's pose marked
     # converged. Switching threads every microsecond makes the interleaving dense.
