@@ -1248,11 +1248,12 @@ def step_kernel():
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
-# x86-64 machine, idle. "batch" is the lane kernel (lanes.py); "frame" the per-frame
-# scalar kernel (_solve_frame), which the other three groups call: compiled once, with
-# the first of them that a run needs; "scalar" the batch on it (the frames that leave
-# the lanes, recorded iterates, tolerances below PRECISE_TOL).
-COMPILE_S = {"batch": 20.0, "frame": 14.0, "scalar": 3.0, "sequential": 3.0, "step": 2.0}
+# x86-64 machine, idle (CPU 19.6, 13.7, 3.3 and 1.7 s). "batch" is the lane kernel
+# (lanes.py); "frame" the per-frame scalar kernel (_solve_frame), which the other three
+# groups call: compiled once, with the first of them that a run needs; "scalar" the
+# batch on it (the frames that leave the lanes, recorded iterates, tolerances below
+# PRECISE_TOL), 13.7 s with "frame".
+COMPILE_S = {"batch": 20.0, "frame": 11.0, "scalar": 3.0, "sequential": 3.0, "step": 2.0}
 _NEED_FRAME = ("scalar", "sequential", "step")
 
 

@@ -137,7 +137,7 @@ def test_step_takes_lengths_and_out_of_any_real_type_and_compiles_nothing_more(j
     from masticate_cli.errors import UsageError
     from masticate_cli.kinematics import kernels
 
-    X, L = track
+    _, L = track
     read_only = L[3].copy()
     read_only.setflags(write=False)
     kinds = {
