@@ -82,7 +82,8 @@ class FKResult:
     flags : dict of str to (T,) arrays -- extra FK-table columns in table units
         (``restart``, ``in_workspace``, ``pose_jump``, ``guess_moved_mm``,
         ``guess_moved_deg``; see ``kinematics.plausibility``), when assessed
-    compile_s : float, s -- time the solve spent compiling a kernel (a first run)
+    compile_s : float, s -- time the solve spent compiling a kernel (a first run) or
+        loading it from numba's cache (not part of the solve's own time)
     """
 
     pose: np.ndarray
@@ -274,7 +275,7 @@ def solve_fk(
     threads : int or None -- threads for the batch (None: leave as set; see set_threads)
     announce : callable(str) or None -- given ``COMPILING`` before the scalar kernel
         compiles (a first run whose batch needs it); the result's ``compile_s`` says
-        how long that took
+        how long compiling it, or loading it from the cache, took
     """
     # tol = 0 runs every iteration up to max_iter (convergence measurements); the API,
     # FKSolver, the stages and the CLI refuse it.
@@ -326,8 +327,10 @@ def _run_batch(args, hist, *, record, tol, threads, announce) -> float:
     compile_s = 0.0
 
     def scalar_kernel():
+        # Not yet loaded in this process: compiled (announced) or loaded from the cache
+        # here, and timed, so neither lands in the time a command prints.
         nonlocal compile_s
-        if not kernels.is_cached("scalar"):
+        if not kernels.is_loaded("scalar"):
             compile_s = _compile(["scalar"], announce)
 
     if not record and tol >= kernels.PRECISE_TOL:
@@ -440,6 +443,7 @@ def retry_failed(
         np.repeat(L, S, axis=0), skull, mandible,
         np.tile(np.asarray(starts, float), (failed.size, 1)), **solver,
     )  # fmt: skip
+    result.compile_s += r.compile_s  # the scalar kernel, when the warm start failed first
     rcodes = r.status_codes().reshape(failed.size, S)
     ok = rcodes == CODE["converged"]
     radius = solver.get("radius") or float(np.mean(np.linalg.norm(mandible, axis=1)))

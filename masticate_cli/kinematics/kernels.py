@@ -35,6 +35,7 @@ Status codes are indices into ``fk.STATUSES``.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from numba import njit, prange
@@ -1189,6 +1190,7 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
 
 # step_packed's status for lengths or a pose buffer of the wrong size (nothing solved).
 BAD_SHAPE = -2
+_STEP_LOCK = threading.Lock()
 STEP_SIGNATURE = "(float64[::1], float64[::1], int64[::1], float64[::1])"
 
 
@@ -1233,28 +1235,39 @@ def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
 def step_kernel():
     """Return ``step_packed`` compiled (or loaded from the cache) for its one signature.
 
-    Compiling for any other argument types is then switched off, so a call with
-    lengths of another type (a list, float32, a strided or read-only array) raises
-    TypeError at once instead of compiling a second kernel for seconds: the caller
-    checks and copies such lengths then, and the common call pays for no check.
+    Compiling for any other argument types is then switched off: a call with another
+    type raises TypeError instead of compiling a second kernel for seconds (callers
+    pass only that type; the TypeError, which numba takes about 0.1 ms to build, is
+    their safety net). Thread-safe: the first caller compiles, the others wait.
     """
-    if not step_packed.signatures:
-        step_packed.compile(STEP_SIGNATURE)
-    step_packed.disable_compile()
+    with _STEP_LOCK:
+        if not step_packed.signatures:  # compile() refuses once compiling is off
+            step_packed.compile(STEP_SIGNATURE)
+        step_packed.disable_compile()
     return step_packed
 
 
 # ---------------------------------------------------------------- first run
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
-# "compiling" line: measured by benchmarks/throughput.py's cold start on a 2-core
-# x86-64 machine, idle (CPU 19.6, 13.7, 3.3 and 1.7 s). "batch" is the lane kernel
-# (lanes.py); "frame" the per-frame scalar kernel (_solve_frame), which the other three
-# groups call: compiled once, with the first of them that a run needs; "scalar" the
-# batch on it (the frames that leave the lanes, recorded iterates, tolerances below
-# PRECISE_TOL), 13.7 s with "frame".
-COMPILE_S = {"batch": 20.0, "frame": 11.0, "scalar": 3.0, "sequential": 3.0, "step": 2.0}
-_NEED_FRAME = ("scalar", "sequential", "step")
+# "compiling" line: from benchmarks/throughput.py's cold start on a 2-core x86-64
+# machine, idle (CPU 19.6 s for "batch", then 13.7 for "scalar" with "frame", 3.3 for
+# "sequential" with "warm", 1.7 for "step"). "batch" is the lane kernel (lanes.py);
+# "frame" the per-frame scalar kernel (_solve_frame), which the other groups call,
+# compiled with the first of them that a run needs; "scalar" the batch on it (the
+# frames that leave the lanes, recorded iterates, tolerances below PRECISE_TOL);
+# "warm" step_frame, shared by the warm start and step. The splits of 13.7 and 3.3
+# are estimates (a compiled level above the iteration costs 1.2-1.8 s of LLVM).
+COMPILE_S = {
+    "batch": 20.0,
+    "frame": 11.0,
+    "scalar": 3.0,
+    "warm": 1.5,
+    "sequential": 2.0,
+    "step": 2.0,
+}
+# The groups each group calls, compiled with it when not yet cached.
+_NEEDS = {"scalar": ("frame",), "sequential": ("frame", "warm"), "step": ("frame", "warm")}
 
 
 # The kernels of each group; lanes.py puts its kernel in "batch" (it imports this
@@ -1263,6 +1276,7 @@ GROUPS = {
     "batch": [],
     "frame": [_solve_frame],
     "scalar": [solve_chunks],
+    "warm": [step_frame],
     "sequential": [solve_sequential],
     "step": [step_packed],
 }
@@ -1287,6 +1301,11 @@ def in_cache(dispatcher) -> bool:
         return True
 
 
+def is_loaded(group: str) -> bool:
+    """Tell whether a group's kernels are compiled, or loaded from the cache, in this process."""
+    return all(d.signatures for d in _dispatchers(group))
+
+
 def is_cached(group: str) -> bool:
     """Tell whether a group of kernels (a key of ``GROUPS``) needs no compile."""
     return all(in_cache(d) for d in _dispatchers(group))
@@ -1294,7 +1313,5 @@ def is_cached(group: str) -> bool:
 
 def compile_estimate_s(groups) -> float:
     """Return the estimated compile time (s) of the groups not cached, 0 when all are."""
-    groups = list(groups)
-    if any(g in _NEED_FRAME for g in groups):
-        groups.append("frame")
+    groups = [*groups, *(n for g in groups for n in _NEEDS.get(g, ()))]
     return sum(COMPILE_S[g] for g in dict.fromkeys(groups) if not is_cached(g))

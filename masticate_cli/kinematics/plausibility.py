@@ -87,7 +87,7 @@ def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
 
 
 def trusted_fk(
-    result: FKResult, lengths, geometry: Geometry, *, guess, model, solver: dict
+    result: FKResult, lengths, geometry: Geometry, *, guess, model, solver: dict, announce=None
 ) -> FKResult:
     """Retry the failed frames from other starts, then flag branch and workspace.
 
@@ -99,6 +99,8 @@ def trusted_fk(
     guess : "nn", "rest", "previous" or an array -- the first guesses used
     model : network.MLP or None
     solver : dict -- order, tol, stop, max_iter, fallback (as solved)
+    announce : callable(str) or None -- for a kernel the retries compile (fk.solve_fk);
+        the time is added to ``result.compile_s``
 
     Returns
     -------
@@ -110,7 +112,8 @@ def trusted_fk(
     first = first_guesses(result, lengths, geometry, guess, model)
     kw = {k: solver[k] for k in ("order", "tol", "stop", "max_iter", "fallback") if k in solver}
     starts = restart_poses(geometry)
-    retry_failed(result, lengths, geometry.skull, geometry.mandible, starts, first, **kw)
+    retry_failed(result, lengths, geometry.skull, geometry.mandible, starts, first,
+                 announce=announce, **kw)  # fmt: skip
     return flag_fk(result, first, geometry)
 
 

@@ -40,6 +40,19 @@ from .fk import (
 )
 from .geometry import Geometry, load_geometry
 
+_F64 = np.dtype(np.float64)
+
+
+def _plain(a) -> bool:
+    # The step kernel's one array type, checked in 0.1 us: a C-contiguous, aligned,
+    # writeable float64 ndarray. Anything else would make numba's dispatcher look for
+    # a match for 0.1 ms before refusing it (compiling is off: kernels.step_kernel).
+    return type(a) is np.ndarray and a.dtype is _F64 and a.flags.carray
+
+
+def _bad_out(out) -> UsageError:
+    return UsageError(f"out must be an array of 6 floats, got shape {np.shape(out)}", param="out")
+
 
 class StepResult:
     """One frame of ``FKSolver.step``.
@@ -151,7 +164,7 @@ class FKSolver:
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
         self._lock = threading.Lock()
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
-        self._kernel = None
+        self._kernel = self._plain_out = None
 
     @property
     def model(self):
@@ -224,19 +237,21 @@ class FKSolver:
     def _workspace(self) -> None:
         # Everything step() touches, allocated once, in the two flat arrays of one
         # kernel call (kernels.step_workspace). Built by the first step, since it holds
-        # the network: a solver without one still solves with guess="rest".
+        # the network: a solver without one still solves with guess="rest". _F last:
+        # it says the workspace is complete.
         if self._net is None:
             self._net = kernels.net_arrays(self.model)  # ModelMismatchError when none is bundled
-        self._F, self._I, views = kernels.step_workspace(
+        self._kernel = kernels.step_kernel()
+        F, self._I, views = kernels.step_workspace(
             self._rest, self._skull, self._mandible, self._cfg, *self._net, True
         )
         self._L, self._state, self._out = views["L"], views["state"], views["out"]
         self._pose = np.empty(6)
-        self._kernel = kernels.step_kernel()
+        self._F = F
 
     def _lengths(self, lengths) -> np.ndarray:
-        # Lengths the kernel's one type does not take (step_kernel): checked, and copied
-        # into the solver's own buffer. The caller holds the lock.
+        # Lengths of another type than the kernel's (_plain): checked, and copied into the
+        # solver's own buffer. The caller holds the lock.
         if np.iscomplexobj(lengths) or np.asarray(lengths).dtype == bool:
             raise UsageError("lengths must be six real numbers in metres", param="lengths")
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
@@ -250,37 +265,28 @@ class FKSolver:
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
         return self._L
 
-    def _step(self, lengths, pose) -> tuple:
-        # One kernel call: straight when lengths and pose have the kernel's type (a
-        # C-contiguous float64 array), else through the checked copies. Holds the lock.
+    def _frame(self, lengths, pose) -> tuple:
+        # One kernel call into pose, a _plain array; lengths go as they are when _plain,
+        # else checked and copied. Returns (code, iterations, residual). Holds the lock.
         if self._F is None:
             self._workspace()
+        # _plain, written out: a function call is a tenth of this check's cost
+        plain = type(lengths) is np.ndarray and lengths.dtype is _F64 and lengths.flags.carray
+        L = lengths if plain else self._lengths(lengths)
         try:
-            result = self._kernel(lengths, self._F, self._I, pose)
-        except TypeError:  # another type: compiling is off (step_kernel), nothing ran
-            result = self._kernel(self._lengths(lengths), self._F, self._I, self._pose)
-            self._copy_out(pose)
+            result = self._kernel(L, self._F, self._I, pose)
+        except TypeError:  # a _plain array of another dimension: no signature matches
+            result = (kernels.BAD_SHAPE,)
         if result[0] == kernels.BAD_SHAPE:
             self._lengths(lengths)  # raises for lengths of another shape
-            self._copy_out(pose)  # raises for a pose buffer of fewer than 6
+            raise _bad_out(pose)
         return result
-
-    def _copy_out(self, pose) -> None:
-        # The pose into a buffer the kernel does not write itself (a list, float32, ...).
-        bad = UsageError(f"out must be an array of 6 floats, got shape {np.shape(pose)}",
-                         param="out")  # fmt: skip
-        if np.ndim(pose) != 1 or len(pose) < 6:
-            raise bad
-        try:
-            pose[:6] = self._pose
-        except (TypeError, ValueError):
-            raise bad from None
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
         pose = np.empty(6)
         with self._lock:
-            code, iterations, residual = self._step(lengths, pose)
+            code, iterations, residual = self._frame(lengths, pose)
         return StepResult(pose, STATUSES[code], iterations, residual)
 
     def step_into(self, lengths, out: np.ndarray) -> int:
@@ -301,7 +307,21 @@ class FKSolver:
             The status code: 0 is converged (``fk.STATUSES[code]`` names it).
         """
         with self._lock:
-            return self._step(lengths, out)[0]
+            # A control loop passes the same buffer every time: checked once (a buffer
+            # made read-only since would make the kernel raise: refused, not written).
+            if out is self._plain_out or _plain(out):
+                self._plain_out = out
+                return self._frame(lengths, out)[0]
+            if np.ndim(out) != 1 or len(out) < 6:
+                raise _bad_out(out)
+            if self._F is None:
+                self._workspace()  # self._pose with it
+            code = self._frame(lengths, self._pose)[0]
+            try:
+                out[:6] = self._pose
+            except (TypeError, ValueError):
+                raise _bad_out(out) from None
+            return code
 
     def reset(self) -> None:
         """Forget the warm start: the next ``step`` starts from the network."""

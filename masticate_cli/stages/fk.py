@@ -115,10 +115,14 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     if opts.guess == "nn":
         net = load_model(opts.model, geometry=g)
         result = solve_fk(lengths, g.skull, g.mandible, model=net, announce=notice, **kw)
-        return trusted_fk(result, lengths, g, guess="nn", model=net, solver=kw), net
+        return trusted_fk(
+            result, lengths, g, guess="nn", model=net, solver=kw, announce=notice
+        ), net
     if opts.guess == "rest":
         result = solve_fk(lengths, g.skull, g.mandible, g.rest_pose, announce=notice, **kw)
-        return trusted_fk(result, lengths, g, guess="rest", model=None, solver=kw), None
+        return trusted_fk(
+            result, lengths, g, guess="rest", model=None, solver=kw, announce=notice
+        ), None
     # The kernel of FKSolver.step: the network restarts it where it has one for this
     # geometry; without one, the rest pose starts it.
     net = None
@@ -130,7 +134,9 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     result = solve_fk_sequential(
         lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m, **kw
     )
-    return trusted_fk(result, lengths, g, guess="previous", model=net, solver=kw), net
+    return trusted_fk(
+        result, lengths, g, guess="previous", model=net, solver=kw, announce=notice
+    ), net
 
 
 def run(
@@ -188,7 +194,8 @@ def run(
         )
 
     threads_used = set_threads(opts.threads)
-    # Compile (first run) or load the kernels before the clock starts: time_s is the solve.
+    # Compile (first run) or load the kernels before the clock starts, and take off what
+    # the solve spent on a kernel it compiled or loaded itself: time_s is the solve.
     warm_up(sequential=opts.guess == "previous", announce=notice)
     t0 = time.perf_counter()
     result, net = _solve(lengths, geometry, opts)

@@ -101,6 +101,7 @@ def test_a_batch_compiles_the_scalar_kernel_only_when_a_frame_needs_it(jaw, monk
     from masticate_cli.kinematics import fk
 
     monkeypatch.setattr(K, "is_cached", lambda group: group != "scalar")
+    monkeypatch.setattr(K, "is_loaded", lambda group: group != "scalar")
     said = []
     net = load_model(geometry=jaw)
     X = sample_poses(jaw, 200, np.random.default_rng(8))
@@ -114,6 +115,26 @@ def test_a_batch_compiles_the_scalar_kernel_only_when_a_frame_needs_it(jaw, monk
     assert hard.compile_s > 0.0
 
 
+def test_retries_after_a_warm_start_count_their_compile_apart(jaw, monkeypatch):
+    # A warm start that fails a frame: its retries from other starts run on the scalar
+    # batch kernel, which a first run compiles then; announced, and in compile_s.
+    from masticate_cli.kinematics import fk
+    from masticate_cli.kinematics.plausibility import trusted_fk
+
+    net = load_model(geometry=jaw)
+    L = leg_lengths(sample_poses(jaw, 50, np.random.default_rng(9)), jaw.skull, jaw.mandible)
+    L[20] *= 3.0
+    solver = dict(order=3, tol=1e-10, stop="step", max_iter=50, fallback=True)
+    result = fk.solve_fk_sequential(L, jaw.skull, jaw.mandible, model=net, **solver)
+    assert result.status[20] != "converged" and result.compile_s == 0.0
+    monkeypatch.setattr(K, "is_cached", lambda group: group != "scalar")
+    monkeypatch.setattr(K, "is_loaded", lambda group: group != "scalar")
+    said = []
+    trusted_fk(result, L, jaw, guess="previous", model=net, solver=solver, announce=said.append)
+    assert said == [fk.COMPILING.format(seconds=K.COMPILE_S["scalar"])]
+    assert result.compile_s > 0.0
+
+
 @pytest.mark.parametrize("max_iter", [1, 2, 3])
 def test_lanes_stop_at_the_iteration_cap_as_the_scalar_kernel(jaw, max_iter):
     L = _frames(jaw, 4000, seed=max_iter)
@@ -125,7 +146,9 @@ def test_lanes_stop_at_the_iteration_cap_as_the_scalar_kernel(jaw, max_iter):
 
 
 def test_lanes_on_two_threads_equal_one(jaw):
+    # Enough unreachable frames that the frames handed over are solved on two threads too.
     L = _frames(jaw, 3 * K.PARALLEL_MIN_FRAMES, seed=12)
+    L[1::2] *= 3.0
     net = K.net_arrays(load_model(geometry=jaw))
     args = (L, jaw.skull, jaw.mandible, np.zeros((1, 6)), net, True, 3, 1e-10, "step")
     scalar, one, handed_one = _both(*args)
@@ -133,7 +156,7 @@ def test_lanes_on_two_threads_equal_one(jaw):
     _assert_same(scalar, two)
     for a, b in zip(one, two, strict=True):
         np.testing.assert_array_equal(a, b)
-    assert handed_one == handed_two
+    assert handed_one == handed_two >= K.PARALLEL_MIN_FRAMES
 
 
 @pytest.mark.parametrize(

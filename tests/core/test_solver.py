@@ -165,6 +165,49 @@ def test_step_takes_lengths_and_out_of_any_real_type_and_compiles_nothing_more(j
     assert len(kernels.step_packed.signatures) == 1
 
 
+def test_step_passes_float64_arrays_to_the_kernel_unchecked(jaw, track, monkeypatch):
+    # The fast path: C-contiguous float64 lengths and out reach the kernel as they are.
+    X, L = track
+    solver = mc.FKSolver(geometry=jaw)
+    out = np.empty(6)
+    solver.step_into(L[0], out)  # builds the workspace
+
+    def no_copy(lengths):
+        raise AssertionError("lengths were copied")
+
+    monkeypatch.setattr(solver, "_lengths", no_copy)
+    for t in range(1, 20):
+        assert solver.step_into(np.ascontiguousarray(L[t]), out) == 0
+        np.testing.assert_allclose(out, X[t], atol=1e-12)
+    assert solver.step(np.ascontiguousarray(L[20])).converged
+
+
+def test_first_steps_of_two_solvers_at_once_both_solve(tmp_path):
+    # In a fresh process both threads reach kernels.step_kernel together: one loads
+    # the kernel, the other waits for it (before the lock, the other raised and its
+    # solver stayed broken).
+    code = """
+import threading, numpy as np, masticate_cli as mc
+from masticate_cli.kinematics.legs import leg_lengths
+g = mc.load_geometry()
+L = leg_lengths(g.rest_pose[None], g.skull, g.mandible)[0]
+solvers = [mc.FKSolver(g), mc.FKSolver(g)]
+barrier, out = threading.Barrier(2), []
+def first(s):
+    barrier.wait()
+    out.append(s.step(L).status)
+    out.append(s.step(L).status)
+threads = [threading.Thread(target=first, args=(s,)) for s in solvers]
+for t in threads: t.start()
+for t in threads: t.join()
+print(sorted(out))
+"""
+    for _ in range(3):
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == str(["converged"] * 4)
+
+
 def test_one_solver_shared_by_two_threads_gives_each_call_its_own_frame(jaw, track):
     # Before the lock, 9-11 of 6000 such calls returned another frame's pose marked
     # converged. Switching threads every microsecond makes the interleaving dense.
