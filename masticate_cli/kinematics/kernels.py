@@ -38,7 +38,7 @@ import math
 import threading
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 # Status codes: the order of fk.STATUSES (fk checks it).
 RUNNING = -1
@@ -674,15 +674,19 @@ def net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, out):
             out[t, i] = A[i, t] * scale + mean
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def net_predict(lengths, weights, sizes, scalers, out):
-    """Run the network on every frame (T, 6) -> out (T, 6), chunks in parallel."""
+def net_guesses(lengths, weights, sizes, scalers, out, *, frames: int = 16 * CHUNK) -> None:
+    """Run the network on every frame: lengths (T, 6) metres -> out (T, 6) m/rad.
+
+    ``net_chunk`` on runs of ``frames`` frames, called from Python: the batch kernels'
+    own compiled network, so nothing more compiles (a parallel kernel of its own took
+    4 s to compile, inside the time ``mastic fk`` printed on a first run). At about
+    0.2 us per frame, one thread is enough. lengths and out: C-contiguous float64.
+    """
     T = lengths.shape[0]
-    for c in prange((T + CHUNK - 1) // CHUNK):
-        nbuf = np.empty((2 * max(6, sizes.max()) + 1, CHUNK))
-        nk = np.empty(CHUNK, dtype=np.int64)
-        t0 = c * CHUNK
-        net_chunk(lengths, t0, min(CHUNK, T - t0), weights, sizes, scalers, nbuf, nk, out[t0:])
+    nbuf, nk = net_scratch(sizes, max(1, min(frames, T)))
+    for t0 in range(0, T, nbuf.shape[1]):
+        m = min(nbuf.shape[1], T - t0)
+        net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, out[t0:])
 
 
 # ---------------------------------------------------------------- the iteration

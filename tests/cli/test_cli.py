@@ -139,6 +139,31 @@ def test_sigterm_during_a_write_removes_the_temporary_file(tmp_path):
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
+def test_a_first_fk_run_times_the_solve_without_any_compile(run, tmp_path):
+    # A fresh numba cache, and an unreachable frame: the lane kernel compiles before
+    # the clock, the scalar kernel when that frame leaves the lanes (announced, and
+    # taken off the time), the retries' network in the batch's own compiled code.
+    # The solve of 1000 frames takes milliseconds; compiling any kernel, seconds.
+    import pandas as pd
+
+    assert run("ik", "-o", tmp_path / "lengths.csv").exit_code == 0
+    table = pd.read_csv(tmp_path / "lengths.csv")
+    legs = [c for c in table.columns if c.endswith("_mm")]
+    table.loc[100, legs] *= 3.0
+    table.to_csv(tmp_path / "bad.csv", index=False)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "masticate_cli", "fk", "bad.csv", "-o", "fk.parquet"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("compiling")]
+    assert len(lines) == 2, proc.stderr  # the lane kernel, then the scalar one
+    assert "no_solution 1" in proc.stdout
+    ms = float(re.search(r"time ([0-9.]+) ms", proc.stdout).group(1))
+    assert ms < 1000.0, proc.stdout
+
+
 def test_fk_says_it_compiles_before_a_first_run_and_times_only_the_solve(
     run, tmp_path, monkeypatch
 ):

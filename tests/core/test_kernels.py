@@ -151,12 +151,12 @@ def _dense_blocked(A, B, weights, off, n_in, n_out, m):
 
 def test_kernel_network_equals_the_numpy_forward_pass(jaw):
     net = load_model(geometry=jaw)
-    # Two chunks, the second one short; a NaN frame gives a NaN guess and no other.
+    # Two runs of frames, the second one short; a NaN frame gives a NaN guess and no other.
     T = K.CHUNK + 44
     L = leg_lengths(random_poses(T, seed=6), jaw.skull, jaw.mandible)
     L[7, 2] = np.nan
     out = np.empty((T, 6))
-    K.net_predict(L, *K.net_arrays(net), out)
+    K.net_guesses(L, *K.net_arrays(net), out, frames=K.CHUNK)
     assert np.isnan(out[7]).all()
     good = np.isfinite(L).all(axis=1)
     np.testing.assert_allclose(out[good], net.predict(L[good]), rtol=0, atol=1e-13)
