@@ -50,8 +50,27 @@ def _plain(a) -> bool:
     return type(a) is np.ndarray and a.dtype is _F64 and a.flags.carray
 
 
+def _writable_floats(out) -> bool:
+    # What step_into can copy a pose into: a list, or a writeable real or complex
+    # array of one dimension and at least 6 entries.
+    if isinstance(out, list):
+        return len(out) >= 6
+    return (
+        isinstance(out, np.ndarray)
+        and out.dtype.kind in "fc"
+        and out.flags.writeable
+        and out.ndim == 1
+        and len(out) >= 6
+    )
+
+
 def _bad_out(out) -> UsageError:
-    return UsageError(f"out must be an array of 6 floats, got shape {np.shape(out)}", param="out")
+    if isinstance(out, np.ndarray):
+        kind = "an array" if out.flags.writeable else "a read-only array"
+        found = f"{kind} of dtype {out.dtype} and shape {out.shape}"
+    else:
+        found = f"{type(out).__name__} of shape {np.shape(out)}"
+    return UsageError(f"out must be a writeable float array of 6, got {found}", param="out")
 
 
 class StepResult:
@@ -252,8 +271,13 @@ class FKSolver:
     def _lengths(self, lengths) -> np.ndarray:
         # Lengths of another type than the kernel's (_plain): checked, and copied into the
         # solver's own buffer. The caller holds the lock.
-        if np.iscomplexobj(lengths) or np.asarray(lengths).dtype == bool:
-            raise UsageError("lengths must be six real numbers in metres", param="lengths")
+        if np.ma.isMaskedArray(lengths):  # a masked leg has no number: invalid_input
+            lengths = np.ma.asarray(lengths, dtype=float).filled(np.nan)
+        kind = np.asarray(lengths).dtype
+        if kind.kind not in "iufO":  # not complex, bool, text, dates or records
+            raise UsageError(
+                f"lengths must be six real numbers in metres, got dtype {kind}", param="lengths"
+            )
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
             raise UsageError(
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
@@ -299,7 +323,8 @@ class FKSolver:
         Parameters
         ----------
         lengths : (6,) float, metres
-        out : (6,) float array -- receives the pose, m/rad (NaN for invalid_input)
+        out : (6,) float array (or longer: the first six entries; or a list) --
+            receives the pose, m/rad (NaN for invalid_input)
 
         Returns
         -------
@@ -312,7 +337,7 @@ class FKSolver:
             if out is self._plain_out or _plain(out):
                 self._plain_out = out
                 return self._frame(lengths, out)[0]
-            if np.ndim(out) != 1 or len(out) < 6:
+            if not _writable_floats(out):
                 raise _bad_out(out)
             if self._F is None:
                 self._workspace()  # self._pose with it

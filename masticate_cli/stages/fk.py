@@ -103,7 +103,13 @@ def status_warnings(statuses: dict[str, int]) -> list[str]:
 
 
 def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
-    """Solve every frame with the options' guess; return (FKResult, network used or None)."""
+    """Solve every frame with the options' guess.
+
+    Returns (FKResult, network used or None, seconds): the seconds are those of the
+    kernels' solve of every frame from its first guess, without a kernel's compile
+    (``FKResult.compile_s``), the network's loading, the retries of failed frames from
+    other starts and the flags (``trusted_fk``), so that time per frame is the solver's.
+    """
     kw = dict(
         order=opts.order,
         tol=opts.tol,
@@ -112,31 +118,32 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
         fallback=opts.fallback,
     )
     g = geometry
+    net = None
     if opts.guess == "nn":
         net = load_model(opts.model, geometry=g)
+    elif opts.guess == "previous":
+        # The kernel of FKSolver.step: the network restarts it where it has one for
+        # this geometry; without one, the rest pose starts it.
+        try:
+            net = load_model(opts.model, geometry=g)
+        except ModelMismatchError:
+            if opts.model is not None:
+                raise
+    t0 = time.perf_counter()
+    if opts.guess == "nn":
         result = solve_fk(lengths, g.skull, g.mandible, model=net, announce=notice, **kw)
-        return trusted_fk(
-            result, lengths, g, guess="nn", model=net, solver=kw, announce=notice
-        ), net
-    if opts.guess == "rest":
+    elif opts.guess == "rest":
         result = solve_fk(lengths, g.skull, g.mandible, g.rest_pose, announce=notice, **kw)
-        return trusted_fk(
-            result, lengths, g, guess="rest", model=None, solver=kw, announce=notice
-        ), None
-    # The kernel of FKSolver.step: the network restarts it where it has one for this
-    # geometry; without one, the rest pose starts it.
-    net = None
-    try:
-        net = load_model(opts.model, geometry=g)
-    except ModelMismatchError:
-        if opts.model is not None:
-            raise
-    result = solve_fk_sequential(
-        lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m, **kw
+    else:
+        result = solve_fk_sequential(
+            lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m,
+            **kw,
+        )  # fmt: skip
+    seconds = time.perf_counter() - t0 - result.compile_s
+    trusted = trusted_fk(
+        result, lengths, g, guess=opts.guess, model=net, solver=kw, announce=notice
     )
-    return trusted_fk(
-        result, lengths, g, guess="previous", model=net, solver=kw, announce=notice
-    ), net
+    return trusted, net, seconds
 
 
 def run(
@@ -194,12 +201,10 @@ def run(
         )
 
     threads_used = set_threads(opts.threads)
-    # Compile (first run) or load the kernels before the clock starts, and take off what
-    # the solve spent on a kernel it compiled or loaded itself: time_s is the solve.
+    # Compile (first run) or load the kernels before the clock starts: time_s is the
+    # solve alone (_solve).
     warm_up(sequential=opts.guess == "previous", announce=notice)
-    t0 = time.perf_counter()
-    result, net = _solve(lengths, geometry, opts)
-    elapsed = time.perf_counter() - t0 - result.compile_s
+    result, net, elapsed = _solve(lengths, geometry, opts)
     model_info = net.describe() if net is not None else None
     del lengths
     table.lengths = None  # long tables: free the input before the output is built

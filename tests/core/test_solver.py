@@ -159,9 +159,19 @@ def test_step_takes_lengths_and_out_of_any_real_type_and_compiles_nothing_more(j
         solver.reset()  # each from the network, as ref
         assert solver.step_into(L[3], out) == 0
         np.testing.assert_array_equal(np.asarray(out)[:6], ref.pose.astype(np.asarray(out).dtype))
-    for bad in (np.empty(5), [0.0] * 5, np.empty((6, 1))):
-        with pytest.raises(UsageError, match=r"^out must be an array of 6"):
+    read_only_out = np.empty(6)
+    read_only_out.setflags(write=False)
+    bad_outs = (np.empty(5), [0.0] * 5, np.empty((6, 1)), np.zeros(6, dtype=int),
+                np.zeros(6, dtype=bool), read_only_out, (0.0,) * 6)  # fmt: skip
+    for bad in bad_outs:
+        with pytest.raises(UsageError, match=r"^out must be a writeable float array of 6"):
             solver.step_into(L[3], bad)
+    # Lengths that are not numbers are refused; a masked leg is no number.
+    for bad in ([str(v) for v in L[3]], np.zeros(6, dtype="datetime64[ns]")):
+        with pytest.raises(UsageError, match=r"^lengths must be six real numbers"):
+            solver.step(bad)
+    masked = np.ma.masked_array(L[3], mask=[0, 0, 1, 0, 0, 0])
+    assert solver.step(masked).status == "invalid_input"
     assert len(kernels.step_packed.signatures) == 1
 
 
