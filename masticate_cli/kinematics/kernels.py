@@ -1255,13 +1255,14 @@ def step_kernel():
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: from benchmarks/throughput.py's cold start on a 2-core x86-64
-# machine, idle (CPU 19.6 s for "batch", then 13.7 for "scalar" with "frame", 3.3 for
-# "sequential" with "warm", 1.7 for "step"). "batch" is the lane kernel (lanes.py);
-# "frame" the per-frame scalar kernel (_solve_frame), which the other groups call,
-# compiled with the first of them that a run needs; "scalar" the batch on it (the
-# frames that leave the lanes, recorded iterates, tolerances below PRECISE_TOL);
-# "warm" step_frame, shared by the warm start and step. The splits of 13.7 and 3.3
-# are estimates (a compiled level above the iteration costs 1.2-1.8 s of LLVM).
+# machine, otherwise idle (CPU, four runs: 19.2-20.9 s for "batch", then 13.7-14.8 for
+# "scalar" with "frame", 3.3-3.6 for "sequential" with "warm", 1.7-1.9 for "step").
+# "batch" is the lane kernel (lanes.py); "frame" the per-frame scalar kernel
+# (_solve_frame), which the other groups call, compiled with the first of them that a
+# run needs; "scalar" the batch on it (the frames that leave the lanes, recorded
+# iterates, tolerances below PRECISE_TOL); "warm" step_frame, shared by the warm start
+# and step. How "frame" + "scalar" and "warm" + "sequential" split is estimated (a
+# compiled level above the iteration costs 1.2-1.8 s of LLVM).
 COMPILE_S = {
     "batch": 20.0,
     "frame": 11.0,
