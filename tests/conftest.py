@@ -36,6 +36,20 @@ def hexapod():
     return load_geometry(REPO / "configs" / "hexapod_generic.toml")
 
 
+@pytest.fixture(scope="session")
+def point_platform():
+    """A platform whose six mandible points are one point: every Jacobian is singular
+    (rotation about that point leaves every length unchanged)."""
+    from masticate_cli.kinematics.geometry import parse_geometry
+
+    skull = ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
+    text = 'units = "mm"\n' + "".join(
+        f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
+        for i, c in enumerate(skull)
+    )
+    return parse_geometry(text)
+
+
 @pytest.fixture
 def run():
     """Invoke the mastic CLI; returns the click Result (exit_code, stdout, stderr)."""

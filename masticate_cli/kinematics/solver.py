@@ -183,7 +183,8 @@ class FKSolver:
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
         self._lock = threading.Lock()
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
-        self._kernel = self._plain_out = None
+        self._kernel = None
+        self._plain_out = object()  # the last out checked _plain (none yet)
 
     @property
     def model(self):

@@ -7,7 +7,6 @@ from numba import njit
 from masticate_cli.kinematics import kernels as K
 from masticate_cli.kinematics import lanes
 from masticate_cli.kinematics.fk import _outputs, kernel_settings
-from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.network import load_model
 from masticate_cli.kinematics.workspace import sample_poses
@@ -171,15 +170,9 @@ def test_lanes_equal_the_scalar_kernel_for_every_setting(jaw, order, stop, use_n
     _assert_same(*_both(L, jaw.skull, jaw.mandible, guess, net, use_net, order, tol, stop)[:2])
 
 
-def test_lanes_equal_the_scalar_kernel_on_a_singular_platform():
+def test_lanes_equal_the_scalar_kernel_on_a_singular_platform(point_platform):
     # All mandible points at one spot: every Jacobian is singular.
-    text = 'units = "mm"\n' + "".join(
-        f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
-        for i, c in enumerate(
-            ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
-        )
-    )
-    g = parse_geometry(text)
+    g = point_platform
     rng = np.random.default_rng(3)
     X = np.c_[rng.normal(0, 2e-3, (300, 3)), rng.normal(0, 0.2, (300, 3))]
     L = leg_lengths(X, g.skull, g.mandible)
