@@ -1202,12 +1202,13 @@ STEP_SIGNATURE = "(float64[::1], float64[::1], int64[::1], float64[::1])"
 def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     """``step_frame`` of lengths L (6,) m on the buffers of ``step_workspace``.
 
-    Writes the pose (m/rad) into pose[:6]. Returns (status code, iterations,
-    residual m), or BAD_SHAPE when L does not hold 6 numbers or pose fewer than 6;
-    the rest of the result is in F's ``out`` view (see ``step_frame``).
+    Writes the pose (m/rad) into pose[:6] and returns the status code, or BAD_SHAPE
+    when L does not hold 6 numbers or pose fewer than 6. The rest of the result
+    (iterations, residual, ...) is in F's ``out`` view (see ``step_frame``): a small
+    int back, not a tuple and a float, on every call of ``step_into``.
     """
     if L.shape[0] != 6 or pose.shape[0] < 6:
-        return BAD_SHAPE, 0, np.nan
+        return BAD_SHAPE
     nw, nl, rows, use_net = I[0], I[1], I[2], I[3] != 0
     o_w = F_WEIGHTS
     out = F[_FO : _FO + 11]
@@ -1233,7 +1234,7 @@ def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     )
     for i in range(6):
         pose[i] = out[i]
-    return int(out[8]), int(out[6]), out[7]
+    return int(out[8])
 
 
 def step_kernel():

@@ -266,6 +266,7 @@ class FKSolver:
             self._rest, self._skull, self._mandible, self._cfg, *self._net, True
         )
         self._L, self._state, self._out = views["L"], views["state"], views["out"]
+        self._result = memoryview(self._out)  # Python floats at half the cost of .item()
         self._pose = np.empty(6)
         self._F = F
 
@@ -292,26 +293,28 @@ class FKSolver:
 
     def _frame(self, lengths, pose) -> tuple:
         # One kernel call into pose, a _plain array; lengths go as they are when _plain,
-        # else checked and copied. Returns (code, iterations, residual). Holds the lock.
+        # else checked and copied. Returns the status code (the rest of the result is in
+        # self._out). Holds the lock.
         if self._F is None:
             self._workspace()
         # _plain, written out: a function call is a tenth of this check's cost
         plain = type(lengths) is np.ndarray and lengths.dtype is _F64 and lengths.flags.carray
         L = lengths if plain else self._lengths(lengths)
         try:
-            result = self._kernel(L, self._F, self._I, pose)
+            code = self._kernel(L, self._F, self._I, pose)
         except TypeError:  # a _plain array of another dimension: no signature matches
-            result = (kernels.BAD_SHAPE,)
-        if result[0] == kernels.BAD_SHAPE:
+            code = kernels.BAD_SHAPE
+        if code == kernels.BAD_SHAPE:
             self._lengths(lengths)  # raises for lengths of another shape
             raise _bad_out(pose)
-        return result
+        return code
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
         pose = np.empty(6)
         with self._lock:
-            code, iterations, residual = self._frame(lengths, pose)
+            code = self._frame(lengths, pose)
+            iterations, residual = int(self._result[6]), self._result[7]
         return StepResult(pose, STATUSES[code], iterations, residual)
 
     def step_into(self, lengths, out: np.ndarray) -> int:
@@ -337,12 +340,12 @@ class FKSolver:
             # made read-only since would make the kernel raise: refused, not written).
             if out is self._plain_out or _plain(out):
                 self._plain_out = out
-                return self._frame(lengths, out)[0]
+                return self._frame(lengths, out)
             if not _writable_floats(out):
                 raise _bad_out(out)
             if self._F is None:
                 self._workspace()  # self._pose with it
-            code = self._frame(lengths, self._pose)[0]
+            code = self._frame(lengths, self._pose)
             try:
                 out[:6] = self._pose
             except (TypeError, ValueError):
