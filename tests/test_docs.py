@@ -21,8 +21,9 @@ MAX_MODULE_LINES = 600
 # fk branch (which owns kernels.py now) is merged: "This module is longer than the
 # package's 600-line limit by design: it is one compiled FK iteration whose helpers are
 # inlined into ``_solve_frame``, so they are read and checked together."
-# lanes_lu.py is generated (tools/lanes_lu.py): the LU of the lane kernel written out.
-LONG_BY_DESIGN = {"kernels.py", "lanes_lu.py"}
+# lanes_lu.py and lean.py are generated (tools/lanes_lu.py, tools/lean_frame.py): the
+# lane kernel's LU and the warm start's iteration written out.
+LONG_BY_DESIGN = {"kernels.py", "lanes_lu.py", "lean.py"}
 
 
 def _blank(match: re.Match) -> str:

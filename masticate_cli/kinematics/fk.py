@@ -360,15 +360,19 @@ def solve_fk_sequential(
     radius: float | None = None,
     model=None,
     jump_m: float = np.inf,
+    announce=None,
 ) -> FKResult:
     """Warm start: each frame starts from the last converged frame's solution.
 
-    Sequential by nature (one compiled loop, ``kernels.solve_sequential``, the
+    Sequential by nature (one compiled loop, ``kernels.run_sequential``, on the
     kernel of ``FKSolver.step``). Without ``model`` the first frame starts from
     ``first_guess`` and a frame that does not converge hands on the last
     converged pose. With ``model`` the network starts the first frame, every
     frame after a failure, and frames whose lengths moved more than ``jump_m``
-    (metres, on any leg) since the last converged one.
+    (metres, on any leg) since the last converged one. ``announce`` as for
+    ``solve_fk``: a first run compiles the warm start's kernels (and the scalar
+    kernel, for frames that need the fallback), announced, and the result's
+    ``compile_s`` says how long that took.
     """
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
     L = _lengths_array(lengths)
@@ -383,10 +387,22 @@ def solve_fk_sequential(
         net, first = kernels.no_net(), np.ascontiguousarray(first_guess, dtype=float).reshape(6)
     out = _outputs(L.shape[0])
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m)
-    kernels.solve_sequential(L, first, skull, mandible, cfg, *net, model is not None, *out)
+    compile_s = 0.0 if kernels.is_loaded("sequential") else _compile(["sequential"], announce)
+
+    def scalar_kernel():
+        # The frames the lean solve leaves: the scalar kernel, compiled (announced) or
+        # loaded here on a first run that needs it, and timed apart as in solve_fk.
+        nonlocal compile_s
+        if not kernels.is_loaded("fallback"):
+            compile_s += _compile(["fallback"], announce)
+
+    kernels.run_sequential(L, first, skull, mandible, cfg, *net, model is not None, *out,
+                           before_scalar=scalar_kernel)  # fmt: skip
     settings = settings_dict(order, tol, stop, max_iter, fallback, radius)
     settings["guess"] = "previous"
-    return _result(*out, settings)
+    result = _result(*out, settings)
+    result.compile_s = compile_s
+    return result
 
 
 def retry_failed(
@@ -488,8 +504,9 @@ def warm_up(
 
     Parameters
     ----------
-    scalar : bool -- also the scalar batch kernel (frames that leave the lanes,
-        recorded iterates, tolerances below 1e-12)
+    scalar : bool -- also the scalar kernels: the batch's (frames that leave the
+        lanes, recorded iterates, tolerances below 1e-12) and, with ``sequential`` or
+        ``step``, the warm start's (frames its lean solve leaves)
     sequential : bool -- also the warm start's kernel (``guess="previous"``)
     step : bool -- also ``FKSolver.step``'s kernel
     announce : callable(str) or None -- called with one line, ``COMPILING``, before
@@ -504,6 +521,8 @@ def warm_up(
 
     numba.get_num_threads()  # starts numba's threading layer: 13 ms on a first call
     groups = ["batch"] + ["scalar"] * scalar + ["sequential"] * sequential + ["step"] * step
+    if scalar and (sequential or step):
+        groups.append("fallback")  # the scalar kernel of the warm start's hard frames
     return _compile(groups, announce)
 
 
@@ -532,10 +551,13 @@ def _compile(groups, announce) -> float:
         kernels.solve_batch_serial(L, np.zeros((1, 6)), skull, mandible, cfg, *net, True,
                                    *out, np.empty((1, 1, 6)))  # fmt: skip
     if "sequential" in groups:
-        kernels.solve_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
-    if "step" in groups:
+        kernels.run_sequential(L, np.zeros(6), skull, mandible, cfg, *net, True, *out)
+    if "step" in groups or "fallback" in groups:
         floats, ints, _views = kernels.step_workspace(np.zeros(6), skull, mandible, cfg, *net, 1)
-        kernels.step_kernel()(L[0], floats, ints, np.empty(6))
+        if "step" in groups:
+            kernels.step_kernel()(L[0], floats, ints, np.empty(6))
+        if "fallback" in groups:
+            kernels.step_kernel(scalar=True)(L[0], floats, ints, np.empty(6))
     return time.perf_counter() - t0
 
 

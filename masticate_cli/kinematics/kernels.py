@@ -27,9 +27,11 @@ and checked together.
 Batches at tolerances of ``PRECISE_TOL`` and above run on ``lanes.py`` (16 frames
 side by side), which hands the frames that need the fallback or the limits here;
 this kernel runs every frame of the rest (recorded iterates, lower tolerances), in
-parallel over chunks of frames. The warm start (``solve_sequential``,
-``step_frame``) is sequential by nature: each frame starts from the last one.
-Status codes are indices into ``fk.STATUSES``.
+parallel over chunks of frames. The warm start (``run_sequential``, ``step_frame``)
+is sequential by nature: each frame starts from the last one. It runs on the lean
+solve of ``lean.py`` (the same iteration on local numbers), which leaves the frames
+that need the fallback or the limits to this kernel in the same way. Status codes
+are indices into ``fk.STATUSES``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,20 @@ import threading
 
 import numpy as np
 from numba import njit
+
+from .lean import lean_frame
+from .trig import (  # noqa: F401 (lanes.py takes the constants from here)
+    _COS_TAYLOR_D,
+    _PIO2_1,
+    _PIO2_2,
+    _PIO2_3,
+    _REDUCE_MAX,
+    _SIN_TAYLOR_D,
+    _TWO_OVER_PI,
+    CONTRACT,
+    _rotation,
+    _sincos,
+)
 
 # Status codes: the order of fk.STATUSES (fk checks it).
 RUNNING = -1
@@ -63,10 +79,6 @@ EPS = 2.220446049250313e-16
 # Pivot ratios above this get the exact condition number in the iteration (see
 # _pivot_ratio): far enough below COND_MAX that no singular Jacobian slips through.
 PIVOT_SCREEN = 1e-4 * COND_MAX
-# Fused multiply-adds where the kinematics, the LU and the network multiply and add
-# (one rounding instead of two). Never in the double-double functions, whose error-free
-# transformations need every product rounded on its own: they are compiled apart.
-CONTRACT = {"contract"}
 # Frames per parallel chunk (each chunk allocates its scratch once).
 CHUNK = 256
 # Shorter batches run on the calling thread: waking the pool costs more than it saves
@@ -79,82 +91,6 @@ _HIGH, _DAMPED = 0, 1
 
 
 # ---------------------------------------------------------------- kinematics
-
-
-# sin and cos on |r| <= pi/4: Taylor to x^17 and x^18 (truncation below 1e-19).
-_SIN_TAYLOR_D = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(9))
-_COS_TAYLOR_D = tuple((-1) ** k / math.factorial(2 * k) for k in range(10))
-_TWO_OVER_PI = 0.6366197723675814
-# pi/2 in three parts (fdlibm's pio2_1, pio2_2, pio2_3): k * part is exact for the k here.
-_PIO2_1 = 1.57079632673412561417
-_PIO2_2 = 6.07710050650619224932e-11
-_PIO2_3 = 2.02226624871116645580e-21
-_REDUCE_MAX = 1e4  # beyond this (and for inf, NaN) the libm functions
-
-
-# sin and cos (and the angle wrap) are plain compiled functions, not inline="always":
-# numba's own inlining of their polynomials into every residual and Jacobian was most
-# of the first run's compile time (profiled: copying and re-typing the IR at each call
-# site), and they take and return numbers, so a call costs no reference counts. The
-# rotation stays inlined (a few lines: three calls and the products), because LLVM
-# did not inline it as a call (checked in the emitted code) and the call cost 5-10 %
-# of a batch. Contract (fused multiply-adds) as where sin and cos used to be inlined.
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def _sincos_reduced(r):
-    # cos r, sin r for |r| <= pi/4: the two polynomials in r^2, side by side (Horner).
-    s1, s2, s3, s4, s5, s6, s7, s8 = _SIN_TAYLOR_D[1:]
-    c1, c2, c3, c4, c5, c6, c7, c8, c9 = _COS_TAYLOR_D[1:]
-    z = r * r
-    s = ((((((s8 * z + s7) * z + s6) * z + s5) * z + s4) * z + s3) * z + s2) * z + s1
-    c = (((((((c9 * z + c8) * z + c7) * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z
-    return (c + c1) * z + 1.0, (s * z) * r + r
-
-
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def _sincos(x):
-    """Return (cos x, sin x), within 2 ulps of libm.
-
-    Written out because the residual and the Jacobian spent most of their time in
-    libm's sin and cos (three pairs per evaluation, 13-19 ns a pair; about 0.2 us
-    of a batch frame, README Speed). Jaw angles are within pi/4 (k = 0); larger
-    ones are reduced by multiples k of pi/2 (Cody-Waite).
-    """
-    # One return and no early exits: numba inlines this into the iteration, where
-    # branches returning tuples cost more than the reduction they would skip.
-    k = math.floor(x * _TWO_OVER_PI + 0.5)
-    c, s = _sincos_reduced(((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3)
-    if not abs(x) < _REDUCE_MAX:
-        k = 0.0
-        c, s = math.cos(x), math.sin(x)
-    quadrant = np.int64(k) & 3
-    if quadrant & 1:
-        c, s = -s, c
-    if quadrant & 2:
-        c, s = -c, -s
-    return c, s
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _rotation(gamma, beta, alpha):
-    # Eq. 2, the same expressions as rotation.euler_to_matrix.
-    cg, sg = _sincos(gamma)
-    cb, sb = _sincos(beta)
-    ca, sa = _sincos(alpha)
-    return (
-        cg * cb,
-        cg * sb * sa - sg * ca,
-        cg * sb * ca + sg * sa,
-        sg * cb,
-        sg * sb * sa + cg * ca,
-        sg * sb * ca - cg * sa,
-        -sb,
-        cb * sa,
-        cb * ca,
-        cg,
-        sg,
-        cb,
-        sb,
-    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -748,13 +684,6 @@ def _lm_step(x, F, J, step, L, skull, mandible, res_floor, mu, vecs, mats, piv):
     return False, mu, phi0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _copy(src, dst):
-    # A written-out copy of a 6-vector: a slice assignment costs more than the six moves.
-    for i in range(6):
-        dst[i] = src[i]
-
-
 # One function on purpose (hence noqa C901): numba's inlined helpers add a reference
 # count for every array they take, on every iteration. Split into linearise / step /
 # verdict helpers, the batch cost 2.6 us per frame against 1.7 us as one function
@@ -1044,115 +973,17 @@ def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes
 # state: [has warm start, warm pose (6), last lengths (6)]
 STATE_SIZE = 13
 
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _warm(state, L, use_net, jump):
-    # Start from the last converged pose? Not after a jump in the lengths (with a network).
-    if state[0] == 0.0:
-        return False
-    if use_net:
-        for i in range(6):
-            if not (abs(L[i] - state[7 + i]) <= jump):
-                return False
-    return True
-
-
-# Compiled, not inlined into its two callers: inlined, it saved 1.2 s of a first run
-# (one level fewer at which the linked iteration is optimised again), but the warm
-# start took 1.93 us per frame instead of 1.70 (measured).
-@njit(cache=True, error_model="numpy")
-def step_frame(
-    L, first_guess, skull, mandible, settings, weights, sizes, scalers, use_net, state, vecs,
-    mats, piv, nbuf, nk, x, hist, out,
-):  # fmt: skip
-    """One frame of the warm-started solver (``FKSolver.step``, ``solve_sequential``).
-
-    Starts from the last converged pose in ``state``; the network (or, without
-    one, ``first_guess``) starts the first frame, the frame after a failure, and a
-    frame whose lengths moved more than settings[6] metres on some leg since the
-    last converged one. NaN lengths give invalid_input and keep the warm start.
-    hist : (1, 1, 6) scratch (no history here); out (11,): pose (6), iterations,
-    residual (m), code, fell back, cond.
-    """
-    order, tol, stop, max_iter, fallback, radius = unpack_settings(settings)
-    jump = settings[6]
-    # Literal 0 and 1 would be typed Literal[int] and compile a second _solve_frame and
-    # net_chunk (20 s of a first run, measured): np.int64 makes them plain int64.
-    zero, one = np.int64(0), np.int64(1)
-    if _warm(state, L, use_net, jump):
-        for i in range(6):
-            x[i] = state[1 + i]
-    elif use_net:
-        L1, x1 = L.reshape((1, 6)), x.reshape((1, 6))
-        net_chunk(L1, zero, one, weights, sizes, scalers, nbuf, nk, x1)
-    else:
-        _copy(first_guess, x)
-    k, n, fb, cn, precise = _solve_frame(
-        L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs, mats, piv,
-        hist, zero,
-    )  # fmt: skip
-    out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], out[0:6])
-    out[6], out[8], out[9], out[10] = n, k, fb, cn
-    if k == CONVERGED:
-        state[0] = 1.0
-        for i in range(6):
-            state[1 + i] = x[i]
-            state[7 + i] = L[i]
-    elif k != INVALID_INPUT and use_net:
-        state[0] = 0.0  # a failure: the next frame starts from the network again
-
-
-@njit(cache=True, error_model="numpy")
-def solve_sequential(
-    lengths,
-    first_guess,
-    skull,
-    mandible,
-    settings,
-    weights,
-    sizes,
-    scalers,
-    use_net,
-    pose,
-    iterations,
-    residual,
-    code,
-    fellback,
-    cond,
-):
-    """``step_frame`` over every frame in order: sequential by nature (warm start)."""
-    state = np.zeros(STATE_SIZE)
-    vecs = np.empty((N_VECS, 6))
-    mats = np.empty((N_MATS, 6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    nbuf = np.empty((2 * max(6, sizes.max()) + 1, 1))
-    nk = np.empty(1, dtype=np.int64)
-    x = np.empty(6)
-    out = np.empty(11)
-    hist = np.empty((1, 1, 6))
-    for t in range(lengths.shape[0]):
-        step_frame(
-            lengths[t], first_guess, skull, mandible, settings, weights, sizes, scalers,
-            use_net, state, vecs, mats, piv, nbuf, nk, x, hist, out,
-        )  # fmt: skip
-        for i in range(6):
-            pose[t, i] = out[i]
-        iterations[t], residual[t], code[t] = int(out[6]), out[7], int(out[8])
-        fellback[t], cond[t] = out[9] != 0.0, out[10]
-
-
-# ---------------------------------------------------------------- one call per step
-
-# FKSolver.step's buffers in two flat arrays, so one call passes two arguments: the
-# dispatcher's type check costs about 0.1 us per argument, and step_frame takes 18
-# (measured: 1.5-2 us of a 5 us step). The views below have step_frame's own types
-# (C-contiguous float64 / int64), so it is compiled once for both callers.
+# The warm start's buffers (FKSolver.step, run_sequential) in two flat arrays, F (float64)
+# and I (int64), so that a step passes two arguments: the dispatcher's type check costs
+# about 0.1 us per argument (measured: 1.5-2 us of a 5 us step with 18). The lean solve
+# reads F at these offsets, never through views (each costs two atomic reference counts
+# per frame); the scalar kernel gets views of it.
 _F_FIXED = {
     "L": 6,
     "first_guess": 6,
     "skull": 18,
     "mandible": 18,
-    "settings": 7,
+    "settings": 8,
     "state": STATE_SIZE,
     "vecs": N_VECS * 6,
     "mats": N_MATS * 36,
@@ -1172,10 +1003,12 @@ I_SIZES = 11
 
 
 def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scalers, use_net):
-    """Pack ``step_frame``'s arguments into (F float64, I int64) for ``step_packed``.
+    """Pack the warm start's inputs and buffers into (F float64, I int64).
 
-    Returns the two arrays and a dict of named views into F (``L``, a place for
-    lengths that must be copied first; ``out``, ``state``, ...).
+    settings as ``fk.kernel_settings`` (with the jump); weights, sizes, scalers as
+    ``net_arrays``. Returns the two arrays and a dict of named views into F (``L``,
+    the lengths of the frame to solve; ``out``, its result: pose (6), iterations,
+    residual (m), code, fell back, cond; ``state``, the warm start; ...).
     """
     rows = 2 * max(6, int(np.max(sizes))) + 1
     F = np.zeros(F_WEIGHTS + weights.size + rows)
@@ -1186,10 +1019,136 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     views["first_guess"][:] = np.ravel(first_guess)
     views["skull"][:] = np.ravel(skull)
     views["mandible"][:] = np.ravel(mandible)
-    views["settings"][:] = settings
+    views["settings"][:7] = settings
+    # [7]: the geometry's part of _solve_frame's runaway bound, for the lean solve
+    views["settings"][7] = np.abs(skull).max() + np.abs(mandible).max()
     views["scalers"][:] = np.ravel(scalers)
     F[F_WEIGHTS : F_WEIGHTS + weights.size] = weights
     return F, I, views
+
+
+@njit(cache=True, error_model="numpy")
+def _net_guess(F, I):  # noqa: E741 (F floats, I ints)
+    # The network's guess for the lengths F[L] into F[x] (views: only when the network
+    # starts a frame). np.int64, not the literals 0 and 1: a Literal[int] would compile
+    # a second net_chunk (and once compiled a second _solve_frame: 20 s, measured).
+    nw, nl, rows = I[0], I[1], I[2]
+    o_w = F_WEIGHTS
+    net_chunk(F[_FL : _FL + 6].reshape((1, 6)), np.int64(0), np.int64(1), F[o_w : o_w + nw],
+              I[I_SIZES : I_SIZES + nl], F[_FSC : _FSC + 24].reshape((4, 6)),
+              F[o_w + nw : o_w + nw + rows].reshape((rows, 1)), I[10:11],
+              F[_FX : _FX + 6].reshape((1, 6)))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _guess(F, I):  # noqa: E741 (F floats, I ints)
+    # The first guess for the lengths F[L] into F[x]: the last converged pose, except
+    # after a jump of more than settings[6] metres on some leg when there is a network;
+    # else the network, or without one the first_guess.
+    use_net = I[3] != 0
+    warm = F[_FST] != 0.0
+    if warm and use_net:
+        for i in range(6):
+            if not (abs(F[_FL + i] - F[_FST + 7 + i]) <= F[_FC + 6]):
+                warm = False
+    if warm:
+        for i in range(6):
+            F[_FX + i] = F[_FST + 1 + i]
+    elif use_net:
+        _net_guess(F, I)
+    else:
+        for i in range(6):
+            F[_FX + i] = F[_FG + i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _settle(F, I, code):  # noqa: E741 (F floats, I ints)
+    # The warm start after a frame solved into F[x]: a converged pose starts the next
+    # frame; after a failure, with a network, the network does. NaN lengths keep it.
+    if code == CONVERGED:
+        F[_FST] = 1.0
+        for i in range(6):
+            F[_FST + 1 + i] = F[_FX + i]
+            F[_FST + 7 + i] = F[_FL + i]
+    elif code != INVALID_INPUT and I[3] != 0:
+        F[_FST] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_frame_scalar(F, I):  # noqa: E741 (F floats, I ints)
+    """One frame of the warm start on the scalar kernel (``_solve_frame``): any frame.
+
+    The lengths in F's ``L``, the result into its ``out`` (``step_workspace``), the warm
+    start in its ``state``: the last converged pose starts the frame; the network (or,
+    without one, ``first_guess``) starts the first frame, the frame after a failure, and
+    a frame whose lengths moved more than settings[6] metres on some leg since the last
+    converged one. NaN lengths give invalid_input and keep the warm start. Returns the
+    status code.
+    """
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 8])
+    _guess(F, I)
+    L, x, out = F[_FL : _FL + 6], F[_FX : _FX + 6], F[_FO : _FO + 11]
+    skull, mandible = F[_FS : _FS + 18].reshape((6, 3)), F[_FM : _FM + 18].reshape((6, 3))
+    vecs = F[_FV : _FV + 6 * N_VECS].reshape((N_VECS, 6))
+    k, n, fb, cn, precise = _solve_frame(
+        L, x, skull, mandible, order, tol, stop, max_iter, fallback, radius, vecs,
+        F[_FMA : _FMA + 36 * N_MATS].reshape((N_MATS, 6, 6)), I[4:10],
+        F[_FH : _FH + 6].reshape((1, 1, 6)), np.int64(0),
+    )  # fmt: skip
+    out[7] = _finish(x, L, skull, mandible, k, precise, vecs[1], vecs[10], out[0:6])
+    out[6], out[8], out[9], out[10] = n, k, fb, cn
+    _settle(F, I, k)
+    return k
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _step_lean(F, I):  # noqa: E741 (F floats, I ints)
+    # step_frame, inlined into solve_sequential's loop: the call cost 0.1-0.2 us of a
+    # 1.4 us frame (measured).
+    order, tol, stop, max_iter = int(F[_FC]), F[_FC + 1], int(F[_FC + 2]), int(F[_FC + 3])
+    fallback, radius = F[_FC + 4] != 0.0, F[_FC + 5]
+    if tol < PRECISE_TOL or max_iter < 1:
+        return RUNNING
+    _guess(F, I)
+    finite = True
+    Lmax = 0.0
+    for i in range(6):
+        finite = finite and math.isfinite(F[_FL + i]) and math.isfinite(F[_FX + i])
+        Lmax = max(Lmax, abs(F[_FL + i]))
+    if not finite:  # _solve_frame's invalid_input
+        for i in range(6):
+            F[_FO + i] = np.nan
+        F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = (
+            0.0, np.nan, INVALID_INPUT, 0.0, np.nan,
+        )  # fmt: skip
+        return INVALID_INPUT
+    runaway = 10.0 * (F[_FC + 7] + Lmax)  # settings[7]: step_workspace's geometry bound
+    res_floor = ROUNDOFF_ULPS * EPS * Lmax
+    k, n, cn, res = lean_frame(F, order, tol, stop, max_iter, fallback, radius, runaway,
+                               res_floor)  # fmt: skip
+    if k != CONVERGED:
+        return RUNNING
+    for i in range(6):
+        x = F[_FMA + 72 + i]  # the solution, in the scratch's row [2, 0]
+        F[_FX + i] = x
+        F[_FO + i] = x if i < 3 else _wrap(x)
+    F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = n, res, k, 0.0, cn
+    _settle(F, I, k)
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def step_frame(F, I):  # noqa: E741 (F floats, I ints)
+    """One frame of the warm start on the lean solve (``lean.lean_frame``).
+
+    ``step_frame_scalar``'s buffers, start and result; the lean solve takes 0.64 of the
+    scalar kernel's time (measured). Returns the status code, or RUNNING, with nothing
+    written and the warm start unchanged, for a frame the lean solve leaves to the
+    scalar kernel (the fallback, the limits; every frame at tolerances below
+    PRECISE_TOL): the caller then runs ``step_frame_scalar`` on the same buffers, which
+    starts the frame from the same guess, so its result is the scalar kernel's.
+    """
+    return _step_lean(F, I)
 
 
 # step_packed's status for lengths or a pose buffer of the wrong size (nothing solved).
@@ -1202,78 +1161,132 @@ STEP_SIGNATURE = "(float64[::1], float64[::1], int64[::1], float64[::1])"
 def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     """``step_frame`` of lengths L (6,) m on the buffers of ``step_workspace``.
 
-    Writes the pose (m/rad) into pose[:6] and returns the status code, or BAD_SHAPE
-    when L does not hold 6 numbers or pose fewer than 6. The rest of the result
-    (iterations, residual, ...) is in F's ``out`` view (see ``step_frame``): a small
-    int back, not a tuple and a float, on every call of ``step_into``.
+    Writes the pose (m/rad) into pose[:6] and returns the status code; RUNNING when the
+    frame is left to ``step_packed_scalar`` (nothing written), BAD_SHAPE when L does
+    not hold 6 numbers or pose fewer than 6. The rest of the result (iterations,
+    residual, ...) is in F's ``out`` view: a small int back, not a tuple and a float,
+    on every call of ``step_into``.
     """
     if L.shape[0] != 6 or pose.shape[0] < 6:
         return BAD_SHAPE
-    nw, nl, rows, use_net = I[0], I[1], I[2], I[3] != 0
-    o_w = F_WEIGHTS
-    out = F[_FO : _FO + 11]
-    step_frame(
-        L,
-        F[_FG : _FG + 6],
-        F[_FS : _FS + 18].reshape((6, 3)),
-        F[_FM : _FM + 18].reshape((6, 3)),
-        F[_FC : _FC + 7],
-        F[o_w : o_w + nw],
-        I[I_SIZES : I_SIZES + nl],
-        F[_FSC : _FSC + 24].reshape((4, 6)),
-        use_net,
-        F[_FST : _FST + STATE_SIZE],
-        F[_FV : _FV + 6 * N_VECS].reshape((N_VECS, 6)),
-        F[_FMA : _FMA + 36 * N_MATS].reshape((N_MATS, 6, 6)),
-        I[4:10],
-        F[o_w + nw : o_w + nw + rows].reshape((rows, 1)),
-        I[10:11],
-        F[_FX : _FX + 6],
-        F[_FH : _FH + 6].reshape((1, 1, 6)),
-        out,
-    )
     for i in range(6):
-        pose[i] = out[i]
-    return int(out[8])
+        F[_FL + i] = L[i]
+    k = step_frame(F, I)
+    if k != RUNNING:
+        for i in range(6):
+            pose[i] = F[_FO + i]
+    return k
 
 
-def step_kernel():
-    """Return ``step_packed`` compiled (or loaded from the cache) for its one signature.
+@njit(cache=True, error_model="numpy")
+def step_packed_scalar(L, F, I, pose):  # noqa: E741 (F floats, I ints)
+    """``step_packed`` on the scalar kernel (``step_frame_scalar``): the frames left to it."""
+    if L.shape[0] != 6 or pose.shape[0] < 6:
+        return BAD_SHAPE
+    for i in range(6):
+        F[_FL + i] = L[i]
+    k = step_frame_scalar(F, I)
+    for i in range(6):
+        pose[i] = F[_FO + i]
+    return k
+
+
+def step_kernel(*, scalar: bool = False):
+    """Return ``step_packed`` (or ``step_packed_scalar``) compiled for its one signature.
 
     Compiling for any other argument types is then switched off: a call with another
     type raises TypeError instead of compiling a second kernel for seconds (callers
     pass only that type; the TypeError, which numba takes about 0.1 ms to build, is
-    their safety net). Thread-safe: the first caller compiles, the others wait.
+    their safety net). Thread-safe: the first caller compiles (or loads it from the
+    cache), the others wait.
     """
+    kernel = step_packed_scalar if scalar else step_packed
     with _STEP_LOCK:
-        if not step_packed.signatures:  # compile() refuses once compiling is off
-            step_packed.compile(STEP_SIGNATURE)
-        step_packed.disable_compile()
-    return step_packed
+        if not kernel.signatures:  # compile() refuses once compiling is off
+            kernel.compile(STEP_SIGNATURE)
+        kernel.disable_compile()
+    return kernel
+
+
+@njit(cache=True, error_model="numpy")
+def solve_sequential(t0, lengths, F, I, pose, iterations, residual, code, fellback, cond):  # noqa: E741
+    """Frames t0, t0 + 1, ... of a warm start on the lean solve, in ``step_workspace``'s buffers.
+
+    Sequential by nature: each frame starts from the last one. Returns the first frame
+    that the lean solve leaves to the scalar kernel (``run_sequential`` solves it and
+    calls again from the next), or the number of frames when every one is done.
+    """
+    for t in range(t0, lengths.shape[0]):
+        for i in range(6):  # a copy, not the view lengths[t]: no reference counts per frame
+            F[_FL + i] = lengths[t, i]
+        k = _step_lean(F, I)
+        if k == RUNNING:
+            return t
+        for i in range(6):
+            pose[t, i] = F[_FO + i]
+        iterations[t], residual[t], code[t] = int(F[_FO + 6]), F[_FO + 7], k
+        fellback[t], cond[t] = F[_FO + 9] != 0.0, F[_FO + 10]
+    return lengths.shape[0]
+
+
+def run_sequential(lengths, first_guess, skull, mandible, settings, weights, sizes, scalers,
+                   use_net, pose, iterations, residual, code, fellback, cond, *,
+                   before_scalar=None) -> int:  # fmt: skip
+    """Every frame of lengths (T, 6) m in order, warm-started; results into the outputs.
+
+    The arguments and outputs of ``solve_batch`` (no guess table: ``first_guess`` (6,)
+    or the network starts it). The lean solve runs the frames in one compiled loop;
+    a frame it leaves (the fallback, the limits) is solved here, between two calls
+    of that loop, by ``step_packed_scalar`` on the same buffers. ``before_scalar()``,
+    when given, is called before the first such frame (the scalar kernel may still
+    have to be compiled: a first-run compile of its own, which a warm start that
+    never needs it never pays). Returns the number of those frames.
+    """
+    F, I, views = step_workspace(first_guess, skull, mandible, settings, weights, sizes,  # noqa: E741
+                                 scalers, use_net)  # fmt: skip
+    lengths = np.ascontiguousarray(lengths, dtype=np.float64)
+    out, T, t, handed = views["out"], lengths.shape[0], 0, 0
+    while True:
+        t = solve_sequential(t, lengths, F, I, pose, iterations, residual, code, fellback, cond)
+        if t >= T:
+            return handed
+        if handed == 0 and before_scalar is not None:
+            before_scalar()
+        code[t] = step_kernel(scalar=True)(lengths[t], F, I, pose[t])
+        iterations[t], residual[t] = int(out[6]), out[7]
+        fellback[t], cond[t] = out[9] != 0.0, out[10]
+        handed += 1
+        t += 1
 
 
 # ---------------------------------------------------------------- first run
 
 # Seconds to compile each group of kernels with an empty cache, an estimate for the
 # "compiling" line: from benchmarks/throughput.py's cold start on a 2-core x86-64
-# machine, otherwise idle (CPU, four runs: 19.2-20.9 s for "batch", then 13.7-14.8 for
-# "scalar" with "frame", 3.3-3.6 for "sequential" with "warm", 1.7-1.9 for "step").
-# "batch" is the lane kernel (lanes.py); "frame" the per-frame scalar kernel
-# (_solve_frame), which the other groups call, compiled with the first of them that a
-# run needs; "scalar" the batch on it (the frames that leave the lanes, recorded
-# iterates, tolerances below PRECISE_TOL); "warm" step_frame, shared by the warm start
-# and step. How "frame" + "scalar" and "warm" + "sequential" split is estimated (a
-# compiled level above the iteration costs 1.2-1.8 s of LLVM).
+# machine, otherwise idle (CPU s; docs/performance.md has the runs). "batch" is the
+# lane kernel (lanes.py); "frame" the per-frame scalar kernel (_solve_frame), compiled
+# with the first group that needs it; "scalar" the batch on it (the frames that leave
+# the lanes, recorded iterates, tolerances below PRECISE_TOL); "lean" the warm start's
+# lean solve (lean.py); "sequential" the warm start's loop on it, "warm" step_frame (one
+# frame) on it for "step"; "fallback" step_frame_scalar, the frames the lean solve leaves.
 COMPILE_S = {
     "batch": 20.0,
     "frame": 11.0,
     "scalar": 3.0,
+    "lean": 5.5,
     "warm": 1.5,
-    "sequential": 2.0,
-    "step": 2.0,
+    "sequential": 1.5,
+    "step": 1.5,
+    "fallback": 3.0,
 }
 # The groups each group calls, compiled with it when not yet cached.
-_NEEDS = {"scalar": ("frame",), "sequential": ("frame", "warm"), "step": ("frame", "warm")}
+_NEEDS = {
+    "scalar": ("frame",),
+    "warm": ("lean",),
+    "sequential": ("lean",),
+    "step": ("lean", "warm"),
+    "fallback": ("frame",),
+}
 
 
 # The kernels of each group; lanes.py puts its kernel in "batch" (it imports this
@@ -1282,9 +1295,11 @@ GROUPS = {
     "batch": [],
     "frame": [_solve_frame],
     "scalar": [solve_chunks],
+    "lean": [lean_frame],
     "warm": [step_frame],
     "sequential": [solve_sequential],
     "step": [step_packed],
+    "fallback": [step_packed_scalar],
 }
 
 

@@ -304,6 +304,8 @@ class FKSolver:
             code = self._kernel(L, self._F, self._I, pose)
         except TypeError:  # a _plain array of another dimension: no signature matches
             code = kernels.BAD_SHAPE
+        if code == kernels.RUNNING:  # left by the lean solve: the scalar kernel, same start
+            code = kernels.step_kernel(scalar=True)(L, self._F, self._I, pose)
         if code == kernels.BAD_SHAPE:
             self._lengths(lengths)  # raises for lengths of another shape
             raise _bad_out(pose)

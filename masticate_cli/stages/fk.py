@@ -137,7 +137,7 @@ def _solve(lengths: np.ndarray, geometry: Geometry, opts: FKOptions):
     else:
         result = solve_fk_sequential(
             lengths, g.skull, g.mandible, g.rest_pose, model=net, jump_m=g.warm_start_jump_m,
-            **kw,
+            announce=notice, **kw,
         )  # fmt: skip
     seconds = time.perf_counter() - t0 - result.compile_s
     trusted = trusted_fk(

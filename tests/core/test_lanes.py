@@ -39,7 +39,7 @@ def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, max_iter=50
     return scalar, lane, handed
 
 
-def _assert_same(scalar, lane):
+def _assert_same(scalar, lane, atol=1e-14, res_atol=1e-16):
     pose_s, it_s, res_s, code_s, fb_s, cond_s = scalar
     pose_l, it_l, res_l, code_l, fb_l, cond_l = lane
     np.testing.assert_array_equal(code_l, code_s)
@@ -50,11 +50,11 @@ def _assert_same(scalar, lane):
     # last bit of a residual carried through J^-1 (docs/performance.md: LLVM fuses a few
     # multiply-adds differently in the vector code, so 5 % of residuals differ by an ulp).
     d = np.nanmax(np.abs(pose_l - pose_s), axis=1, initial=0.0)
-    bound = np.maximum(1e-14, np.nan_to_num(cond_s, nan=0.0, posinf=np.inf) * K.EPS / 10)
+    bound = np.maximum(atol, np.nan_to_num(cond_s, nan=0.0, posinf=np.inf) * K.EPS / 10)
     worst = np.argmax(d - bound)
     assert (d <= bound).all(), (worst, d[worst], cond_s[worst])
-    assert (d[cond_s < 1e3] <= 1e-14).all()
-    np.testing.assert_allclose(res_l, res_s, rtol=0, atol=1e-16)
+    assert (d[cond_s < 1e3] <= atol).all()
+    np.testing.assert_allclose(res_l, res_s, rtol=0, atol=res_atol)
     # The condition number moves with the pose: by up to cond x |dpose| relative.
     np.testing.assert_allclose(cond_l, cond_s, rtol=1e-7)
 

@@ -9,7 +9,7 @@ import pytest
 import masticate_cli as mc
 from masticate_cli.errors import GeometryError
 from masticate_cli.formats.tables import read_pose_table
-from masticate_cli.kinematics.fk import STATUSES
+from masticate_cli.kinematics.fk import STATUSES, solve_fk_sequential
 from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.resources import data_path, default_config_text
@@ -92,7 +92,9 @@ def test_step_uses_the_network_after_a_jump(track, jaw):
     via_net = tiny_jump.step(L_far)
     via_warm = small.step(L_far)
     from_net = mc.FKSolver(geometry=jaw).step(L_far)  # a first call: the network starts it
-    from_warm = small.solve(L_far[None], guess=first.pose)
+    # The warm start from the first pose, on the same kernel as step (the lean solve; a
+    # batch from that guess runs on the lanes, which differ in the last bits).
+    from_warm = solve_fk_sequential(L_far[None], jaw.skull, jaw.mandible, first.pose)
     np.testing.assert_array_equal(via_net.pose, from_net.pose)
     np.testing.assert_array_equal(via_warm.pose, from_warm.pose[0])
     assert via_net.iterations == from_net.iterations
