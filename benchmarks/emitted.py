@@ -32,10 +32,11 @@ def counts(asm: str) -> dict:
 def main() -> int:
     """Compile the kernels afresh and print what they emit."""
     os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="mastic-emitted-")
-    from masticate_cli.kinematics import kernels, lanes, lanes_lu
+    from masticate_cli.kinematics import kernels, lanes, lanes_lu, lean
     from masticate_cli.kinematics.fk import warm_up
 
-    warm_up(scalar=True)  # compiles the lane kernel and the scalar one, into the empty cache
+    # Every kernel, into the empty cache: the lanes, the scalar kernel, the warm start's.
+    warm_up(scalar=True, sequential=True, step=True)
     rows = {
         "lanes.iterate (one iteration, 16 frames)": lanes.iterate,
         "lanes_lu.factor (LU, 16 frames)": lanes_lu.factor,
@@ -43,6 +44,9 @@ def main() -> int:
         "lanes_lu.condition (16 frames)": lanes_lu.condition,
         "kernels._solve_frame (the scalar iteration, one frame)": kernels._solve_frame,
         "kernels.net_chunk (the network, a chunk of frames)": kernels.net_chunk,
+        "lean.lean_frame (the warm start's solve, one frame)": lean.lean_frame,
+        "kernels.solve_sequential (the warm start's loop)": kernels.solve_sequential,
+        "kernels.step_packed (FKSolver.step's kernel)": kernels.step_packed,
     }
     print(f"{'kernel':56} {'instr':>6} {'packed':>7} {'scalar':>7} {'ymm':>4} {'NRT':>4}")
     for name, kernel in rows.items():

@@ -1270,13 +1270,13 @@ def run_sequential(lengths, first_guess, skull, mandible, settings, weights, siz
 # lean solve (lean.py); "sequential" the warm start's loop on it, "warm" step_frame (one
 # frame) on it for "step"; "fallback" step_frame_scalar, the frames the lean solve leaves.
 COMPILE_S = {
-    "batch": 20.0,
-    "frame": 11.0,
-    "scalar": 3.0,
-    "lean": 5.5,
-    "warm": 1.5,
-    "sequential": 1.5,
-    "step": 1.5,
+    "batch": 15.0,
+    "frame": 10.0,
+    "scalar": 2.7,
+    "lean": 6.0,
+    "sequential": 3.3,
+    "warm": 1.0,
+    "step": 1.3,
     "fallback": 3.0,
 }
 # The groups each group calls, compiled with it when not yet cached.

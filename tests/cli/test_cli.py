@@ -162,6 +162,19 @@ def test_a_first_fk_run_times_the_solve_without_any_compile(run, tmp_path):
     assert "no_solution 1" in proc.stdout
     ms = float(re.search(r"time ([0-9.]+) ms", proc.stdout).group(1))
     assert ms < 1000.0, proc.stdout
+    # Then a first warm start in the same cache: its lean solve compiles before the
+    # clock, the scalar kernel's warm-start frame when the unreachable frame leaves it.
+    proc = subprocess.run(
+        [sys.executable, "-m", "masticate_cli", "fk", "bad.csv", "-o", "fk2.parquet",
+         "--guess", "previous"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("compiling")]
+    assert len(lines) == 2, proc.stderr  # the warm start's kernels, then the scalar frame
+    assert "no_solution 1" in proc.stdout
+    ms = float(re.search(r"time ([0-9.]+) ms", proc.stdout).group(1))
+    assert ms < 1000.0, proc.stdout
 
 
 def test_fk_says_it_compiles_before_a_first_run_and_times_only_the_solve(
