@@ -143,6 +143,22 @@ def check_solver_settings(
         )
 
 
+def check_kernel_inputs(*, fallback, radius, jump_m) -> None:
+    """Check what ``check_solver_settings`` leaves: the fallback flag, the radius, the jump.
+
+    Refused (UsageError, naming the parameter), not turned into floats the kernels take
+    silently: a NaN radius drops the angles from the "scaled" rule, a NaN jump turns the
+    warm start's network restarts off. ``jump_m`` may be inf (never restart).
+    """
+    if not isinstance(fallback, (bool, *_np_bool_types())):
+        raise UsageError(f"fallback must be True or False, got {fallback!r}", param="fallback")
+    if not (is_number(radius) and math.isfinite(radius) and radius > 0):
+        raise UsageError(f"radius must be a positive length in metres, got {radius!r}",
+                         param="radius")  # fmt: skip
+    if not (is_number(jump_m) and jump_m >= 0):  # inf: never restart from the network
+        raise UsageError(f"jump_m must be a length >= 0 in metres, got {jump_m!r}", param="jump_m")
+
+
 def check_fk_settings(*, order: int, tol: float, stop: str, guess: str, max_iter: int) -> None:
     """Check the FK settings' ranges: the iteration's (``check_solver_settings``) and the guess."""
     check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)

@@ -12,6 +12,7 @@ indices, in the same order, so each lane computes what the scalar kernel compute
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -27,12 +28,14 @@ are selects (select.py: one LLVM select each, no branch for numba). Rows of S as
 lanes.py: ``S[(row + i) * LANES + lane]``.
 """
 
+{stamp}
+
 import math
 
 from numba import njit
 
-from .kernels import CONTRACT
 from .select import select
+from .trig import CONTRACT
 
 # lanes.py's layout, copied here by the generator (numba's cache knows a function's own
 # file, not the modules its constants come from; the test that this file is current
@@ -184,6 +187,15 @@ def _layout() -> list[str]:
     return [f"{name} = {names[name]!r}" for name in LAYOUT]
 
 
+def stamp_line(module: str) -> str:
+    """Return the numba cache stamp line of a generated module (tools/cache_stamps.py)."""
+    path = Path(__file__).with_name("cache_stamps.py")
+    spec = importlib.util.spec_from_file_location("stamps", path)
+    stamps = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stamps)
+    return stamps.stamp(module)
+
+
 def source() -> str:
     """Return the text of lanes_lu.py."""
     ind = " " * 8
@@ -191,7 +203,7 @@ def source() -> str:
     # call site, and for these long bodies that copy was most of the first run's
     # compile time (profiled: 130 of 225 s). The rows are the layout's constants.
     deco = '@njit(cache=True, error_model="numpy", fastmath=CONTRACT)'
-    lines = [HEADER, *_layout(), "", "", deco, "def factor(S):"]
+    lines = [HEADER.format(stamp=stamp_line(OUT.name)), *_layout(), "", "", deco, "def factor(S):"]
     lines.append('    """kernels.lu_factor of the Jacobian rows _J into _LU, pivots into _PIV.')
     lines.append("")
     lines.append("    A zero or non-finite pivot sets the lane's verdict to _SCALAR.")

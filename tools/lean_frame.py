@@ -19,7 +19,9 @@ prototype, with a few reused names, compiled in 19 s instead of 5.5 (measured).
 
 from __future__ import annotations
 
+import ast
 import importlib.util
+import math
 import re
 import sys
 from pathlib import Path
@@ -47,6 +49,8 @@ number in the iteration, a singular or non-finite one, divergence, round-off sta
 the iteration limit -- gets RUNNING back: the caller solves it again on the scalar
 kernel from the same start, so its result is the scalar kernel's by construction.
 """
+
+{stamp}
 
 import math
 
@@ -272,13 +276,27 @@ def _condition() -> list[str]:
 OFFSETS = {"_L": "_FL", "_X": "_FX", "_A": "_FS", "_B": "_FM", "_M": "_FMA"}
 
 
-def _constants() -> list[str]:
-    sys.path.insert(0, str(ROOT))
-    from masticate_cli.kinematics import kernels
+def _kernel_constants() -> dict:
+    # kernels.py's module-level constants, from its text: importing it would import the
+    # lean.py being written (a broken one could then not be written again). Each
+    # top-level assignment runs in order; those that need functions are skipped.
+    tree = ast.parse((OUT.parent / "kernels.py").read_text(encoding="utf-8"))
+    names: dict = {"math": math}
+    for node in tree.body:
+        if isinstance(node, ast.Assign | ast.AnnAssign):
+            try:
+                exec(compile(ast.Module([node], []), "kernels.py", "exec"), names)  # our source
+            except (NameError, AttributeError, TypeError):
+                pass
+    return names
 
-    lines = [f"{name} = {getattr(kernels, name)!r}" for name in CONSTANTS]
+
+def _constants() -> list[str]:
+    kernels = _kernel_constants()
+    lines = [f"{name} = {kernels[name]!r}" for name in CONSTANTS]
     lines.append("# step_workspace's layout: lengths, guess, skull and mandible points, scratch")
-    return lines + [f"{name} = {getattr(kernels, src)!r}" for name, src in OFFSETS.items()]
+    lines += [f"{name} = {kernels[src]!r}" for name, src in OFFSETS.items()]
+    return [*lines, "POSE = _M + 72  # where lean_frame leaves the pose: the scratch's row [2, 0]"]
 
 
 def _scratch(line: str) -> str:
@@ -291,7 +309,8 @@ def _scratch(line: str) -> str:
 
 def source() -> str:
     """Return the text of lean.py."""
-    lines = [HEADER.rstrip("\n"), "", *_constants(), *_frame(), *_condition()]
+    header = HEADER.format(stamp=_lu.stamp_line(OUT.name)).rstrip("\n")
+    lines = [header, "", *_constants(), *_frame(), *_condition()]
     return "\n".join(_scratch(line) for line in lines) + "\n"
 
 

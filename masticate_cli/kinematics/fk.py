@@ -43,7 +43,13 @@ import pandas as pd
 
 from ..columns import FRAME, MM_PER_M, POSE_COLUMNS, TIME, VALID
 from ..errors import UsageError
-from ..options import STOP_RULES, FKOptions, check_solver_settings, check_threads
+from ..options import (
+    STOP_RULES,
+    FKOptions,
+    check_kernel_inputs,
+    check_solver_settings,
+    check_threads,
+)
 from . import kernels, lanes
 
 KERNEL_STATUSES = (
@@ -170,6 +176,7 @@ def set_threads(threads: int | None) -> int:
 
 def kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m=np.inf) -> np.ndarray:
     """Pack the kernels' settings: [order, tol, stop code, max_iter, fallback, radius, jump]."""
+    check_kernel_inputs(fallback=fallback, radius=radius, jump_m=jump_m)
     code = kernels.STOP_CODES[stop]
     return np.array([order, tol, code, max_iter, float(fallback), radius, jump_m], dtype=float)
 
@@ -213,6 +220,15 @@ def _lengths_array(lengths) -> np.ndarray:
             param="lengths",
         )
     return np.ascontiguousarray(L)
+
+
+def _guess_array(first_guess) -> np.ndarray:
+    # The warm start's first guess: one pose (6,), m/rad (a NaN one: invalid_input).
+    try:
+        return np.ascontiguousarray(np.asarray(first_guess, dtype=float).reshape(6))
+    except (TypeError, ValueError):
+        raise UsageError(f"first_guess must be one pose of 6 numbers (m, rad), got "
+                         f"{first_guess!r:.60}", param="first_guess") from None  # fmt: skip
 
 
 def _geometry_arrays(skull, mandible):
@@ -384,17 +400,20 @@ def solve_fk_sequential(
     else:
         if first_guess is None:
             raise UsageError("solve_fk_sequential needs a first guess or a model", param="guess")
-        net, first = kernels.no_net(), np.ascontiguousarray(first_guess, dtype=float).reshape(6)
+        first = _guess_array(first_guess)
+        net = kernels.no_net()
     out = _outputs(L.shape[0])
     cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jump_m)
     compile_s = 0.0 if kernels.is_loaded("sequential") else _compile(["sequential"], announce)
 
     def scalar_kernel():
         # The frames the lean solve leaves: the scalar kernel, compiled (announced) or
-        # loaded here on a first run that needs it, and timed apart as in solve_fk.
+        # loaded here on a first run that needs it, and timed apart as in solve_fk. Its
+        # batch too, in the same compile: the retries of failed frames from other starts
+        # (plausibility.trusted_fk) run there, and one line announces both.
         nonlocal compile_s
-        if not kernels.is_loaded("fallback"):
-            compile_s += _compile(["fallback"], announce)
+        if not (kernels.is_loaded("fallback") and kernels.is_loaded("scalar")):
+            compile_s += _compile(["fallback", "scalar"], announce)
 
     kernels.run_sequential(L, first, skull, mandible, cfg, *net, model is not None, *out,
                            before_scalar=scalar_kernel)  # fmt: skip
@@ -505,10 +524,11 @@ def warm_up(
     Parameters
     ----------
     scalar : bool -- also the scalar kernels: the batch's (frames that leave the
-        lanes, recorded iterates, tolerances below 1e-12) and, with ``sequential`` or
-        ``step``, the warm start's (frames its lean solve leaves)
+        lanes, recorded iterates, tolerances below 1e-12) and, with ``sequential``, the
+        warm start's (frames its lean solve leaves)
     sequential : bool -- also the warm start's kernel (``guess="previous"``)
-    step : bool -- also ``FKSolver.step``'s kernel
+    step : bool -- also ``FKSolver.step``'s kernels (its lean solve and the scalar
+        kernel's step for the frames the lean solve leaves)
     announce : callable(str) or None -- called with one line, ``COMPILING``, before
         a compilation (not when every kernel is in the cache)
 
@@ -521,8 +541,10 @@ def warm_up(
 
     numba.get_num_threads()  # starts numba's threading layer: 13 ms on a first call
     groups = ["batch"] + ["scalar"] * scalar + ["sequential"] * sequential + ["step"] * step
-    if scalar and (sequential or step):
-        groups.append("fallback")  # the scalar kernel of the warm start's hard frames
+    if step or (scalar and sequential):
+        # The scalar kernel's warm-start frame, for frames the lean solve leaves: with step
+        # always, so that a control loop never compiles in the middle of its run.
+        groups.append("fallback")
     return _compile(groups, announce)
 
 

@@ -34,6 +34,8 @@ that need the fallback or the limits to this kernel in the same way. Status code
 are indices into ``fk.STATUSES``.
 """
 
+# numba cache stamp (tools/cache_stamps.py): 4a34f345c56e0c8a
+
 from __future__ import annotations
 
 import math
@@ -42,19 +44,9 @@ import threading
 import numpy as np
 from numba import njit
 
+from .lean import POSE as LEAN_POSE
 from .lean import lean_frame
-from .trig import (  # noqa: F401 (lanes.py takes the constants from here)
-    _COS_TAYLOR_D,
-    _PIO2_1,
-    _PIO2_2,
-    _PIO2_3,
-    _REDUCE_MAX,
-    _SIN_TAYLOR_D,
-    _TWO_OVER_PI,
-    CONTRACT,
-    _rotation,
-    _sincos,
-)
+from .trig import CONTRACT, _rotation, _sincos  # noqa: F401 (_sincos: here for its tests)
 
 # Status codes: the order of fk.STATUSES (fk checks it).
 RUNNING = -1
@@ -458,6 +450,12 @@ def _residual(x, lo, L, skull, mandible, F, precise):
         residual_frame(x, L, skull, mandible, F)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def runaway_bound(geometry_max, Lmax):
+    """Return the position (m) beyond which an iterate has diverged: 10 (max |a|, |b| + max L)."""
+    return 10.0 * (geometry_max + Lmax)
+
+
 @njit(cache=True, error_model="numpy")
 def _wrap(a):
     # Only outside [-pi, pi]: adding pi to a small angle would cost it its last digits.
@@ -720,7 +718,7 @@ def _solve_frame(  # noqa: C901
     J, LU = mats[0], mats[1]
     for i in range(6):
         zero[i] = 0.0
-    runaway = 10.0 * (_maxabs2(skull) + _maxabs2(mandible) + Lmax)
+    runaway = runaway_bound(_maxabs2(skull) + _maxabs2(mandible), Lmax)
     res_floor = ROUNDOFF_ULPS * EPS * Lmax
     allow_precise = tol < PRECISE_TOL
     precise = False
@@ -983,7 +981,7 @@ _F_FIXED = {
     "first_guess": 6,
     "skull": 18,
     "mandible": 18,
-    "settings": 8,
+    "settings": 7,
     "state": STATE_SIZE,
     "vecs": N_VECS * 6,
     "mats": N_MATS * 36,
@@ -991,12 +989,14 @@ _F_FIXED = {
     "out": 11,
     "hist": 6,
     "scalers": 24,
+    "runaway_geo": 1,
 }
 _F_OFF = {name: sum(list(_F_FIXED.values())[:k]) for k, name in enumerate(_F_FIXED)}
 # The offsets as module constants, which numba compiles in.
 _FL, _FG, _FS, _FM = _F_OFF["L"], _F_OFF["first_guess"], _F_OFF["skull"], _F_OFF["mandible"]
 _FC, _FST, _FV, _FMA = _F_OFF["settings"], _F_OFF["state"], _F_OFF["vecs"], _F_OFF["mats"]
 _FX, _FO, _FH, _FSC = _F_OFF["x"], _F_OFF["out"], _F_OFF["hist"], _F_OFF["scalers"]
+_FGEO = _F_OFF["runaway_geo"]  # max |a|, |b|: the geometry's part of the runaway bound
 F_WEIGHTS = sum(_F_FIXED.values())  # then the network's weights, then net_scratch (1 frame)
 # I: [weights, layers + 1, scratch rows, use_net, piv (6), nk (1), sizes]
 I_SIZES = 11
@@ -1019,9 +1019,8 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     views["first_guess"][:] = np.ravel(first_guess)
     views["skull"][:] = np.ravel(skull)
     views["mandible"][:] = np.ravel(mandible)
-    views["settings"][:7] = settings
-    # [7]: the geometry's part of _solve_frame's runaway bound, for the lean solve
-    views["settings"][7] = np.abs(skull).max() + np.abs(mandible).max()
+    views["settings"][:] = settings
+    views["runaway_geo"][0] = np.abs(skull).max() + np.abs(mandible).max()  # as _maxabs2
     views["scalers"][:] = np.ravel(scalers)
     F[F_WEIGHTS : F_WEIGHTS + weights.size] = weights
     return F, I, views
@@ -1085,7 +1084,7 @@ def step_frame_scalar(F, I):  # noqa: E741 (F floats, I ints)
     converged one. NaN lengths give invalid_input and keep the warm start. Returns the
     status code.
     """
-    order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 8])
+    order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 7])
     _guess(F, I)
     L, x, out = F[_FL : _FL + 6], F[_FX : _FX + 6], F[_FO : _FO + 11]
     skull, mandible = F[_FS : _FS + 18].reshape((6, 3)), F[_FM : _FM + 18].reshape((6, 3))
@@ -1122,14 +1121,14 @@ def _step_lean(F, I):  # noqa: E741 (F floats, I ints)
             0.0, np.nan, INVALID_INPUT, 0.0, np.nan,
         )  # fmt: skip
         return INVALID_INPUT
-    runaway = 10.0 * (F[_FC + 7] + Lmax)  # settings[7]: step_workspace's geometry bound
+    runaway = runaway_bound(F[_FGEO], Lmax)
     res_floor = ROUNDOFF_ULPS * EPS * Lmax
     k, n, cn, res = lean_frame(F, order, tol, stop, max_iter, fallback, radius, runaway,
                                res_floor)  # fmt: skip
     if k != CONVERGED:
         return RUNNING
     for i in range(6):
-        x = F[_FMA + 72 + i]  # the solution, in the scratch's row [2, 0]
+        x = F[LEAN_POSE + i]
         F[_FX + i] = x
         F[_FO + i] = x if i < 3 else _wrap(x)
     F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = n, res, k, 0.0, cn
@@ -1151,8 +1150,22 @@ def step_frame(F, I):  # noqa: E741 (F floats, I ints)
     return _step_lean(F, I)
 
 
-# step_packed's status for lengths or a pose buffer of the wrong size (nothing solved).
+# step_packed's status for lengths, a pose buffer or a workspace of the wrong size
+# (nothing solved).
 BAD_SHAPE = -2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fits(F, I):  # noqa: E741 (F floats, I ints)
+    # F and I as large as step_workspace made them for the network they hold: the lean
+    # solve indexes them unchecked.
+    return (
+        I.shape[0] >= I_SIZES
+        and I.shape[0] >= I_SIZES + I[1]
+        and (F.shape[0] >= F_WEIGHTS + I[0] + I[2])
+    )
+
+
 _STEP_LOCK = threading.Lock()
 STEP_SIGNATURE = "(float64[::1], float64[::1], int64[::1], float64[::1])"
 
@@ -1167,7 +1180,7 @@ def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     residual, ...) is in F's ``out`` view: a small int back, not a tuple and a float,
     on every call of ``step_into``.
     """
-    if L.shape[0] != 6 or pose.shape[0] < 6:
+    if L.shape[0] != 6 or pose.shape[0] < 6 or not _fits(F, I):
         return BAD_SHAPE
     for i in range(6):
         F[_FL + i] = L[i]
@@ -1181,7 +1194,7 @@ def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
 @njit(cache=True, error_model="numpy")
 def step_packed_scalar(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     """``step_packed`` on the scalar kernel (``step_frame_scalar``): the frames left to it."""
-    if L.shape[0] != 6 or pose.shape[0] < 6:
+    if L.shape[0] != 6 or pose.shape[0] < 6 or not _fits(F, I):
         return BAD_SHAPE
     for i in range(6):
         F[_FL + i] = L[i]
@@ -1214,8 +1227,11 @@ def solve_sequential(t0, lengths, F, I, pose, iterations, residual, code, fellba
 
     Sequential by nature: each frame starts from the last one. Returns the first frame
     that the lean solve leaves to the scalar kernel (``run_sequential`` solves it and
-    calls again from the next), or the number of frames when every one is done.
+    calls again from the next), the number of frames when every one is done, or
+    BAD_SHAPE for lengths not (T, 6) or buffers not ``step_workspace``'s.
     """
+    if lengths.shape[1] != 6 or not _fits(F, I):
+        return BAD_SHAPE
     for t in range(t0, lengths.shape[0]):
         for i in range(6):  # a copy, not the view lengths[t]: no reference counts per frame
             F[_FL + i] = lengths[t, i]
@@ -1246,13 +1262,18 @@ def run_sequential(lengths, first_guess, skull, mandible, settings, weights, siz
                                  scalers, use_net)  # fmt: skip
     lengths = np.ascontiguousarray(lengths, dtype=np.float64)
     out, T, t, handed = views["out"], lengths.shape[0], 0, 0
+    scalar = None
     while True:
         t = solve_sequential(t, lengths, F, I, pose, iterations, residual, code, fellback, cond)
+        if t == BAD_SHAPE:
+            raise ValueError(f"lengths must be (T, 6), got {lengths.shape}")
         if t >= T:
             return handed
-        if handed == 0 and before_scalar is not None:
-            before_scalar()
-        code[t] = step_kernel(scalar=True)(lengths[t], F, I, pose[t])
+        if scalar is None:
+            if before_scalar is not None:
+                before_scalar()
+            scalar = step_kernel(scalar=True)
+        code[t] = scalar(lengths[t], F, I, pose[t])
         iterations[t], residual[t] = int(out[6]), out[7]
         fellback[t], cond[t] = out[9] != 0.0, out[10]
         handed += 1
@@ -1269,14 +1290,17 @@ def run_sequential(lengths, first_guess, skull, mandible, settings, weights, siz
 # the lanes, recorded iterates, tolerances below PRECISE_TOL); "lean" the warm start's
 # lean solve (lean.py); "sequential" the warm start's loop on it, "warm" step_frame (one
 # frame) on it for "step"; "fallback" step_frame_scalar, the frames the lean solve leaves.
+# Measured per compile of a group with what it needs (two runs: batch 15.1-17.4, frame
+# with scalar 12.7-16.8, lean with sequential 9.3-10.1, warm with step 2.3-2.5, fallback
+# 3.0-3.1 s); how a group and what it needs split is estimated from profiles.
 COMPILE_S = {
-    "batch": 15.0,
-    "frame": 10.0,
-    "scalar": 2.7,
-    "lean": 6.0,
-    "sequential": 3.3,
+    "batch": 16.0,
+    "frame": 11.0,
+    "scalar": 3.0,
+    "lean": 6.5,
+    "sequential": 3.5,
     "warm": 1.0,
-    "step": 1.3,
+    "step": 1.5,
     "fallback": 3.0,
 }
 # The groups each group calls, compiled with it when not yet cached.

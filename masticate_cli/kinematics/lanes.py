@@ -40,6 +40,8 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
+# numba cache stamp (tools/cache_stamps.py): d0ab915a7ede1925
+
 from __future__ import annotations
 
 import math
@@ -48,15 +50,7 @@ import numpy as np
 from numba import njit
 
 from .kernels import (
-    _COS_TAYLOR_D,
-    _PIO2_1,
-    _PIO2_2,
-    _PIO2_3,
-    _REDUCE_MAX,
-    _SIN_TAYLOR_D,
-    _TWO_OVER_PI,
     CHUNK,
-    CONTRACT,
     CONVERGED,
     EPS,
     GROUPS,
@@ -72,11 +66,22 @@ from .kernels import (
     net_chunk,
     no_net,
     run_chunks,
+    runaway_bound,
     solve_batch_serial,
     unpack_settings,
 )
 from .kernels import solve_batch as solve_batch_scalar
 from .lanes_lu import condition, factor, solve
+from .trig import (
+    _COS_TAYLOR_D,
+    _PIO2_1,
+    _PIO2_2,
+    _PIO2_3,
+    _REDUCE_MAX,
+    _SIN_TAYLOR_D,
+    _TWO_OVER_PI,
+    CONTRACT,
+)
 
 # --- layout (tools/lanes_lu.py reads from here to the end marker)
 # The scratch layout: rows of LANES numbers in one flat array, row r, lane t at
@@ -149,7 +154,7 @@ def _fill_geometry(S, skull, mandible):
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
 def _trig(S, nl, src, flag):
-    # cos and sin of the three angles of the pose rows at src, as kernels._sincos; an
+    # cos and sin of the three angles of the pose rows at src, as trig._sincos; an
     # angle beyond its reduction range (or NaN) sets the lane's flag row to _SCALAR.
     for a in range(3):
         for t in range(nl):
@@ -180,7 +185,7 @@ def _trig(S, nl, src, flag):
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
 def _residual(S, nl, src, lrow, frow, flag):
     # F(X) of Eq. 7 at the pose rows src, lengths lrow, into frow; keeps q_i = R b_i,
-    # s_i and |s_i| for the Jacobian. The expressions of kernels._rotation and
+    # s_i and |s_i| for the Jacobian. The expressions of trig._rotation and
     # residual_frame, the legs inside the lane loop as there: R is formed in registers
     # (through memory, LLVM fused other products into multiply-adds than in the scalar
     # kernel, and residuals moved by an ulp), the geometry read from its lane rows.
@@ -403,7 +408,7 @@ def _start_lane(S, nl, lane, t, guess_row, lengths, runaway_geo):
     S[_ITER * nl + lane] = 0.0
     S[_COND * nl + lane] = np.nan
     S[_FLOOR * nl + lane] = ROUNDOFF_ULPS * EPS * lmax
-    S[_RUNAWAY * nl + lane] = 10.0 * (runaway_geo + lmax)
+    S[_RUNAWAY * nl + lane] = runaway_bound(runaway_geo, lmax)
     return finite
 
 

@@ -7,12 +7,14 @@ are selects (select.py: one LLVM select each, no branch for numba). Rows of S as
 lanes.py: ``S[(row + i) * LANES + lane]``.
 """
 
+# numba cache stamp (tools/cache_stamps.py): e700eef0b4209a9e
+
 import math
 
 from numba import njit
 
-from .kernels import CONTRACT
 from .select import select
+from .trig import CONTRACT
 
 # lanes.py's layout, copied here by the generator (numba's cache knows a function's own
 # file, not the modules its constants come from; the test that this file is current

@@ -13,6 +13,8 @@ the iteration limit -- gets RUNNING back: the caller solves it again on the scal
 kernel from the same start, so its result is the scalar kernel's by construction.
 """
 
+# numba cache stamp (tools/cache_stamps.py): e700eef0b4209a9e
+
 import math
 
 import numpy as np
@@ -34,10 +36,11 @@ EPS = 2.220446049250313e-16
 PIVOT_SCREEN = 100000000.0
 # step_workspace's layout: lengths, guess, skull and mandible points, scratch
 _L = 0
-_X = 285
+_X = 284
 _A = 12
 _B = 30
-_M = 141
+_M = 140
+POSE = _M + 72  # where lean_frame leaves the pose: the scratch's row [2, 0]
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)

@@ -44,7 +44,7 @@ def first_guesses(result: FKResult, lengths, geometry: Geometry, guess, model) -
         For "previous", the last converged frame's pose, or the network's guess (the
         rest pose without one) where the kernel restarted: the first frame, after a
         failure (with a network), and after a jump of the lengths (see
-        ``kernels.step_frame``).
+        ``kernels._guess``).
     """
     L = np.asarray(lengths, dtype=float)
     T = len(L)

@@ -155,7 +155,7 @@ class FKSolver:
     ):
         order, max_iter = as_whole(order), as_whole(max_iter)
         check_solver_settings(order=order, tol=tol, stop=stop, max_iter=max_iter)
-        self.geometry = geometry if geometry is not None else load_geometry()
+        self._geometry = geometry if geometry is not None else load_geometry()
         if isinstance(model, (str, Path)):  # a model file, as forward_kinematics takes it
             from .network import load_model
 
@@ -165,12 +165,12 @@ class FKSolver:
             from .network import load_model
 
             try:
-                model = load_model(geometry=self.geometry)
+                model = load_model(geometry=self._geometry)
             except ModelMismatchError:
                 model = None  # no bundled network for it: guess="rest" and arrays still work
         self._model = model
-        self.order, self.tol, self.stop, self.max_iter = order, tol, stop, max_iter
-        self.fallback = fallback
+        # Read-only after this (properties below): step's kernel holds them in its buffers.
+        self._settings = dict(order=order, tol=tol, stop=stop, max_iter=max_iter, fallback=fallback)
         self.threads = set_threads(threads)
         g = self.geometry
         self._skull = np.ascontiguousarray(g.skull, dtype=np.float64)
@@ -184,7 +184,17 @@ class FKSolver:
         self._lock = threading.Lock()
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
         self._kernel = None
+        self._scalar_kernel = None  # the scalar kernel's step, loaded when a frame needs it
         self._plain_out = object()  # the last out checked _plain (none yet)
+
+    # The settings, fixed at construction: step() packs them into its kernel's buffers,
+    # so a solver whose settings changed would step with the old ones (make a new one).
+    geometry = property(lambda self: self._geometry, doc="The geometry (Geometry), fixed.")
+    order = property(lambda self: self._settings["order"], doc="Newton order k, fixed.")
+    tol = property(lambda self: self._settings["tol"], doc="Stop tolerance, fixed.")
+    stop = property(lambda self: self._settings["stop"], doc="Stop rule, fixed.")
+    max_iter = property(lambda self: self._settings["max_iter"], doc="Iteration cap, fixed.")
+    fallback = property(lambda self: self._settings["fallback"], doc="LM fallback, fixed.")
 
     @property
     def model(self):
@@ -287,7 +297,7 @@ class FKSolver:
             )
         try:
             self._L[:] = lengths
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond float
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
         return self._L
 
@@ -305,7 +315,9 @@ class FKSolver:
         except TypeError:  # a _plain array of another dimension: no signature matches
             code = kernels.BAD_SHAPE
         if code == kernels.RUNNING:  # left by the lean solve: the scalar kernel, same start
-            code = kernels.step_kernel(scalar=True)(L, self._F, self._I, pose)
+            if self._scalar_kernel is None:  # compiled here on a first run: fk.warm_up(step=True)
+                self._scalar_kernel = kernels.step_kernel(scalar=True)
+            code = self._scalar_kernel(L, self._F, self._I, pose)
         if code == kernels.BAD_SHAPE:
             self._lengths(lengths)  # raises for lengths of another shape
             raise _bad_out(pose)

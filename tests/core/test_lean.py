@@ -7,7 +7,14 @@ import pytest
 
 import masticate_cli as mc
 from masticate_cli.kinematics import kernels as K
-from masticate_cli.kinematics.fk import STATUSES, _outputs, kernel_settings, solve_fk_sequential
+from masticate_cli.kinematics import lean
+from masticate_cli.kinematics.fk import (
+    STATUSES,
+    _outputs,
+    kernel_settings,
+    solve_fk,
+    solve_fk_sequential,
+)
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.network import load_model
 from masticate_cli.kinematics.workspace import sample_poses
@@ -16,7 +23,7 @@ from ..helpers import REPO
 from .test_lanes import _assert_same
 
 
-def _track(jaw, T, seed, hard=True):
+def _track(jaw, T, seed, hard=True, jump_at=None):
     # A smooth path through workspace samples (a warm start's input: each frame near the
     # last), with, when hard, poses at large angles (near-singular Jacobians),
     # unreachable lengths (scaled legs) and NaN rows among them.
@@ -24,6 +31,8 @@ def _track(jaw, T, seed, hard=True):
     knots = sample_poses(jaw, T // 100 + 1, rng)
     s = np.linspace(0, len(knots) - 1, T)
     X = np.stack([np.interp(s, np.arange(len(knots)), knots[:, j]) for j in range(6)], axis=1)
+    if jump_at is not None:
+        X[jump_at:, 2] += 0.003  # 3 mm down at once: legs jump by more than 2 mm
     if hard:
         X[1::97, 3:] = rng.uniform(-1.4, 1.4, (len(X[1::97]), 3))
     L = leg_lengths(X, jaw.skull, jaw.mandible)
@@ -33,12 +42,12 @@ def _track(jaw, T, seed, hard=True):
     return np.ascontiguousarray(L)
 
 
-def _setup(jaw, use_net, tol, stop, order):
-    radius = float(np.mean(np.linalg.norm(jaw.mandible, axis=1)))
-    cfg = kernel_settings(order, tol, stop, 50, True, radius, jaw.warm_start_jump_m)
+def _setup(jaw, use_net, tol, stop, order, max_iter=50, fallback=True, mandible=None):
+    mandible = np.ascontiguousarray(jaw.mandible if mandible is None else mandible)
+    radius = float(np.mean(np.linalg.norm(mandible, axis=1)))
+    cfg = kernel_settings(order, tol, stop, max_iter, fallback, radius, jaw.warm_start_jump_m)
     net = K.net_arrays(load_model(geometry=jaw)) if use_net else K.no_net()
-    skull, mandible = np.ascontiguousarray(jaw.skull), np.ascontiguousarray(jaw.mandible)
-    return (jaw.rest_pose, skull, mandible, cfg, *net, use_net)
+    return (jaw.rest_pose, np.ascontiguousarray(jaw.skull), mandible, cfg, *net, use_net)
 
 
 # Poses within 2e-14 (m, rad), not the lanes' 1e-14: in 10^5 frames of the test below
@@ -49,14 +58,14 @@ def _setup(jaw, use_net, tol, stop, order):
 ATOL, RES_ATOL = 2e-14, 1e-15
 
 
-def _both(jaw, L, *, use_net, tol=1e-10, stop="step", order=3):
+def _both(jaw, L, *, use_net, tol=1e-10, stop="step", order=3, **setup):
     # Every frame twice from the same start: on the lean solve (step_packed; a frame it
     # leaves on step_packed_scalar, as FKSolver.step does), and on the scalar kernel
     # alone, in a second workspace given the first one's warm start before each frame.
     # (A warm start carries each pose to the next frame's start, so two whole runs would
     # start a frame from poses an ulp apart, and Levenberg-Marquardt at an unreachable
     # frame spreads an ulp of its start over its meaningless pose.)
-    args = _setup(jaw, use_net, tol, stop, order)
+    args = _setup(jaw, use_net, tol, stop, order, **setup)
     F, I, views = K.step_workspace(*args)  # noqa: E741
     G, _, ref = K.step_workspace(*args)
     lean_kernel, scalar_kernel = K.step_kernel(), K.step_kernel(scalar=True)
@@ -115,6 +124,104 @@ def test_every_stop_rule_and_order(jaw, stop, order):
     assert handed < len(L) // 5  # the lean solve took most frames
 
 
+@pytest.mark.parametrize("stop", ["step", "residual"])
+def test_the_iteration_limit(jaw, stop):
+    # Two iterations at most: frames that need a third are the scalar kernel's
+    # max_iterations (a lean solve that stopped one iteration late converges them).
+    L = _track(jaw, 3000, seed=16)
+    scalar, lean, _ = _both(jaw, L, use_net=True, stop=stop, max_iter=2)
+    assert (scalar[3] == K.MAX_ITERATIONS).sum() > 100
+    assert (scalar[3] == K.CONVERGED).sum() > 100
+    _assert_same(scalar, lean, ATOL, RES_ATOL)
+
+
+def test_a_frame_that_repeats_converges_in_no_iteration(jaw):
+    # The same lengths twice: on the residual rule the second frame starts at its
+    # solution and stops before a step, with no condition number (NaN), as the scalar
+    # kernel gives it.
+    L = np.repeat(_track(jaw, 200, seed=17, hard=False), 2, axis=0)
+    scalar, lean, handed = _both(jaw, L, use_net=True, stop="residual", tol=1e-12)
+    assert (scalar[1][1::2] == 0).mean() > 0.5 and np.isnan(scalar[5][1::2]).mean() > 0.5
+    assert handed == 0
+    _assert_same(scalar, lean, ATOL, RES_ATOL)
+
+
+@pytest.mark.parametrize("shrink", [None, 1e-6, 1e-9])
+def test_without_the_fallback_and_on_singular_platforms(jaw, shrink):
+    # No fallback: far unreachable lengths diverge. A mandible shrunk towards its
+    # centroid: Jacobians near singular (the pivot screen, singular). The scalar
+    # kernel's statuses, every one.
+    L = _track(jaw, 3000, seed=18)
+    L[::50] *= 100.0
+    mandible = None
+    if shrink is not None:
+        c = jaw.mandible.mean(axis=0)
+        mandible = c + shrink * (jaw.mandible - c)
+    scalar, lean, _ = _both(jaw, L, use_net=False, fallback=False, mandible=mandible)
+    codes = set(np.unique(scalar[3]))
+    assert len(codes - {K.CONVERGED, K.INVALID_INPUT}) >= 1, codes
+    _assert_same(scalar, lean, ATOL, RES_ATOL)
+
+
+def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
+    # Each on its own warm start (not copied between them, as _both does): on a smooth
+    # track with gaps, where no frame needs the fallback, the lean warm start's choice
+    # of start, frame after frame, must be the scalar kernel's (the last converged pose,
+    # the network after a jump or a gap).
+    L = _track(jaw, 20_000, seed=19, hard=False, jump_at=5000)
+    L[300:310] = np.nan
+    args = _setup(jaw, True, 1e-10, "step", 3)
+    lean = _outputs(len(L))
+    assert K.run_sequential(L, *args, *lean) == 0
+    scalar = _outputs(len(L))
+    F, I, views = K.step_workspace(*args)  # noqa: E741
+    kernel, out = K.step_kernel(scalar=True), views["out"]
+    for t in range(len(L)):
+        scalar[3][t] = kernel(L[t], F, I, scalar[0][t])
+        scalar[1][t], scalar[2][t], scalar[4][t], scalar[5][t] = out[6], out[7], out[9], out[10]
+    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    # The rule itself, against batch solves from the starts it names: after the jump
+    # (and after the gap) the network's guess; elsewhere the last converged pose.
+    assert np.abs(L[5000] - L[4999]).max() > jaw.warm_start_jump_m
+    net = load_model(geometry=jaw)
+    for t, start in ((5000, None), (310, None), (5001, 5000), (311, 310), (7000, 6999)):
+        if start is None:
+            ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, model=net)
+        else:
+            ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, lean[0][start])
+        assert ref.iterations[0] == lean[1][t], t
+        np.testing.assert_allclose(ref.pose[0], lean[0][t], rtol=0, atol=ATOL)
+
+
+def test_the_condition_number_equals_cond1_bit_for_bit(jaw):
+    rng = np.random.default_rng(20)
+    F, _, _ = K.step_workspace(*_setup(jaw, False, 1e-10, "step", 3))
+    M = F[lean._M : lean._M + 144].reshape(4, 6, 6)
+    for J in [*rng.standard_normal((300, 6, 6)), *(rng.standard_normal((300, 6, 6)) * 1e-4)]:
+        LU, piv = J.copy(), np.empty(6, dtype=np.int64)
+        assert K.lu_factor(LU, piv)
+        M[0], M[1] = J, LU
+        assert lean._cond(F) == K.cond1(J, LU, np.empty((6, 6)))
+
+
+def test_one_compiled_signature_per_warm_start_kernel(jaw):
+    # Every call form reaches the same compiled kernels: the lean solve, the scalar
+    # kernel's step, once each.
+    L = _track(jaw, 300, seed=21)
+    solve_fk_sequential(L, jaw.skull, jaw.mandible, jaw.rest_pose)
+    net = load_model(geometry=jaw)
+    solve_fk_sequential(L.tolist(), jaw.skull.tolist(), jaw.mandible, model=net)
+    s = mc.FKSolver(jaw)
+    for t in range(20):
+        s.step(L[t])
+        s.step_into(list(L[t]), np.empty(6))
+    for kernel in (K.solve_sequential, K.step_packed, K.step_packed_scalar):
+        assert len(kernel.signatures) == 1, kernel
+    for callee in (lean.lean_frame, K.step_frame, K.step_frame_scalar):
+        variants = callee.signatures or callee._cache._cache_file._load_index()
+        assert len(variants) == 1, callee
+
+
 def test_tolerances_below_double_go_to_the_scalar_kernel(jaw):
     # The double-double residual is the scalar kernel's alone: every frame is handed over.
     L = _track(jaw, 300, seed=14, hard=False)
@@ -149,3 +256,81 @@ def test_lean_py_is_generated_from_the_current_generator():
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
     assert gen.OUT.read_text(encoding="utf-8") == gen.source(), "run python tools/lean_frame.py"
+
+
+def test_every_kernel_module_carries_the_stamp_of_the_files_it_calls():
+    # numba's cache knows a function's own file only: each kernel module holds a hash of
+    # the kernel files it calls into, so a change there recompiles it (tools/cache_stamps.py).
+    spec = importlib.util.spec_from_file_location("stamps", REPO / "tools" / "cache_stamps.py")
+    stamps = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stamps)
+    for module in stamps.DEPENDS:
+        assert stamps.current(module) == stamps.stamp(module), (
+            f"{module}: run the generators, then python tools/cache_stamps.py"
+        )
+
+
+def test_a_first_hard_frame_compiles_the_scalar_kernels_under_one_line(jaw, monkeypatch):
+    # The warm start's scalar frame and the batch kernel that the retries use, compiled
+    # together when a warm start first has a frame its lean solve leaves: one line.
+    from masticate_cli.kinematics import fk
+
+    uncached = {"fallback", "scalar"}
+    monkeypatch.setattr(K, "is_cached", lambda group: group not in uncached)
+    monkeypatch.setattr(K, "is_loaded", lambda group: group not in uncached)
+    said = []
+    L = _track(jaw, 100, seed=22, hard=False)
+    net = load_model(geometry=jaw)
+    clean = solve_fk_sequential(L, jaw.skull, jaw.mandible, model=net, announce=said.append)
+    assert clean.converged.all() and said == [] and clean.compile_s == 0.0
+    L[40] *= 3.0
+    hard = solve_fk_sequential(L, jaw.skull, jaw.mandible, model=net, announce=said.append)
+    assert hard.status[40] != "converged"
+    seconds = K.COMPILE_S["fallback"] + K.COMPILE_S["scalar"]
+    assert said == [fk.COMPILING.format(seconds=seconds)]
+    assert hard.compile_s > 0.0
+
+
+def test_the_kernels_refuse_buffers_that_are_not_the_workspace(jaw):
+    # The lean solve indexes its buffers unchecked: buffers too small for them are
+    # refused before any frame is solved, never read or written past their end.
+    F, I, _ = K.step_workspace(*_setup(jaw, True, 1e-10, "step", 3))  # noqa: E741
+    L = leg_lengths(jaw.rest_pose[None], jaw.skull, jaw.mandible)[0]
+    for kernel in (K.step_kernel(), K.step_kernel(scalar=True)):
+        assert kernel(L, F[:10].copy(), I, np.empty(6)) == K.BAD_SHAPE
+        assert kernel(L, F, I[:5].copy(), np.empty(6)) == K.BAD_SHAPE
+        assert kernel(L, F, I, np.empty(6)) == K.CONVERGED
+    out = _outputs(3)
+    assert K.solve_sequential(0, np.zeros((3, 6)), F[:10].copy(), I, *out) == K.BAD_SHAPE
+    assert K.solve_sequential(0, np.zeros((3, 5)), F, I, *out) == K.BAD_SHAPE
+
+
+def test_warm_start_settings_are_checked_and_fixed(jaw):
+    # Refused with the parameter's name, not turned into numbers the kernels take
+    # silently; a solver's settings cannot change under its packed buffers.
+    from masticate_cli.errors import UsageError
+
+    L = _track(jaw, 5, seed=23, hard=False)
+    a, b = jaw.skull, jaw.mandible
+    bad = [
+        dict(first_guess=np.zeros(5)),
+        dict(first_guess="rest"),
+        dict(fallback="no"),
+        dict(fallback=None),
+        dict(radius=np.nan),
+        dict(radius=0.0),
+        dict(radius=-0.04),
+        dict(jump_m=np.nan),
+        dict(jump_m=-1.0),
+    ]
+    for kw in bad:
+        kw = {"first_guess": jaw.rest_pose, **kw}
+        with pytest.raises(UsageError) as e:
+            solve_fk_sequential(L, a, b, **kw)
+        assert e.value.param == next(k for k in kw if k != "first_guess" or len(kw) == 1), kw
+    solver = mc.FKSolver(jaw)
+    for name in ("order", "tol", "stop", "max_iter", "fallback", "geometry"):
+        with pytest.raises(AttributeError):
+            setattr(solver, name, getattr(solver, name))
+    with pytest.raises(UsageError, match="lengths must be six numbers"):
+        solver.step([10**400] * 6)
