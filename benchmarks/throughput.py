@@ -16,8 +16,8 @@ slow drift, tol 1e-10, step rule of Eq. 16):
 - IK (numpy, Eq. 4) for scale;
 - the cold start: a fresh process with an empty numba cache compiles the lane
   kernel (all a batch whose frames stay in the lanes needs), then the scalar one,
-  then the warm start's lean solve, then step's, then the scalar kernel's warm-start
-  frame (the frames the lean solve leaves) (CPU and wall seconds of each).
+  then the warm start's lean solve, then the scalar kernel's warm-start frame (the
+  frames the lean solve leaves), then step's (CPU and wall seconds of each).
 
 The machine's load average is recorded with every row: on a shared machine the
 minimum over repeats is the figure that load disturbs least, and per-call medians
@@ -145,7 +145,7 @@ t0, c0 = time.perf_counter(), time.process_time()
 from masticate_cli.kinematics.fk import warm_up
 out = {}
 for name, kw in (("batch", {}), ("scalar", {"scalar": True}), ("sequential", {"sequential": True}),
-                 ("step", {"step": True}), ("fallback", {"scalar": True, "sequential": True})):
+                 ("fallback", {"scalar": True, "sequential": True}), ("step", {"step": True})):
     t, c = time.perf_counter(), time.process_time()
     warm_up(**kw)
     out[name] = {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c}
@@ -256,8 +256,8 @@ def report(rows, cold, goals, header):
             ("batch", "lane batch"),
             ("scalar", "scalar kernel"),
             ("sequential", "warm start"),
-            ("step", "step"),
             ("fallback", "warm start's scalar frame"),
+            ("step", "step"),
         )
     )
     print(f"cold start (empty cache), CPU / wall s: {parts}; load {cold['load']:.1f}")
@@ -338,7 +338,7 @@ def main():
     )
 
 
-_GROUPS = ("batch", "scalar", "sequential", "step", "fallback")
+_GROUPS = ("batch", "scalar", "sequential", "fallback", "step")
 _NO_COLD = {k: {"cpu_s": np.nan, "wall_s": np.nan} for k in _GROUPS}
 
 
