@@ -1191,6 +1191,8 @@ def step_packed(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     return k
 
 
+# step_packed's twin, not one kernel with a flag: a flag would compile the scalar kernel
+# into step_packed, and a first step would pay its compile whether a frame needs it or not.
 @njit(cache=True, error_model="numpy")
 def step_packed_scalar(L, F, I, pose):  # noqa: E741 (F floats, I ints)
     """``step_packed`` on the scalar kernel (``step_frame_scalar``): the frames left to it."""
