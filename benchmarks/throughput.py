@@ -7,7 +7,8 @@ benchmarks/throughput.json; docs/performance.md's tables come from it.
 Rows (all on a long chewing trajectory, the bundled 4 s track repeated with a
 slow drift, tol 1e-10, step rule of Eq. 16):
 - FKSolver.step and FKSolver.step_into: one frame per call, warm start, guess
-  included; per-call median and p99 over every frame;
+  included; per-call median and p99 over every frame (the call alone: the row of
+  lengths is made before the clock starts, the status read after it stops);
 - scipy.optimize.root (MINPACK hybr, analytic Jacobian), warm-started from the
   previous frame: the same, per call;
 - batched: TOH (order 3) with the network guess inside the kernel on one thread
@@ -177,13 +178,19 @@ def step_rows(g, net, L, m, tol):
         out = np.empty(6)
         times = np.empty(m)
         at = load()
+        rows_in = list(L[:m])  # a control loop's lengths, one array a frame, made beforehand
         for t in range(m):  # a control loop: one call per frame, sequential by nature
-            t0 = time.perf_counter()
+            lengths = rows_in[t]
             if name == "step":
-                ok = solver.step(L[t]).status == "converged"
+                t0 = time.perf_counter()
+                result = solver.step(lengths)
+                times[t] = time.perf_counter() - t0
+                ok = result.status == "converged"
             else:
-                ok = solver.step_into(L[t], out) == 0
-            times[t] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                code = solver.step_into(lengths, out)
+                times[t] = time.perf_counter() - t0
+                ok = code == 0
             assert ok, t
         rows[f"FKSolver.{name}, TOH, warm start (guess included), per call"] = call_row(times, at)
     return rows

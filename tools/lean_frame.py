@@ -141,7 +141,8 @@ def _frame() -> list[str]:
         "",
         "",
         '@njit(cache=True, error_model="numpy", fastmath=CONTRACT)',
-        "def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_floor):",
+        "def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_floor, "
+        "with_cond):",
         '    """Solve F(X) = 0 for one frame of the workspace W, by _solve_frame\'s rules.',
         "",
         "    W is ``kernels.step_workspace``'s float array: the lengths at _L, the first guess",
@@ -150,6 +151,7 @@ def _frame() -> list[str]:
         "    radius: ``kernels.unpack_settings``; runaway and res_floor as ``_solve_frame``",
         "    computes them. Returns (status, iterations, cond, residual): CONVERGED, or",
         "    RUNNING when the frame needs the scalar kernel (then M holds nothing of use).",
+        "    cond is NaN unless with_cond: a step has no use for it (0.14 of 0.94 us, measured).",
         "    Loop-carried values go through M (pose [2, 0], step [3, 0], the rest [3, 1]):",
         "    in the loop they would be names assigned twice. W is indexed, never sliced: a",
         "    view costs two atomic reference counts (a profile of the warm start found 15 %",
@@ -191,7 +193,8 @@ def _frame() -> list[str]:
         f"{i3}# scalar kernel's exact condition number or singular verdict",
         f"{i3}M[3, 1, 2] = CONVERGED if done else RUNNING",
         f"{i3}M[3, 1, 3] = 0.0 if {n['bad']} else 1.0",
-        *_store(J, LU, i3),
+        f"{i3}if with_cond:",
+        *_store(J, LU, i3 + " " * 4),
         f"{i3}break",
         f"{i2}# the order-k step: Eq. 5, then k - 2 frozen-Jacobian substeps (Eq. 13-14)",
     ]
@@ -222,7 +225,8 @@ def _frame() -> list[str]:
         f"{i2}roundoff = snorm <= ROUNDOFF_ULPS * EPS * max(1.0, xmax)",
         f"{i2}if converged or not finite or roundoff or iterations + 1.0 >= max_iter:",
         f"{i3}M[3, 1, 2] = CONVERGED if converged else RUNNING",
-        *_store(J, LU, i3),
+        f"{i3}if with_cond:",
+        *_store(J, LU, i3 + " " * 4),
         f"{i3}break",
     ]
     lines += body
@@ -231,7 +235,9 @@ def _frame() -> list[str]:
         f"{i1}if code != CONVERGED:",
         f"{i2}return code, iterations, np.nan, np.nan",
         f"{i1}# the condition number of the last J (NaN before any step, as _solve_frame)",
-        f"{i1}cond = np.nan if iterations == 0 else (_cond(W) if M[3, 1, 3] != 0.0 else np.inf)",
+        f"{i1}cond = np.nan",
+        f"{i1}if with_cond and iterations > 0:",
+        f"{i2}cond = _cond(W) if M[3, 1, 3] != 0.0 else np.inf",
         f"{i1}# the final residual (kernels._finish)",
     ]
     xf = [n.new(f"x{i}") for i in range(N)]

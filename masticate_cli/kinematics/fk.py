@@ -378,7 +378,7 @@ def solve_fk_sequential(
     jump_m: float = np.inf,
     announce=None,
 ) -> FKResult:
-    """Warm start: each frame starts from the last converged frame's solution.
+    """Warm start: each frame starts from the last converged frames (``kernels._guess``).
 
     Sequential by nature (one compiled loop, ``kernels.run_sequential``, on the
     kernel of ``FKSolver.step``). Without ``model`` the first frame starts from

@@ -34,7 +34,7 @@ that need the fallback or the limits to this kernel in the same way. Status code
 are indices into ``fk.STATUSES``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): 4a34f345c56e0c8a
+# numba cache stamp (tools/cache_stamps.py): d226b192dfbfa4e3
 
 from __future__ import annotations
 
@@ -968,8 +968,9 @@ def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes
 
 # ---------------------------------------------------------------- warm start
 
-# state: [has warm start, warm pose (6), last lengths (6)]
-STATE_SIZE = 13
+# state: [converged frames in a row (0, 1 or 2: capped), the last one's pose (6) and
+# lengths (6), the pose of the one before it (6)]
+STATE_SIZE = 19
 
 # The warm start's buffers (FKSolver.step, run_sequential) in two flat arrays, F (float64)
 # and I (int64), so that a step passes two arguments: the dispatcher's type check costs
@@ -990,6 +991,7 @@ _F_FIXED = {
     "hist": 6,
     "scalers": 24,
     "runaway_geo": 1,
+    "with_cond": 1,
 }
 _F_OFF = {name: sum(list(_F_FIXED.values())[:k]) for k, name in enumerate(_F_FIXED)}
 # The offsets as module constants, which numba compiles in.
@@ -997,6 +999,7 @@ _FL, _FG, _FS, _FM = _F_OFF["L"], _F_OFF["first_guess"], _F_OFF["skull"], _F_OFF
 _FC, _FST, _FV, _FMA = _F_OFF["settings"], _F_OFF["state"], _F_OFF["vecs"], _F_OFF["mats"]
 _FX, _FO, _FH, _FSC = _F_OFF["x"], _F_OFF["out"], _F_OFF["hist"], _F_OFF["scalers"]
 _FGEO = _F_OFF["runaway_geo"]  # max |a|, |b|: the geometry's part of the runaway bound
+_FCN = _F_OFF["with_cond"]  # 1: the lean solve computes the condition number (step: 0)
 F_WEIGHTS = sum(_F_FIXED.values())  # then the network's weights, then net_scratch (1 frame)
 # I: [weights, layers + 1, scratch rows, use_net, piv (6), nk (1), sizes]
 I_SIZES = 11
@@ -1008,7 +1011,8 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     settings as ``fk.kernel_settings`` (with the jump); weights, sizes, scalers as
     ``net_arrays``. Returns the two arrays and a dict of named views into F (``L``,
     the lengths of the frame to solve; ``out``, its result: pose (6), iterations,
-    residual (m), code, fell back, cond; ``state``, the warm start; ...).
+    residual (m), code, fell back, cond; ``state``, the warm start; ``with_cond``, 1:
+    0 leaves the lean solve's cond NaN, for a caller with no use for it; ...).
     """
     rows = 2 * max(6, int(np.max(sizes))) + 1
     F = np.zeros(F_WEIGHTS + weights.size + rows)
@@ -1021,6 +1025,7 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     views["mandible"][:] = np.ravel(mandible)
     views["settings"][:] = settings
     views["runaway_geo"][0] = np.abs(skull).max() + np.abs(mandible).max()  # as _maxabs2
+    views["with_cond"][0] = 1.0
     views["scalers"][:] = np.ravel(scalers)
     F[F_WEIGHTS : F_WEIGHTS + weights.size] = weights
     return F, I, views
@@ -1040,17 +1045,40 @@ def _net_guess(F, I):  # noqa: E741 (F floats, I ints)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _guess(F, I):  # noqa: E741 (F floats, I ints)
-    # The first guess for the lengths F[L] into F[x]: the last converged pose, except
-    # after a jump of more than settings[6] metres on some leg when there is a network;
-    # else the network, or without one the first_guess.
-    use_net = I[3] != 0
-    warm = F[_FST] != 0.0
-    if warm and use_net:
+def _warm(F, I):  # noqa: E741 (F floats, I ints)
+    # The converged frames in a row that start the frame F[L] (the state's count): none
+    # when there is a network and some leg moved more than settings[6] metres since the
+    # last of them, since the network's guess is then the closer one.
+    warm = F[_FST]
+    if warm != 0.0 and I[3] != 0:
         for i in range(6):
             if not (abs(F[_FL + i] - F[_FST + 7 + i]) <= F[_FC + 6]):
-                warm = False
-    if warm:
+                return 0.0
+    return warm
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _guess(F, I):  # noqa: E741 (F floats, I ints)
+    # The first guess for the lengths F[L] into F[x]: after two converged frames in a
+    # row, the pose extrapolated from them (x[t-1] + (x[t-1] - x[t-2]): a constant-
+    # velocity predictor, a whole iteration fewer on a smooth track, measured); after
+    # one, its pose; else (or after a jump: _warm) the network, or without one the
+    # first_guess. An angle's change is wrapped: a frame that converged a turn away
+    # would otherwise add a turn to every guess after it. Lengths equal to the last
+    # converged frame's (a hold) start from its pose, their solution.
+    use_net = I[3] != 0
+    warm = _warm(F, I)
+    if warm >= 2.0:
+        for i in range(6):
+            if F[_FL + i] != F[_FST + 7 + i]:
+                break
+        else:
+            warm = 1.0
+    if warm >= 2.0:
+        for i in range(6):
+            change = F[_FST + 1 + i] - F[_FST + 13 + i]
+            F[_FX + i] = F[_FST + 1 + i] + (change if i < 3 else _wrap(change))
+    elif warm != 0.0:
         for i in range(6):
             F[_FX + i] = F[_FST + 1 + i]
     elif use_net:
@@ -1063,14 +1091,20 @@ def _guess(F, I):  # noqa: E741 (F floats, I ints)
 @njit(cache=True, error_model="numpy", inline="always")
 def _settle(F, I, code):  # noqa: E741 (F floats, I ints)
     # The warm start after a frame solved into F[x]: a converged pose starts the next
-    # frame; after a failure, with a network, the network does. NaN lengths keep it.
+    # frame (and the pose before it, when there is one, the extrapolation); after a
+    # failure, with a network, the network does, and without one the last converged
+    # pose. NaN lengths keep the last converged pose, not the extrapolation across them.
     if code == CONVERGED:
-        F[_FST] = 1.0
+        warm = _warm(F, I)  # 0 after a jump: no extrapolation across it
         for i in range(6):
+            F[_FST + 13 + i] = F[_FST + 1 + i]
             F[_FST + 1 + i] = F[_FX + i]
             F[_FST + 7 + i] = F[_FL + i]
+        F[_FST] = min(warm + 1.0, 2.0)
     elif code != INVALID_INPUT and I[3] != 0:
         F[_FST] = 0.0
+    else:
+        F[_FST] = min(F[_FST], 1.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1078,11 +1112,12 @@ def step_frame_scalar(F, I):  # noqa: E741 (F floats, I ints)
     """One frame of the warm start on the scalar kernel (``_solve_frame``): any frame.
 
     The lengths in F's ``L``, the result into its ``out`` (``step_workspace``), the warm
-    start in its ``state``: the last converged pose starts the frame; the network (or,
-    without one, ``first_guess``) starts the first frame, the frame after a failure, and
-    a frame whose lengths moved more than settings[6] metres on some leg since the last
-    converged one. NaN lengths give invalid_input and keep the warm start. Returns the
-    status code.
+    start in its ``state`` (``_guess``): the pose extrapolated from the last two
+    converged frames in a row, or the last one's; the network (or, without one,
+    ``first_guess``) starts the first frame, the frame after a failure, and a frame
+    whose lengths moved more than settings[6] metres on some leg since the last
+    converged one. NaN lengths give invalid_input and keep the last converged pose.
+    Returns the status code.
     """
     order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 7])
     _guess(F, I)
@@ -1124,7 +1159,7 @@ def _step_lean(F, I):  # noqa: E741 (F floats, I ints)
     runaway = runaway_bound(F[_FGEO], Lmax)
     res_floor = ROUNDOFF_ULPS * EPS * Lmax
     k, n, cn, res = lean_frame(F, order, tol, stop, max_iter, fallback, radius, runaway,
-                               res_floor)  # fmt: skip
+                               res_floor, F[_FCN] != 0.0)  # fmt: skip
     if k != CONVERGED:
         return RUNNING
     for i in range(6):

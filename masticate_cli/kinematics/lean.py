@@ -36,15 +36,15 @@ EPS = 2.220446049250313e-16
 PIVOT_SCREEN = 100000000.0
 # step_workspace's layout: lengths, guess, skull and mandible points, scratch
 _L = 0
-_X = 284
+_X = 290
 _A = 12
 _B = 30
-_M = 140
+_M = 146
 POSE = _M + 72  # where lean_frame leaves the pose: the scratch's row [2, 0]
 
 
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_floor):
+def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_floor, with_cond):
     """Solve F(X) = 0 for one frame of the workspace W, by _solve_frame's rules.
 
     W is ``kernels.step_workspace``'s float array: the lengths at _L, the first guess
@@ -53,6 +53,7 @@ def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_flo
     radius: ``kernels.unpack_settings``; runaway and res_floor as ``_solve_frame``
     computes them. Returns (status, iterations, cond, residual): CONVERGED, or
     RUNNING when the frame needs the scalar kernel (then M holds nothing of use).
+    cond is NaN unless with_cond: a step has no use for it (0.14 of 0.94 us, measured).
     Loop-carried values go through M (pose [2, 0], step [3, 0], the rest [3, 1]):
     in the loop they would be names assigned twice. W is indexed, never sliced: a
     view costs two atomic reference counts (a profile of the warm start found 15 %
@@ -634,42 +635,43 @@ def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_flo
             # scalar kernel's exact condition number or singular verdict
             W[_M + 116] = CONVERGED if done else RUNNING
             W[_M + 117] = 0.0 if bad_6 else 1.0
-            W[_M + 0], W[_M + 36] = a00_0, a00_6
-            W[_M + 1], W[_M + 37] = a01_0, a01_5
-            W[_M + 2], W[_M + 38] = a02_0, a02_5
-            W[_M + 3], W[_M + 39] = a03_0, a03_5
-            W[_M + 4], W[_M + 40] = a04_0, a04_5
-            W[_M + 5], W[_M + 41] = a05_0, a05_5
-            W[_M + 6], W[_M + 42] = a10_0, a10_6
-            W[_M + 7], W[_M + 43] = a11_0, a11_7
-            W[_M + 8], W[_M + 44] = a12_0, a12_6
-            W[_M + 9], W[_M + 45] = a13_0, a13_6
-            W[_M + 10], W[_M + 46] = a14_0, a14_6
-            W[_M + 11], W[_M + 47] = a15_0, a15_6
-            W[_M + 12], W[_M + 48] = a20_0, a20_6
-            W[_M + 13], W[_M + 49] = a21_0, a21_7
-            W[_M + 14], W[_M + 50] = a22_0, a22_8
-            W[_M + 15], W[_M + 51] = a23_0, a23_7
-            W[_M + 16], W[_M + 52] = a24_0, a24_7
-            W[_M + 17], W[_M + 53] = a25_0, a25_7
-            W[_M + 18], W[_M + 54] = a30_0, a30_6
-            W[_M + 19], W[_M + 55] = a31_0, a31_7
-            W[_M + 20], W[_M + 56] = a32_0, a32_8
-            W[_M + 21], W[_M + 57] = a33_0, a33_9
-            W[_M + 22], W[_M + 58] = a34_0, a34_8
-            W[_M + 23], W[_M + 59] = a35_0, a35_8
-            W[_M + 24], W[_M + 60] = a40_0, a40_6
-            W[_M + 25], W[_M + 61] = a41_0, a41_7
-            W[_M + 26], W[_M + 62] = a42_0, a42_8
-            W[_M + 27], W[_M + 63] = a43_0, a43_9
-            W[_M + 28], W[_M + 64] = a44_0, a44_10
-            W[_M + 29], W[_M + 65] = a45_0, a45_9
-            W[_M + 30], W[_M + 66] = a50_0, a50_6
-            W[_M + 31], W[_M + 67] = a51_0, a51_7
-            W[_M + 32], W[_M + 68] = a52_0, a52_8
-            W[_M + 33], W[_M + 69] = a53_0, a53_9
-            W[_M + 34], W[_M + 70] = a54_0, a54_10
-            W[_M + 35], W[_M + 71] = a55_0, a55_11
+            if with_cond:
+                W[_M + 0], W[_M + 36] = a00_0, a00_6
+                W[_M + 1], W[_M + 37] = a01_0, a01_5
+                W[_M + 2], W[_M + 38] = a02_0, a02_5
+                W[_M + 3], W[_M + 39] = a03_0, a03_5
+                W[_M + 4], W[_M + 40] = a04_0, a04_5
+                W[_M + 5], W[_M + 41] = a05_0, a05_5
+                W[_M + 6], W[_M + 42] = a10_0, a10_6
+                W[_M + 7], W[_M + 43] = a11_0, a11_7
+                W[_M + 8], W[_M + 44] = a12_0, a12_6
+                W[_M + 9], W[_M + 45] = a13_0, a13_6
+                W[_M + 10], W[_M + 46] = a14_0, a14_6
+                W[_M + 11], W[_M + 47] = a15_0, a15_6
+                W[_M + 12], W[_M + 48] = a20_0, a20_6
+                W[_M + 13], W[_M + 49] = a21_0, a21_7
+                W[_M + 14], W[_M + 50] = a22_0, a22_8
+                W[_M + 15], W[_M + 51] = a23_0, a23_7
+                W[_M + 16], W[_M + 52] = a24_0, a24_7
+                W[_M + 17], W[_M + 53] = a25_0, a25_7
+                W[_M + 18], W[_M + 54] = a30_0, a30_6
+                W[_M + 19], W[_M + 55] = a31_0, a31_7
+                W[_M + 20], W[_M + 56] = a32_0, a32_8
+                W[_M + 21], W[_M + 57] = a33_0, a33_9
+                W[_M + 22], W[_M + 58] = a34_0, a34_8
+                W[_M + 23], W[_M + 59] = a35_0, a35_8
+                W[_M + 24], W[_M + 60] = a40_0, a40_6
+                W[_M + 25], W[_M + 61] = a41_0, a41_7
+                W[_M + 26], W[_M + 62] = a42_0, a42_8
+                W[_M + 27], W[_M + 63] = a43_0, a43_9
+                W[_M + 28], W[_M + 64] = a44_0, a44_10
+                W[_M + 29], W[_M + 65] = a45_0, a45_9
+                W[_M + 30], W[_M + 66] = a50_0, a50_6
+                W[_M + 31], W[_M + 67] = a51_0, a51_7
+                W[_M + 32], W[_M + 68] = a52_0, a52_8
+                W[_M + 33], W[_M + 69] = a53_0, a53_9
+                W[_M + 34], W[_M + 70] = a54_0, a54_10
+                W[_M + 35], W[_M + 71] = a55_0, a55_11
             break
         # the order-k step: Eq. 5, then k - 2 frozen-Jacobian substeps (Eq. 13-14)
         b0_0 = -f0_0
@@ -949,48 +951,51 @@ def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_flo
         roundoff = snorm <= ROUNDOFF_ULPS * EPS * max(1.0, xmax)
         if converged or not finite or roundoff or iterations + 1.0 >= max_iter:
             W[_M + 116] = CONVERGED if converged else RUNNING
-            W[_M + 0], W[_M + 36] = a00_0, a00_6
-            W[_M + 1], W[_M + 37] = a01_0, a01_5
-            W[_M + 2], W[_M + 38] = a02_0, a02_5
-            W[_M + 3], W[_M + 39] = a03_0, a03_5
-            W[_M + 4], W[_M + 40] = a04_0, a04_5
-            W[_M + 5], W[_M + 41] = a05_0, a05_5
-            W[_M + 6], W[_M + 42] = a10_0, a10_6
-            W[_M + 7], W[_M + 43] = a11_0, a11_7
-            W[_M + 8], W[_M + 44] = a12_0, a12_6
-            W[_M + 9], W[_M + 45] = a13_0, a13_6
-            W[_M + 10], W[_M + 46] = a14_0, a14_6
-            W[_M + 11], W[_M + 47] = a15_0, a15_6
-            W[_M + 12], W[_M + 48] = a20_0, a20_6
-            W[_M + 13], W[_M + 49] = a21_0, a21_7
-            W[_M + 14], W[_M + 50] = a22_0, a22_8
-            W[_M + 15], W[_M + 51] = a23_0, a23_7
-            W[_M + 16], W[_M + 52] = a24_0, a24_7
-            W[_M + 17], W[_M + 53] = a25_0, a25_7
-            W[_M + 18], W[_M + 54] = a30_0, a30_6
-            W[_M + 19], W[_M + 55] = a31_0, a31_7
-            W[_M + 20], W[_M + 56] = a32_0, a32_8
-            W[_M + 21], W[_M + 57] = a33_0, a33_9
-            W[_M + 22], W[_M + 58] = a34_0, a34_8
-            W[_M + 23], W[_M + 59] = a35_0, a35_8
-            W[_M + 24], W[_M + 60] = a40_0, a40_6
-            W[_M + 25], W[_M + 61] = a41_0, a41_7
-            W[_M + 26], W[_M + 62] = a42_0, a42_8
-            W[_M + 27], W[_M + 63] = a43_0, a43_9
-            W[_M + 28], W[_M + 64] = a44_0, a44_10
-            W[_M + 29], W[_M + 65] = a45_0, a45_9
-            W[_M + 30], W[_M + 66] = a50_0, a50_6
-            W[_M + 31], W[_M + 67] = a51_0, a51_7
-            W[_M + 32], W[_M + 68] = a52_0, a52_8
-            W[_M + 33], W[_M + 69] = a53_0, a53_9
-            W[_M + 34], W[_M + 70] = a54_0, a54_10
-            W[_M + 35], W[_M + 71] = a55_0, a55_11
+            if with_cond:
+                W[_M + 0], W[_M + 36] = a00_0, a00_6
+                W[_M + 1], W[_M + 37] = a01_0, a01_5
+                W[_M + 2], W[_M + 38] = a02_0, a02_5
+                W[_M + 3], W[_M + 39] = a03_0, a03_5
+                W[_M + 4], W[_M + 40] = a04_0, a04_5
+                W[_M + 5], W[_M + 41] = a05_0, a05_5
+                W[_M + 6], W[_M + 42] = a10_0, a10_6
+                W[_M + 7], W[_M + 43] = a11_0, a11_7
+                W[_M + 8], W[_M + 44] = a12_0, a12_6
+                W[_M + 9], W[_M + 45] = a13_0, a13_6
+                W[_M + 10], W[_M + 46] = a14_0, a14_6
+                W[_M + 11], W[_M + 47] = a15_0, a15_6
+                W[_M + 12], W[_M + 48] = a20_0, a20_6
+                W[_M + 13], W[_M + 49] = a21_0, a21_7
+                W[_M + 14], W[_M + 50] = a22_0, a22_8
+                W[_M + 15], W[_M + 51] = a23_0, a23_7
+                W[_M + 16], W[_M + 52] = a24_0, a24_7
+                W[_M + 17], W[_M + 53] = a25_0, a25_7
+                W[_M + 18], W[_M + 54] = a30_0, a30_6
+                W[_M + 19], W[_M + 55] = a31_0, a31_7
+                W[_M + 20], W[_M + 56] = a32_0, a32_8
+                W[_M + 21], W[_M + 57] = a33_0, a33_9
+                W[_M + 22], W[_M + 58] = a34_0, a34_8
+                W[_M + 23], W[_M + 59] = a35_0, a35_8
+                W[_M + 24], W[_M + 60] = a40_0, a40_6
+                W[_M + 25], W[_M + 61] = a41_0, a41_7
+                W[_M + 26], W[_M + 62] = a42_0, a42_8
+                W[_M + 27], W[_M + 63] = a43_0, a43_9
+                W[_M + 28], W[_M + 64] = a44_0, a44_10
+                W[_M + 29], W[_M + 65] = a45_0, a45_9
+                W[_M + 30], W[_M + 66] = a50_0, a50_6
+                W[_M + 31], W[_M + 67] = a51_0, a51_7
+                W[_M + 32], W[_M + 68] = a52_0, a52_8
+                W[_M + 33], W[_M + 69] = a53_0, a53_9
+                W[_M + 34], W[_M + 70] = a54_0, a54_10
+                W[_M + 35], W[_M + 71] = a55_0, a55_11
             break
     code, iterations = int(W[_M + 116]), int(W[_M + 115])
     if code != CONVERGED:
         return code, iterations, np.nan, np.nan
     # the condition number of the last J (NaN before any step, as _solve_frame)
-    cond = np.nan if iterations == 0 else (_cond(W) if W[_M + 117] != 0.0 else np.inf)
+    cond = np.nan
+    if with_cond and iterations > 0:
+        cond = _cond(W) if W[_M + 117] != 0.0 else np.inf
     # the final residual (kernels._finish)
     x0_2 = W[_M + 72]
     x1_2 = W[_M + 73]

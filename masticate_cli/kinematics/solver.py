@@ -2,7 +2,7 @@
 
 ``solve`` runs a whole trajectory (frames in parallel); ``step`` solves one
 frame in one call of a compiled kernel, warm-started from the last converged
-frame, with buffers allocated once in the constructor, so a control loop pays
+frames, with buffers allocated once in the constructor, so a control loop pays
 no allocation beyond the small result; ``step_into`` writes the pose into the
 caller's array and allocates nothing. Both run the one FK kernel of
 ``kernels.py`` that ``mastic fk`` runs.
@@ -129,10 +129,12 @@ class FKSolver:
     threads : int or None -- threads for ``solve`` (None: all cores)
     fallback : bool -- Levenberg-Marquardt for frames whose residual grows
 
-    ``step`` starts from the last converged frame; the network starts the first
-    frame, the frame after a failure, and a frame whose lengths moved more than
-    the geometry's ``[solver] warm_start_jump_mm`` on some leg. NaN lengths give
-    ``invalid_input`` and keep the warm start; lengths no pose reaches give
+    ``step`` starts from the pose extrapolated from the last two converged frames
+    in a row (from the last one's after one, or when its lengths repeat); the
+    network starts the first frame, the frame after a failure, and a frame whose
+    lengths moved more than the geometry's ``[solver] warm_start_jump_mm`` on some
+    leg. NaN lengths give ``invalid_input`` and keep the last converged pose (the
+    next frame starts from it); lengths no pose reaches give
     ``no_solution`` (or another failure status) and the next frame starts
     afresh. Neither raises.
 
@@ -276,6 +278,7 @@ class FKSolver:
             self._rest, self._skull, self._mandible, self._cfg, *self._net, True
         )
         self._L, self._state, self._out = views["L"], views["state"], views["out"]
+        views["with_cond"][0] = 0.0  # StepResult has no cond: the lean solve skips it
         self._result = memoryview(self._out)  # Python floats at half the cost of .item()
         self._pose = np.empty(6)
         self._F = F
@@ -301,20 +304,24 @@ class FKSolver:
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
         return self._L
 
-    def _frame(self, lengths, pose) -> tuple:
-        # One kernel call into pose, a _plain array; lengths go as they are when _plain,
-        # else checked and copied. Returns the status code (the rest of the result is in
+    def _frame(self, lengths, pose) -> int:
+        # One frame into pose, a _plain array; lengths go as they are when _plain, else
+        # checked and copied. Returns the status code (the rest of the result is in
         # self._out). Holds the lock.
         if self._F is None:
             self._workspace()
-        # _plain, written out: a function call is a tenth of this check's cost
-        plain = type(lengths) is np.ndarray and lengths.dtype is _F64 and lengths.flags.carray
-        L = lengths if plain else self._lengths(lengths)
+        L = lengths if _plain(lengths) else self._lengths(lengths)
         try:
             code = self._kernel(L, self._F, self._I, pose)
         except TypeError:  # a _plain array of another dimension: no signature matches
             code = kernels.BAD_SHAPE
-        if code == kernels.RUNNING:  # left by the lean solve: the scalar kernel, same start
+        return code if code >= 0 else self._unfinished(code, lengths, L, pose)
+
+    def _unfinished(self, code: int, lengths, L, pose) -> int:
+        # After the lean kernel's call on L (lengths, or their checked copy): a frame it
+        # left (RUNNING: nothing written) on the scalar kernel from the same start, or
+        # BAD_SHAPE raised as the UsageError it is. Holds the lock.
+        if code == kernels.RUNNING:
             if self._scalar_kernel is None:  # compiled here on a first run: fk.warm_up(step=True)
                 self._scalar_kernel = kernels.step_kernel(scalar=True)
             code = self._scalar_kernel(L, self._F, self._I, pose)
@@ -323,12 +330,30 @@ class FKSolver:
             raise _bad_out(pose)
         return code
 
+    # step and step_into start with their common case written out: float64 lengths
+    # (C-contiguous, aligned, writeable: _plain but for the type check, which the
+    # dispatcher does) straight to the kernel. Each Python call level this saves is
+    # 0.05-0.1 us of a 2 us call (measured); everything else goes through _frame.
+
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
         pose = np.empty(6)
         self._lock.acquire()  # not `with`: 0.1 us less per call (measured), the same lock
         try:
-            code = self._frame(lengths, pose)
+            if (
+                self._F is not None
+                and type(lengths) is np.ndarray
+                and lengths.dtype is _F64
+                and lengths.flags.carray
+            ):
+                try:
+                    code = self._kernel(lengths, self._F, self._I, pose)
+                except TypeError:  # lengths of another dimension
+                    code = kernels.BAD_SHAPE
+                if code < 0:
+                    code = self._unfinished(code, lengths, lengths, pose)
+            else:
+                code = self._frame(lengths, pose)
             iterations, residual = int(self._result[6]), self._result[7]
         finally:
             self._lock.release()
@@ -354,11 +379,23 @@ class FKSolver:
         """
         self._lock.acquire()  # as in step
         try:
-            # A control loop passes the same buffer every time: checked once (a buffer
-            # made read-only since would make the kernel raise: refused, not written).
-            if out is self._plain_out or _plain(out):
-                self._plain_out = out
-                return self._frame(lengths, out)
+            # out: the array that passed _plain last time (the dispatcher's own type
+            # check refuses one made read-only since: BAD_SHAPE, then the UsageError).
+            if (
+                out is self._plain_out
+                and type(lengths) is np.ndarray
+                and lengths.dtype is _F64
+                and lengths.flags.carray
+            ):
+                try:
+                    code = self._kernel(lengths, self._F, self._I, out)
+                except TypeError:  # lengths of another dimension, or out no longer _plain
+                    code = kernels.BAD_SHAPE
+                return code if code >= 0 else self._unfinished(code, lengths, lengths, out)
+            if _plain(out):
+                code = self._frame(lengths, out)
+                self._plain_out = out  # after _frame: it built the workspace used above
+                return code
             if not _writable_floats(out):
                 raise _bad_out(out)
             if self._F is None:

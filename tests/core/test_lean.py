@@ -181,16 +181,72 @@ def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
         scalar[1][t], scalar[2][t], scalar[4][t], scalar[5][t] = out[6], out[7], out[9], out[10]
     _assert_same(scalar, lean, ATOL, RES_ATOL)
     # The rule itself, against batch solves from the starts it names: after the jump
-    # (and after the gap) the network's guess; elsewhere the last converged pose.
+    # (and after the gap) the network's guess; after one converged frame its pose;
+    # after two, the pose extrapolated from them (angles within pi here: no wrapping).
     assert np.abs(L[5000] - L[4999]).max() > jaw.warm_start_jump_m
     net = load_model(geometry=jaw)
-    for t, start in ((5000, None), (310, None), (5001, 5000), (311, 310), (7000, 6999)):
+    for t, start in ((5000, None), (310, None), (5001, 5000), (311, 310)):
         if start is None:
             ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, model=net)
         else:
             ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, lean[0][start])
         assert ref.iterations[0] == lean[1][t], t
         np.testing.assert_allclose(ref.pose[0], lean[0][t], rtol=0, atol=ATOL)
+    t = np.arange(7000, 8000)
+    extrapolated = 2 * lean[0][t - 1] - lean[0][t - 2]
+    ref = solve_fk(L[t], jaw.skull, jaw.mandible, extrapolated)
+    np.testing.assert_array_equal(ref.iterations, lean[1][t])
+    np.testing.assert_allclose(ref.pose, lean[0][t], rtol=0, atol=ATOL)
+    previous = solve_fk(L[t], jaw.skull, jaw.mandible, lean[0][t - 1])
+    assert previous.iterations.mean() > lean[1][t].mean() + 0.5  # what the predictor buys
+
+
+def test_the_warm_start_guess_and_its_state(jaw):
+    # _guess and _settle on a hand-made state, without a network: the extrapolation
+    # (an angle's change wrapped), a hold, one converged frame, and the count that
+    # NaN lengths, a failure and a convergence leave.
+    X = np.array(
+        [
+            [0.001, -0.002, -0.010, 0.02, 0.15, -0.01],
+            [0.0012, -0.0021, -0.0104, 0.021, 0.17, -0.012],
+        ]
+    )
+    L = leg_lengths(np.vstack([X, 2 * X[1] - X[0]]), jaw.skull, jaw.mandible)
+    F, I, views = K.step_workspace(*_setup(jaw, False, 1e-10, "step", 3))  # noqa: E741
+    state, x = views["state"], views["x"]
+
+    def guess(count, last, lengths):
+        state[0], state[1:7], state[7:13], state[13:19] = count, last, L[1], X[0]
+        views["L"][:] = lengths
+        K._guess(F, I)
+        return x.copy()
+
+    np.testing.assert_array_equal(guess(2, X[1], L[2]), X[1] + (X[1] - X[0]))
+    turned = X[1] + [0, 0, 0, 2 * np.pi, 0, 0]  # converged a turn away: one turn, not two
+    np.testing.assert_allclose(guess(2, turned, L[2]), turned + (X[1] - X[0]), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(guess(2, X[1], L[1]), X[1])  # the last lengths again
+    np.testing.assert_array_equal(guess(1, X[1], L[2]), X[1])
+    np.testing.assert_array_equal(guess(0, X[1], L[2]), jaw.rest_pose)  # no network: first_guess
+    for code, count, after in ((K.CONVERGED, 1, 2), (K.CONVERGED, 2, 2), (K.CONVERGED, 0, 1),
+                               (K.INVALID_INPUT, 2, 1), (K.INVALID_INPUT, 0, 0),
+                               (K.NO_SOLUTION, 2, 1)):  # fmt: skip
+        guess(count, X[1], L[2])
+        K._settle(F, I, code)
+        assert state[0] == after, (code, count)
+        if code == K.CONVERGED:  # the pose before it moves up
+            np.testing.assert_array_equal(state[13:19], X[1])
+            np.testing.assert_array_equal(state[7:13], L[2])
+    # With a network: after a jump the network starts the frame, and its convergence
+    # counts one frame, so the next guess is not extrapolated across the jump.
+    F, I, views = K.step_workspace(*_setup(jaw, True, 1e-10, "step", 3))  # noqa: E741
+    state, x = views["state"], views["x"]
+    far = L[2] + 2 * jaw.warm_start_jump_m
+    np.testing.assert_array_equal(guess(0, X[1], far), guess(2, X[1], far))  # the network's
+    K._settle(F, I, K.CONVERGED)
+    assert state[0] == 1
+    guess(2, X[1], L[2])
+    K._settle(F, I, K.NO_SOLUTION)  # a failure: the network starts the next frame
+    assert state[0] == 0
 
 
 def test_the_condition_number_equals_cond1_bit_for_bit(jaw):
