@@ -244,11 +244,15 @@ def goals_met(rows, cold):
     batch = rows["TOH + network, batched, 1 thread"]["cpu_min_us"]
     warm = rows['TOH, guess="previous" (warm start, sequential), 1 thread']["cpu_min_us"]
     step = rows["FKSolver.step, TOH, warm start (guess included), per call"]["median_us"]
+    # The way to the step goal when step's own result object costs too much:
+    # step_into, which writes into the caller's array. Both are reported.
+    into = rows["FKSolver.step_into, TOH, warm start (guess included), per call"]["median_us"]
     return {
         f"batch <= {GOALS['batch, 1 thread']} us/frame on one core": batch
         <= GOALS["batch, 1 thread"],
         f"warm start <= {GOALS['warm start']} us/frame": warm <= GOALS["warm start"],
         f"step median <= {GOALS['step median']} us": step <= GOALS["step median"],
+        f"step_into median <= {GOALS['step median']} us": into <= GOALS["step median"],
         f"first compile <= {GOALS['first compile']} s (CPU)": cold["total_cpu_s"]
         <= GOALS["first compile"],
     }

@@ -41,10 +41,10 @@ def first_guesses(result: FKResult, lengths, geometry: Geometry, guess, model) -
     Returns
     -------
     (T, 6) float, m/rad
-        For "previous", the last converged frame's pose, or the network's guess (the
-        rest pose without one) where the kernel restarted: the first frame, after a
-        failure (with a network), and after a jump of the lengths (see
-        ``kernels._guess``).
+        For "previous", the pose extrapolated from the last two converged frames, or
+        the last one's, or the network's guess (the rest pose without one) where the
+        kernel restarted: the first frame, after a failure (with a network), and
+        after a jump of the lengths (see ``kernels._guess``).
     """
     L = np.asarray(lengths, dtype=float)
     T = len(L)
@@ -69,21 +69,30 @@ def _network_guess(L: np.ndarray, model, geometry: Geometry) -> np.ndarray:
 
 
 def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
-    # The kernel's warm start, vectorised: the pose of the last converged frame before t,
-    # unless (with a network) a failure came after it or the lengths jumped since.
+    # The kernel's warm start (kernels._guess), vectorised: from the last converged
+    # frame p before t, unless (with a network) a failure came after it or the lengths
+    # jumped since; extrapolated from p and the converged frame before it when p is
+    # t - 1 and was warm-started itself, and t's lengths are not p's again.
     codes = result.status_codes()
     t = np.arange(len(L))
     conv = codes == CODE["converged"]
     failed = ~conv & (codes != CODE["invalid_input"])
     last_conv = np.maximum.accumulate(np.where(conv, t, -1))
     prev = np.r_[-1, last_conv[:-1]]
+    p = np.maximum(prev, 0)
     warm = prev >= 0
     if use_net:
         last_fail = np.maximum.accumulate(np.where(failed, t, -1))
         warm &= np.r_[-1, last_fail[:-1]] < prev
         with np.errstate(invalid="ignore"):
-            warm &= (np.abs(L - L[np.maximum(prev, 0)]) <= jump_m).all(axis=1)
-    return np.where(warm[:, None], result.pose[np.maximum(prev, 0)], fresh)
+            warm &= (np.abs(L - L[p]) <= jump_m).all(axis=1)
+    extrapolated = warm & (prev == t - 1) & warm[p] & ~(L == L[p]).all(axis=1)
+    last = result.pose[p]
+    change = last - result.pose[np.maximum(prev[p], 0)]
+    turned = np.abs(change[:, 3:]) > np.pi  # wrapped only then, as kernels._wrap
+    change[:, 3:][turned] = wrap_angles(change)[:, 3:][turned]
+    start = np.where(extrapolated[:, None], last + change, last)
+    return np.where(warm[:, None], start, fresh)
 
 
 def trusted_fk(

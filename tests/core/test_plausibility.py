@@ -235,6 +235,33 @@ def test_the_network_first_guesses_are_those_the_iteration_started_from(jaw):
     np.testing.assert_array_equal(first_guesses(r, L, jaw, "nn", net), r.history[0])
 
 
+def test_the_warm_start_first_guesses_are_those_the_iteration_started_from(jaw):
+    # Batch solves from first_guesses' starts take the warm start's iterations, frame by
+    # frame: on a smooth chewing-like track (extrapolated starts), a hold, a jump (the
+    # network), a NaN gap and unreachable lengths (a failure: the network again).
+    from masticate_cli.kinematics.fk import solve_fk_sequential
+    from masticate_cli.kinematics.plausibility import first_guesses
+
+    s = np.linspace(0, 8 * np.pi, 3000)[:, None]
+    X = jaw.rest_pose + np.sin(s) * [0.001, 0.0005, -0.008, 0.01, 0.2, 0.02]
+    X[1000:] += [0, 0, -0.003, 0, 0, 0]  # a jump of the legs above 2 mm
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    L[500:520] = L[500]  # a hold
+    L[2000:2005] = np.nan
+    L[2500] *= 3.0
+    net = mc.load_model()
+    r = solve_fk_sequential(L, jaw.skull, jaw.mandible, model=net, jump_m=jaw.warm_start_jump_m)
+    assert r.status[2500] != "converged" and (r.status[2000:2005] == "invalid_input").all()
+    first = first_guesses(r, L, jaw, "previous", net)
+    ref = solve_fk(L, jaw.skull, jaw.mandible, first)
+    np.testing.assert_array_equal(ref.status, r.status)
+    same = ref.iterations == r.iterations
+    assert same.mean() > 0.999, np.flatnonzero(~same)
+    # The extrapolation is in use: from the last converged pose alone, more iterations.
+    prev = solve_fk(L[1:], jaw.skull, jaw.mandible, r.pose[:-1])
+    assert prev.iterations[1000:1900].mean() > r.iterations[1001:1901].mean() + 0.5
+
+
 @pytest.mark.parametrize("guess", ["nn", "rest", "previous"])
 def test_no_frames_give_an_empty_table_with_every_column(jaw, guess):
     r = mc.forward_kinematics(np.empty((0, 6)), jaw, guess=guess)
