@@ -230,8 +230,8 @@ def forward_kinematics(
     lengths : IKResult, or (T, 6) float, metres -- NaN rows end as ``invalid_input``
     geometry : Geometry, a config path, or None (the default jaw)
     guess : "nn" (the network), "rest" (the rest pose), "previous" (each frame from
-        the last converged one, the network restarting it), or a (6,) or (T, 6)
-        array of poses, m/rad
+        the last converged ones, extrapolated where the lengths move smoothly, the
+        network restarting it), or a (6,) or (T, 6) array of poses, m/rad
     order : int, 2..8 -- 2 Newton (Eq. 5), 3 Darvishi-Barati (Eq. 13-14)
     tol : float -- stop tolerance in the unit of ``stop`` (Eq. 16 for "step": m and rad)
     stop : "step", "scaled" or "residual" (options.STOP_RULES)

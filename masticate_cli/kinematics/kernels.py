@@ -28,13 +28,13 @@ Batches at tolerances of ``PRECISE_TOL`` and above run on ``lanes.py`` (16 frame
 side by side), which hands the frames that need the fallback or the limits here;
 this kernel runs every frame of the rest (recorded iterates, lower tolerances), in
 parallel over chunks of frames. The warm start (``run_sequential``, ``step_frame``)
-is sequential by nature: each frame starts from the last one. It runs on the lean
+is sequential by nature: each frame starts from the ones before it. It runs on the lean
 solve of ``lean.py`` (the same iteration on local numbers), which leaves the frames
 that need the fallback or the limits to this kernel in the same way. Status codes
 are indices into ``fk.STATUSES``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): d226b192dfbfa4e3
+# numba cache stamp (tools/cache_stamps.py): 4777fdf030c27ca8
 
 from __future__ import annotations
 
@@ -968,9 +968,12 @@ def solve_batch_serial(lengths, guess, skull, mandible, settings, weights, sizes
 
 # ---------------------------------------------------------------- warm start
 
-# state: [converged frames in a row (0, 1 or 2: capped), the last one's pose (6) and
-# lengths (6), the pose of the one before it (6)]
-STATE_SIZE = 19
+# state: [has a warm start, the last converged frame's pose (6) and lengths (6), the
+# pose of the converged frame before it (6), the frames up to the last one that
+# converged in a row with no jump between them (0, 1 or 2: capped), the lengths of the
+# converged frame before the last (6)]
+STATE_SIZE = 26
+_FRUN = 19  # the run's place in the state
 
 # The warm start's buffers (FKSolver.step, run_sequential) in two flat arrays, F (float64)
 # and I (int64), so that a step passes two arguments: the dispatcher's type check costs
@@ -1011,8 +1014,9 @@ def step_workspace(first_guess, skull, mandible, settings, weights, sizes, scale
     settings as ``fk.kernel_settings`` (with the jump); weights, sizes, scalers as
     ``net_arrays``. Returns the two arrays and a dict of named views into F (``L``,
     the lengths of the frame to solve; ``out``, its result: pose (6), iterations,
-    residual (m), code, fell back, cond; ``state``, the warm start; ``with_cond``, 1:
-    0 leaves the lean solve's cond NaN, for a caller with no use for it; ...).
+    residual (m), code, fell back, cond; ``state``, the warm start; ``with_cond``, 1.0,
+    which 0.0 turns off: the lean solve then leaves cond NaN (frames on the scalar
+    kernel still get one); ...).
     """
     rows = 2 * max(6, int(np.max(sizes))) + 1
     F = np.zeros(F_WEIGHTS + weights.size + rows)
@@ -1045,43 +1049,48 @@ def _net_guess(F, I):  # noqa: E741 (F floats, I ints)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _moved(F):
+    # Some leg of the frame F[L] moved more than settings[6] metres (NaN: moved) since
+    # the last converged frame.
+    for i in range(6):
+        if not (abs(F[_FL + i] - F[_FST + 7 + i]) <= F[_FC + 6]):
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _warm(F, I):  # noqa: E741 (F floats, I ints)
-    # The converged frames in a row that start the frame F[L] (the state's count): none
-    # when there is a network and some leg moved more than settings[6] metres since the
-    # last of them, since the network's guess is then the closer one.
-    warm = F[_FST]
-    if warm != 0.0 and I[3] != 0:
-        for i in range(6):
-            if not (abs(F[_FL + i] - F[_FST + 7 + i]) <= F[_FC + 6]):
-                return 0.0
-    return warm
+    # The frame F[L] starts from the warm state: there is one, and with a network the
+    # legs did not jump (_moved) since it, for the network's guess is then the closer.
+    return F[_FST] != 0.0 and not (I[3] != 0 and _moved(F))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _guess(F, I):  # noqa: E741 (F floats, I ints)
-    # The first guess for the lengths F[L] into F[x]: after two converged frames in a
-    # row, the pose extrapolated from them (x[t-1] + (x[t-1] - x[t-2]): a constant-
-    # velocity predictor, a whole iteration fewer on a smooth track, measured); after
-    # one, its pose; else (or after a jump: _warm) the network, or without one the
-    # first_guess. An angle's change is wrapped: a frame that converged a turn away
-    # would otherwise add a turn to every guess after it. Lengths equal to the last
-    # converged frame's (a hold) start from its pose, their solution.
-    use_net = I[3] != 0
-    warm = _warm(F, I)
-    if warm >= 2.0:
+    # The first guess for the lengths F[L] into F[x]. From the warm state (_warm): after
+    # a run of two converged frames, the pose extrapolated from them (x[t-1] + (x[t-1] -
+    # x[t-2]), a constant-velocity predictor: a whole iteration fewer on a smooth track,
+    # measured), an angle's change wrapped (a frame that converged a turn away would
+    # otherwise add a turn to every guess after it), when it predicts the lengths
+    # better than the last pose does: their errors, to first order, are the lengths'
+    # second and first differences (max over the legs). Else that last pose: at a hold
+    # it is the solution, on jittery lengths the closer start (measured: 3.09 against
+    # 3.33 iterations a frame at 0.1 mm of noise). Without a warm state, the network,
+    # or without one the first_guess.
+    if _warm(F, I):
+        extrapolate = F[_FST + _FRUN] >= 2.0
+        if extrapolate:
+            first = second = 0.0
+            for i in range(6):
+                d = F[_FL + i] - F[_FST + 7 + i]
+                first = max(first, abs(d))
+                second = max(second, abs(d - (F[_FST + 7 + i] - F[_FST + 20 + i])))
+            extrapolate = second < first
         for i in range(6):
-            if F[_FL + i] != F[_FST + 7 + i]:
-                break
-        else:
-            warm = 1.0
-    if warm >= 2.0:
-        for i in range(6):
-            change = F[_FST + 1 + i] - F[_FST + 13 + i]
-            F[_FX + i] = F[_FST + 1 + i] + (change if i < 3 else _wrap(change))
-    elif warm != 0.0:
-        for i in range(6):
-            F[_FX + i] = F[_FST + 1 + i]
-    elif use_net:
+            last = F[_FST + 1 + i]
+            change = last - F[_FST + 13 + i]
+            F[_FX + i] = last + (change if i < 3 else _wrap(change)) if extrapolate else last
+    elif I[3] != 0:
         _net_guess(F, I)
     else:
         for i in range(6):
@@ -1090,21 +1099,21 @@ def _guess(F, I):  # noqa: E741 (F floats, I ints)
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _settle(F, I, code):  # noqa: E741 (F floats, I ints)
-    # The warm start after a frame solved into F[x]: a converged pose starts the next
-    # frame (and the pose before it, when there is one, the extrapolation); after a
-    # failure, with a network, the network does, and without one the last converged
-    # pose. NaN lengths keep the last converged pose, not the extrapolation across them.
+    # The warm state after a frame solved into F[x] (every frame, NaN lengths too).
+    # Converged: its pose starts the next frame, and the run grows to 2 unless the frame
+    # before did not converge or the legs jumped (_moved) since it, whatever started it.
+    # NaN lengths, or a failure without a network: the last converged pose stays, the
+    # run restarts. A failure with a network: the network starts the next frame.
     if code == CONVERGED:
-        warm = _warm(F, I)  # 0 after a jump: no extrapolation across it
+        fresh = F[_FST] == 0.0 or F[_FST + _FRUN] == 0.0 or _moved(F)
         for i in range(6):
-            F[_FST + 13 + i] = F[_FST + 1 + i]
-            F[_FST + 1 + i] = F[_FX + i]
-            F[_FST + 7 + i] = F[_FL + i]
-        F[_FST] = min(warm + 1.0, 2.0)
-    elif code != INVALID_INPUT and I[3] != 0:
-        F[_FST] = 0.0
+            F[_FST + 13 + i], F[_FST + 20 + i] = F[_FST + 1 + i], F[_FST + 7 + i]
+            F[_FST + 1 + i], F[_FST + 7 + i] = F[_FX + i], F[_FL + i]
+        F[_FST], F[_FST + _FRUN] = 1.0, 1.0 if fresh else 2.0
     else:
-        F[_FST] = min(F[_FST], 1.0)
+        F[_FST + _FRUN] = 0.0
+        if code != INVALID_INPUT and I[3] != 0:
+            F[_FST] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -1112,12 +1121,12 @@ def step_frame_scalar(F, I):  # noqa: E741 (F floats, I ints)
     """One frame of the warm start on the scalar kernel (``_solve_frame``): any frame.
 
     The lengths in F's ``L``, the result into its ``out`` (``step_workspace``), the warm
-    start in its ``state`` (``_guess``): the pose extrapolated from the last two
-    converged frames in a row, or the last one's; the network (or, without one,
-    ``first_guess``) starts the first frame, the frame after a failure, and a frame
-    whose lengths moved more than settings[6] metres on some leg since the last
-    converged one. NaN lengths give invalid_input and keep the last converged pose.
-    Returns the status code.
+    start in its ``state`` (``_guess``, ``_settle``): the pose extrapolated from the
+    last two converged frames in a row, or the last one's. With a network, the network
+    starts the first frame, the frame after a failure, and a frame whose lengths moved
+    more than settings[6] metres on some leg since the last converged one; without,
+    ``first_guess`` starts the first frame. NaN lengths give invalid_input and keep
+    the last converged pose. Returns the status code.
     """
     order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 7])
     _guess(F, I)
@@ -1155,6 +1164,7 @@ def _step_lean(F, I):  # noqa: E741 (F floats, I ints)
         F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = (
             0.0, np.nan, INVALID_INPUT, 0.0, np.nan,
         )  # fmt: skip
+        _settle(F, I, INVALID_INPUT)
         return INVALID_INPUT
     runaway = runaway_bound(F[_FGEO], Lmax)
     res_floor = ROUNDOFF_ULPS * EPS * Lmax
@@ -1262,7 +1272,7 @@ def step_kernel(*, scalar: bool = False):
 def solve_sequential(t0, lengths, F, I, pose, iterations, residual, code, fellback, cond):  # noqa: E741
     """Frames t0, t0 + 1, ... of a warm start on the lean solve, in ``step_workspace``'s buffers.
 
-    Sequential by nature: each frame starts from the last one. Returns the first frame
+    Sequential by nature: each frame starts from the ones before. Returns the first frame
     that the lean solve leaves to the scalar kernel (``run_sequential`` solves it and
     calls again from the next), the number of frames when every one is done, or
     BAD_SHAPE for lengths not (T, 6) or buffers not ``step_workspace``'s.

@@ -40,7 +40,7 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
-# numba cache stamp (tools/cache_stamps.py): 73a20386407e60a1
+# numba cache stamp (tools/cache_stamps.py): 3328fbcfdea185fb
 
 from __future__ import annotations
 

@@ -36,10 +36,10 @@ EPS = 2.220446049250313e-16
 PIVOT_SCREEN = 100000000.0
 # step_workspace's layout: lengths, guess, skull and mandible points, scratch
 _L = 0
-_X = 290
+_X = 297
 _A = 12
 _B = 30
-_M = 146
+_M = 153
 POSE = _M + 72  # where lean_frame leaves the pose: the scratch's row [2, 0]
 
 

@@ -69,10 +69,11 @@ def _network_guess(L: np.ndarray, model, geometry: Geometry) -> np.ndarray:
 
 
 def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
-    # The kernel's warm start (kernels._guess), vectorised: from the last converged
-    # frame p before t, unless (with a network) a failure came after it or the lengths
-    # jumped since; extrapolated from p and the converged frame before it when p is
-    # t - 1 and was warm-started itself, and t's lengths are not p's again.
+    # The kernel's warm start (kernels._guess, _settle), vectorised: from the last
+    # converged frame p before t, unless (with a network) a failure came after it or the
+    # lengths jumped since; extrapolated from p = t - 1 and t - 2 when both converged,
+    # with no jump between them, and the lengths' second difference at t is below
+    # their first (max over the legs).
     codes = result.status_codes()
     t = np.arange(len(L))
     conv = codes == CODE["converged"]
@@ -86,9 +87,15 @@ def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
         warm &= np.r_[-1, last_fail[:-1]] < prev
         with np.errstate(invalid="ignore"):
             warm &= (np.abs(L - L[p]) <= jump_m).all(axis=1)
-    extrapolated = warm & (prev == t - 1) & warm[p] & ~(L == L[p]).all(axis=1)
+    before = np.maximum(t - 2, 0)
+    with np.errstate(invalid="ignore"):
+        run = (prev == t - 1) & np.r_[False, False, conv][: len(L)]  # t - 2 converged
+        run &= (np.abs(L[p] - L[before]) <= jump_m).all(axis=1)
+        first = np.abs(L - L[p]).max(axis=1)
+        second = np.abs((L - L[p]) - (L[p] - L[before])).max(axis=1)  # as the kernel
+    extrapolated = warm & run & (second < first)
     last = result.pose[p]
-    change = last - result.pose[np.maximum(prev[p], 0)]
+    change = last - result.pose[before]
     turned = np.abs(change[:, 3:]) > np.pi  # wrapped only then, as kernels._wrap
     change[:, 3:][turned] = wrap_angles(change)[:, 3:][turned]
     start = np.where(extrapolated[:, None], last + change, last)

@@ -45,8 +45,9 @@ _F64 = np.dtype(np.float64)
 
 def _plain(a) -> bool:
     # The step kernel's one array type, checked in 0.1 us: a C-contiguous, aligned,
-    # writeable float64 ndarray. Anything else would make numba's dispatcher look for
-    # a match for 0.1 ms before refusing it (compiling is off: kernels.step_kernel).
+    # writeable float64 ndarray (written out in step and step_into: keep them the
+    # same). Anything else would make numba's dispatcher look for a match for 0.1 ms
+    # before refusing it (compiling is off: kernels.step_kernel).
     return type(a) is np.ndarray and a.dtype is _F64 and a.flags.carray
 
 
@@ -130,7 +131,8 @@ class FKSolver:
     fallback : bool -- Levenberg-Marquardt for frames whose residual grows
 
     ``step`` starts from the pose extrapolated from the last two converged frames
-    in a row (from the last one's after one, or when its lengths repeat); the
+    in a row, where that predicts the lengths better than the last pose does (not
+    at a hold, nor on jittery lengths), else from the last converged pose; the
     network starts the first frame, the frame after a failure, and a frame whose
     lengths moved more than the geometry's ``[solver] warm_start_jump_mm`` on some
     leg. NaN lengths give ``invalid_input`` and keep the last converged pose (the
@@ -307,7 +309,7 @@ class FKSolver:
     def _frame(self, lengths, pose) -> int:
         # One frame into pose, a _plain array; lengths go as they are when _plain, else
         # checked and copied. Returns the status code (the rest of the result is in
-        # self._out). Holds the lock.
+        # self._out). The caller holds the lock.
         if self._F is None:
             self._workspace()
         L = lengths if _plain(lengths) else self._lengths(lengths)
@@ -320,7 +322,7 @@ class FKSolver:
     def _unfinished(self, code: int, lengths, L, pose) -> int:
         # After the lean kernel's call on L (lengths, or their checked copy): a frame it
         # left (RUNNING: nothing written) on the scalar kernel from the same start, or
-        # BAD_SHAPE raised as the UsageError it is. Holds the lock.
+        # BAD_SHAPE raised as the UsageError it is. The caller holds the lock.
         if code == kernels.RUNNING:
             if self._scalar_kernel is None:  # compiled here on a first run: fk.warm_up(step=True)
                 self._scalar_kernel = kernels.step_kernel(scalar=True)
@@ -330,10 +332,10 @@ class FKSolver:
             raise _bad_out(pose)
         return code
 
-    # step and step_into start with their common case written out: float64 lengths
-    # (C-contiguous, aligned, writeable: _plain but for the type check, which the
-    # dispatcher does) straight to the kernel. Each Python call level this saves is
-    # 0.05-0.1 us of a 2 us call (measured); everything else goes through _frame.
+    # step and step_into start with their common case written out: _plain lengths (the
+    # check written out too) straight to the kernel, then _unfinished only for a code
+    # below 0. Each Python call level this saves is 0.05-0.1 us of a 2 us call
+    # (measured); everything else goes through _frame.
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
@@ -379,8 +381,9 @@ class FKSolver:
         """
         self._lock.acquire()  # as in step
         try:
-            # out: the array that passed _plain last time (the dispatcher's own type
-            # check refuses one made read-only since: BAD_SHAPE, then the UsageError).
+            # out: the array that passed _plain last time. The dispatcher's own type check
+            # refuses one changed since (made read-only, of another dtype or shape), and
+            # the checked path below takes it again.
             if (
                 out is self._plain_out
                 and type(lengths) is np.ndarray
@@ -390,8 +393,9 @@ class FKSolver:
                 try:
                     code = self._kernel(lengths, self._F, self._I, out)
                 except TypeError:  # lengths of another dimension, or out no longer _plain
-                    code = kernels.BAD_SHAPE
-                return code if code >= 0 else self._unfinished(code, lengths, lengths, out)
+                    self._plain_out = None
+                else:
+                    return code if code >= 0 else self._unfinished(code, lengths, lengths, out)
             if _plain(out):
                 code = self._frame(lengths, out)
                 self._plain_out = out  # after _frame: it built the workspace used above

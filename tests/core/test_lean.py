@@ -202,51 +202,107 @@ def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
 
 
 def test_the_warm_start_guess_and_its_state(jaw):
-    # _guess and _settle on a hand-made state, without a network: the extrapolation
-    # (an angle's change wrapped), a hold, one converged frame, and the count that
-    # NaN lengths, a failure and a convergence leave.
-    X = np.array(
-        [
-            [0.001, -0.002, -0.010, 0.02, 0.15, -0.01],
-            [0.0012, -0.0021, -0.0104, 0.021, 0.17, -0.012],
-        ]
-    )
+    # _guess and _settle on a hand-made state: the extrapolation (an angle's change
+    # wrapped), a hold, a run of one, and the run and warm start that each outcome
+    # leaves, with and without a network.
+    X = np.array([[0.001, -0.002, -0.010, 0.02, 0.15, -0.01],
+                  [0.0012, -0.0021, -0.0104, 0.021, 0.17, -0.012]])  # fmt: skip
     L = leg_lengths(np.vstack([X, 2 * X[1] - X[0]]), jaw.skull, jaw.mandible)
-    F, I, views = K.step_workspace(*_setup(jaw, False, 1e-10, "step", 3))  # noqa: E741
-    state, x = views["state"], views["x"]
+    far = L[2] + 2 * jaw.warm_start_jump_m * np.sign(L[2] - L[1])  # and on the same course
 
-    def guess(count, last, lengths):
-        state[0], state[1:7], state[7:13], state[13:19] = count, last, L[1], X[0]
-        views["L"][:] = lengths
-        K._guess(F, I)
-        return x.copy()
+    def workspace(use_net):
+        F, I, views = K.step_workspace(*_setup(jaw, use_net, 1e-10, "step", 3))  # noqa: E741
+        state = views["state"]
 
-    np.testing.assert_array_equal(guess(2, X[1], L[2]), X[1] + (X[1] - X[0]))
+        def guess(warm, run, last, lengths):
+            state[0], state[1:7], state[7:13], state[13:19] = warm, last, L[1], X[0]
+            state[19], state[20:26] = run, L[0]
+            views["L"][:] = lengths
+            K._guess(F, I)
+            return views["x"].copy()
+
+        def settle(code, *start):
+            guess(*start)
+            K._settle(F, I, code)
+            return state[0], state[19]
+
+        return guess, settle, state
+
+    guess, settle, state = workspace(use_net=False)
+    np.testing.assert_array_equal(guess(1, 2, X[1], L[2]), X[1] + (X[1] - X[0]))
     turned = X[1] + [0, 0, 0, 2 * np.pi, 0, 0]  # converged a turn away: one turn, not two
-    np.testing.assert_allclose(guess(2, turned, L[2]), turned + (X[1] - X[0]), rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(guess(2, X[1], L[1]), X[1])  # the last lengths again
-    np.testing.assert_array_equal(guess(1, X[1], L[2]), X[1])
-    np.testing.assert_array_equal(guess(0, X[1], L[2]), jaw.rest_pose)  # no network: first_guess
-    for code, count, after in ((K.CONVERGED, 1, 2), (K.CONVERGED, 2, 2), (K.CONVERGED, 0, 1),
-                               (K.INVALID_INPUT, 2, 1), (K.INVALID_INPUT, 0, 0),
-                               (K.NO_SOLUTION, 2, 1)):  # fmt: skip
-        guess(count, X[1], L[2])
-        K._settle(F, I, code)
-        assert state[0] == after, (code, count)
-        if code == K.CONVERGED:  # the pose before it moves up
-            np.testing.assert_array_equal(state[13:19], X[1])
-            np.testing.assert_array_equal(state[7:13], L[2])
-    # With a network: after a jump the network starts the frame, and its convergence
-    # counts one frame, so the next guess is not extrapolated across the jump.
-    F, I, views = K.step_workspace(*_setup(jaw, True, 1e-10, "step", 3))  # noqa: E741
-    state, x = views["state"], views["x"]
-    far = L[2] + 2 * jaw.warm_start_jump_m
-    np.testing.assert_array_equal(guess(0, X[1], far), guess(2, X[1], far))  # the network's
-    K._settle(F, I, K.CONVERGED)
-    assert state[0] == 1
-    guess(2, X[1], L[2])
-    K._settle(F, I, K.NO_SOLUTION)  # a failure: the network starts the next frame
-    assert state[0] == 0
+    np.testing.assert_allclose(guess(1, 2, turned, L[2]), turned + X[1] - X[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(guess(1, 2, X[1], L[1]), X[1])  # the last lengths again
+    np.testing.assert_array_equal(guess(1, 2, X[1], L[0]), X[1])  # back: second diff > first
+    np.testing.assert_array_equal(guess(1, 1, X[1], L[2]), X[1])
+    np.testing.assert_array_equal(guess(1, 0, X[1], L[2]), X[1])
+    np.testing.assert_array_equal(guess(1, 2, X[1], far), X[1] + (X[1] - X[0]))  # no network
+    np.testing.assert_array_equal(guess(0, 0, X[1], L[2]), jaw.rest_pose)  # first_guess
+    assert settle(K.CONVERGED, 1, 1, X[1], L[2]) == (1, 2)
+    np.testing.assert_array_equal(state[13:19], X[1])  # the frame before it moves up
+    np.testing.assert_array_equal(state[20:26], L[1])
+    np.testing.assert_array_equal(state[7:13], L[2])
+    assert settle(K.CONVERGED, 1, 2, X[1], L[2]) == (1, 2)
+    assert settle(K.CONVERGED, 1, 0, X[1], L[2]) == (1, 1)  # after a gap or a failure
+    assert settle(K.CONVERGED, 0, 0, X[1], L[2]) == (1, 1)  # the first frame
+    assert settle(K.CONVERGED, 1, 2, X[1], far) == (1, 1)  # a jump, without a network too
+    assert settle(K.INVALID_INPUT, 1, 2, X[1], L[2]) == (1, 0)
+    assert settle(K.NO_SOLUTION, 1, 2, X[1], L[2]) == (1, 0)  # the last pose stays
+    # With a network: after a jump the network starts the frame; after a failure the
+    # network starts the next one; NaN lengths keep the last pose.
+    guess, settle, state = workspace(use_net=True)
+    np.testing.assert_array_equal(guess(1, 2, X[1], far), guess(0, 0, X[1], far))
+    assert settle(K.CONVERGED, 1, 2, X[1], far) == (1, 1)
+    assert settle(K.NO_SOLUTION, 1, 2, X[1], L[2]) == (0, 0)
+    assert settle(K.INVALID_INPUT, 1, 2, X[1], L[2]) == (1, 0)
+
+
+def test_a_gap_restarts_the_run_on_the_lean_path_as_on_the_scalar_kernel(jaw):
+    # Two converged frames, NaN lengths, then two more: each kernel on its own state.
+    # The frame after the gap starts from the last pose, the one after it too (a run
+    # of one), the next is extrapolated: the same iterations on both paths.
+    X = jaw.rest_pose + np.outer(np.arange(6), [2e-5, 0, -1e-4, 0, 3e-3, 0])
+    L = leg_lengths(X, jaw.skull, jaw.mandible)
+    L[2] = np.nan
+    for use_net in (False, True):
+        args = _setup(jaw, use_net, 1e-10, "step", 3)
+        runs = []
+        for kernel in (K.step_kernel(), K.step_kernel(scalar=True)):
+            F, I, views = K.step_workspace(*args)  # noqa: E741
+            pose, got = np.empty(6), []
+            for t in range(len(L)):
+                assert kernel(L[t], F, I, pose) != K.RUNNING
+                got.append((views["state"][19], int(views["out"][6])))
+            runs.append(got)
+        assert runs[0] == runs[1], use_net
+        assert [run for run, _ in runs[0]] == [1, 2, 0, 1, 2, 2], use_net
+
+
+def test_a_step_without_the_condition_number_is_the_same_solve(jaw):
+    # with_cond 0 (FKSolver.step's workspace) leaves cond NaN on the lean path and
+    # changes nothing else: poses, iterations, residuals and statuses bit for bit.
+    L = _track(jaw, 5_000, seed=23)
+    args = _setup(jaw, True, 1e-10, "step", 3)
+    lean_kernel, scalar_kernel = K.step_kernel(), K.step_kernel(scalar=True)
+    runs = []
+    for with_cond in (1.0, 0.0):
+        F, I, views = K.step_workspace(*args)  # noqa: E741
+        views["with_cond"][0] = with_cond
+        pose, rows = np.empty((len(L), 6)), []
+        for t in range(len(L)):
+            code = lean_kernel(L[t], F, I, pose[t])
+            handed = code == K.RUNNING
+            if handed:
+                code = scalar_kernel(L[t], F, I, pose[t])
+            rows.append((code, handed, *views["out"][[6, 7, 10]]))
+        runs.append((pose, np.array(rows)))
+    (pose1, rows1), (pose0, rows0) = runs
+    np.testing.assert_array_equal(pose1, pose0)
+    np.testing.assert_array_equal(rows1[:, :4], rows0[:, :4])  # code, handed, its, residual
+    lean = (rows1[:, 0] == K.CONVERGED) & (rows1[:, 1] == 0) & (rows1[:, 2] > 0)
+    assert lean.mean() > 0.5
+    assert np.isfinite(rows1[lean, 4]).all() and np.isnan(rows0[lean, 4]).all()
+    np.testing.assert_array_equal(rows1[rows1[:, 1] == 1, 4], rows0[rows0[:, 1] == 1, 4])
 
 
 def test_the_condition_number_equals_cond1_bit_for_bit(jaw):

@@ -194,6 +194,22 @@ def test_step_passes_float64_arrays_to_the_kernel_unchecked(jaw, track, monkeypa
     assert solver.step(np.ascontiguousarray(L[20])).converged
 
 
+def test_step_into_checks_again_an_out_changed_since_it_passed(jaw, track):
+    # The fast path trusts the out that passed last time only as far as numba's type
+    # check: made read-only it is refused, writeable again it is taken again.
+    from masticate_cli.errors import UsageError
+
+    X, L = track
+    solver, out = mc.FKSolver(geometry=jaw), np.empty(6)
+    assert solver.step_into(L[0], out) == 0
+    out.setflags(write=False)
+    with pytest.raises(UsageError, match=r"^out must be a writeable float array of 6"):
+        solver.step_into(L[1], out)
+    out.setflags(write=True)
+    assert solver.step_into(L[1], out) == 0
+    np.testing.assert_allclose(out, X[1], atol=1e-12)
+
+
 def test_first_steps_of_two_solvers_at_once_both_solve(tmp_path):
     # In a fresh process both threads reach kernels.step_kernel together: one loads
     # the kernel, the other waits for it (before the lock, the other raised and its
