@@ -229,7 +229,7 @@ def fk_cmd(
         str,
         typer.Option(
             help="Initial guess: nn (network), rest (closed pose), "
-            "previous (warm start from the previous frame)."
+            "previous (warm start from the frames before: their pose, extrapolated)."
         ),
     ] = FK.guess,
     max_iter: Annotated[
