@@ -1048,7 +1048,7 @@ def _net_guess(F, I):  # noqa: E741 (F floats, I ints)
               F[_FX : _FX + 6].reshape((1, 6)))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _moved(F):
     # Some leg of the frame F[L] moved more than settings[6] metres (NaN: moved) since
     # the last converged frame.
@@ -1058,7 +1058,7 @@ def _moved(F):
     return False
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _warm(F, I):  # noqa: E741 (F floats, I ints)
     # The frame F[L] starts from the warm state: there is one, and with a network the
     # legs did not jump (_moved) since it, for the network's guess is then the closer.
@@ -1158,26 +1158,23 @@ def _step_lean(F, I):  # noqa: E741 (F floats, I ints)
     for i in range(6):
         finite = finite and math.isfinite(F[_FL + i]) and math.isfinite(F[_FX + i])
         Lmax = max(Lmax, abs(F[_FL + i]))
-    if not finite:  # _solve_frame's invalid_input
+    if finite:
+        runaway = runaway_bound(F[_FGEO], Lmax)
+        res_floor = ROUNDOFF_ULPS * EPS * Lmax
+        k, n, cn, res = lean_frame(F, order, tol, stop, max_iter, fallback, radius, runaway,
+                                   res_floor, F[_FCN] != 0.0)  # fmt: skip
+        if k != CONVERGED:
+            return RUNNING
+        for i in range(6):
+            x = F[LEAN_POSE + i]
+            F[_FX + i] = x
+            F[_FO + i] = x if i < 3 else _wrap(x)
+    else:  # _solve_frame's invalid_input
+        k, n, cn, res = INVALID_INPUT, 0, np.nan, np.nan
         for i in range(6):
             F[_FO + i] = np.nan
-        F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = (
-            0.0, np.nan, INVALID_INPUT, 0.0, np.nan,
-        )  # fmt: skip
-        _settle(F, I, INVALID_INPUT)
-        return INVALID_INPUT
-    runaway = runaway_bound(F[_FGEO], Lmax)
-    res_floor = ROUNDOFF_ULPS * EPS * Lmax
-    k, n, cn, res = lean_frame(F, order, tol, stop, max_iter, fallback, radius, runaway,
-                               res_floor, F[_FCN] != 0.0)  # fmt: skip
-    if k != CONVERGED:
-        return RUNNING
-    for i in range(6):
-        x = F[LEAN_POSE + i]
-        F[_FX + i] = x
-        F[_FO + i] = x if i < 3 else _wrap(x)
     F[_FO + 6], F[_FO + 7], F[_FO + 8], F[_FO + 9], F[_FO + 10] = n, res, k, 0.0, cn
-    _settle(F, I, k)
+    _settle(F, I, k)  # one call site: each is inlined (compile time)
     return k
 
 
