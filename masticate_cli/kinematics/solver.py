@@ -41,6 +41,7 @@ from .fk import (
 from .geometry import Geometry, load_geometry
 
 _F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray  # a module name: 0.01 us less per call than np.ndarray
 
 
 def _plain(a) -> bool:
@@ -185,11 +186,16 @@ class FKSolver:
             order, tol, stop, max_iter, fallback, self._radius, g.warm_start_jump_m
         )
         self._rest = np.ascontiguousarray(g.rest_pose, dtype=np.float64)
-        self._lock = threading.Lock()
+        # Re-entrant: lengths whose __array__ steps this solver would otherwise hang it.
+        self._lock = threading.RLock()
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
         self._kernel = None
         self._scalar_kernel = None  # the scalar kernel's step, loaded when a frame needs it
-        self._plain_out = object()  # the last out checked _plain (none yet)
+        # (kernel, F, I) when the last call's arrays were the kernel's type (_plain): the
+        # next call hands its arrays to the kernel unchecked, and numba's dispatcher
+        # checks them. None: the next call checks them first. One attribute: each costs
+        # 0.03 us of a 2 us call (measured).
+        self._call = None
 
     # The settings, fixed at construction: step() packs them into its kernel's buffers,
     # so a solver whose settings changed would step with the old ones (make a new one).
@@ -313,6 +319,7 @@ class FKSolver:
         if self._F is None:
             self._workspace()
         L = lengths if _plain(lengths) else self._lengths(lengths)
+        self._call = (self._kernel, self._F, self._I) if L is lengths else None
         try:
             code = self._kernel(L, self._F, self._I, pose)
         except TypeError:  # a _plain array of another dimension: no signature matches
@@ -332,28 +339,28 @@ class FKSolver:
             raise _bad_out(pose)
         return code
 
-    # step and step_into start with their common case written out: _plain lengths (the
-    # check written out too) straight to the kernel, then _unfinished only for a code
-    # below 0. Each Python call level this saves is 0.05-0.1 us of a 2 us call
-    # (measured); everything else goes through _frame.
+    # step and step_into start with their common case written out: after a call whose
+    # arrays were _plain (self._call), ndarrays go straight to the kernel, and numba's
+    # dispatcher checks their dtype, layout and writeability (it raises TypeError for
+    # any other: the call then takes _frame, and the next one too). The checks in Python
+    # cost 0.15 us of a 2 us call; so does each Python call level this saves (0.05-0.1
+    # us, measured). A frame the kernel leaves goes to _unfinished (a code below 0).
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
         pose = np.empty(6)
         self._lock.acquire()  # not `with`: 0.1 us less per call (measured), the same lock
         try:
-            if (
-                self._F is not None
-                and type(lengths) is np.ndarray
-                and lengths.dtype is _F64
-                and lengths.flags.carray
-            ):
+            call = self._call
+            if call is not None and type(lengths) is _NDARRAY:
+                kernel, F, I = call  # noqa: E741 (F floats, I ints)
                 try:
-                    code = self._kernel(lengths, self._F, self._I, pose)
-                except TypeError:  # lengths of another dimension
-                    code = kernels.BAD_SHAPE
-                if code < 0:
-                    code = self._unfinished(code, lengths, lengths, pose)
+                    code = kernel(lengths, F, I, pose)
+                except TypeError:  # lengths of another dtype, layout or dimension
+                    code = self._frame(lengths, pose)
+                else:
+                    if code < 0:
+                        code = self._unfinished(code, lengths, lengths, pose)
             else:
                 code = self._frame(lengths, pose)
             iterations, residual = int(self._result[6]), self._result[7]
@@ -381,30 +388,24 @@ class FKSolver:
         """
         self._lock.acquire()  # as in step
         try:
-            # out: the array that passed _plain last time. The dispatcher's own type check
-            # refuses one changed since (made read-only, of another dtype or shape), and
-            # the checked path below takes it again.
-            if (
-                out is self._plain_out
-                and type(lengths) is np.ndarray
-                and lengths.dtype is _F64
-                and lengths.flags.carray
-            ):
+            call = self._call
+            if call is not None and type(lengths) is _NDARRAY and type(out) is _NDARRAY:
+                kernel, F, I = call  # noqa: E741 (F floats, I ints)
                 try:
-                    code = self._kernel(lengths, self._F, self._I, out)
-                except TypeError:  # lengths of another dimension, or out no longer _plain
-                    self._plain_out = None
+                    code = kernel(lengths, F, I, out)
+                except TypeError:  # lengths or out not the kernel's type: checked below
+                    pass
                 else:
                     return code if code >= 0 else self._unfinished(code, lengths, lengths, out)
             if _plain(out):
-                code = self._frame(lengths, out)
-                self._plain_out = out  # after _frame: it built the workspace used above
-                return code
+                return self._frame(lengths, out)
             if not _writable_floats(out):
+                self._call = None
                 raise _bad_out(out)
             if self._F is None:
                 self._workspace()  # self._pose with it
             code = self._frame(lengths, self._pose)
+            self._call = None  # out is not the kernel's: the next call checks it first
             try:
                 out[:6] = self._pose
             except (TypeError, ValueError):

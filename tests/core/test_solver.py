@@ -210,6 +210,54 @@ def test_step_into_checks_again_an_out_changed_since_it_passed(jaw, track):
     np.testing.assert_allclose(out, X[1], atol=1e-12)
 
 
+def test_step_into_takes_lengths_and_outs_of_every_kind_in_any_order(jaw, track):
+    # The fast path hands ndarrays to the kernel after a call whose arrays were the
+    # kernel's type, and falls back when numba refuses them. Every mix of kinds, in
+    # turn, gives the pose and the iterations of a solver fed plain arrays only.
+    X, L = track
+    read_only = L[5].copy()
+    read_only.setflags(write=False)
+    lengths_kinds = [L[1].astype(np.float32), np.repeat(L[2], 2)[::2], read_only,
+                     L[4].astype(">f8"), list(L[6]), np.ascontiguousarray(L[7])]  # fmt: skip
+    frames = [1, 2, 5, 4, 6, 7]
+    outs = [np.empty(6), np.empty(6, dtype=np.float32), np.empty(12)[::2], [0.0] * 6]
+    mixed, plain = mc.FKSolver(geometry=jaw), mc.FKSolver(geometry=jaw)
+    for k in range(3 * len(frames)):
+        t, lengths, out = frames[k % 6], lengths_kinds[k % 6], outs[k % 4]
+        code = mixed.step_into(lengths, out)
+        ref = plain.step(np.asarray(lengths, dtype=np.float64).copy())
+        assert STATUSES[code] == ref.status == "converged"
+        np.testing.assert_array_equal(np.asarray(out)[:6], ref.pose.astype(np.asarray(out).dtype))
+        np.testing.assert_allclose(np.asarray(out, dtype=float), X[t], atol=1e-6)
+        again, ref_again = mixed.step(lengths), plain.step(np.array(lengths, dtype=float))
+        assert again.iterations == ref_again.iterations  # the same warm start after it
+        np.testing.assert_array_equal(again.pose, ref_again.pose)
+
+
+def test_lengths_whose_conversion_steps_the_same_solver_do_not_hang_it(jaw, track):
+    # An object whose __array__ calls step on the solver converting it: the solver's
+    # lock is re-entrant, so the inner call runs to its end, then the outer one.
+    import threading
+
+    X, L = track
+    solver = mc.FKSolver(geometry=jaw)
+    inner = []
+
+    class Sneaky:
+        def __array__(self, dtype=None, copy=None):
+            inner.append(solver.step(L[0]).status)
+            return np.asarray(L[1], dtype=dtype)
+
+    result = []
+    worker = threading.Thread(target=lambda: result.append(solver.step(Sneaky())), daemon=True)
+    worker.start()
+    worker.join(timeout=60)
+    assert not worker.is_alive(), "step hung on lengths that step the same solver"
+    # numpy converts it more than once (shape, dtype, values): each inner call solves
+    assert inner and set(inner) == {"converged"} and result[0].converged
+    np.testing.assert_allclose(result[0].pose, X[1], atol=1e-12)
+
+
 def test_first_steps_of_two_solvers_at_once_both_solve(tmp_path):
     # In a fresh process both threads reach kernels.step_kernel together: one loads
     # the kernel, the other waits for it (before the lock, the other raised and its
