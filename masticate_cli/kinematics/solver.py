@@ -46,9 +46,8 @@ _NDARRAY = np.ndarray  # a module name: 0.01 us less per call than np.ndarray
 
 def _plain(a) -> bool:
     # The step kernel's one array type, checked in 0.1 us: a C-contiguous, aligned,
-    # writeable float64 ndarray (written out in step and step_into: keep them the
-    # same). Anything else would make numba's dispatcher look for a match for 0.1 ms
-    # before refusing it (compiling is off: kernels.step_kernel).
+    # writeable float64 ndarray. Anything else would make numba's dispatcher look for
+    # a match for 0.1 ms before refusing it (compiling is off: kernels.step_kernel).
     return type(a) is np.ndarray and a.dtype is _F64 and a.flags.carray
 
 
@@ -191,10 +190,10 @@ class FKSolver:
         self._F = self._I = None  # step()'s workspace, built by the first step (_workspace)
         self._kernel = None
         self._scalar_kernel = None  # the scalar kernel's step, loaded when a frame needs it
-        # (kernel, F, I) when the last call's arrays were the kernel's type (_plain): the
-        # next call hands its arrays to the kernel unchecked, and numba's dispatcher
-        # checks them. None: the next call checks them first. One attribute: each costs
-        # 0.03 us of a 2 us call (measured).
+        # (kernel, F, I) once a checked call found its arrays _plain: from then on, native
+        # float64 ndarrays go to the kernel with no check in Python, and numba's
+        # dispatcher checks the rest (step, step_into). None: the next call is checked.
+        # One attribute: each costs 0.03 us of a 2 us call (measured).
         self._call = None
 
     # The settings, fixed at construction: step() packs them into its kernel's buffers,
@@ -288,7 +287,6 @@ class FKSolver:
         self._L, self._state, self._out = views["L"], views["state"], views["out"]
         views["with_cond"][0] = 0.0  # StepResult has no cond: the lean solve skips it
         self._result = memoryview(self._out)  # Python floats at half the cost of .item()
-        self._pose = np.empty(6)
         self._F = F
 
     def _lengths(self, lengths) -> np.ndarray:
@@ -306,10 +304,12 @@ class FKSolver:
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
                 param="lengths",
             )
+        values = np.empty(6)  # not self._L: an element's __float__ may step this solver
         try:
-            self._L[:] = lengths
+            values[:] = lengths
         except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond float
             raise UsageError("lengths must be six numbers in metres", param="lengths") from None
+        self._L[:] = values
         return self._L
 
     def _frame(self, lengths, pose) -> int:
@@ -339,12 +339,16 @@ class FKSolver:
             raise _bad_out(pose)
         return code
 
-    # step and step_into start with their common case written out: after a call whose
-    # arrays were _plain (self._call), ndarrays go straight to the kernel, and numba's
-    # dispatcher checks their dtype, layout and writeability (it raises TypeError for
-    # any other: the call then takes _frame, and the next one too). The checks in Python
-    # cost 0.15 us of a 2 us call; so does each Python call level this saves (0.05-0.1
-    # us, measured). A frame the kernel leaves goes to _unfinished (a code below 0).
+    # step and step_into start with their common case written out: after a checked call
+    # whose arrays were _plain (self._call), native float64 ndarrays go straight to the
+    # kernel, and numba's dispatcher checks their dimensions, layout and writeability (it
+    # raises TypeError for any other: the call then takes _frame, and the next one too).
+    # The dtype is checked here: numba 0.68 keys its type cache on a fingerprint that
+    # leaves out byte order, so once it has typed an unaligned float64 array it takes a
+    # big-endian one for native (and an unaligned one is taken, as numba takes it: x86
+    # and ARM64 load doubles at any address). The rest of _plain's checks cost 0.1 us of
+    # a 2 us call; so does each Python call level this saves (0.05-0.1 us, measured). A
+    # frame the kernel leaves goes to _unfinished (a code below 0).
 
     def step(self, lengths) -> StepResult:
         """Solve one frame: lengths (6,) metres -> StepResult (pose (6,) m/rad)."""
@@ -352,7 +356,7 @@ class FKSolver:
         self._lock.acquire()  # not `with`: 0.1 us less per call (measured), the same lock
         try:
             call = self._call
-            if call is not None and type(lengths) is _NDARRAY:
+            if call is not None and type(lengths) is _NDARRAY and lengths.dtype is _F64:
                 kernel, F, I = call  # noqa: E741 (F floats, I ints)
                 try:
                     code = kernel(lengths, F, I, pose)
@@ -389,7 +393,13 @@ class FKSolver:
         self._lock.acquire()  # as in step
         try:
             call = self._call
-            if call is not None and type(lengths) is _NDARRAY and type(out) is _NDARRAY:
+            if (
+                call is not None
+                and type(lengths) is _NDARRAY
+                and type(out) is _NDARRAY
+                and lengths.dtype is _F64
+                and out.dtype is _F64
+            ):
                 kernel, F, I = call  # noqa: E741 (F floats, I ints)
                 try:
                     code = kernel(lengths, F, I, out)
@@ -402,12 +412,11 @@ class FKSolver:
             if not _writable_floats(out):
                 self._call = None
                 raise _bad_out(out)
-            if self._F is None:
-                self._workspace()  # self._pose with it
-            code = self._frame(lengths, self._pose)
+            pose = np.empty(6)  # not a buffer of the solver: out's __setitem__ may step it
+            code = self._frame(lengths, pose)
             self._call = None  # out is not the kernel's: the next call checks it first
             try:
-                out[:6] = self._pose
+                out[:6] = pose
             except (TypeError, ValueError):
                 raise _bad_out(out) from None
             return code

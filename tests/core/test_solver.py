@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -195,8 +196,8 @@ def test_step_passes_float64_arrays_to_the_kernel_unchecked(jaw, track, monkeypa
 
 
 def test_step_into_checks_again_an_out_changed_since_it_passed(jaw, track):
-    # The fast path trusts the out that passed last time only as far as numba's type
-    # check: made read-only it is refused, writeable again it is taken again.
+    # The fast path trusts an out only as far as numba's type check: made read-only
+    # after a fast call it is refused, writeable again it is taken again.
     from masticate_cli.errors import UsageError
 
     X, L = track
@@ -210,35 +211,128 @@ def test_step_into_checks_again_an_out_changed_since_it_passed(jaw, track):
     np.testing.assert_allclose(out, X[1], atol=1e-12)
 
 
-def test_step_into_takes_lengths_and_outs_of_every_kind_in_any_order(jaw, track):
-    # The fast path hands ndarrays to the kernel after a call whose arrays were the
-    # kernel's type, and falls back when numba refuses them. Every mix of kinds, in
-    # turn, gives the pose and the iterations of a solver fed plain arrays only.
+def _unaligned(values):
+    # A float64 array one byte off the alignment numpy gives (as a packed record's field).
+    a = np.frombuffer(bytearray(8 * 6 + 1), dtype=np.float64, offset=1, count=6)
+    a[:] = values
+    return a
+
+
+def _read_only(values):
+    a = np.array(values, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+LENGTH_KINDS = {
+    "float32": lambda v: v.astype(np.float32),
+    "strided": lambda v: np.repeat(v, 2)[::2],
+    "read-only": _read_only,
+    "unaligned": _unaligned,
+    "big-endian": lambda v: v.astype(">f8"),
+    "list": list,
+}
+OUT_KINDS = {
+    "float64": lambda: np.empty(6),
+    "float32": lambda: np.empty(6, dtype=np.float32),
+    "strided": lambda: np.empty(12)[::2],
+    "unaligned": lambda: _unaligned(np.zeros(6)),
+    "big-endian": lambda: np.zeros(6, dtype=">f8"),
+    "list": lambda: [0.0] * 6,
+}
+
+
+def test_every_kind_of_lengths_and_out_after_a_fast_call(jaw, track):
+    # A call of plain arrays arms the fast path (ndarrays to the kernel unchecked in
+    # Python; numba's dispatcher refuses what it cannot take); then each kind of
+    # lengths and out in turn gives the pose and iterations of a solver fed plain
+    # float64 copies of the same numbers, and the plain call after it still does
+    # (the warm start intact). Frames from 200: the first 125 are a hold, whose equal
+    # lengths would hide a stale pose.
     X, L = track
-    read_only = L[5].copy()
-    read_only.setflags(write=False)
-    lengths_kinds = [L[1].astype(np.float32), np.repeat(L[2], 2)[::2], read_only,
-                     L[4].astype(">f8"), list(L[6]), np.ascontiguousarray(L[7])]  # fmt: skip
-    frames = [1, 2, 5, 4, 6, 7]
-    outs = [np.empty(6), np.empty(6, dtype=np.float32), np.empty(12)[::2], [0.0] * 6]
-    mixed, plain = mc.FKSolver(geometry=jaw), mc.FKSolver(geometry=jaw)
-    for k in range(3 * len(frames)):
-        t, lengths, out = frames[k % 6], lengths_kinds[k % 6], outs[k % 4]
+    mixed, plain, plain_out = mc.FKSolver(geometry=jaw), mc.FKSolver(geometry=jaw), np.empty(6)
+    combos = [(a, b) for a in LENGTH_KINDS for b in OUT_KINDS]
+    for k, (lengths_kind, out_kind) in enumerate(combos):
+        t = 200 + (2 * k) % 98
+        assert mixed.step_into(np.ascontiguousarray(L[t]), plain_out) == 0
+        assert plain.step(L[t].copy()).converged
+        assert mixed._call is not None  # armed: the next call tries the kernel first
+        lengths, out = LENGTH_KINDS[lengths_kind](L[t + 1]), OUT_KINDS[out_kind]()
         code = mixed.step_into(lengths, out)
-        ref = plain.step(np.asarray(lengths, dtype=np.float64).copy())
-        assert STATUSES[code] == ref.status == "converged"
-        np.testing.assert_array_equal(np.asarray(out)[:6], ref.pose.astype(np.asarray(out).dtype))
-        np.testing.assert_allclose(np.asarray(out, dtype=float), X[t], atol=1e-6)
-        again, ref_again = mixed.step(lengths), plain.step(np.array(lengths, dtype=float))
-        assert again.iterations == ref_again.iterations  # the same warm start after it
-        np.testing.assert_array_equal(again.pose, ref_again.pose)
+        ref = plain.step(np.array(lengths, dtype=np.float64))
+        name = f"{lengths_kind} lengths, {out_kind} out"
+        assert STATUSES[code] == ref.status == "converged", name
+        got = np.asarray(out)[:6]
+        np.testing.assert_array_equal(got, ref.pose.astype(got.dtype), err_msg=name)
+        np.testing.assert_allclose(got.astype(float), X[t + 1], atol=1e-6, err_msg=name)
+    for k, lengths_kind in enumerate(LENGTH_KINDS):  # the same for step
+        t = 200 + (2 * k) % 98
+        mixed.step(np.ascontiguousarray(L[t]))
+        plain.step(L[t].copy())
+        lengths = LENGTH_KINDS[lengths_kind](L[t + 1])
+        got, ref = mixed.step(lengths), plain.step(np.array(lengths, dtype=np.float64))
+        assert got.converged and got.iterations == ref.iterations, lengths_kind
+        np.testing.assert_array_equal(got.pose, ref.pose, err_msg=lengths_kind)
+
+
+def test_big_endian_arrays_after_an_unaligned_one_are_converted():
+    # numba 0.68's type cache takes a big-endian float64 array for a native one once it
+    # has typed an unaligned float64 array (its fingerprint leaves out byte order), so
+    # the fast path checks the dtype itself. A fresh process: the cache is per process.
+    code = """
+import numpy as np, masticate_cli as mc
+from masticate_cli.formats.tables import read_pose_table
+from masticate_cli.kinematics.legs import leg_lengths
+from masticate_cli.resources import data_path
+g = mc.load_geometry()
+X = read_pose_table(data_path("sample_tracks/chewing_truth.csv")).pose[200:210]
+L = leg_lengths(X, g.skull, g.mandible)
+s = mc.FKSolver(g)
+s.step(L[0])
+u = np.frombuffer(bytearray(49), dtype=np.float64, offset=1, count=6)
+u[:] = L[1]
+assert s.step(u).converged
+s.step(L[2])
+r = s.step(L[3].astype(">f8"))
+assert r.converged and np.abs(r.pose - X[3]).max() < 1e-12, (r.status, r.pose - X[3])
+out = np.zeros(6, dtype=">f8")
+assert s.step_into(L[4], out) == 0 and np.abs(out - X[4]).max() < 1e-12, out - X[4]
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_a_call_made_while_converting_the_lengths_or_writing_out_does_not_mix_frames(jaw, track):
+    # Lengths whose __float__, or an out whose __setitem__, steps the same solver: the
+    # inner call runs first, and the outer one still solves and returns its own frame
+    # (before, the inner call wrote into the buffers the outer one was filling or
+    # copying from: a converged pose of other lengths).
+    X, L = track
+    solver = mc.FKSolver(geometry=jaw)
+
+    class Leg(float):
+        def __float__(self):
+            solver.step(L[240])
+            return float.__float__(self)
+
+    r = solver.step([Leg(v) if i == 3 else v for i, v in enumerate(L[212])])
+    assert r.converged
+    np.testing.assert_allclose(r.pose, X[212], atol=1e-12)
+
+    class Out(np.ndarray):
+        def __setitem__(self, key, value):
+            solver.step_into(L[240], np.empty(6, dtype=np.float32))
+            super().__setitem__(key, value)
+
+    out = np.zeros(6).view(Out)
+    assert solver.step_into(L[213], out) == 0
+    np.testing.assert_allclose(np.asarray(out), X[213], atol=1e-12)
 
 
 def test_lengths_whose_conversion_steps_the_same_solver_do_not_hang_it(jaw, track):
     # An object whose __array__ calls step on the solver converting it: the solver's
     # lock is re-entrant, so the inner call runs to its end, then the outer one.
-    import threading
-
     X, L = track
     solver = mc.FKSolver(geometry=jaw)
     inner = []
@@ -287,9 +381,6 @@ print(sorted(out))
 def test_one_solver_shared_by_two_threads_gives_each_call_its_own_frame(jaw, track):
     # Before the lock, 9-11 of 6000 such calls returned another frame's pose marked
     # converged. Switching threads every microsecond makes the interleaving dense.
-    import sys
-    import threading
-
     X, L = track
     solver = mc.FKSolver(geometry=jaw)
     errors = []
