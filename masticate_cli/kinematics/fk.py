@@ -382,10 +382,10 @@ def solve_fk_sequential(
 
     Sequential by nature (one compiled loop, ``kernels.run_sequential``, on the
     kernel of ``FKSolver.step``). Without ``model`` the first frame starts from
-    ``first_guess`` and a frame that does not converge hands on the last converged
-    pose (one at the iteration cap, its last iterate). With ``model`` the network
-    starts the first frame, every frame after another failure, and frames whose
-    lengths moved more than ``jump_m`` (metres, on any leg) since the last one. ``announce`` as for
+    ``first_guess`` and a frame that does not converge hands on the last
+    converged pose. With ``model`` the network starts the first frame, every
+    frame after a failure, and frames whose lengths moved more than ``jump_m``
+    (metres, on any leg) since the last converged one. ``announce`` as for
     ``solve_fk``: a first run compiles the warm start's kernels (and the scalar
     kernel, for frames that need the fallback), announced, and the result's
     ``compile_s`` says how long that took.

@@ -1100,21 +1100,11 @@ def _guess(F, I):  # noqa: E741 (F floats, I ints)
 @njit(cache=True, error_model="numpy", inline="always")
 def _settle(F, I, code):  # noqa: E741 (F floats, I ints)
     # The warm state after a frame solved into F[x] (every frame, NaN lengths too).
-    # Settled -- converged, or at the iteration cap with a finite last iterate -- its
-    # pose starts the next frame, and the run grows to 2 unless the frame before was not
-    # settled or the legs jumped (_moved) since it, whatever started it. (A frame at the
-    # cap is all but solved: with a cap below the 3 iterations a network's guess needs,
-    # a restart from the network would fail every frame after it, and a run broken at
-    # each would leave every frame one extrapolation short: measured, 122 of 1 000
-    # chewing frames converged at max_iter 2 before, 999 now.) NaN lengths, or another
-    # failure without a network: the last settled pose stays, the run restarts. Another
-    # failure with a network: the network starts the next frame.
-    settled = code == CONVERGED
-    if code == MAX_ITERATIONS:
-        settled = True
-        for i in range(6):
-            settled = settled and math.isfinite(F[_FX + i])
-    if settled:
+    # Converged: its pose starts the next frame, and the run grows to 2 unless the frame
+    # before did not converge or the legs jumped (_moved) since it, whatever started it.
+    # NaN lengths, or a failure without a network: the last converged pose stays, the
+    # run restarts. A failure with a network: the network starts the next frame.
+    if code == CONVERGED:
         fresh = F[_FST] == 0.0 or F[_FST + _FRUN] == 0.0 or _moved(F)
         for i in range(6):
             F[_FST + 13 + i], F[_FST + 20 + i] = F[_FST + 1 + i], F[_FST + 7 + i]
@@ -1132,12 +1122,11 @@ def step_frame_scalar(F, I):  # noqa: E741 (F floats, I ints)
 
     The lengths in F's ``L``, the result into its ``out`` (``step_workspace``), the warm
     start in its ``state`` (``_guess``, ``_settle``): the pose extrapolated from the
-    last two settled frames in a row (converged, or at the iteration cap: its last
-    iterate), or the last one's. With a network, the network starts the first frame,
-    the frame after another failure, and a frame whose lengths moved more than
-    settings[6] metres on some leg since the last settled one; without,
+    last two converged frames in a row, or the last one's. With a network, the network
+    starts the first frame, the frame after a failure, and a frame whose lengths moved
+    more than settings[6] metres on some leg since the last converged one; without,
     ``first_guess`` starts the first frame. NaN lengths give invalid_input and keep
-    the last settled pose. Returns the status code.
+    the last converged pose. Returns the status code.
     """
     order, tol, stop, max_iter, fallback, radius = unpack_settings(F[_FC : _FC + 7])
     _guess(F, I)

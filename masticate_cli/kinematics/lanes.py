@@ -40,7 +40,7 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
-# numba cache stamp (tools/cache_stamps.py): a91b94b3af586966
+# numba cache stamp (tools/cache_stamps.py): f26780eee30b8388
 
 from __future__ import annotations
 

@@ -41,11 +41,10 @@ def first_guesses(result: FKResult, lengths, geometry: Geometry, guess, model) -
     Returns
     -------
     (T, 6) float, m/rad
-        For "previous", the pose extrapolated from the last two settled frames
-        (converged, or at the iteration cap: its last iterate), or the last one's, or
-        the network's guess (the rest pose without one) where the kernel restarted: the
-        first frame, after another failure (with a network), and after a jump of the
-        lengths (see ``kernels._guess``, ``_settle``).
+        For "previous", the pose extrapolated from the last two converged frames, or
+        the last one's, or the network's guess (the rest pose without one) where the
+        kernel restarted: the first frame, after a failure (with a network), and
+        after a jump of the lengths (see ``kernels._guess``).
     """
     L = np.asarray(lengths, dtype=float)
     T = len(L)
@@ -71,19 +70,16 @@ def _network_guess(L: np.ndarray, model, geometry: Geometry) -> np.ndarray:
 
 def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
     # The kernel's warm start (kernels._guess, _settle), vectorised: from the last
-    # settled frame p before t (converged, or at the iteration cap with a finite last
-    # iterate, which its pose holds), unless (with a network) another failure came
-    # after it or the lengths jumped since; extrapolated from p = t - 1 and t - 2 when
-    # both settled, with no jump between them, and the lengths' second difference at
-    # t is below their first (max over the legs).
+    # converged frame p before t, unless (with a network) a failure came after it or the
+    # lengths jumped since; extrapolated from p = t - 1 and t - 2 when both converged,
+    # with no jump between them, and the lengths' second difference at t is below
+    # their first (max over the legs).
     codes = result.status_codes()
     t = np.arange(len(L))
     conv = codes == CODE["converged"]
-    capped = (codes == CODE["max_iterations"]) & np.isfinite(result.pose).all(axis=1)
-    settled = conv | capped
-    failed = ~settled & (codes != CODE["invalid_input"])
-    last_settled = np.maximum.accumulate(np.where(settled, t, -1))
-    prev = np.r_[-1, last_settled[:-1]]
+    failed = ~conv & (codes != CODE["invalid_input"])
+    last_conv = np.maximum.accumulate(np.where(conv, t, -1))
+    prev = np.r_[-1, last_conv[:-1]]
     p = np.maximum(prev, 0)
     warm = prev >= 0
     if use_net:
@@ -93,7 +89,7 @@ def _warm_starts(L, result, fresh, use_net: bool, jump_m: float) -> np.ndarray:
             warm &= (np.abs(L - L[p]) <= jump_m).all(axis=1)
     before = np.maximum(t - 2, 0)
     with np.errstate(invalid="ignore"):
-        run = np.r_[False, settled][: len(L)] & np.r_[False, False, settled][: len(L)]
+        run = (prev == t - 1) & np.r_[False, False, conv][: len(L)]  # t - 2 converged
         run &= (np.abs(L[p] - L[before]) <= jump_m).all(axis=1)
         first = np.abs(L - L[p]).max(axis=1)
         second = np.abs((L - L[p]) - (L[p] - L[before])).max(axis=1)  # as the kernel

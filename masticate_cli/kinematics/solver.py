@@ -132,9 +132,8 @@ class FKSolver:
 
     ``step`` starts from the pose extrapolated from the last two converged frames
     in a row, where that predicts the lengths better than the last pose does (not
-    at a hold, nor on jittery lengths), else from the last converged pose (a frame
-    at the iteration cap counts as converged here, with its last iterate); the
-    network starts the first frame, the frame after another failure, and a frame whose
+    at a hold, nor on jittery lengths), else from the last converged pose; the
+    network starts the first frame, the frame after a failure, and a frame whose
     lengths moved more than the geometry's ``[solver] warm_start_jump_mm`` on some
     leg. NaN lengths give ``invalid_input`` and keep the last converged pose (the
     next frame starts from it); lengths no pose reaches give

@@ -255,21 +255,6 @@ def test_the_warm_start_guess_and_its_state(jaw):
     assert settle(K.CONVERGED, 1, 2, X[1], far) == (1, 1)
     assert settle(K.NO_SOLUTION, 1, 2, X[1], L[2]) == (0, 0)
     assert settle(K.INVALID_INPUT, 1, 2, X[1], L[2]) == (1, 0)
-    # At the iteration cap the frame's last iterate starts the next one (network or
-    # not), as a converged pose would; a non-finite iterate counts as any failure.
-    for use_net in (True, False):
-        guess, settle, state = workspace(use_net)
-        iterate = guess(1, 2, X[1], L[2])  # the extrapolated start, as if never moved
-        assert settle(K.MAX_ITERATIONS, 1, 2, X[1], L[2]) == (1, 2)
-        np.testing.assert_array_equal(state[1:7], iterate)
-        np.testing.assert_array_equal(state[7:13], L[2])
-        np.testing.assert_array_equal(state[13:19], X[1])
-        assert settle(K.MAX_ITERATIONS, 1, 0, X[1], L[2]) == (1, 1)
-    F, I, views = K.step_workspace(*_setup(jaw, True, 1e-10, "step", 3))  # noqa: E741
-    views["state"][0], views["state"][19] = 1.0, 2.0
-    views["x"][:] = [np.nan, 0, 0, 0, 0, 0]
-    K._settle(F, I, K.MAX_ITERATIONS)  # with a network: the network starts the next frame
-    assert views["state"][0] == 0 and views["state"][19] == 0
 
 
 def test_a_gap_restarts_the_run_on_the_lean_path_as_on_the_scalar_kernel(jaw):

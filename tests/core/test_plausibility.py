@@ -260,16 +260,6 @@ def test_the_warm_start_first_guesses_are_those_the_iteration_started_from(jaw):
     # The extrapolation is in use: from the last converged pose alone, more iterations.
     prev = solve_fk(L[1:], jaw.skull, jaw.mandible, r.pose[:-1])
     assert prev.iterations[1000:1900].mean() > r.iterations[1001:1901].mean() + 0.5
-    # At an iteration cap of 2, frames the network starts end at the cap, and their last
-    # iterate starts the next frame.
-    r = solve_fk_sequential(L[:1500], jaw.skull, jaw.mandible, model=net, max_iter=2,
-                            jump_m=jaw.warm_start_jump_m)  # fmt: skip
-    capped = r.status == "max_iterations"
-    assert 0 < capped.sum() < 20 and (r.status[~capped] == "converged").all()
-    first = first_guesses(r, L[:1500], jaw, "previous", net)
-    ref = solve_fk(L[:1500], jaw.skull, jaw.mandible, first, max_iter=2)
-    np.testing.assert_array_equal(ref.status, r.status)
-    assert (ref.iterations == r.iterations).mean() > 0.999
 
 
 @pytest.mark.parametrize("guess", ["nn", "rest", "previous"])

@@ -103,21 +103,6 @@ def test_step_uses_the_network_after_a_jump(track, jaw):
     assert not np.array_equal(via_net.pose, via_warm.pose)  # two different starts
 
 
-def test_step_at_an_iteration_cap_below_the_networks_need_still_tracks(jaw, track):
-    # With max_iter 2, the frame the network starts ends at the cap (it needs 3), and so
-    # does the next, started from its last iterate; from then on each frame starts from
-    # the pose extrapolated from those two, and converges. (Restarting from the network
-    # after each, 122 of the 1 000 chewing frames converged.)
-    X, L = track
-    solver = mc.FKSolver(geometry=jaw, max_iter=2)
-    out = [solver.step(L[t]) for t in range(200, 300)]
-    assert [r.status for r in out[:2]] == ["max_iterations"] * 2
-    assert all(r.converged for r in out[2:]), [r.status for r in out]
-    np.testing.assert_allclose(np.stack([r.pose for r in out[2:]]), X[202:300], atol=1e-12)
-    batch = solver.solve(L[200:300], guess="previous")  # the same warm start, retried
-    np.testing.assert_array_equal(batch.iterations[2:], [r.iterations for r in out[2:]])
-
-
 def test_warm_start_jump_config_is_validated():
     for bad in ("-1", "0", '"far"', "nan"):
         with pytest.raises(GeometryError, match="warm_start_jump_mm"):
