@@ -292,13 +292,20 @@ class FKSolver:
     def _lengths(self, lengths) -> np.ndarray:
         # Lengths of another type than the kernel's (_plain): checked, and copied into the
         # solver's own buffer. The caller holds the lock.
-        if np.ma.isMaskedArray(lengths):  # a masked leg has no number: invalid_input
-            lengths = np.ma.asarray(lengths, dtype=float).filled(np.nan)
-        kind = np.asarray(lengths).dtype
+        refused = UsageError("lengths must be six numbers in metres", param="lengths")
+        try:
+            kind = np.asarray(lengths).dtype  # a masked array's: its data's
+        except (TypeError, ValueError):  # a ragged list
+            raise refused from None
         if kind.kind not in "iufO":  # not complex, bool, text, dates or records
             raise UsageError(
                 f"lengths must be six real numbers in metres, got dtype {kind}", param="lengths"
             )
+        if np.ma.isMaskedArray(lengths):  # a masked leg has no number: invalid_input
+            try:
+                lengths = np.ma.asarray(lengths, dtype=float).filled(np.nan)
+            except (TypeError, ValueError, OverflowError):  # objects that are no numbers
+                raise refused from None
         if np.shape(lengths) != (6,):  # never broadcast a scalar or a row of 5 to six legs
             raise UsageError(
                 f"lengths must be one frame (6,) in metres, got shape {np.shape(lengths)}",
@@ -308,7 +315,7 @@ class FKSolver:
         try:
             values[:] = lengths
         except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond float
-            raise UsageError("lengths must be six numbers in metres", param="lengths") from None
+            raise refused from None
         self._L[:] = values
         return self._L
 

@@ -175,6 +175,16 @@ def test_step_takes_lengths_and_out_of_any_real_type_and_compiles_nothing_more(j
             solver.step(bad)
     masked = np.ma.masked_array(L[3], mask=[0, 0, 1, 0, 0, 0])
     assert solver.step(masked).status == "invalid_input"
+    # Masked arrays of what a plain array may not hold are refused alike (a masked
+    # complex array lost its imaginary part; masked dates were solved as metres), and
+    # a ragged list or masked text is a UsageError, not numpy's ValueError.
+    for values in (L[3] + 1j, np.ones(6, dtype=bool), np.zeros(6, dtype="datetime64[ns]")):
+        with pytest.raises(UsageError, match=r"^lengths must be six real numbers"):
+            solver.step(np.ma.masked_array(values, mask=[0, 0, 1, 0, 0, 0]))
+    words = np.ma.masked_array(np.array(["x"] * 6, dtype=object), mask=[1] + [0] * 5)
+    for bad in ([*L[3][:5], [0.1, 0.2]], np.ma.masked_array(["a"] * 6, mask=[0] * 6), words):
+        with pytest.raises(UsageError, match=r"^lengths must be six"):
+            solver.step(bad)
     assert len(kernels.step_packed.signatures) == 1
 
 
