@@ -1,7 +1,9 @@
 """Stamp each FK kernel module with a hash of the kernel files it calls into.
 
-Run: python tools/cache_stamps.py (after tools/lanes_lu.py and tools/lean_frame.py;
-tests/core/test_lean.py checks every stamp is current).
+Run: python tools/cache_stamps.py after any edit of a kernel module or of a
+generator (tests/core/test_lean.py checks every stamp is current). It stamps trig.py,
+runs the two generators (tools/lanes_lu.py, tools/lean_frame.py: each writes its
+module's stamp, which covers trig.py), then stamps kernels.py and lanes.py.
 
 Why: numba's cache keys a compiled function by the content of its own file only
 (numba 0.68: a hash of the file's bytes). A kernel in kernels.py that calls
@@ -15,6 +17,7 @@ numba compiles it again.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import re
 import sys
 from pathlib import Path
@@ -23,6 +26,7 @@ KERNELS = Path(__file__).resolve().parents[1] / "masticate_cli" / "kinematics"
 # Each kernel module, and the modules whose compiled functions it calls (in an order
 # where a module comes after those it depends on: its stamp covers theirs).
 DEPENDS = {
+    "trig.py": ("select.py",),
     "lanes_lu.py": ("select.py", "trig.py"),
     "lean.py": ("select.py", "trig.py"),
     "kernels.py": ("lean.py", "select.py", "trig.py"),
@@ -47,19 +51,34 @@ def current(module: str) -> str | None:
     return found.group(0) if found else None
 
 
+def _generate(name: str) -> None:
+    # Run tools/<name>'s main(): it writes its module, with its own stamp line.
+    spec = importlib.util.spec_from_file_location(name[:-3], Path(__file__).with_name(name))
+    generator = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(generator)
+    generator.main()
+
+
+def _restamp(module: str) -> bool:
+    path = KERNELS / module
+    text = path.read_text(encoding="utf-8")
+    line = stamp(module)
+    text, n = _PATTERN.subn(line, text, count=1)
+    if n != 1:
+        print(f"no stamp line in {path}", file=sys.stderr)
+        return False
+    path.write_text(text, encoding="utf-8")
+    print(f"{module}: {line[-16:]}", file=sys.stderr)
+    return True
+
+
 def main() -> int:
-    """Rewrite the stamp line of the hand-written modules (the generators write their own)."""
-    for module in ("kernels.py", "lanes.py"):
-        path = KERNELS / module
-        text = path.read_text(encoding="utf-8")
-        line = stamp(module)
-        text, n = _PATTERN.subn(line, text, count=1)
-        if n != 1:
-            print(f"no stamp line in {path}", file=sys.stderr)
-            return 1
-        path.write_text(text, encoding="utf-8")
-        print(f"{module}: {line[-16:]}", file=sys.stderr)
-    return 0
+    """Stamp the hand-written modules and run the generators, dependencies first."""
+    if not _restamp("trig.py"):
+        return 1
+    _generate("lanes_lu.py")
+    _generate("lean_frame.py")
+    return 0 if _restamp("kernels.py") and _restamp("lanes.py") else 1
 
 
 if __name__ == "__main__":

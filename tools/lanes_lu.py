@@ -34,8 +34,7 @@ import math
 
 from numba import njit
 
-from .select import select
-from .trig import CONTRACT
+from .select import fnma, select
 
 # lanes.py's layout, copied here by the generator (numba's cache knows a function's own
 # file, not the modules its constants come from; the test that this file is current
@@ -106,7 +105,7 @@ def _factor_body(n: Names, ind: str, pivot=_lane_pivot) -> list[str]:
             out.append(f"{ind}{n.new(f'a{i}{k}')} = {f}")
             for j in range(k + 1, N):
                 old = n[f"a{i}{j}"]
-                out.append(f"{ind}{n.new(f'a{i}{j}')} = {old} - {f} * {n[f'a{k}{j}']}")
+                out.append(f"{ind}{n.new(f'a{i}{j}')} = fnma({f}, {n[f'a{k}{j}']}, {old})")
         out.append(f"{ind}{n.new(f'a{k}{k}')} = {n['inv']}")
     return out
 
@@ -123,11 +122,11 @@ def _solve_body(n: Names, b: str, ind: str) -> list[str]:
     for i in range(N):
         for j in range(i):
             old = n[f"{b}{i}"]
-            out.append(f"{ind}{n.new(f'{b}{i}')} = {old} - {n[f'a{i}{j}']} * {n[f'{b}{j}']}")
+            out.append(f"{ind}{n.new(f'{b}{i}')} = fnma({n[f'{b}{j}']}, {n[f'a{i}{j}']}, {old})")
     for i in range(N - 1, -1, -1):
         for j in range(i + 1, N):
             old = n[f"{b}{i}"]
-            out.append(f"{ind}{n.new(f'{b}{i}')} = {old} - {n[f'a{i}{j}']} * {n[f'{b}{j}']}")
+            out.append(f"{ind}{n.new(f'{b}{i}')} = fnma({n[f'{b}{j}']}, {n[f'a{i}{j}']}, {old})")
         old = n[f"{b}{i}"]
         out.append(f"{ind}{n.new(f'{b}{i}')} = {old} * {n[f'a{i}{i}']}")
     return out
@@ -137,7 +136,8 @@ def _unit_solve(n: Names, k: int, ind: str) -> list[str]:
     # (LU)^-1 e_k and its column sum into n["c"], as ``_solve_body`` without the row
     # swaps and without the terms the zeros of e_k make exact: b - a * 0 is b and
     # 0 - a * b is -(a * b) rounded once, fused or not, so every nonzero entry is the
-    # scalar kernel's, bit for bit (a zero may differ in sign; its abs does not). No
+    # scalar kernel's, bit for bit (a zero may differ in sign; its abs does not). The
+    # multiply-adds are fnma, as LLVM fuses them in the scalar kernel. No
     # swaps: the scalar kernel solves for the permuted e_piv(j), and the inverse's
     # columns are the same set, so their largest sum is the same number.
     out = []
@@ -147,9 +147,12 @@ def _unit_solve(n: Names, k: int, ind: str) -> list[str]:
         # val[i] - a * val[j], where val[j] is a name or exactly 0.0 or 1.0
         if val[j] == 0.0:
             return
-        b = "" if val[j] == 1.0 else f" * {val[j]}"
         old = "0.0" if val[i] == 0.0 else val[i]
-        out.append(f"{ind}{n.new(f'e{i}')} = {old} - {a}{b}")
+        if val[j] == 1.0:
+            value = f"{old} - {a}"
+        else:
+            value = f"fnma({val[j]}, {a}, {old})"
+        out.append(f"{ind}{n.new(f'e{i}')} = {value}")
         val[i] = n[f"e{i}"]
 
     for i in range(N):
@@ -202,7 +205,7 @@ def source() -> str:
     # Compiled functions, not inlined: numba's inlining copies the callee's IR at each
     # call site, and for these long bodies that copy was most of the first run's
     # compile time (profiled: 130 of 225 s). The rows are the layout's constants.
-    deco = '@njit(cache=True, error_model="numpy", fastmath=CONTRACT)'
+    deco = '@njit(cache=True, error_model="numpy")'
     lines = [HEADER.format(stamp=stamp_line(OUT.name)), *_layout(), "", "", deco, "def factor(S):"]
     lines.append('    """kernels.lu_factor of the Jacobian rows _J into _LU, pivots into _PIV.')
     lines.append("")

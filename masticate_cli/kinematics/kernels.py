@@ -34,7 +34,7 @@ that need the fallback or the limits to this kernel in the same way. Status code
 are indices into ``fk.STATUSES``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): 4777fdf030c27ca8
+# numba cache stamp (tools/cache_stamps.py): a1d371958e6ac735
 
 from __future__ import annotations
 
@@ -46,7 +46,17 @@ from numba import njit
 
 from .lean import POSE as LEAN_POSE
 from .lean import lean_frame
-from .trig import CONTRACT, _rotation, _sincos  # noqa: F401 (_sincos: here for its tests)
+from .select import fma, fms, fnma
+from .trig import _rotation, _sincos  # noqa: F401 (_sincos: here for its tests)
+
+# Fused multiply-adds where the scalar kernel and the network multiply and add (one
+# rounding instead of two), wherever LLVM finds them. Never in the double-double
+# functions, whose error-free transformations need every product rounded on its own:
+# they are compiled apart. The residual, the Jacobian, the LU, its solves and the
+# condition number write theirs out (select.fma, fms, fnma), as the lane kernel and
+# the lean solve do, which are compiled without contraction: the three then compute
+# the same numbers, bit for bit (select.py says why).
+CONTRACT = {"contract"}
 
 # Status codes: the order of fk.STATUSES (fk checks it).
 RUNNING = -1
@@ -91,10 +101,10 @@ def residual_frame(x, L, skull, mandible, F):
     r00, r01, r02, r10, r11, r12, r20, r21, r22, _, _, _, _ = _rotation(x[3], x[4], x[5])
     for i in range(6):
         b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
-        s0 = x[0] + (r00 * b0 + r01 * b1 + r02 * b2) - skull[i, 0]
-        s1 = x[1] + (r10 * b0 + r11 * b1 + r12 * b2) - skull[i, 1]
-        s2 = x[2] + (r20 * b0 + r21 * b1 + r22 * b2) - skull[i, 2]
-        F[i] = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) - L[i]
+        s0 = x[0] + fma(r02, b2, fma(r00, b0, r01 * b1)) - skull[i, 0]
+        s1 = x[1] + fma(r12, b2, fma(r10, b0, r11 * b1)) - skull[i, 1]
+        s2 = x[2] + fma(r22, b2, fma(r20, b0, r21 * b1)) - skull[i, 2]
+        F[i] = math.sqrt(fma(s2, s2, fma(s0, s0, s1 * s1))) - L[i]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -107,22 +117,22 @@ def residual_jacobian_frame(x, L, skull, mandible, F, J):
     r00, r01, r02, r10, r11, r12, r20, r21, r22, cg, sg, cb, sb = _rotation(x[3], x[4], x[5])
     for i in range(6):
         b0, b1, b2 = mandible[i, 0], mandible[i, 1], mandible[i, 2]
-        q0 = r00 * b0 + r01 * b1 + r02 * b2
-        q1 = r10 * b0 + r11 * b1 + r12 * b2
-        q2 = r20 * b0 + r21 * b1 + r22 * b2
+        q0 = fma(r02, b2, fma(r00, b0, r01 * b1))
+        q1 = fma(r12, b2, fma(r10, b0, r11 * b1))
+        q2 = fma(r22, b2, fma(r20, b0, r21 * b1))
         s0 = x[0] + q0 - skull[i, 0]
         s1 = x[1] + q1 - skull[i, 1]
         s2 = x[2] + q2 - skull[i, 2]
-        S = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        S = math.sqrt(fma(s2, s2, fma(s0, s0, s1 * s1)))
         F[i] = S - L[i]
         u0, u1, u2 = s0 / S, s1 / S, s2 / S
-        w0 = q1 * u2 - q2 * u1
-        w1 = q2 * u0 - q0 * u2
-        w2 = q0 * u1 - q1 * u0
+        w0 = fms(q1, u2, q2 * u1)
+        w1 = fms(q2, u0, q0 * u2)
+        w2 = fms(q0, u1, q1 * u0)
         J[i, 0], J[i, 1], J[i, 2] = u0, u1, u2
         J[i, 3] = w2
-        J[i, 4] = -sg * w0 + cg * w1
-        J[i, 5] = cg * cb * w0 + sg * cb * w1 - sb * w2
+        J[i, 4] = fms(cg, w1, sg * w0)
+        J[i, 5] = fnma(sb, w2, fma(cg * cb, w0, sg * cb * w1))
 
 
 # ---------------------------------------------------------------- double-double
@@ -308,7 +318,7 @@ def lu_factor(A, piv):
             f = A[i, k] * inv
             A[i, k] = f
             for j in range(k + 1, 6):
-                A[i, j] -= f * A[k, j]
+                A[i, j] = fnma(f, A[k, j], A[i, j])
         A[k, k] = inv
     return True
 
@@ -323,12 +333,12 @@ def lu_solve(A, piv, b):
     for i in range(6):
         acc = b[i]
         for j in range(i):
-            acc -= A[i, j] * b[j]
+            acc = fnma(b[j], A[i, j], acc)
         b[i] = acc
     for i in range(5, -1, -1):
         acc = b[i]
         for j in range(i + 1, 6):
-            acc -= A[i, j] * b[j]
+            acc = fnma(b[j], A[i, j], acc)
         b[i] = acc * A[i, i]
 
 
@@ -367,12 +377,12 @@ def _lu_inverse(LU, X):
         for j in range(i):
             a = LU[i, j]
             for k in range(6):
-                X[i, k] -= a * X[j, k]
+                X[i, k] = fnma(X[j, k], a, X[i, k])
     for i in range(5, -1, -1):
         for j in range(i + 1, 6):
             a = LU[i, j]
             for k in range(6):
-                X[i, k] -= a * X[j, k]
+                X[i, k] = fnma(X[j, k], a, X[i, k])
         d = LU[i, i]
         for k in range(6):
             X[i, k] *= d

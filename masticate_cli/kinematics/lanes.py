@@ -17,22 +17,22 @@ docs/performance.md):
   called, once per 16 frames. No array view and no array argument sits inside a loop
   over the lanes, so reference counts are paid per call, never per frame.
 
-Each lane runs the scalar kernel's expressions in the same order, and a frame gets the
-scalar kernel's status and iteration count (tested on 10^5 frames); poses agree within
-1e-14 where the Jacobian is well conditioned and within cond x eps / 10 elsewhere,
-because LLVM fuses a few multiply-adds differently in vector code. The lanes run the
-common path only: the order-k (or Newton) steps with the double residual. A frame that
-needs anything else -- the undo and Levenberg-Marquardt fallback, a Jacobian whose
-pivots call for the exact condition number, a singular or non-finite one, divergence,
-round-off stagnation, the iteration limit, an angle beyond the sine's reduction range --
-leaves its lane and is solved again from its starting guess by the scalar kernel, so
-its result is the scalar kernel's by construction. The lanes only mark such frames;
-``solve_batch`` hands them over after the lanes are done, so that the scalar kernel
-(a first-run compile of its own, about as long as the lanes') is compiled only for a
-batch that needs it. A frame whose lengths or guess are not finite gets invalid_input
-in the lanes, as the scalar kernel would give it. Tolerances below ``PRECISE_TOL``
-(the double-double residual) and recorded iterates use the scalar kernel throughout,
-as does the warm start (sequential by nature).
+Each lane runs the scalar kernel's expressions in the same order, with the same
+multiply-adds written as fma (select.py; this module is compiled without contraction, so
+LLVM fuses nothing else), and a frame gets the scalar kernel's result bit for bit:
+status, iterations, pose, residual, condition number (tested on 10^5 frames). The lanes
+run the common path only: the order-k (or Newton) steps with the double residual. A
+frame that needs anything else -- the undo and Levenberg-Marquardt fallback, a Jacobian
+whose pivots call for the exact condition number, a singular or non-finite one,
+divergence, round-off stagnation, the iteration limit, an angle beyond the sine's
+reduction range -- leaves its lane and is solved again from its starting guess by the
+scalar kernel, so its result is the scalar kernel's by construction. The lanes only mark
+such frames; ``solve_batch`` hands them over after the lanes are done, so that the
+scalar kernel (a first-run compile of its own, about as long as the lanes') is compiled
+only for a batch that needs it. A frame whose lengths or guess are not finite gets
+invalid_input in the lanes, as the scalar kernel would give it. Tolerances below
+``PRECISE_TOL`` (the double-double residual) and recorded iterates use the scalar kernel
+throughout, as does the warm start (sequential by nature).
 
 Lanes are refilled: when a frame converges its lane takes the next frame, so the lanes
 stay busy whatever the iteration counts. Converged frames wait in a finishing queue of
@@ -40,7 +40,7 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
-# numba cache stamp (tools/cache_stamps.py): f26780eee30b8388
+# numba cache stamp (tools/cache_stamps.py): 1c393393ded3e265
 
 from __future__ import annotations
 
@@ -72,6 +72,7 @@ from .kernels import (
 )
 from .kernels import solve_batch as solve_batch_scalar
 from .lanes_lu import condition, factor, solve
+from .select import fma, fms, fnma
 from .trig import (
     _COS_TAYLOR_D,
     _PIO2_1,
@@ -80,7 +81,6 @@ from .trig import (
     _REDUCE_MAX,
     _SIN_TAYLOR_D,
     _TWO_OVER_PI,
-    CONTRACT,
 )
 
 # --- layout (tools/lanes_lu.py reads from here to the end marker)
@@ -152,7 +152,7 @@ def _fill_geometry(S, skull, mandible):
 # ---------------------------------------------------------------- kinematics, per lane
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _trig(S, nl, src, flag):
     # cos and sin of the three angles of the pose rows at src, as trig._sincos; an
     # angle beyond its reduction range (or NaN) sets the lane's flag row to _SCALAR.
@@ -163,15 +163,13 @@ def _trig(S, nl, src, flag):
             x = x if ok else 0.0
             # Doubles throughout (np.floor, not math.floor's int64; the quadrant as k mod 4
             # in exact double arithmetic): AVX2 converts no vector of doubles to int64.
-            k = np.floor(x * _TWO_OVER_PI + 0.5)
-            r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+            k = np.floor(fma(x, _TWO_OVER_PI, 0.5))
+            r = fnma(k, _PIO2_3, fnma(k, _PIO2_2, fnma(k, _PIO2_1, x)))
             z = r * r
-            s = (
-                (((((_S8 * z + _S7) * z + _S6) * z + _S5) * z + _S4) * z + _S3) * z + _S2
-            ) * z + _S1
-            c = (((((_C9 * z + _C8) * z + _C7) * z + _C6) * z + _C5) * z + _C4) * z + _C3
-            c = (c * z + _C2) * z
-            c, s = (c + _C1) * z + 1.0, (s * z) * r + r
+            s = fma(fma(fma(fma(fma(fma(_S8, z, _S7), z, _S6), z, _S5), z, _S4), z, _S3), z, _S2)
+            s = fma(s, z, _S1)
+            c = fma(fma(fma(fma(fma(fma(_C9, z, _C8), z, _C7), z, _C6), z, _C5), z, _C4), z, _C3)
+            c, s = fma(fma(fma(c, z, _C2), z, _C1), z, 1.0), fma(s * z, r, r)
             q = k - 4.0 * np.floor(k * 0.25)
             odd = (q == 1.0) | (q == 3.0)
             c, s = (-s if odd else c), (c if odd else s)
@@ -182,24 +180,24 @@ def _trig(S, nl, src, flag):
             S[flag * nl + t] = v if ok else _SCALAR
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _residual(S, nl, src, lrow, frow, flag):
     # F(X) of Eq. 7 at the pose rows src, lengths lrow, into frow; keeps q_i = R b_i,
     # s_i and |s_i| for the Jacobian. The expressions of trig._rotation and
-    # residual_frame, the legs inside the lane loop as there: R is formed in registers
-    # (through memory, LLVM fused other products into multiply-adds than in the scalar
-    # kernel, and residuals moved by an ulp), the geometry read from its lane rows.
+    # residual_frame, their fma included, the legs inside the lane loop as there: R is
+    # formed in registers, the geometry read from its lane rows.
     _trig(S, nl, src, flag)
     for t in range(nl):
         cg, sg = S[_ANG * nl + t], S[(_ANG + 1) * nl + t]
         cb, sb = S[(_ANG + 2) * nl + t], S[(_ANG + 3) * nl + t]
         ca, sa = S[(_ANG + 4) * nl + t], S[(_ANG + 5) * nl + t]
+        cgsb, sgsb = cg * sb, sg * sb
         r00 = cg * cb
-        r01 = cg * sb * sa - sg * ca
-        r02 = cg * sb * ca + sg * sa
+        r01 = fms(cgsb, sa, sg * ca)
+        r02 = fma(cgsb, ca, sg * sa)
         r10 = sg * cb
-        r11 = sg * sb * sa + cg * ca
-        r12 = sg * sb * ca - cg * sa
+        r11 = fma(sgsb, sa, cg * ca)
+        r12 = fms(sgsb, ca, cg * sa)
         r20 = -sb
         r21 = cb * sa
         r22 = cb * ca
@@ -208,13 +206,13 @@ def _residual(S, nl, src, lrow, frow, flag):
             a0, a1 = S[(_GEO + 6 * i) * nl + t], S[(_GEO + 6 * i + 1) * nl + t]
             a2, b0 = S[(_GEO + 6 * i + 2) * nl + t], S[(_GEO + 6 * i + 3) * nl + t]
             b1, b2 = S[(_GEO + 6 * i + 4) * nl + t], S[(_GEO + 6 * i + 5) * nl + t]
-            q0 = r00 * b0 + r01 * b1 + r02 * b2
-            q1 = r10 * b0 + r11 * b1 + r12 * b2
-            q2 = r20 * b0 + r21 * b1 + r22 * b2
+            q0 = fma(r02, b2, fma(r00, b0, r01 * b1))
+            q1 = fma(r12, b2, fma(r10, b0, r11 * b1))
+            q2 = fma(r22, b2, fma(r20, b0, r21 * b1))
             s0 = x0 + q0 - a0
             s1 = x1 + q1 - a1
             s2 = x2 + q2 - a2
-            n = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            n = math.sqrt(fma(s2, s2, fma(s0, s0, s1 * s1)))
             S[(frow + i) * nl + t] = n - S[(lrow + i) * nl + t]
             S[(_QV + 3 * i) * nl + t], S[(_QV + 3 * i + 1) * nl + t] = q0, q1
             S[(_QV + 3 * i + 2) * nl + t] = q2
@@ -223,7 +221,7 @@ def _residual(S, nl, src, lrow, frow, flag):
             S[(_NRM + i) * nl + t] = n
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _jacobian(S, nl):
     # dF/dX (Eq. 8) from the last _residual, the expressions of residual_jacobian_frame.
     for i in range(6):
@@ -235,17 +233,17 @@ def _jacobian(S, nl):
             s0, s1 = S[(_SV + 3 * i) * nl + t], S[(_SV + 3 * i + 1) * nl + t]
             s2, n = S[(_SV + 3 * i + 2) * nl + t], S[(_NRM + i) * nl + t]
             u0, u1, u2 = s0 / n, s1 / n, s2 / n
-            w0 = q1 * u2 - q2 * u1
-            w1 = q2 * u0 - q0 * u2
-            w2 = q0 * u1 - q1 * u0
+            w0 = fms(q1, u2, q2 * u1)
+            w1 = fms(q2, u0, q0 * u2)
+            w2 = fms(q0, u1, q1 * u0)
             row = _J + 6 * i
             S[row * nl + t], S[(row + 1) * nl + t], S[(row + 2) * nl + t] = u0, u1, u2
             S[(row + 3) * nl + t] = w2
-            S[(row + 4) * nl + t] = -sg * w0 + cg * w1
-            S[(row + 5) * nl + t] = cg * cb * w0 + sg * cb * w1 - sb * w2
+            S[(row + 4) * nl + t] = fms(cg, w1, sg * w0)
+            S[(row + 5) * nl + t] = fnma(sb, w2, fma(cg * cb, w0, sg * cb * w1))
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _maxabs(S, nl, v, n, out):
     # max |row| over rows v .. v + n - 1 into row out, NaN if any is NaN (kernels._maxabs).
     for t in range(nl):
@@ -264,7 +262,7 @@ def _maxabs(S, nl, v, n, out):
 # ---------------------------------------------------------------- the iteration, per lane
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+@njit(cache=True, error_model="numpy")
 def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
     """One iteration of ``kernels._solve_frame`` (its higher-order path) on every lane.
 
@@ -353,7 +351,7 @@ def iterate(S, order, tol, stop, max_iter, fallback, radius):  # noqa: C901
 # ---------------------------------------------------------------- batches
 
 
-@njit(cache=True, error_model="numpy", fastmath=CONTRACT)
+@njit(cache=True, error_model="numpy")
 def _finish_queue(S, used, pose, iterations, residual, code, fellback, cond):
     # The queued converged frames (slots 0 .. used - 1): condition number, final
     # residual and wrapped pose, as kernels._finish and the end of _solve_frame.

@@ -39,24 +39,13 @@ def _both(L, skull, mandible, guess, net, use_net, order, tol, stop, max_iter=50
     return scalar, lane, handed
 
 
-def _assert_same(scalar, lane, atol=1e-14, res_atol=1e-16):
-    pose_s, it_s, res_s, code_s, fb_s, cond_s = scalar
-    pose_l, it_l, res_l, code_l, fb_l, cond_l = lane
-    np.testing.assert_array_equal(code_l, code_s)
-    np.testing.assert_array_equal(it_l, it_s)
-    np.testing.assert_array_equal(fb_l, fb_s)
-    np.testing.assert_array_equal(np.isnan(pose_l), np.isnan(pose_s))
-    # Within 1e-14 (m, rad) where the Jacobian is well conditioned; beyond, within the
-    # last bit of a residual carried through J^-1 (docs/performance.md: LLVM fuses a few
-    # multiply-adds differently in the vector code, so 5 % of residuals differ by an ulp).
-    d = np.nanmax(np.abs(pose_l - pose_s), axis=1, initial=0.0)
-    bound = np.maximum(atol, np.nan_to_num(cond_s, nan=0.0, posinf=np.inf) * K.EPS / 10)
-    worst = np.argmax(d - bound)
-    assert (d <= bound).all(), (worst, d[worst], cond_s[worst])
-    assert (d[cond_s < 1e3] <= atol).all()
-    np.testing.assert_allclose(res_l, res_s, rtol=0, atol=res_atol)
-    # The condition number moves with the pose: by up to cond x |dpose| relative.
-    np.testing.assert_allclose(cond_l, cond_s, rtol=1e-7)
+def _assert_same(scalar, lane):
+    # Bit for bit: the same statuses, iterations and fallbacks, and the same numbers
+    # (NaN where NaN). The kernels write their multiply-adds as fma and let LLVM fuse
+    # nothing else in them (select.py), so the vector and the scalar code round alike.
+    for a, b, what in zip(lane, scalar, ("pose", "iterations", "residual", "code", "fellback",
+                                         "cond"), strict=True):  # fmt: skip
+        np.testing.assert_array_equal(a, b, err_msg=what, strict=True)
 
 
 def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
@@ -67,7 +56,6 @@ def test_lanes_equal_the_scalar_kernel_on_1e5_frames(jaw):
     codes = set(np.unique(scalar[3]))
     assert {K.CONVERGED, K.NO_SOLUTION, K.INVALID_INPUT} <= codes
     assert scalar[4].sum() > 1000  # frames that fell back to Levenberg-Marquardt
-    assert (scalar[5] < 1e3).mean() > 0.5  # most frames well conditioned: within 1e-14
     _assert_same(scalar, lane)
     # The lanes solve the frames the scalar kernel converges without its fallback, and
     # mark the invalid ones; the rest (and a few more, at the pivot screen or a huge

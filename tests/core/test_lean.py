@@ -50,14 +50,6 @@ def _setup(jaw, use_net, tol, stop, order, max_iter=50, fallback=True, mandible=
     return (jaw.rest_pose, np.ascontiguousarray(jaw.skull), mandible, cfg, *net, use_net)
 
 
-# Poses within 2e-14 (m, rad), not the lanes' 1e-14: in 10^5 frames of the test below
-# one converged frame (cond 438) ends 1.4e-14 rad apart in one angle, its last step's
-# rounding (LLVM fuses other multiply-adds in the written-out code) carried through
-# J^-1 from metres to radians. Final residuals within 1e-15 m: two frames in 10^5 end
-# 3.7e-16 apart, both residuals at round-off (below 1e-15 either way).
-ATOL, RES_ATOL = 2e-14, 1e-15
-
-
 def _both(jaw, L, *, use_net, tol=1e-10, stop="step", order=3, **setup):
     # Every frame twice from the same start: on the lean solve (step_packed; a frame it
     # leaves on step_packed_scalar, as FKSolver.step does), and on the scalar kernel
@@ -91,7 +83,7 @@ def test_lean_warm_start_equals_the_scalar_kernel_on_1e5_frames(jaw, use_net):
     codes = set(np.unique(scalar[3]))
     assert {K.CONVERGED, K.INVALID_INPUT} <= codes and len(codes) >= 3
     assert scalar[4].sum() > 100  # frames that fell back to Levenberg-Marquardt
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
     # The compiled warm-start loop gives what the frame-by-frame calls give.
     whole = _outputs(len(L))
     assert K.run_sequential(L, *_setup(jaw, use_net, 1e-10, "step", 3), *whole) == handed
@@ -113,14 +105,14 @@ def test_a_smooth_track_never_leaves_the_lean_solve(jaw):
     assert handed == 0
     assert (scalar[3][500:530] == K.INVALID_INPUT).all()
     assert (np.delete(scalar[3], np.s_[500:530]) == K.CONVERGED).all()
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
 
 
 @pytest.mark.parametrize("stop, order", [("residual", 3), ("scaled", 2), ("step", 5)])
 def test_every_stop_rule_and_order(jaw, stop, order):
     L = _track(jaw, 5000, seed=13)
     scalar, lean, handed = _both(jaw, L, use_net=True, stop=stop, order=order)
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
     assert handed < len(L) // 5  # the lean solve took most frames
 
 
@@ -132,7 +124,7 @@ def test_the_iteration_limit(jaw, stop):
     scalar, lean, _ = _both(jaw, L, use_net=True, stop=stop, max_iter=2)
     assert (scalar[3] == K.MAX_ITERATIONS).sum() > 100
     assert (scalar[3] == K.CONVERGED).sum() > 100
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
 
 
 def test_a_frame_that_repeats_converges_in_no_iteration(jaw):
@@ -143,7 +135,7 @@ def test_a_frame_that_repeats_converges_in_no_iteration(jaw):
     scalar, lean, handed = _both(jaw, L, use_net=True, stop="residual", tol=1e-12)
     assert (scalar[1][1::2] == 0).mean() > 0.5 and np.isnan(scalar[5][1::2]).mean() > 0.5
     assert handed == 0
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
 
 
 @pytest.mark.parametrize("shrink", [None, 1e-6, 1e-9])
@@ -160,7 +152,7 @@ def test_without_the_fallback_and_on_singular_platforms(jaw, shrink):
     scalar, lean, _ = _both(jaw, L, use_net=False, fallback=False, mandible=mandible)
     codes = set(np.unique(scalar[3]))
     assert len(codes - {K.CONVERGED, K.INVALID_INPUT}) >= 1, codes
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
+    _assert_same(scalar, lean)
 
 
 def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
@@ -179,24 +171,33 @@ def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
     for t in range(len(L)):
         scalar[3][t] = kernel(L[t], F, I, scalar[0][t])
         scalar[1][t], scalar[2][t], scalar[4][t], scalar[5][t] = out[6], out[7], out[9], out[10]
-    _assert_same(scalar, lean, ATOL, RES_ATOL)
-    # The rule itself, against batch solves from the starts it names: after the jump
-    # (and after the gap) the network's guess; after one converged frame its pose;
-    # after two, the pose extrapolated from them (angles within pi here: no wrapping).
+    _assert_same(scalar, lean)
+    # The rule itself, against batch solves from the starts it names, bit for bit: after
+    # the jump the network's guess; after the gap the last converged pose before it (a
+    # gap keeps the warm start; until this test compared bits, it had the network here,
+    # and passed within 2e-14); after one converged frame its pose; after two, the pose
+    # extrapolated from them (angles within pi here: no wrapping).
     assert np.abs(L[5000] - L[4999]).max() > jaw.warm_start_jump_m
+    assert np.abs(L[310] - L[299]).max() < jaw.warm_start_jump_m
     net = load_model(geometry=jaw)
-    for t, start in ((5000, None), (310, None), (5001, 5000), (311, 310)):
+    for t, start in ((5000, None), (310, 299), (5001, 5000), (311, 310)):
         if start is None:
             ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, model=net)
         else:
             ref = solve_fk(L[t : t + 1], jaw.skull, jaw.mandible, lean[0][start])
         assert ref.iterations[0] == lean[1][t], t
-        np.testing.assert_allclose(ref.pose[0], lean[0][t], rtol=0, atol=ATOL)
+        np.testing.assert_array_equal(ref.pose[0], lean[0][t])
     t = np.arange(7000, 8000)
-    extrapolated = 2 * lean[0][t - 1] - lean[0][t - 2]
-    ref = solve_fk(L[t], jaw.skull, jaw.mandible, extrapolated)
+    extrapolated = lean[0][t - 1] + (lean[0][t - 1] - lean[0][t - 2])  # as _guess rounds it
+    # _guess's choice from the lengths' first and second differences: at the knots of
+    # the path (every 100 frames) the last pose
+    d1, d0 = L[t] - L[t - 1], L[t - 1] - L[t - 2]
+    chosen = np.abs(d1 - d0).max(axis=1) < np.abs(d1).max(axis=1)
+    assert 0.9 < chosen.mean() < 1
+    start = np.where(chosen[:, None], extrapolated, lean[0][t - 1])
+    ref = solve_fk(L[t], jaw.skull, jaw.mandible, start)
     np.testing.assert_array_equal(ref.iterations, lean[1][t])
-    np.testing.assert_allclose(ref.pose, lean[0][t], rtol=0, atol=ATOL)
+    np.testing.assert_array_equal(ref.pose, lean[0][t])
     previous = solve_fk(L[t], jaw.skull, jaw.mandible, lean[0][t - 1])
     assert previous.iterations.mean() > lean[1][t].mean() + 0.5  # what the predictor buys
 
@@ -357,7 +358,7 @@ def test_step_hands_a_hard_frame_to_the_scalar_kernel(jaw):
     assert [s.status for s in steps] == list(whole.status)
     for t, s in enumerate(steps):
         assert s.status == STATUSES[scalar[3][t]]
-        np.testing.assert_allclose(s.pose, scalar[0][t], rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(s.pose, scalar[0][t])
         assert s.iterations == scalar[1][t]
 
 
@@ -378,7 +379,7 @@ def test_every_kernel_module_carries_the_stamp_of_the_files_it_calls():
     spec.loader.exec_module(stamps)
     for module in stamps.DEPENDS:
         assert stamps.current(module) == stamps.stamp(module), (
-            f"{module}: run the generators, then python tools/cache_stamps.py"
+            f"{module}: run python tools/cache_stamps.py"
         )
 
 

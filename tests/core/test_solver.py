@@ -10,7 +10,7 @@ import pytest
 import masticate_cli as mc
 from masticate_cli.errors import GeometryError
 from masticate_cli.formats.tables import read_pose_table
-from masticate_cli.kinematics.fk import STATUSES, solve_fk_sequential
+from masticate_cli.kinematics.fk import STATUSES
 from masticate_cli.kinematics.geometry import parse_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.resources import data_path, default_config_text
@@ -93,14 +93,39 @@ def test_step_uses_the_network_after_a_jump(track, jaw):
     via_net = tiny_jump.step(L_far)
     via_warm = small.step(L_far)
     from_net = mc.FKSolver(geometry=jaw).step(L_far)  # a first call: the network starts it
-    # The warm start from the first pose, on the same kernel as step (the lean solve; a
-    # batch from that guess runs on the lanes, which differ in the last bits).
-    from_warm = solve_fk_sequential(L_far[None], jaw.skull, jaw.mandible, first.pose)
+    from_warm = small.solve(L_far[None], guess=first.pose)
     np.testing.assert_array_equal(via_net.pose, from_net.pose)
     np.testing.assert_array_equal(via_warm.pose, from_warm.pose[0])
     assert via_net.iterations == from_net.iterations
     assert via_warm.iterations == from_warm.iterations[0]
     assert not np.array_equal(via_net.pose, via_warm.pose)  # two different starts
+
+
+def test_step_and_solve_from_the_same_start_agree_bit_for_bit(jaw):
+    # step's lean solve and the batch's lanes (and the scalar kernel under both) write
+    # their multiply-adds out alike: from the same start, the same numbers. Each frame
+    # is a second step after a reset, started from the first step's pose (its legs
+    # move less than the jump that would restart the network).
+    from masticate_cli.kinematics.workspace import sample_poses
+
+    rng = np.random.default_rng(5)
+    X = sample_poses(jaw, 1500, rng)
+    X2 = X + rng.normal(0, 1, X.shape) * np.r_[2e-4, 2e-4, 2e-4, 3e-3, 3e-3, 3e-3]
+    L, L2 = (leg_lengths(p, jaw.skull, jaw.mandible) for p in (X, X2))
+    near = np.abs(L2 - L).max(axis=1) < jaw.warm_start_jump_m
+    L, L2 = L[near], L2[near]
+    solver = mc.FKSolver(geometry=jaw)
+    first, warm, its = np.empty((len(L), 6)), np.empty((len(L), 6)), np.empty(len(L), int)
+    for t in range(len(L)):
+        solver.reset()
+        first[t] = solver.step(L[t]).pose
+        r = solver.step(L2[t])
+        assert r.converged
+        warm[t], its[t] = r.pose, r.iterations
+    batch = solver.solve(L2, guess=first)
+    assert len(L) > 1000
+    np.testing.assert_array_equal(batch.pose, warm)
+    np.testing.assert_array_equal(batch.iterations, its)
 
 
 def test_warm_start_jump_config_is_validated():
