@@ -261,7 +261,7 @@ def _condition() -> list[str]:
         "",
         '@njit(cache=True, error_model="numpy")',
         "def _cond(W):",
-        '    """kernels.cond1(M[0], M[1], X) of W\'s scratch M, written out."""',
+        '    """kernels.cond1 of W\'s scratch M (J in M[0], its LU in M[1]), written out."""',
         f"{i1}{n.new('nj')} = 0.0",
     ]
     for j in range(N):

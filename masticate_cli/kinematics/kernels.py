@@ -34,7 +34,7 @@ that need the fallback or the limits to this kernel in the same way. Status code
 are indices into ``fk.STATUSES``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): a1d371958e6ac735
+# numba cache stamp (tools/cache_stamps.py): b6f6d81c83069d81
 
 from __future__ import annotations
 
@@ -366,42 +366,26 @@ def _norm1(A):
     return n
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _lu_inverse(LU, X):
-    # (LU)^-1 into X: lu_solve's substitutions for the six unit vectors, as row
-    # operations on all six columns at once (no row swaps).
-    for i in range(6):
-        for k in range(6):
-            X[i, k] = 1.0 if i == k else 0.0
-    for i in range(6):
-        for j in range(i):
-            a = LU[i, j]
-            for k in range(6):
-                X[i, k] = fnma(X[j, k], a, X[i, k])
-    for i in range(5, -1, -1):
-        for j in range(i + 1, 6):
-            a = LU[i, j]
-            for k in range(6):
-                X[i, k] = fnma(X[j, k], a, X[i, k])
-        d = LU[i, i]
-        for k in range(6):
-            X[i, k] *= d
-
-
 @njit(cache=True, error_model="numpy", fastmath=CONTRACT)
-def cond1(J, LU, X):
-    """1-norm condition number ||J||_1 ||J^-1||_1 from the factors of ``lu_factor``.
+def cond1(J, LU, piv, col):
+    """1-norm condition number ||J||_1 ||J^-1||_1, the inverse's norm from six solves.
 
-    X (6, 6) is scratch: it receives (LU)^-1, the six solves for the unit vectors
-    done as row operations on all six columns at once, each entry's products in the
-    order of ``lu_solve``. No row swaps: J^-1 = (LU)^-1 P has the same columns in
-    another order, so the same largest column sum; and a product with a zero of the
-    unit vector leaves a nonzero entry as it is. So every nonzero entry is the one
-    ``lu_solve`` gives the swapped unit vector, bit for bit (a zero may differ in
-    sign, not its abs; tests/core/test_kernels.py checks the number bit for bit).
+    LU and piv from ``lu_factor``; col (6,) is scratch. The lanes and the lean solve
+    take the same number another way (``lanes_lu.condition``: the unit vectors solved
+    without the row swaps, the products with their zeros left out), bit for bit
+    (tests/core/test_kernels.py).
     """
-    _lu_inverse(LU, X)
-    out = _norm1(J) * _norm1(X)
+    nI = 0.0
+    for j in range(6):
+        for i in range(6):
+            col[i] = 0.0
+        col[j] = 1.0
+        lu_solve(LU, piv, col)
+        c = 0.0
+        for i in range(6):
+            c += abs(col[i])
+        nI = max(nI, c)
+    out = _norm1(J) * nI
     return out if math.isfinite(out) else np.inf
 
 
@@ -618,13 +602,14 @@ def net_chunk(lengths, t0, m, weights, sizes, scalers, nbuf, nk, out):
             out[t, i] = A[i, t] * scale + mean
 
 
-def net_guesses(lengths, weights, sizes, scalers, out, *, frames: int = 16 * CHUNK) -> None:
+def net_predict(lengths, weights, sizes, scalers, out, *, frames: int = CHUNK) -> None:
     """Run the network on every frame: lengths (T, 6) metres -> out (T, 6) m/rad.
 
-    ``net_chunk`` on runs of ``frames`` frames, called from Python: the batch kernels'
-    own compiled network, so nothing more compiles (a parallel kernel of its own took
-    4 s to compile, inside the time ``mastic fk`` printed on a first run). At about
-    0.2 us per frame, one thread is enough. lengths and out: C-contiguous float64.
+    ``net_chunk`` on runs of ``frames`` frames (a chunk of the batch by default),
+    called from Python: the batch kernels' own compiled network, so nothing more
+    compiles (a parallel kernel of its own took 4 s to compile, inside the time
+    ``mastic fk`` printed on a first run). At about 0.2 us per frame, one thread is
+    enough. lengths and out: C-contiguous float64.
     """
     T = lengths.shape[0]
     nbuf, nk = net_scratch(sizes, max(1, min(frames, T)))
@@ -724,7 +709,7 @@ def _solve_frame(  # noqa: C901
                     hist[k, t, i] = np.nan
         return INVALID_INPUT, 0, False, np.nan, False
     xp, F, step, y, Fy = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4]
-    zero, ylo = vecs[10], vecs[11]
+    col, zero, ylo = vecs[5], vecs[10], vecs[11]
     J, LU = mats[0], mats[1]
     for i in range(6):
         zero[i] = 0.0
@@ -778,7 +763,7 @@ def _solve_frame(  # noqa: C901
         if lu_ok:
             # The exact condition number (six solves) only where the pivots say it may
             # be large; the last Jacobian's is computed once at the end, for the output.
-            cond = cond1(J, LU, mats[2]) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
+            cond = cond1(J, LU, piv, col) if _pivot_ratio(LU) > PIVOT_SCREEN else -1.0
         else:
             cond = np.inf
         if cond > COND_MAX:
@@ -861,7 +846,7 @@ def _solve_frame(  # noqa: C901
                 for j in range(6):
                     LU[i, j] = J[i, j]
             lu_ok = lu_factor(LU, piv)
-        cond = cond1(J, LU, mats[2]) if lu_ok else np.inf
+        cond = cond1(J, LU, piv, col) if lu_ok else np.inf
     if record:
         for k in range(iterations + 1, hist.shape[0]):
             for i in range(6):

@@ -1079,7 +1079,7 @@ def lean_frame(W, order, tol, stop, max_iter, fallback, radius, runaway, res_flo
 
 @njit(cache=True, error_model="numpy")
 def _cond(W):
-    """kernels.cond1(M[0], M[1], X) of W's scratch M, written out."""
+    """kernels.cond1 of W's scratch M (J in M[0], its LU in M[1]), written out."""
     nj_0 = 0.0
     c_0 = 0.0
     c_1 = c_0 + abs(W[_M + 0])

@@ -64,7 +64,8 @@ def _network_guess(L: np.ndarray, model, geometry: Geometry) -> np.ndarray:
     # The kernels' own network pass: the very guesses the iteration started from, and
     # several times faster than the numpy MLP on long tables.
     out = np.empty(L.shape)
-    kernels.net_guesses(np.ascontiguousarray(L), *kernels.net_arrays(model), out)
+    kernels.net_predict(np.ascontiguousarray(L), *kernels.net_arrays(model), out,
+                        frames=16 * kernels.CHUNK)  # fmt: skip
     return out
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from masticate_cli.columns import length_columns
 from masticate_cli.kinematics.fk import solve_fk, solve_fk_sequential
-from masticate_cli.kinematics.geometry import load_geometry
+from masticate_cli.kinematics.geometry import load_geometry, parse_geometry
 from masticate_cli.kinematics.legs import leg_lengths
 from masticate_cli.kinematics.rotation import euler_to_matrix, matrix_to_euler
 from masticate_cli.kinematics.workspace import sample_poses
@@ -129,9 +129,15 @@ def test_nan_lengths_are_invalid_input_and_the_rest_solve(jaw):
     assert r.iterations[1] == 0
 
 
-def test_singular_platform_is_reported_singular(point_platform):
+def test_singular_platform_is_reported_singular():
     # All mandible points at one spot: rotation about it leaves every length unchanged.
-    g = point_platform
+    text = 'units = "mm"\n' + "".join(
+        f'[[muscle]]\nname = "l{i}"\nskull = [{c}]\nmandible = [0.0, 0.0, 10.0]\n'
+        for i, c in enumerate(
+            ["50, 0, 0", "0, 50, 0", "-50, 0, 0", "0, -50, 0", "30, 30, -20", "-30, 30, -20"]
+        )
+    )
+    g = parse_geometry(text)
     L = leg_lengths(np.zeros((1, 6)), g.skull, g.mandible)
     r = solve_fk(L, g.skull, g.mandible, np.r_[1e-3, 0, 0, 0.1, 0, 0], order=3)
     assert r.status[0] == "singular"

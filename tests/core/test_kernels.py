@@ -57,62 +57,44 @@ def test_lu_solve_and_condition_number_equal_numpy():
     for _ in range(20):
         A = rng.standard_normal((6, 6))
         b = rng.standard_normal(6)
-        LU, piv, x = A.copy(), np.empty(6, dtype=np.int64), b.copy()
+        LU, piv, x, col = A.copy(), np.empty(6, dtype=np.int64), b.copy(), np.empty(6)
         assert K.lu_factor(LU, piv)
         K.lu_solve(LU, piv, x)
         np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10)
-        X = np.empty((6, 6))
-        assert K.cond1(A, LU, X) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
-        np.testing.assert_allclose(X[:, piv_columns(piv)], np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+        assert K.cond1(A, LU, piv, col) == pytest.approx(np.linalg.cond(A, 1), rel=1e-8)
     singular = np.ones((6, 6))
     assert not K.lu_factor(singular.copy(), np.empty(6, dtype=np.int64))
 
 
-def piv_columns(piv):
-    # Column j of J^-1 = (LU)^-1 P is column pos of (LU)^-1, where the row swaps take
-    # the 1 of the unit vector e_j.
-    order = []
-    for j in range(6):
-        pos = j
-        for k, p in enumerate(piv):
-            pos = p if pos == k else (k if pos == p else pos)
-        order.append(pos)
-    return order
-
-
-@njit(error_model="numpy", fastmath=K.CONTRACT)
-def _cond_by_solves(J, LU, piv):
-    # ||J||_1 ||J^-1||_1 from six lu_solve calls on the unit vectors (swaps included).
-    nJ, nI, col = 0.0, 0.0, np.empty(6)
-    for j in range(6):
-        nJ = max(nJ, np.abs(J[:, j]).sum())
-        col[:] = 0.0
-        col[j] = 1.0
-        K.lu_solve(LU, piv, col)
-        c = 0.0
-        for i in range(6):
-            c += abs(col[i])
-        nI = max(nI, c)
-    return nJ * nI
-
-
-def test_condition_number_equals_six_solves_bit_for_bit(jaw):
-    # cond1's row operations on all columns, without swaps, against lu_solve per unit
-    # vector: Jacobians of workspace poses, random and badly scaled matrices.
+def test_condition_number_without_swaps_equals_six_solves_bit_for_bit(jaw):
+    # The lanes' and the lean solve's condition number (lanes_lu.condition: the unit
+    # vectors solved without the row swaps, the products with their zeros left out)
+    # against cond1's six lu_solve calls on the swapped unit vectors: Jacobians of
+    # workspace poses, random and badly scaled matrices, 16 a pass.
+    from masticate_cli.kinematics import lanes_lu
     from masticate_cli.kinematics.legs import residual_and_jacobian
     from masticate_cli.kinematics.workspace import sample_poses
 
     rng = np.random.default_rng(4)
-    X = sample_poses(jaw, 200, rng)
+    X = sample_poses(jaw, 208, rng)
     _, Js = residual_and_jacobian(X, leg_lengths(X + 1e-3, jaw.skull, jaw.mandible),
                                   jaw.skull, jaw.mandible)  # fmt: skip
-    scaled = rng.standard_normal((300, 6, 6)) * 10.0 ** rng.uniform(-6, 6, (300, 6, 1))
-    swaps = 0
-    for J in [*Js, *rng.standard_normal((300, 6, 6)), *scaled]:
-        LU, piv = J.copy(), np.empty(6, dtype=np.int64)
-        assert K.lu_factor(LU, piv)
-        swaps += int((piv != np.arange(6)).any())
-        assert K.cond1(J, LU, np.empty((6, 6))) == _cond_by_solves(J, LU, piv)
+    scaled = rng.standard_normal((304, 6, 6)) * 10.0 ** rng.uniform(-6, 6, (304, 6, 1))
+    mats = np.concatenate([Js, rng.standard_normal((304, 6, 6)), scaled])
+    nl, swaps = lanes.LANES, 0
+    S = lanes.scratch()
+    rows = S.reshape(lanes.ROWS, nl)
+    for g in range(0, len(mats), nl):
+        group = mats[g : g + nl]
+        LUs, pivs = group.copy(), np.empty((nl, 6), dtype=np.int64)
+        for t in range(nl):
+            assert K.lu_factor(LUs[t], pivs[t])
+        swaps += int((pivs != np.arange(6)).any(axis=1).sum())
+        rows[lanes._QJ : lanes._QJ + 36] = group.reshape(nl, 36).T
+        rows[lanes._QLU : lanes._QLU + 36] = LUs.reshape(nl, 36).T
+        lanes_lu.condition(S)
+        for t in range(nl):
+            assert rows[lanes._B, t] == K.cond1(group[t], LUs[t], pivs[t], np.empty(6))
     assert swaps > 500
 
 
@@ -151,15 +133,27 @@ def _dense_blocked(A, B, weights, off, n_in, n_out, m):
 
 def test_kernel_network_equals_the_numpy_forward_pass(jaw):
     net = load_model(geometry=jaw)
-    # Two runs of frames, the second one short; a NaN frame gives a NaN guess and no other.
+    # Two chunks, the second one short; a NaN frame gives a NaN guess and no other.
     T = K.CHUNK + 44
     L = leg_lengths(random_poses(T, seed=6), jaw.skull, jaw.mandible)
     L[7, 2] = np.nan
     out = np.empty((T, 6))
-    K.net_guesses(L, *K.net_arrays(net), out, frames=K.CHUNK)
+    K.net_predict(L, *K.net_arrays(net), out)
     assert np.isnan(out[7]).all()
     good = np.isfinite(L).all(axis=1)
     np.testing.assert_allclose(out[good], net.predict(L[good]), rtol=0, atol=1e-13)
+
+
+def test_the_network_in_long_runs_equals_it_a_chunk_at_a_time(jaw):
+    # The flags' guesses run the network on runs of 16 chunks: the same numbers as a
+    # chunk at a time, across the runs' ends (the second run short).
+    net = load_model(geometry=jaw)
+    T = 16 * K.CHUNK + 44
+    L = leg_lengths(random_poses(T, seed=7), jaw.skull, jaw.mandible)
+    runs, chunks = np.empty((T, 6)), np.empty((T, 6))
+    K.net_predict(L, *K.net_arrays(net), runs, frames=16 * K.CHUNK)
+    K.net_predict(L, *K.net_arrays(net), chunks)
+    np.testing.assert_array_equal(runs, chunks)
 
 
 @pytest.mark.parametrize("half_width", [np.pi / 4, 4.0, 100.0, 1e4, 1e6])
@@ -313,13 +307,27 @@ def test_every_call_form_reuses_one_compiled_signature(jaw):
     solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, np.zeros(6), threads=2)
     # Threads share the one batch kernel; the iteration and the network are compiled
     # once for the batch, the warm start and step alike (a literal 0 once made two).
-    for kernel in (K.solve_chunks, lanes.solve_lanes, K.solve_sequential, K.step_packed):
+    for kernel in (K.solve_chunks, K.solve_sequential, K.step_packed):
         assert len(kernel.signatures) == 1, kernel
-    for callee in (K.step_frame, K._solve_frame, K.net_chunk, lanes._finish_queue):
+    for callee in (K.step_frame, K._solve_frame, K.net_chunk):
         # Compiled in this process, or loaded with its caller: then only the cache's
         # index knows its variants (a callee loaded from the cache registers none).
         variants = callee.signatures or callee._cache._cache_file._load_index()
         assert len(variants) == 1, callee
+
+
+def test_the_lane_kernel_compiles_one_signature(jaw):
+    # A batch from the network, from a guess table, on two threads: the lanes and their
+    # finishing queue compiled once (a literal 0 once made _finish_queue twice).
+    net = load_model(geometry=jaw)
+    L = leg_lengths(random_poses(5, seed=1), jaw.skull, jaw.mandible)
+    solve_fk(L, jaw.skull, jaw.mandible, model=net)
+    solve_fk(L, jaw.skull, jaw.mandible, np.zeros((5, 6), dtype=np.float32))
+    solve_fk(np.repeat(L, 1000, 0), jaw.skull, jaw.mandible, model=net, threads=2)
+    assert len(lanes.solve_lanes.signatures) == 1
+    callee = lanes._finish_queue
+    variants = callee.signatures or callee._cache._cache_file._load_index()
+    assert len(variants) == 1
 
 
 def test_cache_check_reads_numba_index(tmp_path):

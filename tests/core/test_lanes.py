@@ -219,5 +219,5 @@ def test_the_written_out_lu_equals_the_scalar_lu(jaw):
         np.testing.assert_array_equal(rows[lanes._LU : lanes._LU + 36, t], A.ravel())
         np.testing.assert_array_equal(rows[lanes._PIV : lanes._PIV + 6, t], piv)
         np.testing.assert_array_equal(solved[t], b)
-        assert rows[lanes._B, t] == K.cond1(mats[t], A, np.empty((6, 6)))
+        assert rows[lanes._B, t] == K.cond1(mats[t], A, piv, np.empty(6))
     assert swaps > nl // 2

@@ -314,7 +314,7 @@ def test_the_condition_number_equals_cond1_bit_for_bit(jaw):
         LU, piv = J.copy(), np.empty(6, dtype=np.int64)
         assert K.lu_factor(LU, piv)
         M[0], M[1] = J, LU
-        assert lean._cond(F) == K.cond1(J, LU, np.empty((6, 6)))
+        assert lean._cond(F) == K.cond1(J, LU, piv, np.empty(6))
 
 
 def test_one_compiled_signature_per_warm_start_kernel(jaw):

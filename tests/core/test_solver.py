@@ -416,6 +416,9 @@ print(sorted(out))
 def test_one_solver_shared_by_two_threads_gives_each_call_its_own_frame(jaw, track):
     # Before the lock, 9-11 of 6000 such calls returned another frame's pose marked
     # converged. Switching threads every microsecond makes the interleaving dense.
+    import sys
+    import threading
+
     X, L = track
     solver = mc.FKSolver(geometry=jaw)
     errors = []
