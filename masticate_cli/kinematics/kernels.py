@@ -1329,18 +1329,19 @@ def run_sequential(lengths, first_guess, skull, mandible, settings, weights, siz
 # the lanes, recorded iterates, tolerances below PRECISE_TOL); "lean" the warm start's
 # lean solve (lean.py); "sequential" the warm start's loop on it, "warm" step_frame (one
 # frame) on it for "step"; "fallback" step_frame_scalar, the frames the lean solve leaves.
-# Measured per compile of a group with what it needs (two runs: batch 15.1-17.4, frame
-# with scalar 12.7-16.8, lean with sequential 9.3-10.1, warm with step 2.3-2.5, fallback
-# 3.0-3.1 s); how a group and what it needs split is estimated from profiles.
+# Measured per compile of a group with what it needs (three runs of the sixth round:
+# batch 13.5-14.0, frame with scalar 11.7-12.0, lean with sequential 8.1-8.4, warm with
+# step 2.3-2.4, fallback 2.8-2.9 s); how a group and what it needs split is estimated
+# from profiles.
 COMPILE_S = {
-    "batch": 16.0,
-    "frame": 11.0,
+    "batch": 14.0,
+    "frame": 9.0,
     "scalar": 3.0,
-    "lean": 6.5,
-    "sequential": 3.5,
+    "lean": 5.5,
+    "sequential": 3.0,
     "warm": 1.0,
-    "step": 1.5,
-    "fallback": 3.0,
+    "step": 1.4,
+    "fallback": 2.8,
 }
 # The groups each group calls, compiled with it when not yet cached.
 _NEEDS = {
