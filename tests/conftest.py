@@ -23,7 +23,7 @@ def compiled_kernels():
     then never lands in the output of whichever command test happens to run first."""
     from masticate_cli.kinematics.fk import warm_up
 
-    warm_up(scalar=True, sequential=True, step=True)
+    warm_up(sequential=True, step=True)
 
 
 @pytest.fixture(scope="session")

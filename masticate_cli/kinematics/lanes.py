@@ -40,7 +40,7 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
-# numba cache stamp (tools/cache_stamps.py): 1936489d52a073c1
+# numba cache stamp (tools/cache_stamps.py): fc0ddc9802c1147c
 
 from __future__ import annotations
 

@@ -182,7 +182,8 @@ def test_the_written_out_lu_is_current():
 
 @njit(error_model="numpy", fastmath=K.CONTRACT)
 def _scalar_lu(A, piv, b):
-    # The scalar kernel's LU and solve, compiled as _solve_frame compiles them (fused).
+    # The scalar kernel's LU and solve, compiled as _solve_frame compiles them (with
+    # contraction, which their written-out fma leave nothing to fuse).
     ok = K.lu_factor(A, piv)
     K.lu_solve(A, piv, b)
     return ok

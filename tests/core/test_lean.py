@@ -54,9 +54,10 @@ def _both(jaw, L, *, use_net, tol=1e-10, stop="step", order=3, **setup):
     # Every frame twice from the same start: on the lean solve (step_packed; a frame it
     # leaves on step_packed_scalar, as FKSolver.step does), and on the scalar kernel
     # alone, in a second workspace given the first one's warm start before each frame.
-    # (A warm start carries each pose to the next frame's start, so two whole runs would
-    # start a frame from poses an ulp apart, and Levenberg-Marquardt at an unreachable
-    # frame spreads an ulp of its start over its meaningless pose.)
+    # (The same start for both, from when the kernels differed in the last bits: two
+    # whole runs would then start a frame from poses an ulp apart, and
+    # Levenberg-Marquardt at an unreachable frame spread an ulp of its start over its
+    # meaningless pose.)
     args = _setup(jaw, use_net, tol, stop, order, **setup)
     F, I, views = K.step_workspace(*args)  # noqa: E741
     G, _, ref = K.step_workspace(*args)
@@ -158,8 +159,8 @@ def test_without_the_fallback_and_on_singular_platforms(jaw, shrink):
 def test_the_warm_start_state_matches_the_scalar_kernels(jaw):
     # Each on its own warm start (not copied between them, as _both does): on a smooth
     # track with gaps, where no frame needs the fallback, the lean warm start's choice
-    # of start, frame after frame, must be the scalar kernel's (the last converged pose,
-    # the network after a jump or a gap).
+    # of start, frame after frame, must be the scalar kernel's (the network after a
+    # jump; after a gap, the last converged pose before it).
     L = _track(jaw, 20_000, seed=19, hard=False, jump_at=5000)
     L[300:310] = np.nan
     args = _setup(jaw, True, 1e-10, "step", 3)
