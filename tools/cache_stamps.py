@@ -27,7 +27,7 @@ KERNELS = Path(__file__).resolve().parents[1] / "masticate_cli" / "kinematics"
 # where a module comes after those it depends on: its stamp covers theirs).
 DEPENDS = {
     "trig.py": ("select.py",),
-    "lanes_lu.py": ("select.py", "trig.py"),
+    "lanes_lu.py": ("select.py",),
     "lean.py": ("select.py", "trig.py"),
     "kernels.py": ("lean.py", "select.py", "trig.py"),
     "lanes.py": ("kernels.py", "lanes_lu.py", "select.py", "trig.py"),

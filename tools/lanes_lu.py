@@ -137,7 +137,7 @@ def _unit_solve(n: Names, k: int, ind: str) -> list[str]:
     # swaps and without the terms the zeros of e_k make exact: b - a * 0 is b and
     # 0 - a * b is -(a * b) rounded once, fused or not, so every nonzero entry is the
     # scalar kernel's, bit for bit (a zero may differ in sign; its abs does not). The
-    # multiply-adds are fnma, as LLVM fuses them in the scalar kernel. No
+    # multiply-adds are fnma, as kernels.lu_solve writes them. No
     # swaps: the scalar kernel solves for the permuted e_piv(j), and the inverse's
     # columns are the same set, so their largest sum is the same number.
     out = []

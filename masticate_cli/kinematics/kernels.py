@@ -34,7 +34,7 @@ that need the fallback or the limits to this kernel in the same way. Status code
 are indices into ``fk.STATUSES``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): b6f6d81c83069d81
+# numba cache stamp (tools/cache_stamps.py): 9e36392e234d8d64
 
 from __future__ import annotations
 

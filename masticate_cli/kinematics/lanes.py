@@ -40,7 +40,7 @@ stay busy whatever the iteration counts. Converged frames wait in a finishing qu
 and the final residual for 16 frames at once.
 """
 
-# numba cache stamp (tools/cache_stamps.py): fc0ddc9802c1147c
+# numba cache stamp (tools/cache_stamps.py): 7e1d43858341bcaf
 
 from __future__ import annotations
 

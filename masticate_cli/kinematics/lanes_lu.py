@@ -7,7 +7,7 @@ are selects (select.py: one LLVM select each, no branch for numba). Rows of S as
 lanes.py: ``S[(row + i) * LANES + lane]``.
 """
 
-# numba cache stamp (tools/cache_stamps.py): d4ac80adeb2974d0
+# numba cache stamp (tools/cache_stamps.py): 6b9ed756b344436a
 
 import math
 

@@ -14,7 +14,7 @@ the iteration limit -- gets RUNNING back: the caller solves it again on the scal
 kernel from the same start, so its result is the scalar kernel's by construction.
 """
 
-# numba cache stamp (tools/cache_stamps.py): d4ac80adeb2974d0
+# numba cache stamp (tools/cache_stamps.py): 6d747d41c8479edd
 
 import math
 

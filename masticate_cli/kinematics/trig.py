@@ -37,9 +37,12 @@ _REDUCE_MAX = 1e4  # beyond this (and for inf, NaN) the libm functions
 # site), and they take and return numbers, so a call costs no reference counts. The
 # rotation stays inlined (a few lines: three calls and the products), because LLVM
 # did not inline it as a call (checked in the emitted code) and the call cost 5-10 %
-# of a batch. The multiply-adds are fma (select.py), here and in the rotation, as in
-# the lanes' copy of these lines (lanes._trig, lanes._residual): neither is compiled
-# with contraction, so the two give the same numbers.
+# of a batch. Every multiply-add here and in the rotation is written out as fma
+# (select.py), as in the lanes' copy of these lines (lanes._trig, lanes._residual),
+# so none is left for LLVM to fuse: the functions here are compiled without
+# contraction, and the rotation, inlined into the scalar kernel (which is compiled
+# with it), has no product feeding a sum of its own. So all of them give the same
+# numbers.
 @njit(cache=True, error_model="numpy")
 def _sincos_reduced(r):
     # cos r, sin r for |r| <= pi/4: the two polynomials in r^2, side by side (Horner).
@@ -83,11 +86,10 @@ def _sincos_call(typingctx, x):
     # frame against 0.895-0.909 with the calls (measured alternately, three runs each).
     if not isinstance(x, types.Float):
         return None
-    sig = types.UniTuple(types.float64, 2)(types.float64)
+    dispatcher = typingctx.resolve_value_type(_sincos)
+    sig = dispatcher.get_call_type(typingctx, (types.float64,), {})  # compiles _sincos
 
     def codegen(context, builder, signature, args):
-        dispatcher = context.typing_context.resolve_value_type(_sincos)
-        dispatcher.get_call_type(context.typing_context, signature.args, {})
         block, n = builder.block, len(builder.block.instructions)
         result = context.get_function(dispatcher, signature)(builder, args)
         for instr in block.instructions[n:]:

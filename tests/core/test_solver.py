@@ -115,17 +115,19 @@ def test_step_and_solve_from_the_same_start_agree_bit_for_bit(jaw):
     near = np.abs(L2 - L).max(axis=1) < jaw.warm_start_jump_m
     L, L2 = L[near], L2[near]
     solver = mc.FKSolver(geometry=jaw)
-    first, warm, its = np.empty((len(L), 6)), np.empty((len(L), 6)), np.empty(len(L), int)
+    first, warm = np.empty((len(L), 6)), np.empty((len(L), 6))
+    its, res = np.empty(len(L), int), np.empty(len(L))
     for t in range(len(L)):
         solver.reset()
         first[t] = solver.step(L[t]).pose
         r = solver.step(L2[t])
         assert r.converged
-        warm[t], its[t] = r.pose, r.iterations
+        warm[t], its[t], res[t] = r.pose, r.iterations, r.residual
     batch = solver.solve(L2, guess=first)
     assert len(L) > 1000
     np.testing.assert_array_equal(batch.pose, warm)
     np.testing.assert_array_equal(batch.iterations, its)
+    np.testing.assert_array_equal(batch.residual, res)
 
 
 def test_warm_start_jump_config_is_validated():
